@@ -1,0 +1,32 @@
+# cyl_locator developer entry points. Everything runs inside .venv (created on first use).
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+DEMO_OUT ?= demo_output
+
+.PHONY: venv test lint demo clean
+
+venv: $(STAMP)
+
+# Re-installs only when the pinned requirements or the package metadata change.
+$(STAMP): requirements.txt setup.py setup.cfg package.xml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+lint: venv
+	$(BIN)/ruff check .
+
+test: lint
+	$(BIN)/python -m pytest
+
+demo: venv
+	$(BIN)/cyl-sim --out $(DEMO_OUT) --n 3 --seed 1
+	$(BIN)/cyl-sim --out $(DEMO_OUT)/bad --n 6 --seed 2 --bad
+	@echo "demo: simulated stereo pairs, calibration and ground truth are in $(DEMO_OUT)/ (bad cases in $(DEMO_OUT)/bad/)"
+
+clean:
+	rm -rf $(VENV) build install log $(DEMO_OUT) *.egg-info

@@ -1,0 +1,1 @@
+"""Physically based stereo cross-laser simulator: the ground truth of the tests (no ROS import)."""

@@ -1,0 +1,31 @@
+"""ament_python build of cyl_locator (colcon on the cell PC, editable pip install in .venv)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "cyl_locator"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+    ],
+    package_data={PACKAGE: ["py.typed"]},
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="cyl_locator developers",
+    maintainer_email="dev@cyl-locator.invalid",
+    description="Stereo cross-laser location of cylindrical textile parts",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "cyl-sim = cyl_locator.cli.sim:main",
+        ],
+    },
+)
