@@ -119,8 +119,8 @@ def _camera(f: _Fields, key_k: str, key_model: str, key_d: str, width: int, heig
     K = f.numbers(key_k, 9).reshape(3, 3)
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise f.fail(key_k, f"focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
-    if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
-        raise f.fail(key_k, "not an upper-triangular camera matrix with K[2,2] = 1")
+    if K[0, 1] != 0 or K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
+        raise f.fail(key_k, "not a zero-skew camera matrix [fx 0 cx; 0 fy cy; 0 0 1]")
     model = f.text(key_model)
     if model not in DISTORTION_SIZES:
         raise f.fail(key_model, f"unsupported distortion model {model!r} (plumb_bob or rational_polynomial)")
@@ -202,7 +202,7 @@ def load_camera_info_pair(left: str | Path, right: str | Path) -> StereoRig:
 
     def offset(P: np.ndarray) -> np.ndarray:
         ty = P[1, 3] / P[1, 1]
-        return np.array([(P[0, 3] - P[0, 1] * ty) / P[0, 0], ty, 0.0])
+        return np.array([P[0, 3] / P[0, 0], ty, 0.0])
 
     t_rect = offset(P2) - offset(P1)
     _check_baseline(fr, "projection_matrix", t_rect)

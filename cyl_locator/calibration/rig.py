@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from cyl_locator.calibration.distortion import DISTORTION_SIZES, distort, undistort
+from cyl_locator.calibration.distortion import distort, undistort
 from cyl_locator.calibration.errors import CalibrationError
 
 SIDES = ("left", "right")
@@ -18,7 +18,7 @@ SIDES = ("left", "right")
 
 @dataclass(frozen=True)
 class CameraModel:
-    """One camera: intrinsic matrix K (pixels), distortion coefficients and image size (pixels)."""
+    """One camera: intrinsic matrix K (pixels, zero skew as OpenCV), distortion and image size (pixels)."""
 
     K: np.ndarray
     dist: np.ndarray
@@ -30,13 +30,13 @@ class CameraModel:
         """Undistorted normalised coordinates (N, 2) of distorted pixel positions (N, 2)."""
         px = np.asarray(pixels, dtype=float).reshape(-1, 2)
         yd = (px[:, 1] - self.K[1, 2]) / self.K[1, 1]
-        xd = (px[:, 0] - self.K[0, 2] - self.K[0, 1] * yd) / self.K[0, 0]
+        xd = (px[:, 0] - self.K[0, 2]) / self.K[0, 0]
         return undistort(np.stack([xd, yd], axis=-1), self.dist)
 
     def pixels(self, normalised: np.ndarray) -> np.ndarray:
         """Distorted pixel positions (N, 2) of ideal normalised coordinates (N, 2)."""
         xy = distort(np.asarray(normalised, dtype=float).reshape(-1, 2), self.dist)
-        u = self.K[0, 0] * xy[:, 0] + self.K[0, 1] * xy[:, 1] + self.K[0, 2]
+        u = self.K[0, 0] * xy[:, 0] + self.K[0, 2]
         v = self.K[1, 1] * xy[:, 1] + self.K[1, 2]
         return np.stack([u, v], axis=-1)
 

@@ -115,6 +115,12 @@ def speckle(shape: tuple[int, int], contrast: float, grain_px: float, rng: np.ra
     return total / total.mean()
 
 
+def camera_speckle(scene: Scene, camera_index: int, shape: tuple[int, int]) -> np.ndarray:
+    """The speckle pattern one camera (0 left, 1 right) sees: its own draw, fixed by the scene seed."""
+    rng = np.random.default_rng([scene.seed, camera_index, 1])
+    return speckle(shape, scene.laser.speckle_contrast, scene.laser.speckle_grain_px, rng)
+
+
 class Renderer:
     """Renders scenes for one rig; caches the viewing rays of both cameras' pixel centres.
 
@@ -176,8 +182,7 @@ class Renderer:
             sigma = scene.sensor.blur_sigma_px
             return cv2.GaussianBlur(img, (0, 0), sigma) if sigma > 0 else img
 
-        rng = np.random.default_rng([scene.seed, index, 1])
-        grain = speckle((h, w), scene.laser.speckle_contrast, scene.laser.speckle_grain_px, rng)
+        grain = camera_speckle(scene, index, (h, w))
         laser = np.stack([to_sensor(lasers[i]) * grain for i in range(2)])
         return CameraImage(ambient=to_sensor(ambient), laser=laser)
 

@@ -38,6 +38,6 @@ def fractal_noise(u: np.ndarray, v: np.ndarray, seed: int, octaves: int = 3) -> 
 
 
 def band_limited_rings(radius: np.ndarray, period: float, phase: float, footprint: np.ndarray) -> np.ndarray:
-    """sin of concentric rings, attenuated where the pixel footprint (m) cannot resolve the period."""
+    """Sin of concentric rings, attenuated where the pixel footprint (m) cannot resolve the period."""
     attenuation = np.exp(-0.5 * (2 * np.pi * footprint / period) ** 2)
     return attenuation * np.sin(2 * np.pi * radius / period + phase)

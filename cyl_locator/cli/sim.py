@@ -1,0 +1,100 @@
+"""cyl-sim: render simulated stereo cross-laser scenes with ground truth."""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from cyl_locator.calibration import CalibrationError, load_rig, save_camera_info_pair, save_stereo_yaml
+from cyl_locator.sim.render import Renderer, expose_pair
+from cyl_locator.sim.scenarios import BAD_CASES, bad_scene, random_scene
+from cyl_locator.sim.scene import load_sim_config
+from cyl_locator.sim.truth import ground_truth
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (kept separate so the options are documented in one place)."""
+    parser = argparse.ArgumentParser(
+        prog="cyl-sim",
+        description="Render stereo pairs of cylindrical parts lit by the cross laser, with ground truth. "
+        "Writes DIR/stereo.yaml, DIR/left.yaml, DIR/right.yaml (the rig, both calibration formats) and one "
+        "folder per scene holding left.png, right.png and truth.json (left camera optical frame, metres).",
+    )
+    parser.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
+    parser.add_argument("--n", type=int, default=5, help="number of scenes to render (default 5)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives the same files")
+    parser.add_argument("--bad", action="store_true",
+                        help=f"render bad cases instead of nominal scenes, cycling through: {', '.join(BAD_CASES)}")
+    parser.add_argument("--part", default=None,
+                        help="part name from the part table (default: a random part per scene)")
+    parser.add_argument("--max-offset", type=float, default=0.035,
+                        help="largest face-centre offset from the nominal pose per axis, metres (default 0.035)")
+    parser.add_argument("--max-tilt", type=float, default=10.0,
+                        help="largest tilt of the face normal from the nominal viewing axis, degrees (default 10)")
+    parser.add_argument("--calib", type=Path, default=None,
+                        help="render with this stereo.yaml rig instead of the simulator's default rig")
+    parser.add_argument("--config", type=Path, default=None,
+                        help="simulator configuration (default: the package's config/sim.yaml)")
+    parser.add_argument("--parts", type=Path, default=None,
+                        help="part table (default: parts.yaml next to the simulator configuration)")
+    parser.add_argument("--supersample", type=int, default=None,
+                        help="anti-aliasing samples per pixel side at surface edges (default from the config)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``cyl-sim``."""
+    args = build_parser().parse_args(argv)
+    if args.n < 1:
+        print("cyl-sim: --n must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        rig = load_rig(args.calib) if args.calib else None
+        config = load_sim_config(args.config, rig=rig, parts=args.parts)
+    except (CalibrationError, OSError, KeyError, TypeError, ValueError) as err:
+        print(f"cyl-sim: cannot load the simulator configuration: {err}", file=sys.stderr)
+        return 2
+    if args.part and args.part not in config.parts:
+        print(f"cyl-sim: unknown part {args.part!r}; the table has {', '.join(config.parts)}", file=sys.stderr)
+        return 2
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    save_stereo_yaml(config.rig, out / "stereo.yaml", meta={"method": "cyl-sim rig (exact, simulated)"})
+    save_camera_info_pair(config.rig, out / "left.yaml", out / "right.yaml")
+    renderer = Renderer(config.rig, args.supersample or config.template.sensor.supersample)
+    rng = np.random.default_rng(args.seed)
+    written = []
+    for i in range(args.n):
+        seed = args.seed * 100_003 + i
+        start = time.perf_counter()
+        try:
+            if args.bad:
+                case = BAD_CASES[i % len(BAD_CASES)]
+                scene = bad_scene(config, case, rng, seed)
+                name = f"scene_{i:03d}_{case}"
+            else:
+                scene = random_scene(config, rng, seed, part=args.part, max_offset=args.max_offset,
+                                     max_tilt_deg=args.max_tilt)
+                name = f"scene_{i:03d}"
+        except RuntimeError as err:
+            print(f"cyl-sim: {err}", file=sys.stderr)
+            return 1
+        left, right = expose_pair(renderer.render(scene), scene)
+        folder = out / name
+        folder.mkdir(exist_ok=True)
+        cv2.imwrite(str(folder / "left.png"), left)
+        cv2.imwrite(str(folder / "right.png"), right)
+        (folder / "truth.json").write_text(json.dumps(ground_truth(scene, config.rig), indent=2) + "\n")
+        written.append(name)
+        part = scene.part.name if scene.part else "no part"
+        print(f"cyl-sim: {name} ({part}, {scene.case}) in {time.perf_counter() - start:.1f} s", file=sys.stderr)
+    print(json.dumps({"out": str(out), "scenes": written}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

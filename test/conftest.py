@@ -1,0 +1,81 @@
+"""Test configuration: ROS traffic stays on loopback in a per-run DDS domain; shared sim fixtures."""
+
+import os
+
+# Before anything imports rclpy: loopback-only discovery and a domain of this run's own.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.pop("ROS_STATIC_PEERS", None)
+os.environ.pop("ROS_LOCALHOST_ONLY", None)
+os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 100)
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cyl_locator.calibration import CameraModel, StereoRig, save_stereo_yaml
+from cyl_locator.sim.render import Renderer
+from cyl_locator.sim.scene import load_sim_config
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    return (f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} "
+            f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}")
+
+
+@pytest.fixture(scope="session")
+def sim_config():
+    """The simulator's default configuration and rig (1280 x 960)."""
+    return load_sim_config()
+
+
+@pytest.fixture(scope="session")
+def renderer(sim_config):
+    return Renderer(sim_config.rig, sim_config.template.sensor.supersample)
+
+
+def scaled_rig(rig: StereoRig, factor: float) -> StereoRig:
+    """The same rig with images scaled by ``factor`` (cheap renders for behavioural tests)."""
+
+    def cam(c: CameraModel) -> CameraModel:
+        K = c.K.copy()
+        K[:2] *= factor
+        K[0, 2] = (c.K[0, 2] + 0.5) * factor - 0.5
+        K[1, 2] = (c.K[1, 2] + 0.5) * factor - 0.5
+        return CameraModel(K, c.dist, round(c.width * factor), round(c.height * factor), c.distortion_model)
+
+    return StereoRig(cam(rig.left), cam(rig.right), rig.R, rig.T, source=f"{rig.source} x{factor}")
+
+
+@pytest.fixture(scope="session")
+def small_config(sim_config):
+    """The default cell with a 320 x 240 rig."""
+    return load_sim_config(rig=scaled_rig(sim_config.rig, 0.25))
+
+
+@pytest.fixture(scope="session")
+def small_calib(tmp_path_factory, sim_config):
+    """stereo.yaml of the 320 x 240 rig."""
+    path = tmp_path_factory.mktemp("calib") / "small_stereo.yaml"
+    save_stereo_yaml(scaled_rig(sim_config.rig, 0.25), path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def small_renderer(small_config):
+    return Renderer(small_config.rig, 2)
+
+
+@pytest.fixture(scope="session")
+def clean_scene(sim_config):
+    """Nominal cloth roll, slightly tilted and offset, without speckle (for geometry checks)."""
+    scene = sim_config.scene("cloth_roll", seed=7)
+    pose = replace(scene.pose, centre=scene.pose.centre + np.array([0.008, -0.005, 0.01]),
+                   normal=scene.pose.normal + np.array([0.06, -0.04, 0.0]))
+    pose = replace(pose, normal=pose.normal / np.linalg.norm(pose.normal))
+    return scene.with_(pose=pose, laser=replace(scene.laser, speckle_contrast=0.0))
+
+
+@pytest.fixture(scope="session")
+def clean_render(renderer, clean_scene):
+    return renderer.render(clean_scene)
