@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEMO_OUT ?= demo_output
 
-.PHONY: venv test lint demo clean
+.PHONY: venv test lint demo bench clean
 
 venv: $(STAMP)
 
@@ -27,6 +27,9 @@ demo: venv
 	$(BIN)/cyl-sim --out $(DEMO_OUT) --n 3 --seed 1
 	$(BIN)/cyl-sim --out $(DEMO_OUT)/bad --n 6 --seed 2 --bad
 	@echo "demo: simulated stereo pairs, calibration and ground truth are in $(DEMO_OUT)/ (bad cases in $(DEMO_OUT)/bad/)"
+
+bench: venv
+	$(BIN)/python bench/sim_render.py
 
 clean:
 	rm -rf $(VENV) build install log $(DEMO_OUT) *.egg-info
