@@ -1,0 +1,1 @@
+"""The cross-laser locator: one module per pipeline stage (no ROS import)."""

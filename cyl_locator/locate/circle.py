@@ -1,0 +1,107 @@
+"""Circle fits in the face plane's 2-D frame (metres): algebraic (Hyper), then geometric refinement.
+
+Geometric fits minimise Σ w (|p_i - c| - r_i)² by Gauss-Newton with Huber re-weighting; ``r_i`` is one
+radius for all points, or per point (the rim model gives each silhouette sample its own radius).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def plane_basis(normal: np.ndarray) -> np.ndarray:
+    """Rows e1, e2 spanning the plane normal to ``normal`` (e1 as close to the camera x axis as possible)."""
+    e1 = np.array([1.0, 0.0, 0.0]) - normal * normal[0]
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(normal, e1)])
+
+
+def hyper_fit(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Al-Sharadqah & Chernov's Hyper fit: unbiased algebraic circle (centre (2,), radius)."""
+    mean = points.mean(axis=0)
+    x, y = (points - mean).T
+    z = x * x + y * y
+    m = np.stack([z, x, y, np.ones_like(x)], axis=1)
+    _, s, vt = np.linalg.svd(m, full_matrices=False)
+    if s[3] / s[0] < 1e-12:
+        a = vt[3]
+    else:
+        r = m.mean(axis=0)
+        n = np.array([[8 * r[0], 4 * r[1], 4 * r[2], 2], [4 * r[1], 1, 0, 0], [4 * r[2], 0, 1, 0], [2, 0, 0, 0]])
+        w = vt.T @ np.diag(s) @ vt
+        vals, vecs = np.linalg.eig(w @ np.linalg.inv(n) @ w)
+        vals, vecs = vals.real, vecs.real
+        positive = np.flatnonzero(vals > 0)
+        k = positive[np.argmin(vals[positive])]
+        a = np.linalg.solve(w, vecs[:, k])
+    centre = -a[1:3] / (2 * a[0]) + mean
+    radius = np.sqrt(a[1] ** 2 + a[2] ** 2 - 4 * a[0] * a[3]) / (2 * abs(a[0]))
+    return centre, float(radius)
+
+
+@dataclass(frozen=True)
+class CircleFit:
+    """Fitted centre (2,), radius offset or radius, residuals (m) and the final robust weights."""
+
+    centre: np.ndarray
+    radius: float
+    residuals: np.ndarray
+    weights: np.ndarray
+    covariance: np.ndarray
+
+    @property
+    def rms(self) -> float:
+        """Weighted RMS residual (m)."""
+        return float(np.sqrt((self.weights * self.residuals**2).sum() / max(self.weights.sum(), 1e-12)))
+
+
+def geometric_fit(points: np.ndarray, centre: np.ndarray, radius: float | np.ndarray, fit_radius: bool,
+                  huber: float = 2.5, iterations: int = 12, reject: float | None = None,
+                  min_scale: float = 0.0) -> CircleFit:
+    """Refine a circle on points (N, 2): centre, and a common radius (offset, for per-point radii).
+
+    With ``fit_radius`` the returned radius is the fitted common radius, or with per-point radii the
+    fitted offset added to all of them; otherwise the radius is fixed. Huber weights beyond ``huber``
+    times the robust residual scale; with ``reject``, points beyond ``reject`` times that scale (at least
+    ``min_scale``) get weight 0 in a final re-fit.
+    """
+    fit = _gauss_newton(points, centre, radius, fit_radius, huber, iterations, np.ones(len(points), bool))
+    if reject is None:
+        return fit
+    scale = max(1.4826 * float(np.median(np.abs(fit.residuals - np.median(fit.residuals)))), min_scale)
+    keep = np.abs(fit.residuals) <= reject * scale
+    if keep.sum() < 3 + fit_radius or keep.all():
+        return fit
+    radius_start = fit.radius if fit_radius and np.ndim(radius) == 0 else radius
+    return _gauss_newton(points, fit.centre, radius_start, fit_radius, huber, iterations, keep,
+                         offset_start=fit.radius if fit_radius and np.ndim(radius) > 0 else 0.0)
+
+
+def _gauss_newton(points: np.ndarray, centre: np.ndarray, radius: float | np.ndarray, fit_radius: bool,
+                  huber: float, iterations: int, keep: np.ndarray, offset_start: float = 0.0) -> CircleFit:
+    """Huber-weighted Gauss-Newton circle fit on the points where ``keep`` (others: weight 0)."""
+    per_point = np.ndim(radius) > 0
+    c = np.asarray(centre, dtype=float).copy()
+    offset = offset_start if per_point else float(radius)
+    base = np.asarray(radius, dtype=float) if per_point else 0.0
+    w = np.ones(len(points))
+    cov = np.full((3 if fit_radius else 2,) * 2, np.nan)
+    res = np.zeros(len(points))
+    for _ in range(iterations):
+        d = points - c
+        dist = np.linalg.norm(d, axis=1)
+        res = dist - (base + offset)
+        u = d / np.maximum(dist, 1e-15)[:, None]
+        J = np.concatenate([-u, -np.ones((len(points), 1))], axis=1) if fit_radius else -u
+        scale = 1.4826 * np.median(np.abs(res[keep] - np.median(res[keep]))) + 1e-9
+        w = np.where(keep, np.minimum(1.0, huber * scale / np.maximum(np.abs(res), 1e-15)), 0.0)
+        H = J.T @ (w[:, None] * J)
+        step = np.linalg.solve(H, -J.T @ (w * res))
+        c += step[:2]
+        if fit_radius:
+            offset += step[2]
+        if np.abs(step).max() < 1e-10:
+            break
+    dof = max(int(keep.sum()) - H.shape[0], 1)
+    cov = np.linalg.inv(H) * (w * res**2).sum() / dof
+    return CircleFit(centre=c, radius=offset, residuals=res, weights=w, covariance=cov)

@@ -1,0 +1,43 @@
+"""Locator settings (pixels, DN, metres, degrees as named) and the part table it matches against."""
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from cyl_locator.locate.rim import RimModel
+from cyl_locator.paths import config_file
+
+
+def load_part_models(path: str | Path | None = None) -> dict[str, RimModel]:
+    """Rim models (outer radius, fillet radius) of the parts in ``parts.yaml``."""
+    doc = yaml.safe_load(Path(path or config_file("parts.yaml")).read_text(encoding="utf-8"))
+    return {name: RimModel(radius=float(spec["radius"]), fillet=float(spec.get("fillet_radius", 0.0)))
+            for name, spec in doc["parts"].items()}
+
+
+@dataclass
+class LocatorConfig:
+    """Thresholds of the pipeline stages; the defaults suit a 1280x960 rig at 0.25-0.48 m."""
+
+    min_stripe_height_dn: float = 18.0      # stripe peak above the local background
+    stripe_half_width_px: float = 6.0       # half width of the profiles across a stripe (fine pass)
+    sample_step_px: float = 2.0             # spacing of profiles along a stripe
+    line_threshold_px: float = 0.7          # inlier distance from a stripe's line
+    junction_exclusion_px: float = 14.0     # ignore stripe samples this close to the cross junction
+    max_gap_px: float = 40.0                # longest gap inside one flat-face stripe segment
+    min_stripe_samples: int = 30            # samples a flat-face stripe needs in all
+    min_segment_samples: int = 8            # samples a run of a stripe needs to count as on the face
+    min_plane_angle_deg: float = 3.0        # left/right back-projected planes closer than this: degenerate
+    max_skew_gap_m: float = 0.002           # 3-D stripe lines farther apart than this are not one face
+    min_distance_m: float = 0.25            # detection range: face centre depth (left optical z)
+    max_distance_m: float = 0.48
+    max_tilt_deg: float = 20.0              # face normal vs the rig's viewing axis
+    max_saturated_fraction: float = 0.15    # of all pixels at 255 in either image
+    rim_half_width_px: tuple[float, float] = (16.0, 6.0)  # profile half widths of the two rim passes
+    rim_azimuths: int = 240
+    min_rim_contrast_dn: float = 12.0
+    min_rim_samples: int = 40
+    max_rim_rms_m: float = 0.0004
+    part_radius_tolerance: float = 0.15     # relative, when the part is recognised by its radius
+    parts: dict[str, RimModel] = field(default_factory=load_part_models)

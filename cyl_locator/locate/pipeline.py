@@ -1,0 +1,291 @@
+"""The locator pipeline: a calibrated stereo pair of a laser-lit end face in, face centre and normal out.
+
+Stages (one module each): stripe extraction (``stripes``) → robust 2-D lines on normalised coordinates
+(``lines``) → spatial-line stereo matching and the face plane (``spatial``) → laser edge points and an
+initial circle (``circle``) → the rim in both images under the rounded-edge model (``rim``).
+Every failure returns ``ok=False`` with a reason; nothing raises for bad input.
+All results are in the left camera optical frame, metres.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from cyl_locator.calibration import CalibrationError, StereoRig
+from cyl_locator.locate.circle import geometric_fit, hyper_fit, plane_basis
+from cyl_locator.locate.config import LocatorConfig
+from cyl_locator.locate.lines import Line2D, face_segments, ransac_line, refine
+from cyl_locator.locate.rim import RimModel, find_rim, fit_rim
+from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
+from cyl_locator.locate.stripes import clip_to_image, coarse_lines, stripe_samples
+
+SIDES = ("left", "right")
+_STRIPE_REMOVAL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+FRAME_ID = "left_camera_optical_frame"
+
+
+class LocateFailure(Exception):  # noqa: N818 (a failure is an outcome, not an error)
+    """A measurement that cannot be trusted; the message says why."""
+
+
+@dataclass
+class Stripe:
+    """One laser stripe in one image: its flat-face samples, line (normalised coords) and end pixels."""
+
+    pixels: np.ndarray
+    line: Line2D
+    ends: np.ndarray
+    rms_px: float
+    saturated_fraction: float
+
+
+@dataclass
+class LocateResult:
+    """Outcome of one measurement; ``debug`` holds what the overlay draws, as far as the pipeline got."""
+
+    ok: bool
+    error: str = ""
+    position: np.ndarray | None = None
+    normal: np.ndarray | None = None
+    radius: float | None = None
+    part: str | None = None
+    edge_points: np.ndarray | None = None
+    quality: dict = field(default_factory=dict)
+    time_ms: float = 0.0
+    debug: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        """The ``cyl-locate`` JSON object (lists and floats only)."""
+        if not self.ok:
+            return {"ok": False, "error": self.error, "frame_id": FRAME_ID, "quality": self.quality,
+                    "time_ms": round(self.time_ms, 3)}
+        return {
+            "ok": True,
+            "frame_id": FRAME_ID,
+            "position": [float(v) for v in self.position],
+            "normal": [float(v) for v in self.normal],
+            "radius": float(self.radius),
+            "part": self.part,
+            "edge_points": [[float(v) for v in p] for p in self.edge_points],
+            "quality": self.quality,
+            "time_ms": round(self.time_ms, 3),
+        }
+
+
+def _gray(image: np.ndarray, name: str) -> np.ndarray:
+    if image is None or image.size == 0:
+        raise LocateFailure(f"{name} image is empty or unreadable")
+    if image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if image.dtype == np.uint16:
+        image = (image >> 8).astype(np.uint8)
+    if image.dtype != np.uint8:
+        raise LocateFailure(f"{name} image has unsupported type {image.dtype}")
+    return image
+
+
+def _extract_stripe(rig: StereoRig, side: str, image: np.ndarray, image_f: np.ndarray,
+                    coarse: tuple[np.ndarray, np.ndarray], junction: np.ndarray | None,
+                    cfg: LocatorConfig) -> Stripe:
+    """Two passes along one coarse line: pixel-space line, then the fitted line through the distortion."""
+    cam = rig.camera(side)
+    f = float(cam.K[0, 0])
+    point, direction = coarse
+    s0, s1 = clip_to_image(point, direction, cam.width, cam.height, margin=cfg.stripe_half_width_px + 4)
+    if s1 <= s0:
+        raise LocateFailure(f"{side} image: a laser line lies outside the image")
+    s = np.arange(s0, s1, cfg.sample_step_px)
+    pts = point + s[:, None] * direction
+    normal = np.tile([-direction[1], direction[0]], (len(pts), 1))
+    if junction is not None:
+        far = np.linalg.norm(pts - junction, axis=1) > cfg.junction_exclusion_px
+        pts, normal = pts[far], normal[far]
+    first = stripe_samples(image_f, pts, normal, cfg.stripe_half_width_px + 4, cfg.min_stripe_height_dn)
+    if len(first.pixels) < cfg.min_stripe_samples:
+        raise LocateFailure(f"{side} image: laser line too weak ({len(first.pixels)} stripe samples)")
+    xy = cam.normalised(first.pixels)
+    inl = ransac_line(xy, first.strength, cfg.line_threshold_px / f)
+    line, _ = refine(xy, first.strength, inl, cfg.line_threshold_px / f)
+
+    # second pass: follow the fitted line through the lens distortion, over the same extent
+    extent = line.position(cam.normalised(np.stack([point + s0 * direction, point + s1 * direction])))
+    u = np.arange(extent.min(), extent.max(), cfg.sample_step_px / f)
+    on_line = line.point + u[:, None] * line.direction
+    px = cam.pixels(on_line)
+    ahead = cam.pixels(on_line + 1e-4 * line.direction)
+    tangent = (ahead - px) / np.linalg.norm(ahead - px, axis=1, keepdims=True)
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+    inside = np.all((px >= cfg.stripe_half_width_px + 2) & (px <= [cam.width - cfg.stripe_half_width_px - 3,
+                                                                    cam.height - cfg.stripe_half_width_px - 3]), axis=1)
+    if junction is not None:
+        inside &= np.linalg.norm(px - junction, axis=1) > cfg.junction_exclusion_px
+    fine = stripe_samples(image_f, px[inside], normal[inside], cfg.stripe_half_width_px, cfg.min_stripe_height_dn)
+    xy = cam.normalised(fine.pixels)
+    inl = ransac_line(xy, fine.strength, cfg.line_threshold_px / f, seed=1)
+    line, inl = refine(xy, fine.strength, inl, cfg.line_threshold_px / f)
+    run = face_segments(line.position(xy), inl, cfg.max_gap_px / f, cfg.min_segment_samples)
+    if run.sum() < cfg.min_stripe_samples:
+        raise LocateFailure(f"{side} image: no straight flat-face stripe segment ({int(run.sum())} samples)")
+    line, _ = refine(xy[run], fine.strength[run], np.ones(int(run.sum()), bool), cfg.line_threshold_px / f, rounds=0)
+    pos = line.position(xy[run])
+    ends_xy = line.point + np.array([pos.min(), pos.max()])[:, None] * line.direction
+    rms = float(np.sqrt(np.mean(line.distance(xy[run]) ** 2)) * f)
+    return Stripe(pixels=fine.pixels[run], line=line, ends=cam.pixels(ends_xy), rms_px=rms,
+                  saturated_fraction=float(fine.saturated[run].mean()))
+
+
+def _crossing(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
+    """Pixel where two coarse lines cross (None when parallel)."""
+    A = np.stack([a[1], -b[1]], axis=1)
+    if abs(np.linalg.det(A)) < 1e-9:
+        return None
+    s = np.linalg.solve(A, b[0] - a[0])
+    return a[0] + s[0] * a[1]
+
+
+def _stripes(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig) -> list[Stripe]:
+    lines = coarse_lines(image)
+    if not lines:
+        raise LocateFailure(f"no laser found in the {side} image")
+    if len(lines) < 2:
+        raise LocateFailure(f"one laser line only in the {side} image: the cross needs both lines")
+    junction = _crossing(lines[0], lines[1])
+    image_f = image.astype(np.float32)
+    return [_extract_stripe(rig, side, image, image_f, c, junction, cfg) for c in lines]
+
+
+def _match(rig: StereoRig, left: list[Stripe], right: list[Stripe]) -> tuple[list[Line3D], FacePlane, list[int]]:
+    """Pair left and right stripes by their image directions, then make the 3-D lines and the face plane.
+
+    (Both pairings meet at the cross junction, so coplanarity cannot tell them apart; the directions of
+    one stripe in the two images differ by a few degrees, the two stripes by about 90°.)
+    """
+    def alignment(order: list[int]) -> float:
+        return sum(abs(left[i].line.direction @ right[order[i]].line.direction) for i in range(2))
+
+    order = max(([0, 1], [1, 0]), key=alignment)
+    lines3 = [intersect_planes(backprojected_plane(rig, "left", left[i].line.homogeneous),
+                               backprojected_plane(rig, "right", right[order[i]].line.homogeneous))
+              for i in range(2)]
+    if not all(np.all(np.isfinite(x.point)) for x in lines3):
+        raise LocateFailure("degenerate stripe: a stripe's left and right planes coincide (stripe along the "
+                            "epipolar lines); turn the laser cross about 45° to the baseline")
+    return lines3, face_plane(lines3[0], lines3[1]), order
+
+
+def _edge_points(rig: StereoRig, plane: FacePlane, left: list[Stripe], right: list[Stripe],
+                 order: list[int]) -> np.ndarray:
+    """Flat-face end points of each stripe, back-projected onto the plane and fused over both views."""
+    points = []
+    for i in range(2):
+        ends = {}
+        for side, stripe in (("left", left[i]), ("right", right[order[i]])):
+            origin, rays = rig.rays(side, stripe.ends)
+            ends[side] = plane.intersect_rays(origin, rays)
+        a, b = ends["left"], ends["right"]
+        if np.linalg.norm(a[0] - b[0]) + np.linalg.norm(a[1] - b[1]) > np.linalg.norm(a[0] - b[1]) + np.linalg.norm(
+                a[1] - b[0]):
+            b = b[::-1]
+        points.extend(0.5 * (a + b))
+    return np.array(points)
+
+
+def _tilt_deg(rig: StereoRig, normal: np.ndarray) -> float:
+    axis = np.array([0.0, 0.0, 1.0]) + rig.rotation_to_left("right") @ np.array([0.0, 0.0, 1.0])
+    axis /= np.linalg.norm(axis)
+    return float(np.degrees(np.arccos(np.clip(-normal @ axis, -1.0, 1.0))))
+
+
+def _choose_part(cfg: LocatorConfig, part: str | None, laser_radius: float) -> tuple[str | None, RimModel]:
+    if part is not None:
+        if part not in cfg.parts:
+            raise LocateFailure(f"unknown part {part!r}; the table has {', '.join(cfg.parts)}")
+        return part, cfg.parts[part]
+    name, model = min(cfg.parts.items(), key=lambda kv: abs(kv[1].radius - kv[1].fillet / 2 - laser_radius))
+    if abs(model.radius - model.fillet / 2 - laser_radius) > cfg.part_radius_tolerance * model.radius:
+        radii = ", ".join(f"{1000 * m.radius:.0f}" for m in cfg.parts.values())
+        raise LocateFailure(f"no part: the stripes' extent (radius {1000 * laser_radius:.1f} mm) matches no part "
+                            f"in the table ({radii} mm)")
+    return name, model
+
+
+def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorConfig | None = None,
+           part: str | None = None) -> LocateResult:
+    """Measure the end face in a stereo pair; ``part`` fixes the part-table entry (else by radius)."""
+    cfg = config or LocatorConfig()
+    start = time.perf_counter()
+    debug: dict = {}
+    quality: dict = {}
+    try:
+        images = {"left": _gray(left, "left"), "right": _gray(right, "right")}
+        for side in SIDES:
+            try:
+                rig.check_image_size(side, images[side].shape, image=f"the {side} image")
+            except CalibrationError as err:
+                raise LocateFailure(f"images not matching the calibration size: {err}") from None
+            saturated = float((images[side] == 255).mean())
+            if saturated > cfg.max_saturated_fraction:
+                raise LocateFailure(f"saturated image: {100 * saturated:.0f}% of the {side} image at 255")
+        stripes = {side: _stripes(rig, side, images[side], cfg) for side in SIDES}
+        debug["stripes"] = stripes
+        lines3, plane, order = _match(rig, stripes["left"], stripes["right"])
+        quality.update({
+            "skew_gap_m": plane.skew_gap,
+            "plane_angles_deg": [line.plane_angle_deg for line in lines3],
+            "stripe_rms_px": [s.rms_px for side in SIDES for s in stripes[side]],
+            "stripe_samples": [len(s.pixels) for side in SIDES for s in stripes[side]],
+        })
+        if min(quality["plane_angles_deg"]) < cfg.min_plane_angle_deg:
+            raise LocateFailure(f"degenerate stripe: a stripe lies within {min(quality['plane_angles_deg']):.1f}° "
+                                "of the epipolar direction; turn the laser cross (about 45° to the baseline)")
+        if plane.skew_gap > cfg.max_skew_gap_m:
+            raise LocateFailure(f"lines not coplanar: the two stripe lines pass {1000 * plane.skew_gap:.2f} mm apart")
+        debug["plane"] = plane
+        basis = plane_basis(plane.normal)
+        edges = _edge_points(rig, plane, stripes["left"], stripes["right"], order)
+        debug["edge_points"] = edges
+        edges2 = (edges - plane.point) @ basis.T
+        laser_centre, laser_radius = hyper_fit(edges2)
+        name, model = _choose_part(cfg, part, laser_radius)
+        laser_fit = geometric_fit(edges2, laser_centre, model.radius - model.fillet / 2, fit_radius=False)
+        centre = laser_fit.centre
+        laser_position = plane.point + centre @ basis
+        if not cfg.min_distance_m <= laser_position[2] <= cfg.max_distance_m:
+            raise LocateFailure(f"outside detection range: face at {laser_position[2]:.3f} m, range "
+                                f"{cfg.min_distance_m}-{cfg.max_distance_m} m")
+        tilt = _tilt_deg(rig, plane.normal)
+        if tilt > cfg.max_tilt_deg:
+            raise LocateFailure(f"outside detection range: face tilted {tilt:.1f}° (limit {cfg.max_tilt_deg}°)")
+        exclude = np.arctan2(edges2[:, 1] - centre[1], edges2[:, 0] - centre[0])
+        opened = {side: cv2.morphologyEx(images[side], cv2.MORPH_OPEN, _STRIPE_REMOVAL) for side in SIDES}
+        fit = None
+        for half_width in cfg.rim_half_width_px:
+            samples = find_rim(rig, opened, plane, basis, centre, model, half_width, exclude,
+                               n_azimuths=cfg.rim_azimuths, min_contrast=cfg.min_rim_contrast_dn)
+            count = sum(len(s.pixels) for s in samples)
+            if count < cfg.min_rim_samples:
+                raise LocateFailure(f"edge points missing: only {count} rim samples found in both images")
+            fit, rim3 = fit_rim(rig, samples, plane, basis, centre, model, fit_radius=False)
+            centre = fit.centre
+        debug["rim"] = samples
+        debug["rim_points"] = rim3
+        quality.update({
+            "rim_samples": int(sum(len(s.pixels) for s in samples)),
+            "rim_rms_m": fit.rms,
+            "laser_circle_rms_m": laser_fit.rms,
+            "laser_vs_rim_m": float(np.linalg.norm(laser_fit.centre - fit.centre)),
+            "centre_sigma_m": float(np.sqrt(np.trace(fit.covariance[:2, :2]))),
+            "tilt_deg": tilt,
+        })
+        if fit.rms > cfg.max_rim_rms_m:
+            raise LocateFailure(f"rim not found reliably: residual {1000 * fit.rms:.2f} mm RMS")
+        position = plane.point + fit.centre @ basis
+        quality["score"] = float(np.clip(1.0 - fit.rms / cfg.max_rim_rms_m, 0.0, 1.0))
+        result = LocateResult(ok=True, position=position, normal=plane.normal, radius=model.radius, part=name,
+                              edge_points=edges, quality=quality, debug=debug)
+    except LocateFailure as err:
+        result = LocateResult(ok=False, error=str(err), quality=quality, debug=debug)
+    result.time_ms = 1000 * (time.perf_counter() - start)
+    return result

@@ -1,0 +1,80 @@
+"""Spatial-line stereo matching: back-projected planes of image lines, their intersection, the face plane.
+
+Planes are (4,) arrays π with π · (X, 1) = 0 for points X in the left camera optical frame (metres).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cyl_locator.calibration import StereoRig
+
+
+def backprojected_plane(rig: StereoRig, side: str, line_homogeneous: np.ndarray) -> np.ndarray:
+    """Plane through a camera centre and an image line given on normalised coordinates (unit normal)."""
+    if side == "left":
+        plane = np.append(line_homogeneous, 0.0)
+    else:  # P = [R | T]: π = Pᵀ l
+        plane = np.append(rig.R.T @ line_homogeneous, rig.T @ line_homogeneous)
+    return plane / np.linalg.norm(plane[:3])
+
+
+@dataclass(frozen=True)
+class Line3D:
+    """3-D line ``point + s * direction`` (unit direction) and the angle between the two planes it came from."""
+
+    point: np.ndarray
+    direction: np.ndarray
+    plane_angle_deg: float
+
+
+def intersect_planes(p1: np.ndarray, p2: np.ndarray) -> Line3D:
+    """Line where two planes meet; the point is the one closest to the left camera centre."""
+    n1, n2 = p1[:3], p2[:3]
+    direction = np.cross(n1, n2)
+    sine = float(np.linalg.norm(direction))
+    direction = direction / sine if sine > 0 else direction
+    # closest point to the origin on both planes: solve [n1; n2; d] X = [-d1, -d2, 0]
+    A = np.stack([n1, n2, direction])
+    point = np.linalg.solve(A, np.array([-p1[3], -p2[3], 0.0])) if sine > 1e-12 else np.full(3, np.nan)
+    return Line3D(point=point, direction=direction, plane_angle_deg=float(np.degrees(np.arcsin(min(sine, 1.0)))))
+
+
+@dataclass(frozen=True)
+class FacePlane:
+    """End-face plane from two 3-D stripe lines: a point on it, the outward unit normal, the skew gap (m)."""
+
+    point: np.ndarray
+    normal: np.ndarray
+    skew_gap: float
+    crossing_angle_deg: float
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Signed distances (m) of points (N, 3) from the plane, positive toward the cameras."""
+        return (points - self.point) @ self.normal
+
+    def intersect_rays(self, origin: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """Points (N, 3) where rays ``origin + t * direction`` meet the plane."""
+        t = ((self.point - origin) @ self.normal) / (directions @ self.normal)
+        return origin + t[:, None] * directions
+
+
+def face_plane(a: Line3D, b: Line3D) -> FacePlane:
+    """Plane of two (nearly) intersecting lines: midpoint of their common perpendicular, normal a x b.
+
+    The normal is oriented toward the left camera (outward from the face seen by the cameras).
+    """
+    normal = np.cross(a.direction, b.direction)
+    sine = float(np.linalg.norm(normal))
+    normal = normal / sine
+    w = a.point - b.point
+    p, q, r = a.direction @ a.direction, a.direction @ b.direction, b.direction @ b.direction
+    d, e = a.direction @ w, b.direction @ w
+    denom = p * r - q * q
+    s1, s2 = (q * e - r * d) / denom, (p * e - q * d) / denom
+    c1, c2 = a.point + s1 * a.direction, b.point + s2 * b.direction
+    centre = 0.5 * (c1 + c2)
+    if normal @ centre > 0:  # must point from the face back toward the camera at the origin
+        normal = -normal
+    return FacePlane(point=centre, normal=normal, skew_gap=float(np.linalg.norm(c1 - c2)),
+                     crossing_angle_deg=float(np.degrees(np.arcsin(min(sine, 1.0)))))

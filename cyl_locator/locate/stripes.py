@@ -1,0 +1,128 @@
+"""Laser stripe extraction: coarse lines of the cross, then sub-pixel stripe centres along each line.
+
+Pixel coordinates are distorted image pixels (OpenCV convention, centre of the top-left pixel at 0, 0).
+Centres are the grey-gravity centroid across the stripe (unbiased on saturated cores), re-centred once
+on the first estimate so the window is symmetric about the stripe.
+"""
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+COARSE_SCALE = 4
+_TOPHAT = np.ones((5, 5), np.uint8)
+
+
+@dataclass
+class StripeSamples:
+    """Sub-pixel stripe centres along one line: pixels (N, 2), peak height above background (DN)."""
+
+    pixels: np.ndarray
+    strength: np.ndarray
+    saturated: np.ndarray
+
+
+def coarse_lines(image: np.ndarray, max_lines: int = 2, min_angle_deg: float = 20.0,
+                 min_votes: int = 25, candidates: int = 24) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Up to ``max_lines`` bright straight ridges (point, unit direction) in full-resolution pixels.
+
+    The image is reduced 4x, ridges enhanced by a white top-hat and the brighter ridge pixels voted into
+    a Hough transform. Of the strongest peaks, the line with the largest summed ridge response wins (the
+    lit end face is brighter than the farther background, where a stripe may run longer), refined by a
+    total-least-squares fit of its ridge pixels; then the best line at least ``min_angle_deg`` away in
+    direction from the lines already chosen.
+    """
+    h, w = image.shape[:2]
+    small = cv2.resize(image, (w // COARSE_SCALE, h // COARSE_SCALE), interpolation=cv2.INTER_AREA)
+    ridge = cv2.morphologyEx(small, cv2.MORPH_TOPHAT, _TOPHAT)
+    level = float(np.percentile(ridge, 99.9))
+    if level < 8:
+        return []
+    mask = (ridge > 0.4 * level).astype(np.uint8)
+    found = cv2.HoughLines(mask, 1, np.pi / 360, min_votes)
+    if found is None:
+        return []
+    ys, xs = np.nonzero(mask)
+    pts = np.stack([xs, ys], axis=1).astype(float)
+    response = ridge[ys, xs].astype(float)
+    scored = []
+    for rho, theta in found[:candidates, 0, :]:
+        normal = np.array([np.cos(theta), np.sin(theta)])
+        near = np.abs(pts @ normal - rho) < 1.5
+        if near.sum() >= min_votes:
+            scored.append((response[near].sum(), near))
+    chosen: list[tuple[np.ndarray, np.ndarray]] = []
+    for _, near in sorted(scored, key=lambda item: -item[0]):
+        line_pts = pts[near]
+        centre = line_pts.mean(axis=0)
+        _, _, vt = np.linalg.svd(line_pts - centre, full_matrices=False)
+        direction = vt[0]
+        if any(abs(direction @ d) > np.cos(np.deg2rad(min_angle_deg)) for _, d in chosen):
+            continue
+        chosen.append(((centre + 0.5) * COARSE_SCALE - 0.5, direction))
+        if len(chosen) == max_lines:
+            break
+    return chosen
+
+
+def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: int = 3,
+                    saturation: float = 254.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stripe centre offset, peak height and saturation of each profile row (N, K) sampled at ``offsets``.
+
+    Background is the lower of the two profile ends; the centroid uses the background-subtracted values in
+    a window of ±``half_window`` samples around the peak, then around the first centroid.
+    """
+    n, k = profiles.shape
+    background = np.minimum(profiles[:, :2].mean(axis=1), profiles[:, -2:].mean(axis=1))
+    signal = np.clip(profiles - background[:, None], 0.0, None)
+    peak = np.argmax(profiles, axis=1)
+    rows = np.arange(n)
+    height = signal[rows, peak]
+    step = offsets[1] - offsets[0]
+    centre = peak.astype(float)
+    for _ in range(2):
+        lo = np.clip(np.rint(centre).astype(int) - half_window, 0, k - 1 - 2 * half_window)
+        idx = lo[:, None] + np.arange(2 * half_window + 1)
+        wts = signal[rows[:, None], idx]
+        total = wts.sum(axis=1)
+        centre = np.where(total > 0, (wts * idx).sum(axis=1) / np.maximum(total, 1e-12), centre)
+    valid_peak = (peak >= 2) & (peak <= k - 3)
+    offset = offsets[0] + centre * step
+    return np.where(valid_peak, offset, np.nan), np.where(valid_peak, height, 0.0), profiles[rows, peak] >= saturation
+
+
+def sample_along(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half_width: float,
+                 step: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear profiles (N, K) across a curve: ``points`` (N, 2) and unit ``normals`` (N, 2), pixels."""
+    offsets = np.arange(-half_width, half_width + 1e-9, step)
+    coords = points[:, None, :] + offsets[None, :, None] * normals[:, None, :]
+    mapx = np.ascontiguousarray(coords[..., 0], dtype=np.float32)
+    mapy = np.ascontiguousarray(coords[..., 1], dtype=np.float32)
+    values = cv2.remap(image, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return values.astype(float), offsets
+
+
+def stripe_samples(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half_width: float,
+                   min_height: float) -> StripeSamples:
+    """Stripe centres across a curve; samples with a peak below ``min_height`` DN are dropped."""
+    profiles, offsets = sample_along(image, points, normals, half_width)
+    offset, height, saturated = profile_centres(profiles, offsets)
+    keep = np.isfinite(offset) & (height >= min_height)
+    pixels = points[keep] + offset[keep, None] * normals[keep]
+    return StripeSamples(pixels=pixels, strength=height[keep], saturated=saturated[keep])
+
+
+def clip_to_image(point: np.ndarray, direction: np.ndarray, width: int, height: int,
+                  margin: float = 2.0) -> tuple[float, float]:
+    """Parameter interval [s0, s1] of ``point + s * direction`` inside the image (minus a margin)."""
+    lo, hi = -np.inf, np.inf
+    for axis, size in ((0, width), (1, height)):
+        d, p = direction[axis], point[axis]
+        if abs(d) < 1e-12:
+            if not margin <= p <= size - 1 - margin:
+                return 0.0, -1.0
+            continue
+        a, b = (margin - p) / d, (size - 1 - margin - p) / d
+        lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
+    return lo, hi
