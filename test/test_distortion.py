@@ -28,7 +28,7 @@ def test_distort_matches_opencv(model, points):
 @pytest.mark.parametrize("model", MODELS)
 def test_undistort_inverts_distort(model, points):
     back = undistort(distort(points, MODELS[model]), MODELS[model])
-    assert np.abs(back - points).max() < 1e-12
+    assert np.abs(back - points).max() < 1e-13
 
 
 def test_camera_rays_point_through_pixels():

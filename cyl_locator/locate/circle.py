@@ -105,3 +105,35 @@ def _gauss_newton(points: np.ndarray, centre: np.ndarray, radius: float | np.nda
     dof = max(int(keep.sum()) - H.shape[0], 1)
     cov = np.linalg.inv(H) * (w * res**2).sum() / dof
     return CircleFit(centre=c, radius=offset, residuals=res, weights=w, covariance=cov)
+
+
+def consensus(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, threshold: float,
+              hypotheses: int = 256, seed: int = 0) -> np.ndarray:
+    """Inlier mask of the known-radius circle that most points agree with (RANSAC over point pairs).
+
+    Each pair (p_i, p_j) with radii (r_i, r_j) fixes two centres; the one nearer ``guess`` is scored by
+    the number of points within ``threshold`` of their radius. Finds the consistent part of the rim when
+    a whole arc is biased (e.g. a shading edge taken for the outline).
+    """
+    n = len(points)
+    if n < 3:
+        return np.ones(n, dtype=bool)
+    rng = np.random.default_rng(seed)
+    i, j = rng.integers(0, n, hypotheses), rng.integers(0, n, hypotheses)
+    pi, pj, ri, rj = points[i], points[j], radii[i], radii[j]
+    d = pj - pi
+    dist = np.linalg.norm(d, axis=1)
+    ok = (dist > 1e-6) & (dist < ri + rj) & (dist > np.abs(ri - rj))
+    pi, d, dist, ri, rj = pi[ok], d[ok], dist[ok], ri[ok], rj[ok]
+    if not len(dist):
+        return np.ones(n, dtype=bool)
+    a = (ri**2 - rj**2 + dist**2) / (2 * dist)
+    h = np.sqrt(np.maximum(ri**2 - a**2, 0.0))
+    u = d / dist[:, None]
+    base = pi + a[:, None] * u
+    perp = np.stack([-u[:, 1], u[:, 0]], axis=1)
+    c1, c2 = base + h[:, None] * perp, base - h[:, None] * perp
+    centres = np.where((np.linalg.norm(c1 - guess, axis=1) < np.linalg.norm(c2 - guess, axis=1))[:, None], c1, c2)
+    res = np.linalg.norm(points[None, :, :] - centres[:, None, :], axis=2) - radii[None, :]
+    support = (np.abs(res) < threshold).sum(axis=1)
+    return np.abs(res[int(np.argmax(support))]) < threshold

@@ -1,6 +1,7 @@
 """Locator settings (pixels, DN, metres, degrees as named) and the part table it matches against."""
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import yaml
@@ -11,9 +12,14 @@ from cyl_locator.paths import config_file
 
 def load_part_models(path: str | Path | None = None) -> dict[str, RimModel]:
     """Rim models (outer radius, fillet radius) of the parts in ``parts.yaml``."""
-    doc = yaml.safe_load(Path(path or config_file("parts.yaml")).read_text(encoding="utf-8"))
-    return {name: RimModel(radius=float(spec["radius"]), fillet=float(spec.get("fillet_radius", 0.0)))
-            for name, spec in doc["parts"].items()}
+    return dict(_part_models(str(path or config_file("parts.yaml"))))
+
+
+@lru_cache(maxsize=8)
+def _part_models(path: str) -> tuple[tuple[str, RimModel], ...]:
+    doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    return tuple((name, RimModel(radius=float(spec["radius"]), fillet=float(spec.get("fillet_radius", 0.0))))
+                 for name, spec in doc["parts"].items())
 
 
 @dataclass
@@ -22,7 +28,8 @@ class LocatorConfig:
 
     min_stripe_height_dn: float = 18.0      # stripe peak above the local background
     stripe_half_width_px: float = 6.0       # half width of the profiles across a stripe (fine pass)
-    sample_step_px: float = 2.0             # spacing of profiles along a stripe
+    sample_step_px: float = 1.0             # spacing of profiles along a stripe (fine pass)
+    coarse_step_px: float = 4.0             # spacing in the first pass along the coarse line
     line_threshold_px: float = 0.7          # inlier distance from a stripe's line
     junction_exclusion_px: float = 14.0     # ignore stripe samples this close to the cross junction
     max_gap_px: float = 40.0                # longest gap inside one flat-face stripe segment
@@ -34,7 +41,7 @@ class LocatorConfig:
     max_distance_m: float = 0.48
     max_tilt_deg: float = 20.0              # face normal vs the rig's viewing axis
     max_saturated_fraction: float = 0.15    # of all pixels at 255 in either image
-    rim_half_width_px: tuple[float, float] = (16.0, 6.0)  # profile half widths of the two rim passes
+    rim_half_width_px: tuple[float, ...] = (16.0, 5.0)  # profile half widths of the rim passes
     rim_azimuths: int = 240
     min_rim_contrast_dn: float = 12.0
     min_rim_samples: int = 40

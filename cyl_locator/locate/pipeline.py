@@ -86,7 +86,7 @@ def _gray(image: np.ndarray, name: str) -> np.ndarray:
     return image
 
 
-def _extract_stripe(rig: StereoRig, side: str, image: np.ndarray, image_f: np.ndarray,
+def _extract_stripe(rig: StereoRig, side: str, image: np.ndarray,
                     coarse: tuple[np.ndarray, np.ndarray], junction: np.ndarray | None,
                     cfg: LocatorConfig) -> Stripe:
     """Two passes along one coarse line: pixel-space line, then the fitted line through the distortion."""
@@ -96,14 +96,14 @@ def _extract_stripe(rig: StereoRig, side: str, image: np.ndarray, image_f: np.nd
     s0, s1 = clip_to_image(point, direction, cam.width, cam.height, margin=cfg.stripe_half_width_px + 4)
     if s1 <= s0:
         raise LocateFailure(f"{side} image: a laser line lies outside the image")
-    s = np.arange(s0, s1, cfg.sample_step_px)
+    s = np.arange(s0, s1, cfg.coarse_step_px)
     pts = point + s[:, None] * direction
     normal = np.tile([-direction[1], direction[0]], (len(pts), 1))
     if junction is not None:
         far = np.linalg.norm(pts - junction, axis=1) > cfg.junction_exclusion_px
         pts, normal = pts[far], normal[far]
-    first = stripe_samples(image_f, pts, normal, cfg.stripe_half_width_px + 4, cfg.min_stripe_height_dn)
-    if len(first.pixels) < cfg.min_stripe_samples:
+    first = stripe_samples(image, pts, normal, cfg.stripe_half_width_px + 4, cfg.min_stripe_height_dn)
+    if len(first.pixels) < cfg.min_stripe_samples * cfg.sample_step_px / cfg.coarse_step_px:
         raise LocateFailure(f"{side} image: laser line too weak ({len(first.pixels)} stripe samples)")
     xy = cam.normalised(first.pixels)
     inl = ransac_line(xy, first.strength, cfg.line_threshold_px / f)
@@ -121,7 +121,7 @@ def _extract_stripe(rig: StereoRig, side: str, image: np.ndarray, image_f: np.nd
                                                                     cam.height - cfg.stripe_half_width_px - 3]), axis=1)
     if junction is not None:
         inside &= np.linalg.norm(px - junction, axis=1) > cfg.junction_exclusion_px
-    fine = stripe_samples(image_f, px[inside], normal[inside], cfg.stripe_half_width_px, cfg.min_stripe_height_dn)
+    fine = stripe_samples(image, px[inside], normal[inside], cfg.stripe_half_width_px, cfg.min_stripe_height_dn)
     xy = cam.normalised(fine.pixels)
     inl = ransac_line(xy, fine.strength, cfg.line_threshold_px / f, seed=1)
     line, inl = refine(xy, fine.strength, inl, cfg.line_threshold_px / f)
@@ -152,8 +152,7 @@ def _stripes(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig) -
     if len(lines) < 2:
         raise LocateFailure(f"one laser line only in the {side} image: the cross needs both lines")
     junction = _crossing(lines[0], lines[1])
-    image_f = image.astype(np.float32)
-    return [_extract_stripe(rig, side, image, image_f, c, junction, cfg) for c in lines]
+    return [_extract_stripe(rig, side, image, c, junction, cfg) for c in lines]
 
 
 def _match(rig: StereoRig, left: list[Stripe], right: list[Stripe]) -> tuple[list[Line3D], FacePlane, list[int]]:
@@ -192,6 +191,20 @@ def _edge_points(rig: StereoRig, plane: FacePlane, left: list[Stripe], right: li
     return np.array(points)
 
 
+def _without_stripes(rig: StereoRig, side: str, image: np.ndarray, plane: FacePlane, basis: np.ndarray,
+                     centre: np.ndarray, reach: float) -> np.ndarray:
+    """The image with thin bright lines (laser stripes) removed by a grey opening within ``reach`` of the centre."""
+    a = np.linspace(0, 2 * np.pi, 32, endpoint=False)
+    px = rig.project(side, plane.point + (centre + reach * np.stack([np.cos(a), np.sin(a)], axis=1)) @ basis)
+    h, w = image.shape
+    x0, y0 = np.clip(np.floor(px.min(axis=0)).astype(int) - 8, 0, [w, h])
+    x1, y1 = np.clip(np.ceil(px.max(axis=0)).astype(int) + 8, 0, [w, h])
+    out = image.copy()
+    if x1 > x0 and y1 > y0:
+        out[y0:y1, x0:x1] = cv2.morphologyEx(image[y0:y1, x0:x1], cv2.MORPH_OPEN, _STRIPE_REMOVAL)
+    return out
+
+
 def _tilt_deg(rig: StereoRig, normal: np.ndarray) -> float:
     axis = np.array([0.0, 0.0, 1.0]) + rig.rotation_to_left("right") @ np.array([0.0, 0.0, 1.0])
     axis /= np.linalg.norm(axis)
@@ -211,6 +224,11 @@ def _choose_part(cfg: LocatorConfig, part: str | None, laser_radius: float) -> t
     return name, model
 
 
+def _lap(start: float, stages: dict[str, float] | None = None) -> float:
+    """Milliseconds since ``start`` minus the stages already booked."""
+    return 1000 * (time.perf_counter() - start) - (sum(stages.values()) if stages else 0.0)
+
+
 def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorConfig | None = None,
            part: str | None = None) -> LocateResult:
     """Measure the end face in a stereo pair; ``part`` fixes the part-table entry (else by radius)."""
@@ -218,6 +236,8 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
     start = time.perf_counter()
     debug: dict = {}
     quality: dict = {}
+    stages: dict[str, float] = {}
+    debug["stage_ms"] = stages
     try:
         images = {"left": _gray(left, "left"), "right": _gray(right, "right")}
         for side in SIDES:
@@ -225,11 +245,13 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
                 rig.check_image_size(side, images[side].shape, image=f"the {side} image")
             except CalibrationError as err:
                 raise LocateFailure(f"images not matching the calibration size: {err}") from None
-            saturated = float((images[side] == 255).mean())
+            saturated = np.count_nonzero(images[side] == 255) / images[side].size
             if saturated > cfg.max_saturated_fraction:
                 raise LocateFailure(f"saturated image: {100 * saturated:.0f}% of the {side} image at 255")
+        stages["checks"] = _lap(start)
         stripes = {side: _stripes(rig, side, images[side], cfg) for side in SIDES}
         debug["stripes"] = stripes
+        stages["stripes"] = _lap(start, stages)
         lines3, plane, order = _match(rig, stripes["left"], stripes["right"])
         quality.update({
             "skew_gap_m": plane.skew_gap,
@@ -258,8 +280,10 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
         tilt = _tilt_deg(rig, plane.normal)
         if tilt > cfg.max_tilt_deg:
             raise LocateFailure(f"outside detection range: face tilted {tilt:.1f}° (limit {cfg.max_tilt_deg}°)")
+        stages["plane"] = _lap(start, stages)
         exclude = np.arctan2(edges2[:, 1] - centre[1], edges2[:, 0] - centre[0])
-        opened = {side: cv2.morphologyEx(images[side], cv2.MORPH_OPEN, _STRIPE_REMOVAL) for side in SIDES}
+        reach = model.radius + 0.01
+        opened = {side: _without_stripes(rig, side, images[side], plane, basis, centre, reach) for side in SIDES}
         fit = None
         for half_width in cfg.rim_half_width_px:
             samples = find_rim(rig, opened, plane, basis, centre, model, half_width, exclude,
@@ -267,12 +291,15 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
             count = sum(len(s.pixels) for s in samples)
             if count < cfg.min_rim_samples:
                 raise LocateFailure(f"edge points missing: only {count} rim samples found in both images")
-            fit, rim3 = fit_rim(rig, samples, plane, basis, centre, model, fit_radius=False)
+            fit, rim3, rim_inliers = fit_rim(rig, samples, plane, basis, centre, model, fit_radius=False)
             centre = fit.centre
         debug["rim"] = samples
+        stages["rim"] = _lap(start, stages)
         debug["rim_points"] = rim3
+        debug["rim_inliers"] = rim_inliers
         quality.update({
             "rim_samples": int(sum(len(s.pixels) for s in samples)),
+            "rim_inlier_fraction": float(rim_inliers.mean()),
             "rim_rms_m": fit.rms,
             "laser_circle_rms_m": laser_fit.rms,
             "laser_vs_rim_m": float(np.linalg.norm(laser_fit.centre - fit.centre)),

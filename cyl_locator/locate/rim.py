@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cyl_locator.calibration import StereoRig
-from cyl_locator.locate.circle import CircleFit, geometric_fit
+from cyl_locator.locate.circle import CircleFit, consensus, geometric_fit
 from cyl_locator.locate.spatial import FacePlane
 from cyl_locator.locate.stripes import sample_along
 
@@ -128,16 +128,20 @@ def _outermost_edge(profiles: np.ndarray, offsets: np.ndarray, min_gradient: flo
 
 
 def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: np.ndarray, centre: np.ndarray,
-            model: RimModel, fit_radius: bool, outer_iterations: int = 4) -> tuple[CircleFit, np.ndarray]:
+            model: RimModel, fit_radius: bool, outer_iterations: int = 3,
+            consensus_threshold: float = 1e-4) -> tuple[CircleFit, np.ndarray, np.ndarray]:
     """Face centre (plane frame) from silhouette rays of both cameras under the rounded-edge contour model.
 
-    Returns the fit (``radius`` = fitted radius offset when ``fit_radius``) and the 3-D contour points.
+    The samples that agree on one circle (within ``consensus_threshold`` m) are found first; then the
+    model is iterated on them. Returns the fit (``radius`` = fitted radius offset when ``fit_radius``),
+    the 3-D contour points and the inlier mask.
     """
     origins = np.concatenate([np.tile(rig.camera_centre(s.side), (len(s.rays), 1)) for s in samples])
     rays = np.concatenate([s.rays for s in samples])
     c = np.asarray(centre, dtype=float)
     offset = 0.0
     fit = None
+    inliers = None
     for _ in range(outer_iterations):
         # radial direction of each ray at the face plane, then its tangency angle on the tube
         t0 = ((plane.point - origins) @ plane.normal) / (rays @ plane.normal)
@@ -150,10 +154,12 @@ def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: 
         t = ((plane.point + height[:, None] * plane.normal - origins) @ plane.normal) / (rays @ plane.normal)
         pts3 = origins + t[:, None] * rays
         pts2 = (pts3 - plane.point) @ basis.T
-        fit = geometric_fit(pts2, c, radii, fit_radius=fit_radius, reject=3.0, min_scale=2e-5)
+        if inliers is None:
+            inliers = consensus(pts2, radii, c, consensus_threshold)
+        fit = geometric_fit(pts2[inliers], c, radii[inliers], fit_radius=fit_radius, reject=3.0, min_scale=2e-5)
         c = fit.centre
         offset += fit.radius if fit_radius else 0.0
     assert fit is not None
     result = CircleFit(centre=fit.centre, radius=offset, residuals=fit.residuals, weights=fit.weights,
                        covariance=fit.covariance)
-    return result, pts3
+    return result, pts3, inliers

@@ -94,7 +94,11 @@ def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: int 
 
 def sample_along(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half_width: float,
                  step: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Bilinear profiles (N, K) across a curve: ``points`` (N, 2) and unit ``normals`` (N, 2), pixels."""
+    """Bilinear profiles (N, K) across a curve: ``points`` (N, 2) and unit ``normals`` (N, 2), pixels.
+
+    8-bit images are interpolated in fixed point (1/32 px, values rounded to integers): noise far below
+    the sensor's.
+    """
     offsets = np.arange(-half_width, half_width + 1e-9, step)
     coords = points[:, None, :] + offsets[None, :, None] * normals[:, None, :]
     mapx = np.ascontiguousarray(coords[..., 0], dtype=np.float32)
