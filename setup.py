@@ -26,6 +26,7 @@ setup(
     entry_points={
         "console_scripts": [
             "cyl-sim = cyl_locator.cli.sim:main",
+            "cyl-locate = cyl_locator.cli.locate:main",
         ],
     },
 )

@@ -40,7 +40,8 @@ class LocatorConfig:
     min_distance_m: float = 0.25            # detection range: face centre depth (left optical z)
     max_distance_m: float = 0.48
     max_tilt_deg: float = 20.0              # face normal vs the rig's viewing axis
-    max_saturated_fraction: float = 0.15    # of all pixels at 255 in either image
+    max_saturated_fraction: float = 0.15    # of all pixels at 255 in either image: refuse
+    saturation_hint_fraction: float = 0.02  # above this, failures say the image is overexposed
     rim_half_width_px: tuple[float, ...] = (16.0, 5.0)  # profile half widths of the rim passes
     rim_azimuths: int = 240
     min_rim_contrast_dn: float = 12.0

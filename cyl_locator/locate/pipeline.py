@@ -152,7 +152,17 @@ def _stripes(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig) -
     if len(lines) < 2:
         raise LocateFailure(f"one laser line only in the {side} image: the cross needs both lines")
     junction = _crossing(lines[0], lines[1])
-    return [_extract_stripe(rig, side, image, c, junction, cfg) for c in lines]
+    found, reasons = [], []
+    for coarse in lines:
+        try:
+            found.append(_extract_stripe(rig, side, image, coarse, junction, cfg))
+        except LocateFailure as err:
+            reasons.append(str(err))
+    if not found:
+        raise LocateFailure(f"no laser found in the {side} image ({reasons[0]})")
+    if len(found) < 2:
+        raise LocateFailure(f"one laser line only in the {side} image ({reasons[0]})")
+    return found
 
 
 def _match(rig: StereoRig, left: list[Stripe], right: list[Stripe]) -> tuple[list[Line3D], FacePlane, list[int]]:
@@ -219,8 +229,8 @@ def _choose_part(cfg: LocatorConfig, part: str | None, laser_radius: float) -> t
     name, model = min(cfg.parts.items(), key=lambda kv: abs(kv[1].radius - kv[1].fillet / 2 - laser_radius))
     if abs(model.radius - model.fillet / 2 - laser_radius) > cfg.part_radius_tolerance * model.radius:
         radii = ", ".join(f"{1000 * m.radius:.0f}" for m in cfg.parts.values())
-        raise LocateFailure(f"no part: the stripes' extent (radius {1000 * laser_radius:.1f} mm) matches no part "
-                            f"in the table ({radii} mm)")
+        raise LocateFailure(f"no part under the laser: the stripes' extent (radius {1000 * laser_radius:.1f} mm) "
+                            f"matches no part in the table ({radii} mm)")
     return name, model
 
 
@@ -246,6 +256,7 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
             except CalibrationError as err:
                 raise LocateFailure(f"images not matching the calibration size: {err}") from None
             saturated = np.count_nonzero(images[side] == 255) / images[side].size
+            quality[f"saturated_fraction_{side}"] = saturated
             if saturated > cfg.max_saturated_fraction:
                 raise LocateFailure(f"saturated image: {100 * saturated:.0f}% of the {side} image at 255")
         stages["checks"] = _lap(start)
@@ -313,6 +324,10 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
         result = LocateResult(ok=True, position=position, normal=plane.normal, radius=model.radius, part=name,
                               edge_points=edges, quality=quality, debug=debug)
     except LocateFailure as err:
-        result = LocateResult(ok=False, error=str(err), quality=quality, debug=debug)
+        reason = str(err)
+        worst = max(quality.get("saturated_fraction_left", 0.0), quality.get("saturated_fraction_right", 0.0))
+        if worst > cfg.saturation_hint_fraction:
+            reason += f" ({100 * worst:.1f}% of the pixels are saturated: reduce the exposure)"
+        result = LocateResult(ok=False, error=reason, quality=quality, debug=debug)
     result.time_ms = 1000 * (time.perf_counter() - start)
     return result

@@ -62,8 +62,7 @@ def bad_scene(config: SimConfig, case: str, rng: np.random.Generator, seed: int)
     if case == "too_tilted":
         normal = _tilted(config.nominal_pose().normal, np.deg2rad(rng.uniform(25.0, 35.0)), rng.uniform(0, 2 * np.pi))
         return scene.with_(pose=replace(scene.pose, normal=normal))
-    # partly_out_of_view: face centre moved to 0.3 radius inside the left image's left border
-    cam = config.rig.left
-    centre = scene.pose.centre.copy()
-    centre[0] = centre[2] * (-cam.K[0, 2] / cam.K[0, 0]) + 0.3 * scene.part.radius
-    return scene.with_(pose=replace(scene.pose, centre=centre))
+    # partly_out_of_view: the largest part, still under the laser cross, pushed past the left image's right border
+    largest = max(config.parts.values(), key=lambda p: p.radius)
+    centre = scene.pose.centre + np.array([0.65 * largest.radius, 0.0, 0.0])
+    return scene.with_(part=largest, pose=replace(scene.pose, centre=centre))
