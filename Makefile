@@ -30,6 +30,7 @@ demo: venv
 
 bench: venv
 	$(BIN)/python bench/sim_render.py
+	$(BIN)/python bench/locator.py
 
 clean:
 	rm -rf $(VENV) build install log $(DEMO_OUT) *.egg-info

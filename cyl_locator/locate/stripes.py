@@ -66,12 +66,13 @@ def coarse_lines(image: np.ndarray, max_lines: int = 2, min_angle_deg: float = 2
     return chosen
 
 
-def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: int = 3,
+def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: float = 3.5,
                     saturation: float = 254.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stripe centre offset, peak height and saturation of each profile row (N, K) sampled at ``offsets``.
 
     Background is the lower of the two profile ends; the centroid uses the background-subtracted values in
-    a window of ±``half_window`` samples around the peak, then around the first centroid.
+    a window of ±``half_window`` samples with soft (one-sample) edges, re-centred on its own result, so the
+    window is symmetric about the stripe and the truncation bias is small.
     """
     n, k = profiles.shape
     background = np.minimum(profiles[:, :2].mean(axis=1), profiles[:, -2:].mean(axis=1))
@@ -79,16 +80,15 @@ def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: int 
     peak = np.argmax(profiles, axis=1)
     rows = np.arange(n)
     height = signal[rows, peak]
-    step = offsets[1] - offsets[0]
+    index = np.arange(k, dtype=float)
     centre = peak.astype(float)
-    for _ in range(2):
-        lo = np.clip(np.rint(centre).astype(int) - half_window, 0, k - 1 - 2 * half_window)
-        idx = lo[:, None] + np.arange(2 * half_window + 1)
-        wts = signal[rows[:, None], idx]
+    for _ in range(3):
+        window = np.clip(half_window + 0.5 - np.abs(index[None, :] - centre[:, None]), 0.0, 1.0)
+        wts = signal * window
         total = wts.sum(axis=1)
-        centre = np.where(total > 0, (wts * idx).sum(axis=1) / np.maximum(total, 1e-12), centre)
+        centre = np.where(total > 0, (wts @ index) / np.maximum(total, 1e-12), centre)
     valid_peak = (peak >= 2) & (peak <= k - 3)
-    offset = offsets[0] + centre * step
+    offset = offsets[0] + centre * (offsets[1] - offsets[0])
     return np.where(valid_peak, offset, np.nan), np.where(valid_peak, height, 0.0), profiles[rows, peak] >= saturation
 
 

@@ -5,9 +5,11 @@ from dataclasses import replace
 import numpy as np
 
 from cyl_locator.sim.scene import Pose, Scene, SimConfig, unit
-from cyl_locator.sim.truth import in_view
+from cyl_locator.sim.truth import in_view, laser_chords
 
-BAD_CASES = ("laser_off", "one_line", "no_part", "overexposed", "too_tilted", "partly_out_of_view")
+BAD_CASES = ("laser_off", "one_line", "no_part", "overexposed", "too_tilted", "partly_out_of_view",
+             "outside_laser_cross")
+MIN_CHORD_FRACTION = 0.6  # in-range: each laser line crosses the flat face along >= 60 % of its diameter
 _MAX_TRIES = 500
 
 
@@ -21,10 +23,12 @@ def _tilted(normal: np.ndarray, angle: float, azimuth: float) -> np.ndarray:
 
 
 def random_scene(config: SimConfig, rng: np.random.Generator, seed: int, part: str | None = None,
-                 max_offset: float = 0.035, max_tilt_deg: float = 10.0, require_in_view: bool = True) -> Scene:
+                 max_offset: float = 0.035, max_tilt_deg: float = 10.0, require_in_view: bool = True,
+                 require_cross: bool = True) -> Scene:
     """A scene with a random part, pose within ±max_offset (m per axis) / max_tilt_deg, and lighting.
 
-    With ``require_in_view`` poses are drawn until the whole rim is inside both images.
+    With ``require_in_view`` poses are drawn until the whole rim is inside both images; with
+    ``require_cross`` until both laser lines cross the flat face (chord >= MIN_CHORD_FRACTION of it).
     """
     nominal = config.nominal_pose()
     template = config.template
@@ -41,8 +45,11 @@ def random_scene(config: SimConfig, rng: np.random.Generator, seed: int, part: s
             laser=replace(template.laser, peak_irradiance=template.laser.peak_irradiance * rng.uniform(0.8, 1.2)),
             background=replace(template.background, distance=float(centre[2] + rng.uniform(0.12, 0.3))),
         )
-        if not require_in_view or all(in_view(config.rig, scene).values()):
-            return scene
+        if require_in_view and not all(in_view(config.rig, scene).values()):
+            continue
+        if require_cross and min(laser_chords(scene)) < MIN_CHORD_FRACTION * 2 * scene.part.flat_radius:
+            continue
+        return scene
     raise RuntimeError(f"no in-view pose found within ±{max_offset} m / {max_tilt_deg} deg for part {part!r}")
 
 
@@ -62,6 +69,12 @@ def bad_scene(config: SimConfig, case: str, rng: np.random.Generator, seed: int)
     if case == "too_tilted":
         normal = _tilted(config.nominal_pose().normal, np.deg2rad(rng.uniform(25.0, 35.0)), rng.uniform(0, 2 * np.pi))
         return scene.with_(pose=replace(scene.pose, normal=normal))
+    if case == "outside_laser_cross":  # the part's face beside the cross: one line misses it
+        part = scene.part
+        ex = config.template.laser.line_directions()[0]
+        shift = np.cross(scene.pose.normal, ex)
+        shift = shift / np.linalg.norm(shift) * (part.radius + 0.004)
+        return scene.with_(pose=replace(scene.pose, centre=scene.pose.centre + shift))
     # partly_out_of_view: the largest part, still under the laser cross, pushed past the left image's right border
     largest = max(config.parts.values(), key=lambda p: p.radius)
     centre = scene.pose.centre + np.array([0.65 * largest.radius, 0.0, 0.0])

@@ -29,6 +29,17 @@ def rim_points(scene: Scene, count: int = 360) -> np.ndarray:
     return scene.pose.centre + r * (np.cos(a)[:, None] * ex + np.sin(a)[:, None] * ey)
 
 
+def laser_chords(scene: Scene) -> list[float]:
+    """Length (m) of each laser line's trace across the flat face (0 where it misses the face)."""
+    centre, normal = np.asarray(scene.pose.centre, dtype=float), unit(scene.pose.normal)
+    out = []
+    for i in range(2):
+        point, direction = plane_trace(scene.laser, i, centre, normal)
+        ends = _circle_crossings(point, direction, centre, scene.part.flat_radius)
+        out.append(float(np.linalg.norm(ends[1] - ends[0])) if len(ends) else 0.0)
+    return out
+
+
 def in_view(rig: StereoRig, scene: Scene) -> dict[str, bool]:
     """Whether the whole outer rim is inside each image (with a small margin)."""
     out = {}

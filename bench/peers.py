@@ -1,0 +1,128 @@
+"""The two peers the locator is benchmarked against (benchmark code, not part of the product).
+
+(a) point-wise stereo: stripe centres matched along epipolar lines and triangulated one by one, then a
+    plane fit and the same kind of circle stage as the published method (laser edge points only);
+(b) dense stereo: OpenCV StereoSGBM on the rectified pair, a RANSAC plane fit of the face and a circle
+    fit to the boundary of the plane's inliers.
+Both return (position, normal) in the left optical frame, or None, plus their own timing.
+"""
+
+import time
+
+import cv2
+import numpy as np
+
+from cyl_locator.calibration import StereoRig
+from cyl_locator.locate.circle import geometric_fit, hyper_fit, plane_basis
+from cyl_locator.locate.pipeline import LocateResult
+
+
+def _plane_svd(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    centre = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
+    normal = vt[2] if vt[2] @ centre < 0 else -vt[2]
+    return centre, normal
+
+
+def _ransac_plane(points: np.ndarray, threshold: float, iterations: int = 200, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    best = np.zeros(len(points), bool)
+    for _ in range(iterations):
+        a, b, c = points[rng.choice(len(points), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        if np.linalg.norm(n) < 1e-12:
+            continue
+        n /= np.linalg.norm(n)
+        inl = np.abs((points - a) @ n) < threshold
+        if inl.sum() > best.sum():
+            best = inl
+    return best
+
+
+def pointwise(rig: StereoRig, ours: LocateResult, radius: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Peer (a) on the stripe samples our extractor found (so only the stereo step differs)."""
+    stripes = ours.debug.get("stripes")
+    if not stripes or len(stripes["left"]) < 2 or len(stripes["right"]) < 2:
+        return None
+    E = rig.essential_matrix()
+    points, ends = [], []
+    for left in stripes["left"]:
+        xl = rig.left.normalised(left.pixels)
+        # the right stripe whose samples lie closest to the epipolar lines of this stripe's samples
+        best = None
+        for right in stripes["right"]:
+            xr = rig.right.normalised(right.pixels)
+            order = np.argsort(xr[:, 0] + xr[:, 1] * 1e-3)
+            xr = xr[order]
+            lines = np.concatenate([xl, np.ones((len(xl), 1))], axis=1) @ E.T  # l' = E x
+            side = np.concatenate([xr, np.ones((len(xr), 1))], axis=1) @ lines.T  # (Nr, Nl)
+            change = np.sign(side[:-1]) != np.sign(side[1:])  # (Nr-1, Nl): the epipolar line passes here
+            has = change.any(axis=0)
+            k = np.argmax(change, axis=0)
+            cols = np.flatnonzero(has)
+            k = k[cols]
+            t = side[k, cols] / (side[k, cols] - side[k + 1, cols])
+            matched = (cols, xr[k] + t[:, None] * (xr[k + 1] - xr[k]))
+            if best is None or len(matched[0]) > len(best[0]):
+                best = matched
+        if best is None or len(best[0]) < 20:
+            continue
+        jl, xr_m = best
+        pl = left.pixels[jl]
+        pr = rig.right.pixels(xr_m)
+        X = rig.triangulate(pl, pr)
+        points.append(X)
+        d = np.linalg.svd(X - X.mean(axis=0), full_matrices=False)[2][0]
+        s = (X - X.mean(axis=0)) @ d
+        ends += [X[np.argmin(s)], X[np.argmax(s)]]
+    if len(points) < 2:
+        return None
+    cloud = np.concatenate(points)
+    centre, normal = _plane_svd(cloud)
+    basis = plane_basis(normal)
+    e2 = (np.array(ends) - centre) @ basis.T
+    c0, _ = hyper_fit(e2)
+    fit = geometric_fit(e2, c0, radius, fit_radius=False)
+    return centre + fit.centre @ basis, normal
+
+
+def sgbm(rig: StereoRig, left: np.ndarray, right: np.ndarray, depth_range: tuple[float, float], radius: float,
+         ) -> tuple[tuple[np.ndarray, np.ndarray] | None, float]:
+    """Peer (b): returns the pose (or None) and the rectification + disparity time (ms)."""
+    R1, R2, P1, P2 = rig.rectification()
+    size = (rig.left.width, rig.left.height)
+    start = time.perf_counter()
+    maps = [cv2.initUndistortRectifyMap(c.K, c.dist, Rr, P, size, cv2.CV_16SC2)
+            for c, Rr, P in ((rig.left, R1, P1), (rig.right, R2, P2))]
+    rl = cv2.remap(left, *maps[0], cv2.INTER_LINEAR)
+    rr = cv2.remap(right, *maps[1], cv2.INTER_LINEAR)
+    f, baseline = P1[0, 0], -P2[0, 3] / P2[0, 0]
+    d_min = int(np.floor(f * baseline / depth_range[1] / 16) * 16)
+    d_num = int(np.ceil((f * baseline / depth_range[0] - d_min) / 16) * 16)
+    matcher = cv2.StereoSGBM_create(minDisparity=d_min, numDisparities=d_num, blockSize=5, P1=8 * 25, P2=32 * 25,
+                                    uniquenessRatio=5, speckleWindowSize=100, speckleRange=2,
+                                    mode=cv2.STEREO_SGBM_MODE_SGBM)
+    disparity = matcher.compute(rl, rr).astype(np.float32) / 16.0
+    elapsed = 1000 * (time.perf_counter() - start)
+    v, u = np.nonzero(disparity > d_min)
+    if len(u) < 1000:
+        return None, elapsed
+    d = disparity[v, u]
+    z = f * baseline / d
+    rect = np.stack([(u - P1[0, 2]) * z / f, (v - P1[1, 2]) * z / P1[1, 1], z], axis=1)
+    cloud = rect @ R1  # rectified-left to left optical frame
+    near = cloud[(cloud[:, 2] > depth_range[0]) & (cloud[:, 2] < depth_range[1])]
+    if len(near) < 1000:
+        return None, elapsed
+    sample = near[np.random.default_rng(0).choice(len(near), min(len(near), 20000), replace=False)]
+    inl = _ransac_plane(sample, 0.0015)
+    centre, normal = _plane_svd(sample[inl])
+    face = near[np.abs((near - centre) @ normal) < 0.0015]
+    basis = plane_basis(normal)
+    uv = (face - centre) @ basis.T
+    ang = np.arctan2(uv[:, 1] - uv[:, 1].mean(), uv[:, 0] - uv[:, 0].mean())
+    bins = np.digitize(ang, np.linspace(-np.pi, np.pi, 73))
+    rim = np.array([uv[bins == b][np.argmax(np.linalg.norm(uv[bins == b] - uv.mean(axis=0), axis=1))]
+                    for b in np.unique(bins)])
+    fit = geometric_fit(rim, uv.mean(axis=0), radius, fit_radius=False)
+    return (centre + fit.centre @ basis, normal), elapsed

@@ -1,0 +1,122 @@
+"""Unit tests of the locator's stages on synthetic data with known answers."""
+
+import numpy as np
+import pytest
+
+from cyl_locator.locate.circle import consensus, geometric_fit, hyper_fit, plane_basis
+from cyl_locator.locate.lines import face_segments, fit_tls, ransac_line
+from cyl_locator.locate.rim import RimModel, contour_points
+from cyl_locator.locate.spatial import FacePlane, backprojected_plane, face_plane, intersect_planes
+from cyl_locator.locate.stripes import clip_to_image, profile_centres
+
+
+def gaussian_profiles(centres, sigma=1.3, peak=180.0, background=60.0, clip=None):
+    k = np.arange(-6.0, 6.01, 1.0)
+    prof = background + peak * np.exp(-0.5 * ((k[None, :] - np.asarray(centres)[:, None]) / sigma) ** 2)
+    return (np.minimum(prof, clip) if clip else prof), k
+
+
+def test_profile_centres_are_unbiased_also_when_saturated():
+    truth = np.linspace(-1.5, 1.5, 31)
+    for clip in (None, 200.0):
+        prof, k = gaussian_profiles(truth, clip=clip)
+        offset, height, saturated = profile_centres(prof, k, saturation=199.5 if clip else 254.0)
+        assert np.abs(offset - truth).max() < 0.03
+        assert saturated.all() == (clip is not None)
+        assert np.all(height > 100)
+
+
+def test_ransac_then_tls_ignores_outliers():
+    rng = np.random.default_rng(0)
+    s = np.linspace(-1, 1, 300)
+    pts = np.stack([s, 0.3 * s + 0.1], axis=1) + rng.normal(0, 1e-4, (300, 2))
+    pts[::7] += rng.uniform(-0.2, 0.2, (len(pts[::7]), 2))  # 14 % gross outliers
+    inl = ransac_line(pts, np.ones(300), 5e-4)
+    line = fit_tls(pts[inl], np.ones(inl.sum()))
+    np.testing.assert_allclose(abs(line.direction @ np.array([1, 0.3]) / np.hypot(1, 0.3)), 1.0, atol=1e-6)
+    assert abs(line.distance(np.array([[0.0, 0.1]]))[0]) < 2e-5
+
+
+def test_face_segments_keep_both_sides_of_a_bore_and_drop_specks():
+    pos = np.concatenate([np.arange(0, 50), np.arange(80, 130), [200, 201]]).astype(float)
+    mask = face_segments(pos, np.ones(len(pos), bool), max_gap=5, min_samples=8)
+    assert mask[:100].all() and not mask[100:].any()
+
+
+def test_plane_intersection_recovers_a_3d_line(sim_config):
+    rig = sim_config.rig
+    point, direction = np.array([0.03, -0.01, 0.36]), np.array([0.7, 0.7, -0.1]) / np.linalg.norm([0.7, 0.7, -0.1])
+    planes = []
+    for side in ("left", "right"):
+        X = rig.to_camera_frame(side, np.stack([point, point + 0.05 * direction]))
+        xy = X[:, :2] / X[:, 2:3]
+        d = xy[1] - xy[0]
+        n = np.array([-d[1], d[0]]) / np.linalg.norm(d)
+        planes.append(backprojected_plane(rig, side, np.array([n[0], n[1], -n @ xy[0]])))
+    line = intersect_planes(*planes)
+    assert abs(abs(line.direction @ direction) - 1) < 1e-12
+    rel = point - line.point
+    assert np.linalg.norm(rel - (rel @ line.direction) * line.direction) < 1e-12
+    assert 5 < line.plane_angle_deg < 30
+
+
+def test_face_plane_of_skew_lines():
+    from cyl_locator.locate.spatial import Line3D
+
+    a = Line3D(np.array([0.0, 0.0, 0.35]), np.array([1.0, 0.0, 0.0]), 10.0)
+    b = Line3D(np.array([0.0, 0.0, 0.35002]), np.array([0.0, 1.0, 0.0]), 10.0)
+    plane = face_plane(a, b)
+    np.testing.assert_allclose(plane.point, [0, 0, 0.35001], atol=1e-12)
+    np.testing.assert_allclose(plane.normal, [0, 0, -1], atol=1e-12)  # toward the camera
+    assert plane.skew_gap == pytest.approx(2e-5)
+
+
+def test_hyper_and_geometric_circle_fits():
+    rng = np.random.default_rng(1)
+    a = rng.uniform(0.3, 2.2, 200)  # a partial arc
+    pts = np.array([0.01, -0.02]) + 0.055 * np.stack([np.cos(a), np.sin(a)], axis=1)
+    c, r = hyper_fit(pts)
+    np.testing.assert_allclose(c, [0.01, -0.02], atol=1e-12)
+    assert r == pytest.approx(0.055)
+    noisy = pts + rng.normal(0, 2e-5, pts.shape)
+    fit = geometric_fit(noisy, c + 0.001, 0.055, fit_radius=False)
+    assert np.linalg.norm(fit.centre - [0.01, -0.02]) < 1e-5
+
+
+def test_consensus_rejects_a_biased_arc():
+    a = np.linspace(0, 2 * np.pi, 240, endpoint=False)
+    radii = np.full(240, 0.05)
+    pts = 0.05 * np.stack([np.cos(a), np.sin(a)], axis=1)
+    biased = (a > np.pi) & (a < 1.8 * np.pi)  # 40 % of the rim seen 0.5 mm inside (a shading edge)
+    pts[biased] *= 1 - 0.0005 / 0.05
+    inliers = consensus(pts, radii, np.array([0.0003, 0.0]), 1e-4)
+    assert np.array_equal(inliers, ~biased)
+    fit = geometric_fit(pts[inliers], np.zeros(2) + 2e-4, radii[inliers], fit_radius=False)
+    assert np.linalg.norm(fit.centre) < 1e-9
+
+
+def test_contour_rays_graze_the_rounded_edge():
+    normal = np.array([0.05, -0.03, -1.0]) / np.linalg.norm([0.05, -0.03, -1.0])
+    plane = FacePlane(point=np.array([0.04, 0.0, 0.35]), normal=normal, skew_gap=0.0, crossing_angle_deg=90.0)
+    basis = plane_basis(normal)
+    model = RimModel(radius=0.055, fillet=0.003)
+    az = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    pts, usable = contour_points(plane, basis, np.zeros(2), model, np.zeros(3), az)
+    assert 0.3 < usable.mean() < 1.0
+    # tube normal at the contour point is perpendicular to the viewing ray
+    e_rho = np.cos(az)[:, None] * basis[0] + np.sin(az)[:, None] * basis[1]
+    rel = pts - plane.point
+    rho = rel @ e_rho.T
+    rho = np.diag(rho)
+    h = rel @ normal
+    tube = np.stack([rho - (model.radius - model.fillet), h + model.fillet], axis=1)
+    np.testing.assert_allclose(np.linalg.norm(tube, axis=1), model.fillet, atol=1e-12)
+    n_tube = (tube[:, :1] * e_rho + tube[:, 1:] * normal) / model.fillet
+    view = pts / np.linalg.norm(pts, axis=1, keepdims=True)
+    assert np.abs(np.einsum("ij,ij->i", n_tube, view)[usable]).max() < 1e-3
+
+
+def test_clip_to_image():
+    s0, s1 = clip_to_image(np.array([640.0, 480.0]), np.array([1.0, 0.0]), 1280, 960, margin=0)
+    assert (s0, s1) == (-640.0, 639.0)
+    assert clip_to_image(np.array([-5.0, 480.0]), np.array([0.0, 1.0]), 1280, 960)[1] < 0
