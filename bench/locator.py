@@ -17,7 +17,7 @@ import numpy as np
 import scipy
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.pipeline import locate
@@ -45,7 +45,7 @@ def errors(position: np.ndarray, normal: np.ndarray, truth: dict) -> dict:
 
 
 def stats(values: list[float]) -> str:
-    """median / 95th percentile / max, or a dash."""
+    """Median / 95th percentile / max, or a dash."""
     if not values:
         return "–"
     v = np.array(values)

@@ -6,7 +6,7 @@ import pytest
 from cyl_locator.locate.circle import consensus, geometric_fit, hyper_fit, plane_basis
 from cyl_locator.locate.lines import face_segments, fit_tls, ransac_line
 from cyl_locator.locate.rim import RimModel, contour_points
-from cyl_locator.locate.spatial import FacePlane, backprojected_plane, face_plane, intersect_planes
+from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
 from cyl_locator.locate.stripes import clip_to_image, profile_centres
 
 
@@ -61,8 +61,6 @@ def test_plane_intersection_recovers_a_3d_line(sim_config):
 
 
 def test_face_plane_of_skew_lines():
-    from cyl_locator.locate.spatial import Line3D
-
     a = Line3D(np.array([0.0, 0.0, 0.35]), np.array([1.0, 0.0, 0.0]), 10.0)
     b = Line3D(np.array([0.0, 0.0, 0.35002]), np.array([0.0, 1.0, 0.0]), 10.0)
     plane = face_plane(a, b)

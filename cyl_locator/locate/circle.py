@@ -100,7 +100,7 @@ def _gauss_newton(points: np.ndarray, centre: np.ndarray, radius: float | np.nda
         c += step[:2]
         if fit_radius:
             offset += step[2]
-        if np.abs(step).max() < 1e-10:
+        if np.abs(step).max() < 1e-8:
             break
     dof = max(int(keep.sum()) - H.shape[0], 1)
     cov = np.linalg.inv(H) * (w * res**2).sum() / dof
@@ -108,12 +108,13 @@ def _gauss_newton(points: np.ndarray, centre: np.ndarray, radius: float | np.nda
 
 
 def consensus(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, threshold: float,
-              hypotheses: int = 256, seed: int = 0) -> np.ndarray:
+              hypotheses: int = 128, seed: int = 0, outside_weight: float = 1.0) -> np.ndarray:
     """Inlier mask of the known-radius circle that most points agree with (RANSAC over point pairs).
 
     Each pair (p_i, p_j) with radii (r_i, r_j) fixes two centres; the one nearer ``guess`` is scored by
-    the number of points within ``threshold`` of their radius. Finds the consistent part of the rim when
-    a whole arc is biased (e.g. a shading edge taken for the outline).
+    the number of points within ``threshold`` of their radius, minus ``outside_weight`` times the number
+    beyond it. Finds the consistent part of the rim when a whole arc is biased inward (a shading edge
+    taken for the outline).
     """
     n = len(points)
     if n < 3:
@@ -134,6 +135,11 @@ def consensus(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, threshol
     perp = np.stack([-u[:, 1], u[:, 0]], axis=1)
     c1, c2 = base + h[:, None] * perp, base - h[:, None] * perp
     centres = np.where((np.linalg.norm(c1 - guess, axis=1) < np.linalg.norm(c2 - guess, axis=1))[:, None], c1, c2)
-    res = np.linalg.norm(points[None, :, :] - centres[:, None, :], axis=2) - radii[None, :]
-    support = (np.abs(res) < threshold).sum(axis=1)
+    dx = points[None, :, 0] - centres[:, None, 0]
+    dy = points[None, :, 1] - centres[:, None, 1]
+    res = np.sqrt(dx * dx + dy * dy) - radii[None, :]
+    # a silhouette cannot lie outside the true outline, while shading edges lie inside it: points
+    # beyond a hypothesis count against it
+    support = np.count_nonzero(np.abs(res) < threshold, axis=1) - outside_weight * np.count_nonzero(
+        res > threshold, axis=1)
     return np.abs(res[int(np.argmax(support))]) < threshold

@@ -30,6 +30,8 @@ class LocatorConfig:
     stripe_half_width_px: float = 6.0       # half width of the profiles across a stripe (fine pass)
     sample_step_px: float = 1.0             # spacing of profiles along a stripe (fine pass)
     coarse_step_px: float = 4.0             # spacing in the first pass along the coarse line
+    stripe_extent_margin_px: float = 30.0   # the fine pass reaches this far beyond the coarse face segment
+    stripe_end_trim_px: float = 10.0        # line fits leave out this much at each end of a face segment
     line_threshold_px: float = 0.7          # inlier distance from a stripe's line
     junction_exclusion_px: float = 14.0     # ignore stripe samples this close to the cross junction
     max_gap_px: float = 40.0                # longest gap inside one flat-face stripe segment

@@ -48,18 +48,20 @@ def fit_tls(points: np.ndarray, weights: np.ndarray | None = None) -> Line2D:
     return Line2D(point=centre, direction=direction)
 
 
-def ransac_line(points: np.ndarray, scores: np.ndarray, threshold: float, iterations: int = 96,
+def ransac_line(points: np.ndarray, scores: np.ndarray, threshold: float, iterations: int = 64,
                 seed: int = 0) -> np.ndarray:
     """Inlier mask of the line with the largest summed ``scores`` of points within ``threshold``.
 
-    Vectorised: all hypotheses (pairs of points) are scored at once. Deterministic for a seed.
+    Hypotheses (pairs of points) are drawn with probability proportional to the scores (the lit face's
+    stripe is the brightest) and all scored at once. Deterministic for a seed.
     """
     n = len(points)
     if n < 2:
         return np.zeros(n, dtype=bool)
     rng = np.random.default_rng(seed)
-    i = rng.integers(0, n, iterations)
-    j = rng.integers(0, n, iterations)
+    p = scores / scores.sum() if scores.sum() > 0 else None
+    i = rng.choice(n, iterations, p=p)
+    j = rng.choice(n, iterations, p=p)
     d = points[j] - points[i]
     length = np.linalg.norm(d, axis=1)
     good = length > 1e-12
@@ -86,19 +88,23 @@ def refine(points: np.ndarray, weights: np.ndarray, inliers: np.ndarray, thresho
     return line, inliers
 
 
-def face_segments(positions: np.ndarray, inliers: np.ndarray, max_gap: float, min_samples: int) -> np.ndarray:
+def face_segments(positions: np.ndarray, inliers: np.ndarray, max_gap: float, min_samples: int,
+                  trim: float = 0.0) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Mask of the inliers in runs (split at gaps wider than ``max_gap``) of at least ``min_samples``.
 
     A stripe crossing a bored face is two collinear runs; the outermost ends of the runs kept are where
-    the stripe leaves the flat face.
+    the stripe leaves the flat face. With ``trim`` > 0 also returns the mask without the samples within
+    ``trim`` of a run's ends, where the stripe starts to bend over an edge.
     """
     idx = np.flatnonzero(inliers)
     mask = np.zeros(len(positions), dtype=bool)
-    if not len(idx):
-        return mask
-    idx = idx[np.argsort(positions[idx])]
-    breaks = np.flatnonzero(np.diff(positions[idx]) > max_gap)
-    for run in np.split(idx, breaks + 1):
-        if len(run) >= min_samples:
-            mask[run] = True
-    return mask
+    core = np.zeros(len(positions), dtype=bool)
+    if len(idx):
+        idx = idx[np.argsort(positions[idx])]
+        breaks = np.flatnonzero(np.diff(positions[idx]) > max_gap)
+        for run in np.split(idx, breaks + 1):
+            if len(run) >= min_samples:
+                mask[run] = True
+                pos = positions[run]
+                core[run[(pos > pos[0] + trim) & (pos < pos[-1] - trim)]] = True
+    return (mask, core) if trim > 0 else mask

@@ -22,7 +22,7 @@ from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, f
 from cyl_locator.locate.stripes import clip_to_image, coarse_lines, stripe_samples
 
 SIDES = ("left", "right")
-_STRIPE_REMOVAL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+_STRIPE_REMOVAL = np.ones((7, 7), np.uint8)  # rectangular: separable, fast
 FRAME_ID = "left_camera_optical_frame"
 
 
@@ -106,12 +106,18 @@ def _extract_stripe(rig: StereoRig, side: str, image: np.ndarray,
     if len(first.pixels) < cfg.min_stripe_samples * cfg.sample_step_px / cfg.coarse_step_px:
         raise LocateFailure(f"{side} image: laser line too weak ({len(first.pixels)} stripe samples)")
     xy = cam.normalised(first.pixels)
-    inl = ransac_line(xy, first.strength, cfg.line_threshold_px / f)
-    line, _ = refine(xy, first.strength, inl, cfg.line_threshold_px / f)
+    threshold = cfg.line_threshold_px / f
+    inl = ransac_line(xy, first.strength, threshold)
+    line, inl = refine(xy, first.strength, inl, threshold)
+    coarse_run = face_segments(line.position(xy), inl, cfg.max_gap_px / f,
+                               max(2, round(cfg.min_segment_samples * cfg.sample_step_px / cfg.coarse_step_px)))
+    if not coarse_run.any():
+        raise LocateFailure(f"{side} image: no straight stripe segment on the laser line")
 
-    # second pass: follow the fitted line through the lens distortion, over the same extent
-    extent = line.position(cam.normalised(np.stack([point + s0 * direction, point + s1 * direction])))
-    u = np.arange(extent.min(), extent.max(), cfg.sample_step_px / f)
+    # second pass: follow the fitted line through the lens distortion, over the face segment found
+    pos = line.position(xy[coarse_run])
+    margin = (cfg.coarse_step_px + cfg.stripe_extent_margin_px) / f
+    u = np.arange(pos.min() - margin, pos.max() + margin, cfg.sample_step_px / f)
     on_line = line.point + u[:, None] * line.direction
     px = cam.pixels(on_line)
     ahead = cam.pixels(on_line + 1e-4 * line.direction)
@@ -123,17 +129,17 @@ def _extract_stripe(rig: StereoRig, side: str, image: np.ndarray,
         inside &= np.linalg.norm(px - junction, axis=1) > cfg.junction_exclusion_px
     fine = stripe_samples(image, px[inside], normal[inside], cfg.stripe_half_width_px, cfg.min_stripe_height_dn)
     xy = cam.normalised(fine.pixels)
-    inl = ransac_line(xy, fine.strength, cfg.line_threshold_px / f, seed=1)
-    line, inl = refine(xy, fine.strength, inl, cfg.line_threshold_px / f)
-    run = face_segments(line.position(xy), inl, cfg.max_gap_px / f, cfg.min_segment_samples)
-    if run.sum() < cfg.min_stripe_samples:
-        raise LocateFailure(f"{side} image: no straight flat-face stripe segment ({int(run.sum())} samples)")
-    line, _ = refine(xy[run], fine.strength[run], np.ones(int(run.sum()), bool), cfg.line_threshold_px / f, rounds=0)
+    line, inl = refine(xy, fine.strength, np.abs(line.distance(xy)) < threshold, threshold)
+    run, core = face_segments(line.position(xy), inl, cfg.max_gap_px / f, cfg.min_segment_samples,
+                              trim=cfg.stripe_end_trim_px / f)
+    if core.sum() < cfg.min_stripe_samples:
+        raise LocateFailure(f"{side} image: no straight flat-face stripe segment ({int(core.sum())} samples)")
+    line, _ = refine(xy[core], fine.strength[core], np.ones(int(core.sum()), bool), threshold, rounds=0)
     pos = line.position(xy[run])
     ends_xy = line.point + np.array([pos.min(), pos.max()])[:, None] * line.direction
-    rms = float(np.sqrt(np.mean(line.distance(xy[run]) ** 2)) * f)
+    rms = float(np.sqrt(np.mean(line.distance(xy[core]) ** 2)) * f)
     return Stripe(pixels=fine.pixels[run], line=line, ends=cam.pixels(ends_xy), rms_px=rms,
-                  saturated_fraction=float(fine.saturated[run].mean()))
+                  saturated_fraction=float(fine.saturated[core].mean()))
 
 
 def _crossing(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:

@@ -64,19 +64,20 @@ def find_rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, ba
     ``images`` should have the laser stripes removed (a grey opening), so they are not taken for edges.
     """
     azimuths = np.linspace(0, 2 * np.pi, n_azimuths, endpoint=False)
+    allowed = np.ones(n_azimuths, dtype=bool)
     if len(exclude_azimuths):
         diff = np.angle(np.exp(1j * (azimuths[:, None] - exclude_azimuths[None, :])))
-        azimuths = azimuths[np.all(np.abs(diff) > exclude_halfwidth, axis=1)]
+        allowed = np.all(np.abs(diff) > exclude_halfwidth, axis=1)
     out = []
     for side in SIDES:
         image = images[side]
         cam = rig.camera(side)
         camera = rig.camera_centre(side)
         pts, usable = contour_points(plane, basis, centre, model, camera, azimuths)
-        ahead, _ = contour_points(plane, basis, centre, model, camera, azimuths + 1e-3)
-        px, px_ahead = rig.project(side, pts), rig.project(side, ahead)
+        ring = rig.project(side, pts)
+        tangent = (np.roll(ring, -1, axis=0) - np.roll(ring, 1, axis=0))[allowed]  # closed contour
+        px, usable = ring[allowed], usable[allowed]
         centre_px = rig.project(side, (plane.point + centre @ basis)[None])[0]
-        tangent = px_ahead - px
         normal = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)
         normal /= np.linalg.norm(normal, axis=1, keepdims=True)
         normal *= np.sign(np.einsum("ij,ij->i", normal, px - centre_px))[:, None]
@@ -128,7 +129,7 @@ def _outermost_edge(profiles: np.ndarray, offsets: np.ndarray, min_gradient: flo
 
 
 def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: np.ndarray, centre: np.ndarray,
-            model: RimModel, fit_radius: bool, outer_iterations: int = 3,
+            model: RimModel, fit_radius: bool, outer_iterations: int = 2,
             consensus_threshold: float = 1e-4) -> tuple[CircleFit, np.ndarray, np.ndarray]:
     """Face centre (plane frame) from silhouette rays of both cameras under the rounded-edge contour model.
 

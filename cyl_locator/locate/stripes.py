@@ -27,16 +27,16 @@ def coarse_lines(image: np.ndarray, max_lines: int = 2, min_angle_deg: float = 2
                  min_votes: int = 25, candidates: int = 24) -> list[tuple[np.ndarray, np.ndarray]]:
     """Up to ``max_lines`` bright straight ridges (point, unit direction) in full-resolution pixels.
 
-    The image is reduced 4x, ridges enhanced by a white top-hat and the brighter ridge pixels voted into
-    a Hough transform. Of the strongest peaks, the line with the largest summed ridge response wins (the
-    lit end face is brighter than the farther background, where a stripe may run longer), refined by a
-    total-least-squares fit of its ridge pixels; then the best line at least ``min_angle_deg`` away in
-    direction from the lines already chosen.
+    The image is reduced 4x (two Gaussian pyramid levels), ridges enhanced by a white top-hat and the
+    brighter ridge pixels voted into a Hough transform. Of the strongest peaks, the line with the largest
+    summed ridge response wins (the lit end face is brighter than the farther background, where a stripe
+    may run longer), refined by a total-least-squares fit of its ridge pixels; then the best line at least
+    ``min_angle_deg`` away in direction from the lines already chosen.
     """
-    h, w = image.shape[:2]
-    small = cv2.resize(image, (w // COARSE_SCALE, h // COARSE_SCALE), interpolation=cv2.INTER_AREA)
+    small = cv2.pyrDown(cv2.pyrDown(image))  # COARSE_SCALE = 4; small pixel i sits on full pixel 4 i
     ridge = cv2.morphologyEx(small, cv2.MORPH_TOPHAT, _TOPHAT)
-    level = float(np.percentile(ridge, 99.9))
+    counts = np.cumsum(cv2.calcHist([ridge], [0], None, [256], [0, 256]).ravel())
+    level = float(np.searchsorted(counts, 0.999 * counts[-1]))  # 99.9th percentile of the ridge response
     if level < 8:
         return []
     mask = (ridge > 0.4 * level).astype(np.uint8)
@@ -46,21 +46,20 @@ def coarse_lines(image: np.ndarray, max_lines: int = 2, min_angle_deg: float = 2
     ys, xs = np.nonzero(mask)
     pts = np.stack([xs, ys], axis=1).astype(float)
     response = ridge[ys, xs].astype(float)
-    scored = []
-    for rho, theta in found[:candidates, 0, :]:
-        normal = np.array([np.cos(theta), np.sin(theta)])
-        near = np.abs(pts @ normal - rho) < 1.5
-        if near.sum() >= min_votes:
-            scored.append((response[near].sum(), near))
+    rho, theta = found[:candidates, 0, 0], found[:candidates, 0, 1]
+    near = np.abs(np.outer(np.cos(theta), pts[:, 0]) + np.outer(np.sin(theta), pts[:, 1]) - rho[:, None]) < 1.5
+    votes, score = near.sum(axis=1), near @ response
     chosen: list[tuple[np.ndarray, np.ndarray]] = []
-    for _, near in sorted(scored, key=lambda item: -item[0]):
-        line_pts = pts[near]
+    for k in np.argsort(-score):
+        if votes[k] < min_votes:
+            continue
+        line_pts = pts[near[k]]
         centre = line_pts.mean(axis=0)
         _, _, vt = np.linalg.svd(line_pts - centre, full_matrices=False)
         direction = vt[0]
         if any(abs(direction @ d) > np.cos(np.deg2rad(min_angle_deg)) for _, d in chosen):
             continue
-        chosen.append(((centre + 0.5) * COARSE_SCALE - 0.5, direction))
+        chosen.append((centre * COARSE_SCALE, direction))
         if len(chosen) == max_lines:
             break
     return chosen

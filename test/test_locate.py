@@ -1,0 +1,132 @@
+"""The locator pipeline on rendered scenes with ground truth: accuracy, formats, self-checks, failures."""
+
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import pytest
+
+from cyl_locator.calibration import StereoRig, load_camera_info_pair, save_camera_info_pair
+from cyl_locator.locate.config import LocatorConfig
+from cyl_locator.locate.pipeline import locate
+from cyl_locator.sim.render import expose_pair
+from cyl_locator.sim.scenarios import BAD_CASES, bad_scene, random_scene
+from cyl_locator.sim.truth import ground_truth
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return LocatorConfig()
+
+
+@pytest.fixture(scope="module")
+def scenes(sim_config, renderer):
+    """Six fixed in-range scenes (two per part) rendered with noise, blur and speckle."""
+    rng = np.random.default_rng(77)
+    out = []
+    for k, part in enumerate(["unwinding_disk", "cloth_roll", "bobbin"] * 2):
+        scene = random_scene(sim_config, rng, seed=500 + k, part=part)
+        left, right = expose_pair(renderer.render(scene), scene)
+        out.append((scene, left, right, ground_truth(scene, sim_config.rig)))
+    return out
+
+
+def pose_errors(result, truth):
+    c, n = np.array(truth["centre"]), np.array(truth["normal"])
+    e = result.position - c
+    along = e @ n
+    return abs(along), np.linalg.norm(e - along * n), np.degrees(np.arccos(np.clip(result.normal @ n, -1, 1)))
+
+
+def test_in_range_scenes_are_located_accurately(scenes, sim_config, cfg):
+    for scene, left, right, truth in scenes:
+        result = locate(sim_config.rig, left, right, cfg)
+        assert result.ok, result.error
+        plane, radial, angle = pose_errors(result, truth)
+        # bounds from the benchmark's distribution with headroom (bench/results/locator.md)
+        assert plane < 0.06e-3 and radial < 0.12e-3 and angle < 0.2, (scene.part.name, plane, radial, angle)
+        assert result.part == scene.part.name and result.radius == scene.part.radius
+        assert result.normal @ np.array([0, 0, 1.0]) < 0  # outward: toward the cameras
+        assert len(result.edge_points) == 4
+        assert result.quality["skew_gap_m"] < 1e-4
+
+
+def test_camera_info_pair_gives_the_same_pose(scenes, sim_config, cfg, tmp_path):
+    save_camera_info_pair(sim_config.rig, tmp_path / "l.yaml", tmp_path / "r.yaml")
+    other = load_camera_info_pair(tmp_path / "l.yaml", tmp_path / "r.yaml")
+    _, left, right, _ = scenes[0]
+    a, b = locate(sim_config.rig, left, right, cfg), locate(other, left, right, cfg)
+    assert np.linalg.norm(a.position - b.position) < 1e-6
+
+
+def test_skew_gap_reports_extrinsic_drift(scenes, sim_config, cfg):
+    rig = sim_config.rig
+    _, left, right, _ = scenes[1]
+    base = locate(rig, left, right, cfg).quality["skew_gap_m"]
+    angle = np.deg2rad(0.05)  # 0.05° error in the stereo rotation about the optical axis
+    drift = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
+    drifted = StereoRig(rig.left, rig.right, drift @ rig.R, rig.T)
+    result = locate(drifted, left, right, cfg)
+    gap = result.quality["skew_gap_m"] if result.ok or "skew_gap_m" in result.quality else None
+    assert gap is not None and gap > base + 2e-4
+
+
+@pytest.fixture(scope="module")
+def bad(sim_config, renderer):
+    rng = np.random.default_rng(78)
+    out = {}
+    for k, case in enumerate(BAD_CASES):
+        scene = bad_scene(sim_config, case, rng, seed=600 + k)
+        out[case] = (scene, *expose_pair(renderer.render(scene), scene))
+    return out
+
+
+@pytest.mark.parametrize(("case", "reason"), [
+    ("laser_off", "no laser found"),
+    ("one_line", "one laser line only"),
+    ("no_part", "no part"),
+])
+def test_bad_cases_that_must_fail(bad, sim_config, cfg, case, reason):
+    _, left, right = bad[case]
+    result = locate(sim_config.rig, left, right, cfg)
+    assert not result.ok and reason in result.error, result.error
+
+
+@pytest.mark.parametrize("case", ["overexposed", "too_tilted", "partly_out_of_view", "outside_laser_cross"])
+def test_bad_cases_fail_or_are_right_to_a_millimetre(bad, sim_config, cfg, case):
+    scene, left, right = bad[case]
+    result = locate(sim_config.rig, left, right, cfg)
+    if result.ok:
+        _, _, angle = pose_errors(result, ground_truth(scene, sim_config.rig))
+        assert np.linalg.norm(result.position - scene.pose.centre) < 1e-3 and angle < 1.0
+    else:
+        assert result.error
+
+
+def test_degenerate_stripe_along_the_baseline_is_refused(sim_config, renderer, cfg):
+    scene = sim_config.scene("unwinding_disk", seed=3)
+    scene = scene.with_(laser=replace(scene.laser, cross_angle_deg=0.0))
+    left, right = expose_pair(renderer.render(scene), scene)
+    result = locate(sim_config.rig, left, right, cfg)
+    assert not result.ok and "degenerate" in result.error, result.error
+
+
+def test_wrong_image_size_and_empty_images(sim_config, cfg):
+    rig = sim_config.rig
+    small = np.zeros((480, 640), np.uint8)
+    result = locate(rig, small, small, cfg)
+    assert not result.ok and "calibration size" in result.error and "640x480" in result.error
+    result = locate(rig, np.zeros((0, 0), np.uint8), small, cfg)
+    assert not result.ok and "empty" in result.error
+    flat = np.full((960, 1280), 40, np.uint8)
+    result = locate(rig, flat, flat, cfg)
+    assert not result.ok and "no laser found" in result.error
+
+
+def test_colour_and_16_bit_images_are_accepted(scenes, sim_config, cfg):
+    _, left, right, truth = scenes[0]
+    colour = [cv2.cvtColor(im, cv2.COLOR_GRAY2BGR) for im in (left, right)]
+    deep = [im.astype(np.uint16) * 257 for im in (left, right)]
+    for pair in (colour, deep):
+        result = locate(sim_config.rig, *pair, cfg)
+        assert result.ok and pose_errors(result, truth)[1] < 0.12e-3
