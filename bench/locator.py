@@ -80,8 +80,8 @@ def main() -> int:
             rec["pointwise"] = {"ok": pw is not None, "time_ms": 1000 * (time.perf_counter() - start)}
             if pw is not None:
                 rec["pointwise"].update(errors(pw[0], pw[1], truth))
-            z = truth["centre"][2]
-            sg, sg_ms = sgbm(rig, left, right, (z - 0.06, z + 0.06), scene.part.radius)
+            z, reach = truth["centre"][2], 0.35 * scene.part.radius + 0.01  # the face's depth span, ±10°+
+            sg, sg_ms = sgbm(rig, left, right, (z - reach, z + reach), scene.part.radius)
             rec["sgbm"] = {"ok": sg is not None, "time_ms": sg_ms}
             if sg is not None:
                 rec["sgbm"].update(errors(sg[0], sg[1], truth))
