@@ -43,8 +43,9 @@ def test_in_range_scenes_are_located_accurately(scenes, sim_config, cfg):
         result = locate(sim_config.rig, left, right, cfg)
         assert result.ok, result.error
         plane, radial, angle = pose_errors(result, truth)
-        # bounds from the benchmark's distribution with headroom (bench/results/locator.md)
-        assert plane < 0.06e-3 and radial < 0.12e-3 and angle < 0.2, (scene.part.name, plane, radial, angle)
+        # bounds from the benchmark's distribution with headroom (bench/results/locator.md); the bobbin's
+        # short stripes set the plane and normal bounds
+        assert plane < 0.08e-3 and radial < 0.12e-3 and angle < 0.3, (scene.part.name, plane, radial, angle)
         assert result.part == scene.part.name and result.radius == scene.part.radius
         assert result.normal @ np.array([0, 0, 1.0]) < 0  # outward: toward the cameras
         assert len(result.edge_points) == 4

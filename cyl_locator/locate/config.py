@@ -45,7 +45,7 @@ class LocatorConfig:
     max_saturated_fraction: float = 0.15    # of all pixels at 255 in either image: refuse
     saturation_hint_fraction: float = 0.02  # above this, failures say the image is overexposed
     rim_half_width_px: tuple[float, ...] = (16.0, 5.0)  # profile half widths of the rim passes
-    rim_azimuths: int = 240
+    rim_azimuths: tuple[int, ...] = (120, 240)  # profiles around the rim in each pass
     min_rim_contrast_dn: float = 12.0
     min_rim_samples: int = 40
     max_rim_rms_m: float = 0.0004

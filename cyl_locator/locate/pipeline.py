@@ -240,6 +240,20 @@ def _choose_part(cfg: LocatorConfig, part: str | None, laser_radius: float) -> t
     return name, model
 
 
+def _flags(quality: dict, stripes: dict[str, list[Stripe]]) -> list[str]:
+    """Warnings about a result that is still given: a caller may ask for a second look."""
+    flags = []
+    if quality["rim_inlier_fraction"] < 0.5:
+        flags.append("rim_partly_inconsistent")  # a large arc of the outline disagreed with the rest
+    if quality["laser_vs_rim_m"] > 0.0015:
+        flags.append("laser_rim_disagree")
+    if max(s.saturated_fraction for side in SIDES for s in stripes[side]) > 0.5:
+        flags.append("stripe_saturated")
+    if quality["skew_gap_m"] > 2e-4:
+        flags.append("check_stereo_calibration")  # lines 0.2 mm or more apart: extrinsics may have drifted
+    return flags
+
+
 def _lap(start: float, stages: dict[str, float] | None = None) -> float:
     """Milliseconds since ``start`` minus the stages already booked."""
     return 1000 * (time.perf_counter() - start) - (sum(stages.values()) if stages else 0.0)
@@ -288,7 +302,8 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
         edges2 = (edges - plane.point) @ basis.T
         laser_centre, laser_radius = hyper_fit(edges2)
         name, model = _choose_part(cfg, part, laser_radius)
-        laser_fit = geometric_fit(edges2, laser_centre, model.radius - model.fillet / 2, fit_radius=False)
+        laser_fit = geometric_fit(edges2, laser_centre, model.radius - model.fillet / 2, fit_radius=False,
+                                  huber=np.inf, iterations=5)
         centre = laser_fit.centre
         laser_position = plane.point + centre @ basis
         if not cfg.min_distance_m <= laser_position[2] <= cfg.max_distance_m:
@@ -302,9 +317,9 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
         reach = model.radius + 0.01
         opened = {side: _without_stripes(rig, side, images[side], plane, basis, centre, reach) for side in SIDES}
         fit = None
-        for half_width in cfg.rim_half_width_px:
+        for half_width, azimuths in zip(cfg.rim_half_width_px, cfg.rim_azimuths, strict=True):
             samples = find_rim(rig, opened, plane, basis, centre, model, half_width, exclude,
-                               n_azimuths=cfg.rim_azimuths, min_contrast=cfg.min_rim_contrast_dn)
+                               n_azimuths=azimuths, min_contrast=cfg.min_rim_contrast_dn)
             count = sum(len(s.pixels) for s in samples)
             if count < cfg.min_rim_samples:
                 raise LocateFailure(f"edge points missing: only {count} rim samples found in both images")
@@ -326,7 +341,9 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
         if fit.rms > cfg.max_rim_rms_m:
             raise LocateFailure(f"rim not found reliably: residual {1000 * fit.rms:.2f} mm RMS")
         position = plane.point + fit.centre @ basis
-        quality["score"] = float(np.clip(1.0 - fit.rms / cfg.max_rim_rms_m, 0.0, 1.0))
+        quality["flags"] = _flags(quality, stripes)
+        quality["score"] = float(np.clip(1.0 - fit.rms / cfg.max_rim_rms_m, 0.0, 1.0)
+                                 * np.clip((quality["rim_inlier_fraction"] - 0.3) / 0.4, 0.0, 1.0))
         result = LocateResult(ok=True, position=position, normal=plane.normal, radius=model.radius, part=name,
                               edge_points=edges, quality=quality, debug=debug)
     except LocateFailure as err:

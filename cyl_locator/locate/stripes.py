@@ -40,7 +40,7 @@ def coarse_lines(image: np.ndarray, max_lines: int = 2, min_angle_deg: float = 2
     if level < 8:
         return []
     mask = (ridge > 0.4 * level).astype(np.uint8)
-    found = cv2.HoughLines(mask, 1, np.pi / 360, min_votes)
+    found = cv2.HoughLines(mask, 1, np.pi / 180, min_votes)
     if found is None:
         return []
     ys, xs = np.nonzero(mask)
