@@ -87,13 +87,15 @@ def _gauss_newton(points: np.ndarray, centre: np.ndarray, radius: float | np.nda
     w = np.ones(len(points))
     cov = np.full((3 if fit_radius else 2,) * 2, np.nan)
     res = np.zeros(len(points))
-    for _ in range(iterations):
+    scale = None
+    for k in range(iterations):
         d = points - c
-        dist = np.linalg.norm(d, axis=1)
+        dist = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
         res = dist - (base + offset)
         u = d / np.maximum(dist, 1e-15)[:, None]
         J = np.concatenate([-u, -np.ones((len(points), 1))], axis=1) if fit_radius else -u
-        scale = 1.4826 * np.median(np.abs(res[keep] - np.median(res[keep]))) + 1e-9
+        if k < 2:  # the robust scale settles after the first step
+            scale = 1.4826 * np.median(np.abs(res[keep] - np.median(res[keep]))) + 1e-9
         w = np.where(keep, np.minimum(1.0, huber * scale / np.maximum(np.abs(res), 1e-15)), 0.0)
         H = J.T @ (w[:, None] * J)
         step = np.linalg.solve(H, -J.T @ (w * res))

@@ -29,7 +29,7 @@ class LocatorConfig:
     min_stripe_height_dn: float = 18.0      # stripe peak above the local background
     stripe_half_width_px: float = 6.0       # half width of the profiles across a stripe (fine pass)
     sample_step_px: float = 1.0             # spacing of profiles along a stripe (fine pass)
-    coarse_step_px: float = 4.0             # spacing in the first pass along the coarse line
+    coarse_step_px: float = 6.0             # spacing in the first pass along the coarse line
     stripe_extent_margin_px: float = 30.0   # the fine pass reaches this far beyond the coarse face segment
     stripe_end_trim_px: float = 10.0        # line fits leave out this much at each end of a face segment
     line_threshold_px: float = 0.7          # inlier distance from a stripe's line
@@ -46,7 +46,8 @@ class LocatorConfig:
     saturation_hint_fraction: float = 0.02  # above this, failures say the image is overexposed
     rim_half_width_px: tuple[float, ...] = (16.0, 5.0)  # profile half widths of the rim passes
     rim_azimuths: tuple[int, ...] = (120, 240)  # profiles around the rim in each pass
-    min_rim_contrast_dn: float = 12.0
+    min_rim_contrast_dn: float = 6.0        # step across a rim sample
+    min_rim_gradient_dn: float = 3.0        # DN per pixel at a rim sample
     min_rim_samples: int = 40
     max_rim_rms_m: float = 0.0004
     part_radius_tolerance: float = 0.15     # relative, when the part is recognised by its radius

@@ -120,8 +120,8 @@ def _extract_stripe(rig: StereoRig, side: str, image: np.ndarray,
     u = np.arange(pos.min() - margin, pos.max() + margin, cfg.sample_step_px / f)
     on_line = line.point + u[:, None] * line.direction
     px = cam.pixels(on_line)
-    ahead = cam.pixels(on_line + 1e-4 * line.direction)
-    tangent = (ahead - px) / np.linalg.norm(ahead - px, axis=1, keepdims=True)
+    tangent = np.gradient(px, axis=0)  # samples are dense: neighbour differences follow the distortion
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
     normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
     inside = np.all((px >= cfg.stripe_half_width_px + 2) & (px <= [cam.width - cfg.stripe_half_width_px - 3,
                                                                     cam.height - cfg.stripe_half_width_px - 3]), axis=1)
@@ -319,7 +319,8 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
         fit = None
         for half_width, azimuths in zip(cfg.rim_half_width_px, cfg.rim_azimuths, strict=True):
             samples = find_rim(rig, opened, plane, basis, centre, model, half_width, exclude,
-                               n_azimuths=azimuths, min_contrast=cfg.min_rim_contrast_dn)
+                               n_azimuths=azimuths, min_contrast=cfg.min_rim_contrast_dn,
+                               min_gradient=cfg.min_rim_gradient_dn)
             count = sum(len(s.pixels) for s in samples)
             if count < cfg.min_rim_samples:
                 raise LocateFailure(f"edge points missing: only {count} rim samples found in both images")

@@ -97,7 +97,7 @@ def find_rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, ba
 
 
 def _outermost_edge(profiles: np.ndarray, offsets: np.ndarray, min_gradient: float,
-                    relative: float = 0.35) -> tuple[np.ndarray, np.ndarray]:
+                    relative: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
     """Sub-pixel position of the outermost strong intensity step of each profile, and its contrast (DN).
 
     Either polarity: at the silhouette the grazing rounded edge may be darker or brighter than the

@@ -81,7 +81,7 @@ def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: floa
     height = signal[rows, peak]
     index = np.arange(k, dtype=float)
     centre = peak.astype(float)
-    for _ in range(3):
+    for _ in range(2):
         window = np.clip(half_window + 0.5 - np.abs(index[None, :] - centre[:, None]), 0.0, 1.0)
         wts = signal * window
         total = wts.sum(axis=1)
