@@ -74,7 +74,8 @@ def main() -> int:
                             "stage_ms": result.debug.get("stage_ms", {})}}
             if result.ok:
                 rec["ours"].update(errors(result.position, result.normal, truth))
-                rec["ours"]["radius_mm"] = 1000 * abs(result.radius - truth["radius"])
+                rec["ours"].update(radius_mm=1000 * abs(result.radius - truth["radius"]),
+                                   score=result.quality["score"], flags=result.quality["flags"])
             start = time.perf_counter()
             pw = pointwise(rig, result, scene.part.radius) if result.debug.get("stripes") else None
             rec["pointwise"] = {"ok": pw is not None, "time_ms": 1000 * (time.perf_counter() - start)}
@@ -128,7 +129,14 @@ def write_table(records: list[dict], bad: list[dict]) -> None:
                          f"{stats([e['normal_deg'] for e in ok])} | "
                          f"{np.median(times):.1f} / {np.percentile(times, 95):.1f} |")
         failures = [r["ours"]["error"] for r in rows if not r["ours"]["ok"]]
-        lines += [""] + [f"- cyl_locator failure: {f}" for f in failures] + [""]
+        ours = [r["ours"] for r in rows if r["ours"]["ok"]]
+        low = [o for o in ours if o["score"] < 0.5]
+        flags = sorted({f for o in low for f in o["flags"]})
+        low_errors = ", ".join(f"{o['radial_mm']:.3f}" for o in low) or "-"
+        others = max((o["radial_mm"] for o in ours if o["score"] >= 0.5), default=0.0)
+        lines += ["", f"cyl_locator results with a low quality score (< 0.5; flags {flags}): {len(low)}, radial "
+                  f"errors {low_errors} mm; largest radial error of the others: {others:.3f} mm"]
+        lines += [f"- cyl_locator failure: {f}" for f in failures] + [""]
     stage = {k: np.median([r["ours"]["stage_ms"].get(k, 0.0) for r in records]) for k in
              ("checks", "stripes", "plane", "rim")}
     lines += ["Median stage times of cyl_locator (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in stage.items()), "",
