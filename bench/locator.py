@@ -138,7 +138,7 @@ def write_table(records: list[dict], bad: list[dict]) -> None:
                   f"errors {low_errors} mm; largest radial error of the others: {others:.3f} mm"]
         lines += [f"- cyl_locator failure: {f}" for f in failures] + [""]
     stage = {k: np.median([r["ours"]["stage_ms"].get(k, 0.0) for r in records]) for k in
-             ("checks", "stripes", "plane", "rim")}
+             ("checks", "stripes", "plane", "rim", "rim_check")}
     lines += ["Median stage times of cyl_locator (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in stage.items()), "",
               "## Bad cases", "", "| case | result |", "|---|---|"]
     for b in bad:

@@ -50,5 +50,6 @@ class LocatorConfig:
     min_rim_gradient_dn: float = 3.0        # DN per pixel at a rim sample
     min_rim_samples: int = 40
     max_rim_rms_m: float = 0.0004
+    max_rim_left_right_m: float = 0.00025   # left-only and right-only rim centres farther apart: refuse
     part_radius_tolerance: float = 0.15     # relative, when the part is recognised by its radius
     parts: dict[str, RimModel] = field(default_factory=load_part_models)

@@ -240,10 +240,24 @@ def _choose_part(cfg: LocatorConfig, part: str | None, laser_radius: float) -> t
     return name, model
 
 
+def _left_right_disagreement(rig: StereoRig, samples: list, plane: FacePlane, basis: np.ndarray,
+                             centre: np.ndarray, model: RimModel) -> float:
+    """Distance (m) between the centres the left and the right camera's rim samples give on their own.
+
+    A true outline gives the same centre in both views; an arc where a shading edge was taken for the
+    outline is seen differently by the two cameras and pulls their centres apart.
+    """
+    if any(len(s.pixels) < 10 for s in samples):
+        return 0.0
+    centres = [fit_rim(rig, [s], plane, basis, centre, model, fit_radius=False, outer_iterations=1)[0].centre
+               for s in samples]
+    return float(np.linalg.norm(centres[0] - centres[1]))
+
+
 def _flags(quality: dict, stripes: dict[str, list[Stripe]]) -> list[str]:
     """Warnings about a result that is still given: a caller may ask for a second look."""
     flags = []
-    if quality["rim_inlier_fraction"] < 0.5:
+    if quality["rim_inlier_fraction"] < 0.4:
         flags.append("rim_partly_inconsistent")  # a large arc of the outline disagreed with the rest
     if quality["laser_vs_rim_m"] > 0.0015:
         flags.append("laser_rim_disagree")
@@ -341,10 +355,16 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
         })
         if fit.rms > cfg.max_rim_rms_m:
             raise LocateFailure(f"rim not found reliably: residual {1000 * fit.rms:.2f} mm RMS")
+        split = _left_right_disagreement(rig, samples, plane, basis, fit.centre, model)
+        quality["rim_left_right_m"] = split
+        stages["rim_check"] = _lap(start, stages)
+        if split > cfg.max_rim_left_right_m:
+            raise LocateFailure(f"rim inconsistent between the cameras: their centres differ by {1000 * split:.2f} mm "
+                                "(part of the face outline is not visible; light the rim more evenly)")
         position = plane.point + fit.centre @ basis
         quality["flags"] = _flags(quality, stripes)
         quality["score"] = float(np.clip(1.0 - fit.rms / cfg.max_rim_rms_m, 0.0, 1.0)
-                                 * np.clip((quality["rim_inlier_fraction"] - 0.3) / 0.4, 0.0, 1.0))
+                                 * np.clip(1.0 - split / cfg.max_rim_left_right_m, 0.0, 1.0))
         result = LocateResult(ok=True, position=position, normal=plane.normal, radius=model.radius, part=name,
                               edge_points=edges, quality=quality, debug=debug)
     except LocateFailure as err:
