@@ -281,7 +281,7 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
     debug: dict = {}
     quality: dict = {}
     stages: dict[str, float] = {}
-    debug["stage_ms"] = stages
+    debug["stage_ms"] = quality["stage_ms"] = stages
     try:
         images = {"left": _gray(left, "left"), "right": _gray(right, "right")}
         for side in SIDES:
