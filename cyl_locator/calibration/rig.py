@@ -74,6 +74,11 @@ class StereoRig:
         """Distance between the camera centres (metres)."""
         return float(np.linalg.norm(self.T))
 
+    def viewing_axis(self) -> np.ndarray:
+        """Unit bisector of the two optical axes (left frame): the rig's nominal viewing direction."""
+        axis = np.array([0.0, 0.0, 1.0]) + self.R.T @ np.array([0.0, 0.0, 1.0])
+        return axis / np.linalg.norm(axis)
+
     def camera_centre(self, side: str) -> np.ndarray:
         """Optical centre of a camera in the left optical frame (metres)."""
         self.camera(side)

@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from cyl_locator.calibration import CalibrationError, StereoRig
+from cyl_locator.calibration.rig import SIDES
 from cyl_locator.locate.circle import geometric_fit, hyper_fit, plane_basis
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.lines import Line2D, face_segments, ransac_line, refine
@@ -21,7 +22,6 @@ from cyl_locator.locate.rim import RimModel, find_rim, fit_rim
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
 from cyl_locator.locate.stripes import clip_to_image, coarse_lines, stripe_samples
 
-SIDES = ("left", "right")
 _STRIPE_REMOVAL = np.ones((7, 7), np.uint8)  # rectangular: separable, fast
 FRAME_ID = "left_camera_optical_frame"
 
@@ -221,12 +221,6 @@ def _without_stripes(rig: StereoRig, side: str, image: np.ndarray, plane: FacePl
     return out
 
 
-def _tilt_deg(rig: StereoRig, normal: np.ndarray) -> float:
-    axis = np.array([0.0, 0.0, 1.0]) + rig.rotation_to_left("right") @ np.array([0.0, 0.0, 1.0])
-    axis /= np.linalg.norm(axis)
-    return float(np.degrees(np.arccos(np.clip(-normal @ axis, -1.0, 1.0))))
-
-
 def _choose_part(cfg: LocatorConfig, part: str | None, laser_radius: float) -> tuple[str | None, RimModel]:
     if part is not None:
         if part not in cfg.parts:
@@ -323,7 +317,7 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
         if not cfg.min_distance_m <= laser_position[2] <= cfg.max_distance_m:
             raise LocateFailure(f"outside detection range: face at {laser_position[2]:.3f} m, range "
                                 f"{cfg.min_distance_m}-{cfg.max_distance_m} m")
-        tilt = _tilt_deg(rig, plane.normal)
+        tilt = float(np.degrees(np.arccos(np.clip(-plane.normal @ rig.viewing_axis(), -1.0, 1.0))))
         if tilt > cfg.max_tilt_deg:
             raise LocateFailure(f"outside detection range: face tilted {tilt:.1f}° (limit {cfg.max_tilt_deg}°)")
         stages["plane"] = _lap(start, stages)

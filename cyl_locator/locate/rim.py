@@ -14,11 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from cyl_locator.calibration import StereoRig
+from cyl_locator.calibration.rig import SIDES
 from cyl_locator.locate.circle import CircleFit, consensus, geometric_fit
 from cyl_locator.locate.spatial import FacePlane
 from cyl_locator.locate.stripes import sample_along
-
-SIDES = ("left", "right")
 
 
 @dataclass(frozen=True)

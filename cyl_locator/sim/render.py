@@ -12,12 +12,11 @@ import cv2
 import numpy as np
 
 from cyl_locator.calibration import StereoRig
+from cyl_locator.calibration.rig import SIDES
 from cyl_locator.sim import laser as laser_model
 from cyl_locator.sim.geometry import BACKGROUND, BORE, FACE, FILLET, SIDE, Hits, cast
 from cyl_locator.sim.scene import Scene
 from cyl_locator.sim.texture import band_limited_rings, fractal_noise
-
-SIDES = ("left", "right")
 
 
 @dataclass

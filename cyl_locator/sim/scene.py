@@ -177,7 +177,7 @@ class SimConfig:
 def nominal_pose(rig: StereoRig, distance: float) -> Pose:
     """Point at ``distance`` along the bisector of the optical axes, from the baseline midpoint."""
     mid = 0.5 * (rig.camera_centre("left") + rig.camera_centre("right"))
-    axis = unit(np.array([0.0, 0.0, 1.0]) + rig.rotation_to_left("right") @ np.array([0.0, 0.0, 1.0]))
+    axis = rig.viewing_axis()
     centre = mid + distance * axis
     return Pose(centre=centre, normal=-axis)
 

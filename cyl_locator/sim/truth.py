@@ -53,8 +53,7 @@ def in_view(rig: StereoRig, scene: Scene) -> dict[str, bool]:
 
 def tilt_deg(scene: Scene, rig: StereoRig) -> float:
     """Angle between the face normal and the rig's nominal viewing axis (degrees)."""
-    axis = unit(np.array([0.0, 0.0, 1.0]) + rig.rotation_to_left("right") @ np.array([0.0, 0.0, 1.0]))
-    return float(np.degrees(np.arccos(np.clip(-unit(scene.pose.normal) @ axis, -1, 1))))
+    return float(np.degrees(np.arccos(np.clip(-unit(scene.pose.normal) @ rig.viewing_axis(), -1, 1))))
 
 
 def ground_truth(scene: Scene, rig: StereoRig) -> dict:
