@@ -27,7 +27,8 @@ demo: venv
 	$(BIN)/cyl-sim --out $(DEMO_OUT) --n 3 --seed 1
 	$(BIN)/cyl-sim --out $(DEMO_OUT)/bad --n 7 --seed 2 --bad
 	$(BIN)/cyl-locate --calib $(DEMO_OUT)/stereo.yaml --dir $(DEMO_OUT) --debug-image $(DEMO_OUT)/overlays
-	-$(BIN)/cyl-locate --calib $(DEMO_OUT)/stereo.yaml --dir $(DEMO_OUT)/bad --debug-image $(DEMO_OUT)/bad/overlays
+	$(BIN)/cyl-locate --calib $(DEMO_OUT)/stereo.yaml --dir $(DEMO_OUT)/bad --debug-image $(DEMO_OUT)/bad/overlays \
+		|| echo "demo: the bad cases are refused with their reasons (or located), as they should be"
 	@echo "demo: stereo pairs, calibration and ground truth in $(DEMO_OUT)/ (bad cases in $(DEMO_OUT)/bad/);"
 	@echo "demo: cyl-locate results above, overlays in $(DEMO_OUT)/overlays/ and $(DEMO_OUT)/bad/overlays/"
 
