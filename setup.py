@@ -13,7 +13,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.xml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
     ],
     package_data={PACKAGE: ["py.typed"]},
     install_requires=["setuptools"],
@@ -27,6 +28,8 @@ setup(
         "console_scripts": [
             "cyl-sim = cyl_locator.cli.sim:main",
             "cyl-locate = cyl_locator.cli.locate:main",
+            "camera_driver = cyl_locator.nodes.camera_driver:main",
+            "locator = cyl_locator.nodes.locator:main",
         ],
     },
 )

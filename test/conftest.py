@@ -7,6 +7,9 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
 os.environ.pop("ROS_LOCALHOST_ONLY", None)
 os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 100)
+# full-size images through shared memory, UDP on loopback only (see the profile)
+os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = os.path.join(os.path.dirname(__file__), os.pardir, "config",
+                                                            "fastdds_localhost.xml")
 
 from dataclasses import replace
 

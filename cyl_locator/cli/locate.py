@@ -54,8 +54,7 @@ def _run_pair(rig: StereoRig, cfg: LocatorConfig, left: Path, right: Path, part:
         images.append(image)
     result = locate(rig, images[0], images[1], cfg, part=part)
     if debug is not None:
-        overlay_input = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in (left, right)]
-        cv2.imwrite(str(debug), draw(rig, overlay_input[0], overlay_input[1], result))
+        cv2.imwrite(str(debug), draw(rig, images[0], images[1], result))
     return result
 
 

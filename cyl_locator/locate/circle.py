@@ -39,6 +39,18 @@ def hyper_fit(points: np.ndarray) -> tuple[np.ndarray, float]:
     return centre, float(radius)
 
 
+def _median(values: np.ndarray) -> float:
+    """Median of a 1-D array (by sorting: np.median's overhead dominates on a few hundred values)."""
+    v = np.sort(values)
+    m = len(v) // 2
+    return float(v[m] if len(v) % 2 else 0.5 * (v[m - 1] + v[m]))
+
+
+def robust_scale(values: np.ndarray) -> float:
+    """Normal-consistent median absolute deviation of 1-D ``values``."""
+    return 1.4826 * _median(np.abs(values - _median(values)))
+
+
 @dataclass(frozen=True)
 class CircleFit:
     """Fitted centre (2,), radius offset or radius, residuals (m) and the final robust weights."""
@@ -68,7 +80,7 @@ def geometric_fit(points: np.ndarray, centre: np.ndarray, radius: float | np.nda
     fit = _gauss_newton(points, centre, radius, fit_radius, huber, iterations, np.ones(len(points), bool))
     if reject is None:
         return fit
-    scale = max(1.4826 * float(np.median(np.abs(fit.residuals - np.median(fit.residuals)))), min_scale)
+    scale = max(robust_scale(fit.residuals), min_scale)
     keep = np.abs(fit.residuals) <= reject * scale
     if keep.sum() < 3 + fit_radius or keep.all():
         return fit
@@ -84,27 +96,34 @@ def _gauss_newton(points: np.ndarray, centre: np.ndarray, radius: float | np.nda
     c = np.asarray(centre, dtype=float).copy()
     offset = offset_start if per_point else float(radius)
     base = np.asarray(radius, dtype=float) if per_point else 0.0
-    w = np.ones(len(points))
-    cov = np.full((3 if fit_radius else 2,) * 2, np.nan)
-    res = np.zeros(len(points))
-    scale = None
+    x, y = points[:, 0], points[:, 1]
+    n = 3 if fit_radius else 2
+    scale = 0.0
     for k in range(iterations):
-        d = points - c
-        dist = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+        dx, dy = x - c[0], y - c[1]
+        dist = np.maximum(np.sqrt(dx * dx + dy * dy), 1e-15)
         res = dist - (base + offset)
-        u = d / np.maximum(dist, 1e-15)[:, None]
-        J = np.concatenate([-u, -np.ones((len(points), 1))], axis=1) if fit_radius else -u
+        ux, uy = dx / dist, dy / dist
         if k < 2:  # the robust scale settles after the first step
-            scale = 1.4826 * np.median(np.abs(res[keep] - np.median(res[keep]))) + 1e-9
-        w = np.where(keep, np.minimum(1.0, huber * scale / np.maximum(np.abs(res), 1e-15)), 0.0)
-        H = J.T @ (w[:, None] * J)
-        step = np.linalg.solve(H, -J.T @ (w * res))
+            scale = robust_scale(res[keep]) + 1e-9
+        w = np.minimum(1.0, huber * scale / np.maximum(np.abs(res), 1e-15)) * keep
+        wx, wy = w * ux, w * uy
+        # normal equations of J = [-ux, -uy(, -1)]
+        sxx, sxy, syy, gx, gy = float(wx @ ux), float(wx @ uy), float(wy @ uy), float(wx @ res), float(wy @ res)
+        if fit_radius:
+            sx, sy = float(wx.sum()), float(wy.sum())
+            H = np.array([[sxx, sxy, sx], [sxy, syy, sy], [sx, sy, float(w.sum())]])
+            step = np.linalg.solve(H, [gx, gy, float(w @ res)])
+        else:  # 2x2 in closed form
+            H = np.array([[sxx, sxy], [sxy, syy]])
+            det = sxx * syy - sxy * sxy
+            step = np.array([syy * gx - sxy * gy, sxx * gy - sxy * gx]) / det
         c += step[:2]
         if fit_radius:
             offset += step[2]
         if np.abs(step).max() < 1e-8:
             break
-    dof = max(int(keep.sum()) - H.shape[0], 1)
+    dof = max(int(keep.sum()) - n, 1)
     cov = np.linalg.inv(H) * (w * res**2).sum() / dof
     return CircleFit(centre=c, radius=offset, residuals=res, weights=w, covariance=cov)
 

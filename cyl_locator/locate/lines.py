@@ -60,8 +60,7 @@ def ransac_line(points: np.ndarray, scores: np.ndarray, threshold: float, iterat
         return np.zeros(n, dtype=bool)
     rng = np.random.default_rng(seed)
     p = scores / scores.sum() if scores.sum() > 0 else None
-    i = rng.choice(n, iterations, p=p)
-    j = rng.choice(n, iterations, p=p)
+    i, j = rng.choice(n, (2, iterations), p=p)
     d = points[j] - points[i]
     length = np.linalg.norm(d, axis=1)
     good = length > 1e-12

@@ -5,18 +5,21 @@ import numpy as np
 
 from cyl_locator.calibration import StereoRig
 from cyl_locator.locate.circle import plane_basis
-from cyl_locator.locate.pipeline import LocateResult
+from cyl_locator.locate.pipeline import LocateResult, gray8
 
 COLOURS = {"stripe": (0, 255, 255), "line": (255, 128, 0), "edge": (0, 0, 255), "rim": (0, 255, 0),
            "fit": (255, 0, 255)}
 
 
 def _bgr(image: np.ndarray) -> np.ndarray:
-    return cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image.copy()
+    return cv2.cvtColor(gray8(image), cv2.COLOR_GRAY2BGR)
 
 
 def draw(rig: StereoRig, left: np.ndarray, right: np.ndarray, result: LocateResult) -> np.ndarray:
-    """Left and right overlays side by side (BGR), with the result or the failure reason written on top."""
+    """Left and right overlays side by side (BGR), with the result or the failure reason written on top.
+
+    The images may be mono or BGR, 8 or 16 bit (drawn on their 8-bit grey version).
+    """
     panels = []
     dbg = result.debug
     for side, image in (("left", left), ("right", right)):

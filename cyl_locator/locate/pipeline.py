@@ -74,7 +74,8 @@ class LocateResult:
         }
 
 
-def _gray(image: np.ndarray, name: str) -> np.ndarray:
+def gray8(image: np.ndarray, name: str = "the") -> np.ndarray:
+    """An 8-bit grey image of a mono or BGR, 8- or 16-bit image (16-bit: the high byte); LocateFailure if unusable."""
     if image is None or image.size == 0:
         raise LocateFailure(f"{name} image is empty or unreadable")
     if image.ndim == 3:
@@ -277,7 +278,7 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
     stages: dict[str, float] = {}
     debug["stage_ms"] = quality["stage_ms"] = stages
     try:
-        images = {"left": _gray(left, "left"), "right": _gray(right, "right")}
+        images = {"left": gray8(left, "left"), "right": gray8(right, "right")}
         for side in SIDES:
             try:
                 rig.check_image_size(side, images[side].shape, image=f"the {side} image")
@@ -325,14 +326,16 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
         reach = model.radius + 0.01
         opened = {side: _without_stripes(rig, side, images[side], plane, basis, centre, reach) for side in SIDES}
         fit = None
-        for half_width, azimuths in zip(cfg.rim_half_width_px, cfg.rim_azimuths, strict=True):
+        for k, (half_width, azimuths) in enumerate(zip(cfg.rim_half_width_px, cfg.rim_azimuths, strict=True)):
             samples = find_rim(rig, opened, plane, basis, centre, model, half_width, exclude,
                                n_azimuths=azimuths, min_contrast=cfg.min_rim_contrast_dn,
                                min_gradient=cfg.min_rim_gradient_dn)
             count = sum(len(s.pixels) for s in samples)
             if count < cfg.min_rim_samples:
                 raise LocateFailure(f"edge points missing: only {count} rim samples found in both images")
-            fit, rim3, rim_inliers = fit_rim(rig, samples, plane, basis, centre, model, fit_radius=False)
+            last = k == len(cfg.rim_azimuths) - 1  # earlier passes only bring the centre closer
+            fit, rim3, rim_inliers = fit_rim(rig, samples, plane, basis, centre, model, fit_radius=False,
+                                             outer_iterations=2 if last else 1)
             centre = fit.centre
         debug["rim"] = samples
         stages["rim"] = _lap(start, stages)

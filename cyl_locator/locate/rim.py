@@ -107,7 +107,9 @@ def _outermost_edge(profiles: np.ndarray, offsets: np.ndarray, min_gradient: flo
     step = offsets[1] - offsets[0]
     smooth = profiles.copy()
     smooth[:, 1:-1] = 0.25 * profiles[:, :-2] + 0.5 * profiles[:, 1:-1] + 0.25 * profiles[:, 2:]
-    g = np.abs(np.gradient(smooth, step, axis=1))
+    g = np.empty_like(smooth)  # |central differences|, one-sided at the ends (np.gradient, without its overhead)
+    g[:, 1:-1] = np.abs(smooth[:, 2:] - smooth[:, :-2]) / (2 * step)
+    g[:, 0], g[:, -1] = np.abs(smooth[:, 1] - smooth[:, 0]) / step, np.abs(smooth[:, -1] - smooth[:, -2]) / step
     strong = g >= np.maximum(min_gradient, relative * g.max(axis=1, keepdims=True))
     peak = np.zeros_like(strong)
     peak[:, 1:-1] = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] > g[:, 2:])
@@ -128,11 +130,12 @@ def _outermost_edge(profiles: np.ndarray, offsets: np.ndarray, min_gradient: flo
 
 
 def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: np.ndarray, centre: np.ndarray,
-            model: RimModel, fit_radius: bool, outer_iterations: int = 2,
-            consensus_threshold: float = 1e-4) -> tuple[CircleFit, np.ndarray, np.ndarray]:
+            model: RimModel, fit_radius: bool, outer_iterations: int = 2, consensus_threshold: float = 1e-4,
+            outside_weight: float = 2.0) -> tuple[CircleFit, np.ndarray, np.ndarray]:
     """Face centre (plane frame) from silhouette rays of both cameras under the rounded-edge contour model.
 
-    The samples that agree on one circle (within ``consensus_threshold`` m) are found first; then the
+    The samples that agree on one circle (within ``consensus_threshold`` m, samples outside it counting
+    ``outside_weight`` against it: a silhouette never lies outside the outline) are found first; then the
     model is iterated on them. Returns the fit (``radius`` = fitted radius offset when ``fit_radius``),
     the 3-D contour points and the inlier mask.
     """
@@ -155,7 +158,7 @@ def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: 
         pts3 = origins + t[:, None] * rays
         pts2 = (pts3 - plane.point) @ basis.T
         if inliers is None:
-            inliers = consensus(pts2, radii, c, consensus_threshold)
+            inliers = consensus(pts2, radii, c, consensus_threshold, outside_weight=outside_weight)
         fit = geometric_fit(pts2[inliers], c, radii[inliers], fit_radius=fit_radius, reject=3.0, min_scale=2e-5)
         c = fit.centre
         offset += fit.radius if fit_radius else 0.0

@@ -43,9 +43,8 @@ def coarse_lines(image: np.ndarray, max_lines: int = 2, min_angle_deg: float = 2
     found = cv2.HoughLines(mask, 1, np.pi / 180, min_votes)
     if found is None:
         return []
-    ys, xs = np.nonzero(mask)
-    pts = np.stack([xs, ys], axis=1).astype(float)
-    response = ridge[ys, xs].astype(float)
+    pts = cv2.findNonZero(mask).reshape(-1, 2).astype(float)
+    response = ridge[pts[:, 1].astype(int), pts[:, 0].astype(int)].astype(float)
     rho, theta = found[:candidates, 0, 0], found[:candidates, 0, 1]
     near = np.abs(np.outer(np.cos(theta), pts[:, 0]) + np.outer(np.sin(theta), pts[:, 1]) - rho[:, None]) < 1.5
     votes, score = near.sum(axis=1), near @ response
@@ -74,7 +73,7 @@ def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: floa
     window is symmetric about the stripe and the truncation bias is small.
     """
     n, k = profiles.shape
-    background = np.minimum(profiles[:, :2].mean(axis=1), profiles[:, -2:].mean(axis=1))
+    background = 0.5 * np.minimum(profiles[:, 0] + profiles[:, 1], profiles[:, -1] + profiles[:, -2])
     signal = np.clip(profiles - background[:, None], 0.0, None)
     peak = np.argmax(profiles, axis=1)
     rows = np.arange(n)
@@ -99,9 +98,9 @@ def sample_along(image: np.ndarray, points: np.ndarray, normals: np.ndarray, hal
     the sensor's.
     """
     offsets = np.arange(-half_width, half_width + 1e-9, step)
-    coords = points[:, None, :] + offsets[None, :, None] * normals[:, None, :]
-    mapx = np.ascontiguousarray(coords[..., 0], dtype=np.float32)
-    mapy = np.ascontiguousarray(coords[..., 1], dtype=np.float32)
+    step_x, step_y = np.outer(normals[:, 0], offsets), np.outer(normals[:, 1], offsets)
+    mapx = (points[:, :1] + step_x).astype(np.float32)
+    mapy = (points[:, 1:] + step_y).astype(np.float32)
     values = cv2.remap(image, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return values.astype(float), offsets
 

@@ -1,0 +1,30 @@
+# camera_driver parameters (any node name matches). Units: SI; frames: the left camera optical frame.
+/**:
+  ros__parameters:
+    source: sim                 # sim | files | opencv
+    trigger: free_run           # free_run (at rate_hz) | on_demand (~/capture only)
+    rate_hz: 5.0
+    calibration_file: ""        # stereo.yaml; empty: the package's simulated rig (config/stereo.yaml)
+    camera_info_left: ""        # or a ROS camera_info pair instead of calibration_file
+    camera_info_right: ""
+    frame_prefix: ""            # optical frames: <prefix>left_camera_optical_frame, <prefix>right_...
+    files_dir: ""               # files source: folder of <scene>/left.png + right.png
+    files_loop: true
+    sim:
+      config: ""                # simulator configuration; empty: config/sim.yaml
+      part: ""                  # part-table entry; empty: the first part
+      # position: [x, y, z]     # face centre (m); unset: the simulator's nominal pose
+      # normal: [nx, ny, nz]    # outward face normal; unset: facing the rig
+      roll: 0.0                 # rad
+      ambient: 1.0
+      exposure: 0.45
+      seed: 0
+      laser_on: true            # laser state while no laser controller is connected
+    opencv:
+      left_device: "0"          # index (/dev/videoN) or path
+      right_device: "1"
+      side_by_side: false       # one device delivering left|right halves
+      width: 0                  # 0: device default
+      height: 0
+      exposure: -1.0            # < 0: device default (CAP_PROP_EXPOSURE units)
+      gain: -1.0

@@ -1,0 +1,20 @@
+# locator parameters (any node name matches). Units: SI; poses in the left camera optical frame.
+/**:
+  ros__parameters:
+    calibration_file: ""        # stereo.yaml; empty: the package's simulated rig (config/stereo.yaml)
+    camera_info_left: ""        # or a ROS camera_info pair instead of calibration_file
+    camera_info_right: ""
+    mode: continuous            # continuous | on_demand
+    measure_timeout_s: 5.0
+    capture_service: camera_driver/capture   # called by ~/measure in on_demand mode; empty: not called
+    approximate_sync: false     # exact stamps by default
+    approximate_sync_tolerance_seconds: 0.01
+    queue_size: 5
+    max_frame_age_s: 2.0
+    image_qos: sensor_data      # sensor_data | reliable
+    part: ""                    # empty: recognised by its radius
+    parts_file: ""              # empty: config/parts.yaml
+    min_score: 0.0
+    publish_debug_image: true
+    skew_gap_warn_m: 0.0001
+    diagnostics_period_s: 1.0

@@ -1,0 +1,208 @@
+"""camera_driver: publishes synchronised stereo images and camera infos from the simulator, files or OpenCV.
+
+Topics (relative, meant for a namespace such as ``/stereo``): ``left/image_raw``, ``right/image_raw``
+(sensor_msgs/Image), ``left/camera_info``, ``right/camera_info``; one stamp for all four of a capture;
+frames ``<frame_prefix>left_camera_optical_frame`` / ``...right...``. In ``sim`` mode also
+``~/ground_truth`` (geometry_msgs/PoseStamped, the true face pose, same stamp). Service ``~/capture``
+(std_srvs/Trigger) captures and publishes one pair (any trigger mode).
+"""
+
+import threading
+from collections.abc import Callable
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header
+from std_srvs.srv import Trigger
+
+from cyl_locator.capture.files import FileReplay
+from cyl_locator.capture.opencv_camera import DeviceSettings, OpenCVStereo
+from cyl_locator.capture.sim_camera import SimCamera, SimSettings
+from cyl_locator.nodes.image_encoding import array_to_image
+from cyl_locator.nodes.messages import camera_info, face_pose
+from cyl_locator.nodes.parameters import Param, declare, log_parameters
+from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
+from cyl_locator.nodes.runner import run
+from cyl_locator.sim.scene import load_sim_config
+
+SOURCES = ("sim", "files", "opencv")
+TRIGGERS = ("free_run", "on_demand")
+
+
+def _vector(length: int) -> Callable[[object], str | None]:
+    def check(value: object) -> str | None:
+        if value is None:
+            return None
+        v = list(value)
+        if len(v) != length or not all(np.isfinite(v)):
+            return f"needs {length} finite numbers, got {v}"
+        return None
+    return check
+
+
+def parameter_table() -> tuple[Param, ...]:
+    """The driver's parameters (defaults as in config/camera_driver.yaml)."""
+    return (
+        Param("source", "sim", "where pairs come from", choices=SOURCES, read_only=True),
+        Param("trigger", "free_run", "free_run: capture at rate_hz; on_demand: only on ~/capture", choices=TRIGGERS),
+        Param("rate_hz", 5.0, "capture rate in free_run (Hz)", low=0.1, high=60.0),
+        *CALIBRATION_PARAMS,
+        Param("frame_prefix", "", "prefix of the optical frame ids (e.g. 'cell1_')", read_only=True),
+        Param("files_dir", "", "files source: folder of pairs (<dir>/<scene>/left.png, right.png)", read_only=True),
+        Param("files_loop", True, "files source: start again after the last pair"),
+        Param("sim.config", "", "sim source: simulator configuration (empty: the package's config/sim.yaml)",
+              read_only=True),
+        Param("sim.part", "", "sim source: part-table entry (empty: the first part)"),
+        Param("sim.position", Parameter.Type.DOUBLE_ARRAY, "sim source: face centre [x, y, z] in the left "
+              "optical frame (m); unset: the simulator's nominal pose", check=_vector(3)),
+        Param("sim.normal", Parameter.Type.DOUBLE_ARRAY, "sim source: outward face normal [nx, ny, nz] (left "
+              "optical frame); unset: facing the rig", check=_vector(3)),
+        Param("sim.roll", 0.0, "sim source: turn of the part about its axis (rad)", low=-6.3, high=6.3),
+        Param("sim.ambient", 1.0, "sim source: room light (1 = nominal)", low=0.0, high=10.0),
+        Param("sim.exposure", 0.45, "sim source: exposure (255 * exposure DN for white under ambient 1)",
+              low=0.01, high=10.0),
+        Param("sim.seed", 0, "sim source: texture and noise seed", low=0, high=2**31 - 1),
+        Param("sim.laser_on", True, "sim source: laser state while no laser controller is connected"),
+        Param("opencv.left_device", "0", "opencv source: left device index or path", read_only=True),
+        Param("opencv.right_device", "1", "opencv source: right device index or path", read_only=True),
+        Param("opencv.side_by_side", False, "opencv source: one device delivering left|right halves",
+              read_only=True),
+        Param("opencv.width", 0, "opencv source: frame width (px, 0 = device default)", low=0, high=8192,
+              read_only=True),
+        Param("opencv.height", 0, "opencv source: frame height (px, 0 = device default)", low=0, high=8192,
+              read_only=True),
+        Param("opencv.exposure", -1.0, "opencv source: CAP_PROP_EXPOSURE (device units, < 0 = default)",
+              low=-1.0, high=1e6, read_only=True),
+        Param("opencv.gain", -1.0, "opencv source: CAP_PROP_GAIN (device units, < 0 = default)", low=-1.0,
+              high=1e6, read_only=True),
+    )
+
+
+class CameraDriver(Node):
+    """Publishes one synchronised pair per capture (timer or service)."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__("camera_driver", **kwargs)
+        self.p = declare(self, parameter_table(), self._on_change)
+        log_parameters(self, self.p)
+        self.rig = load_rig_from(self.p)
+        prefix = self.p["frame_prefix"]
+        self.frames = {side: f"{prefix}{side}_camera_optical_frame" for side in ("left", "right")}
+        self._source = self.p["source"]
+        self._sim: SimCamera | None = None
+        self._files: FileReplay | None = None
+        self._cams: OpenCVStereo | None = None
+        if self._source == "sim":
+            self._sim = SimCamera(load_sim_config(self.p["sim.config"] or None, rig=self.rig),
+                                  self._sim_settings(self.p))
+        elif self._source == "files":
+            if not self.p["files_dir"]:
+                raise ValueError("source 'files' needs files_dir")
+            self._files = FileReplay(self.p["files_dir"], loop=self.p["files_loop"])
+        else:
+            self._cams = OpenCVStereo(DeviceSettings(
+                left=self.p["opencv.left_device"], right=self.p["opencv.right_device"],
+                side_by_side=self.p["opencv.side_by_side"], width=self.p["opencv.width"],
+                height=self.p["opencv.height"], exposure=self.p["opencv.exposure"], gain=self.p["opencv.gain"]))
+        self._capture_lock = threading.Lock()
+        self.captured = 0
+        self.pub = {side: self.create_publisher(Image, f"{side}/image_raw", 5) for side in ("left", "right")}
+        self.info_pub = {side: self.create_publisher(CameraInfo, f"{side}/camera_info", 5)
+                         for side in ("left", "right")}
+        self.truth_pub = self.create_publisher(PoseStamped, "~/ground_truth", 5) if self._sim else None
+        group = MutuallyExclusiveCallbackGroup()
+        self.create_service(Trigger, "~/capture", self._on_capture, callback_group=group)
+        self._timer_group = MutuallyExclusiveCallbackGroup()
+        self._timer = None
+        self._set_timer(self.p["trigger"], self.p["rate_hz"])
+        self.get_logger().info(f"camera_driver ready: source={self._source}, trigger={self.p['trigger']}, "
+                               f"rig {self.rig.source}")
+
+    @staticmethod
+    def _sim_settings(p: dict) -> SimSettings:
+        return SimSettings(part=p["sim.part"], position=tuple(p["sim.position"] or ()),
+                           normal=tuple(p["sim.normal"] or ()),
+                           roll=p["sim.roll"], ambient=p["sim.ambient"], exposure=p["sim.exposure"],
+                           seed=p["sim.seed"])
+
+    def _on_change(self, changed: dict) -> str | None:
+        new = {**self.p, **changed}
+        if self._sim is not None and any(k.startswith("sim.") for k in changed):
+            try:
+                self._sim.configure(self._sim_settings(new))
+            except ValueError as err:
+                return str(err)
+        if self._files is not None and "files_loop" in changed:
+            self._files.loop = changed["files_loop"]
+        self.p = new
+        if "trigger" in changed or "rate_hz" in changed:
+            self._set_timer(new["trigger"], new["rate_hz"])
+        return None
+
+    def _set_timer(self, trigger: str, rate_hz: float) -> None:
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+            self._timer = None
+        if trigger == "free_run":
+            self._timer = self.create_timer(1.0 / rate_hz, self._on_timer, callback_group=self._timer_group)
+
+    def _on_timer(self) -> None:
+        try:
+            self.capture()
+        except OSError as err:  # DeviceError included
+            self.get_logger().error(f"capture failed: {err}", throttle_duration_sec=5.0)
+
+    def _on_capture(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        try:
+            stamp = self.capture()
+        except OSError as err:  # DeviceError included
+            response.success, response.message = False, f"capture failed: {err}"
+            return response
+        if stamp is None:
+            response.success, response.message = False, "no more pairs: the files source played every pair once"
+        else:
+            response.success, response.message = True, f"captured pair stamped {stamp.sec}.{stamp.nanosec:09d}"
+        return response
+
+    def capture(self):
+        """Capture and publish one pair; returns its stamp, or None when the files source is exhausted."""
+        with self._capture_lock:
+            truth = None
+            if self._sim is not None:
+                self._sim.prepare()  # a changed scene is rendered before the exposure instant
+                # the simulated exposure happens at this instant, in the state read now
+                stamp = self.get_clock().now().to_msg()
+                shot = self._sim.capture(laser_on=self.p["sim.laser_on"])
+                left, right, truth = shot.left, shot.right, shot.truth
+            elif self._files is not None:
+                pair = self._files.next_pair()
+                if pair is None:
+                    return None
+                left, right, _ = pair
+            else:
+                left, right = self._cams.grab()
+            if self._sim is None:  # a replayed pair was just read, a device frame just grabbed
+                stamp = self.get_clock().now().to_msg()
+            for side, image in (("left", left), ("right", right)):
+                header = Header(stamp=stamp, frame_id=self.frames[side])
+                self.info_pub[side].publish(camera_info(self.rig, side, header))
+                self.pub[side].publish(array_to_image(image, header=header))
+            if truth is not None and truth.get("centre") is not None:
+                header = Header(stamp=stamp, frame_id=self.frames["left"])
+                self.truth_pub.publish(face_pose(np.array(truth["centre"]), np.array(truth["normal"]), header))
+            self.captured += 1
+            return stamp
+
+    def close(self) -> None:
+        """Release the cameras."""
+        if self._cams is not None:
+            self._cams.close()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``camera_driver``."""
+    return run(CameraDriver, "camera_driver", __doc__, parameter_table(), args)

@@ -1,0 +1,82 @@
+"""Conversions between core types and ROS messages: camera info, poses, markers, stamps."""
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Vector3
+from sensor_msgs.msg import CameraInfo
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+from cyl_locator.calibration import StereoRig
+from cyl_locator.locate.circle import plane_basis
+
+
+def stamp_ns(stamp: Time) -> int:
+    """A header stamp in integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def camera_info(rig: StereoRig, side: str, header: Header) -> CameraInfo:
+    """The CameraInfo of one camera of the rig (rectification r, p included) with ``header``."""
+    msg = CameraInfo(**rig.to_camera_info(side))
+    msg.header = header
+    return msg
+
+
+def face_rotation(normal: np.ndarray) -> np.ndarray:
+    """Columns x, y, z of the face frame: z = outward normal, x = the camera x axis projected on the face."""
+    basis = plane_basis(np.asarray(normal, dtype=float))
+    return np.stack([basis[0], basis[1], normal], axis=1)
+
+
+def quaternion(rotation: np.ndarray) -> Quaternion:
+    """Unit quaternion of a rotation matrix (Shepperd's method, w >= 0)."""
+    m = rotation
+    trace = np.trace(m)
+    if trace > 0:
+        s = 2.0 * np.sqrt(1.0 + trace)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+    else:
+        i = int(np.argmax(np.diag(m)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+        q = [0.0, 0.0, 0.0, (m[k, j] - m[j, k]) / s]
+        q[i] = 0.25 * s
+        q[j] = (m[j, i] + m[i, j]) / s
+        q[k] = (m[k, i] + m[i, k]) / s
+    q = np.array(q)
+    q *= np.sign(q[3]) if q[3] != 0 else 1.0
+    q /= np.linalg.norm(q)
+    return Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+
+
+def rotation_of(q: Quaternion) -> np.ndarray:
+    """Rotation matrix of a unit quaternion."""
+    x, y, z, w = q.x, q.y, q.z, q.w
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def face_pose(position: np.ndarray, normal: np.ndarray, header: Header) -> PoseStamped:
+    """PoseStamped of a face: origin at the centre (m), z along the outward normal, x as in face_rotation."""
+    msg = PoseStamped(header=header)
+    msg.pose = Pose(position=Point(x=float(position[0]), y=float(position[1]), z=float(position[2])),
+                    orientation=quaternion(face_rotation(normal)))
+    return msg
+
+
+def face_markers(position: np.ndarray, normal: np.ndarray, radius: float, header: Header, ns: str = "face",
+                 ok: bool = True) -> MarkerArray:
+    """RViz markers: the fitted disk (a thin cylinder) and the normal (an arrow 2 radii long)."""
+    colour = ColorRGBA(r=0.1, g=0.8, b=0.2, a=0.6) if ok else ColorRGBA(r=0.9, g=0.2, b=0.1, a=0.6)
+    disk = Marker(header=header, ns=ns, id=0, type=Marker.CYLINDER, action=Marker.ADD)
+    disk.pose = face_pose(position, normal, header).pose
+    disk.scale = Vector3(x=2 * radius, y=2 * radius, z=0.001)
+    disk.color = colour
+    arrow = Marker(header=header, ns=ns, id=1, type=Marker.ARROW, action=Marker.ADD)
+    tip = np.asarray(position) + 2 * radius * np.asarray(normal)
+    arrow.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in (position, tip)]
+    arrow.scale = Vector3(x=0.004, y=0.008, z=0.01)
+    arrow.color = ColorRGBA(r=0.1, g=0.3, b=1.0, a=0.9)
+    return MarkerArray(markers=[disk, arrow])

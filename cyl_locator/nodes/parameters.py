@@ -1,0 +1,90 @@
+"""Declaring a node's parameters from one table: descriptors with description, unit, range and choices.
+
+ROS enforces the type and numeric range; ``choices`` and a per-parameter ``check`` are enforced by the
+set-parameters callback that :func:`declare` installs, both at start-up (overrides from YAML or the
+command line) and on every change, so a bad value is refused with a clear reason.
+"""
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter: name, default, description (with the unit), optional range, choices and check."""
+
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: Sequence[str] = ()
+    check: Callable[[Any], str | None] | None = None  # returns the problem, or None when fine
+    read_only: bool = False
+
+    def descriptor(self) -> ParameterDescriptor:
+        """The ROS descriptor of this parameter."""
+        text = self.description + (f" (one of: {', '.join(self.choices)})" if self.choices else "")
+        desc = ParameterDescriptor(description=text, read_only=self.read_only)
+        if self.low is not None and not isinstance(self.default, Parameter.Type):
+            if isinstance(self.default, int) and not isinstance(self.default, bool):
+                desc.integer_range = [IntegerRange(from_value=int(self.low), to_value=int(self.high), step=0)]
+            else:
+                desc.floating_point_range = [FloatingPointRange(from_value=float(self.low),
+                                                                to_value=float(self.high), step=0.0)]
+        return desc
+
+    def problem(self, value: Any) -> str | None:
+        """Why ``value`` is refused, or None."""
+        if self.choices and value not in self.choices:
+            return f"{self.name} must be one of {', '.join(self.choices)}, got {value!r}"
+        return self.check(value) if self.check else None
+
+
+class ParameterError(ValueError):
+    """A parameter value refused at start-up."""
+
+
+def declare(node: Node, table: Sequence[Param], on_change: Callable[[dict[str, Any]], str | None] | None = None
+            ) -> dict[str, Any]:
+    """Declare every parameter of ``table`` and return the effective values (ParameterError when refused).
+
+    ``on_change`` gets the changed values of a later set-parameters request after they passed their own
+    checks; it may refuse them by returning a reason.
+    """
+    by_name = {p.name: p for p in table}
+    values = {}
+    for p in table:
+        values[p.name] = node.declare_parameter(p.name, p.default, p.descriptor()).value
+        problem = p.problem(values[p.name])
+        if problem:
+            raise ParameterError(problem)
+
+    def callback(params: list[Parameter]) -> SetParametersResult:
+        changed = {}
+        for param in params:
+            spec = by_name.get(param.name)
+            if spec is None:
+                continue
+            problem = spec.problem(param.value)
+            if problem:
+                return SetParametersResult(successful=False, reason=problem)
+            changed[param.name] = param.value
+        if changed and on_change is not None:
+            reason = on_change(changed)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(callback)
+    return values
+
+
+def log_parameters(node: Node, values: dict[str, Any]) -> None:
+    """Print the effective parameters once at start-up."""
+    node.get_logger().info("parameters: " + ", ".join(f"{k}={v!r}" for k, v in sorted(values.items())))

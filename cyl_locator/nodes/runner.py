@@ -1,0 +1,63 @@
+"""Entry-point helper: init, spin a multi-threaded executor, shut down cleanly (Ctrl-C, SIGTERM)."""
+
+import os
+import sys
+from collections.abc import Callable, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+
+from cyl_locator.calibration import CalibrationError
+from cyl_locator.nodes.parameters import Param, ParameterError
+from cyl_locator.paths import config_file
+
+STARTUP_ERRORS = (CalibrationError, ParameterError, OSError, ValueError)
+
+
+def usage(executable: str, doc: str, table: Sequence[Param]) -> str:
+    """The ``--help`` text: what the node does and every parameter with its default."""
+    lines = [f"usage: ros2 run cyl_locator {executable} [--ros-args -r __ns:=/NS -p NAME:=VALUE "
+             "--params-file FILE ...]", "", doc.strip(), "", "parameters:"]
+    for p in table:
+        default = "(unset)" if isinstance(p.default, rclpy.Parameter.Type) else repr(p.default)
+        lines.append(f"  {p.name} = {default}{'  [read-only]' if p.read_only else ''}")
+        lines.append(f"      {p.descriptor().description}")
+    return "\n".join(lines)
+
+
+def run(factory: Callable[[], Node], executable: str, doc: str, table: Sequence[Param],
+        args: list[str] | None = None, threads: int = 4) -> int:
+    """Run the node ``factory`` builds until shutdown; a start-up error is printed and gives exit status 2.
+
+    ``--help`` before any ``--ros-args`` prints :func:`usage`. Unless FASTRTPS_DEFAULT_PROFILES_FILE is
+    set, Fast DDS gets the package's large-image profile (config/fastdds_large_images.xml), without which
+    best-effort 1280x960 images are mostly lost.
+    """
+    args = list(sys.argv if args is None else args)
+    own = args[1:args.index("--ros-args")] if "--ros-args" in args else args[1:]
+    if "--help" in own or "-h" in own:
+        print(usage(executable, doc, table))
+        return 0
+    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(config_file("fastdds_large_images.xml")))
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = factory()
+        except STARTUP_ERRORS as err:
+            print(f"[FATAL] cannot start: {err}", file=sys.stderr, flush=True)
+            return 2
+        executor = MultiThreadedExecutor(num_threads=threads)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

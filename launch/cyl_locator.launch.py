@@ -1,0 +1,31 @@
+"""Cell PC: camera driver + locator in one namespace, parameters from the package's config/ (or yours).
+
+ros2 launch cyl_locator cyl_locator.launch.py namespace:=stereo \
+        driver_params:=/path/camera_driver.yaml locator_params:=/path/locator.yaml
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+from launch import LaunchDescription
+
+
+def generate_launch_description() -> LaunchDescription:
+    """Both nodes under ``namespace``, each with its parameter file."""
+    config = os.path.join(get_package_share_directory("cyl_locator"), "config")
+    namespace = LaunchConfiguration("namespace")
+    return LaunchDescription([
+        DeclareLaunchArgument("namespace", default_value="stereo", description="namespace of both nodes"),
+        DeclareLaunchArgument("driver_params", default_value=os.path.join(config, "camera_driver.yaml"),
+                              description="camera_driver parameter file"),
+        DeclareLaunchArgument("locator_params", default_value=os.path.join(config, "locator.yaml"),
+                              description="locator parameter file"),
+        Node(package="cyl_locator", executable="camera_driver", name="camera_driver", namespace=namespace,
+             parameters=[LaunchConfiguration("driver_params")], output="screen"),
+        Node(package="cyl_locator", executable="locator", name="locator", namespace=namespace,
+             parameters=[LaunchConfiguration("locator_params")], output="screen"),
+    ])

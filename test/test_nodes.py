@@ -1,0 +1,218 @@
+"""camera_driver and locator as separate processes over real DDS, driven by a client in this process."""
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from rclpy.duration import Duration
+from rclpy.qos import qos_profile_sensor_data
+from ros_processes import Client, spawn, stop
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header
+from std_srvs.srv import Trigger
+
+from cyl_locator.nodes.image_encoding import array_to_image
+from cyl_locator.nodes.messages import rotation_of, stamp_ns
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+CONTRACT_KEYS = {"ok", "frame_id", "position", "normal", "radius", "edge_points", "quality", "time_ms", "stamp"}
+
+
+def measure(client: Client, ns: str, timeout: float = 40.0) -> tuple[bool, dict, int]:
+    """Call <ns>/locator/measure; (success, parsed message, request time in ns)."""
+    sent = time.time_ns()
+    response = client.call(Trigger, f"{ns}/locator/measure", Trigger.Request(), timeout=timeout)
+    return response.success, json.loads(response.message), sent
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory):
+    """Driver (sim, free run at 4 Hz) and locator (continuous) in /t1, and a client."""
+    logs = tmp_path_factory.mktemp("logs")
+    driver = spawn("camera_driver", "/t1", "rate_hz:=4.0", "sim.part:=cloth_roll", log=logs / "driver.log",
+                   params_file=CONFIG / "camera_driver.yaml")
+    locator = spawn("locator", "/t1", "measure_timeout_s:=20.0", log=logs / "locator.log",
+                    params_file=CONFIG / "locator.yaml")
+    client = Client("test_client")
+    truth = client.subscribe(PoseStamped, "/t1/camera_driver/ground_truth")
+    poses = client.subscribe(PoseStamped, "/t1/locator/pose")
+    state = {"driver": driver, "locator": locator, "client": client, "truth": truth, "poses": poses, "logs": logs}
+    yield state
+    client.close()
+    for proc in (state["driver"], locator):
+        stop(proc)
+
+
+def truth_at(cell: dict, stamp: dict) -> PoseStamped:
+    ns = stamp["sec"] * 1_000_000_000 + stamp["nanosec"]
+    cell["client"].spin_until(lambda: any(stamp_ns(t.header.stamp) == ns for t in cell["truth"]), 10.0,
+                              "the ground truth of the measured pair")
+    return next(t for t in cell["truth"] if stamp_ns(t.header.stamp) == ns)
+
+
+def test_measure_returns_the_true_pose_from_a_fresh_pair(cell):
+    ok, reply, sent = measure(cell["client"], "/t1")
+    assert ok, reply
+    assert set(reply) >= CONTRACT_KEYS and reply["frame_id"] == "left_camera_optical_frame"
+    assert reply["stamp"]["sec"] * 1_000_000_000 + reply["stamp"]["nanosec"] >= sent  # captured after the call
+    truth = truth_at(cell, reply["stamp"])
+    centre = np.array([truth.pose.position.x, truth.pose.position.y, truth.pose.position.z])
+    assert np.linalg.norm(np.array(reply["position"]) - centre) < 2e-4
+    true_normal = rotation_of(truth.pose.orientation)[:, 2]
+    assert np.degrees(np.arccos(min(1.0, np.dot(reply["normal"], true_normal)))) < 0.5
+    assert reply["part"] == "cloth_roll" and abs(reply["radius"] - 0.055) < 1e-9
+
+
+def test_pose_topic_carries_the_face_frame(cell):
+    client = cell["client"]
+    client.spin_until(lambda: len(cell["poses"]) >= 1, 20.0, "a pose on /t1/locator/pose")
+    pose = cell["poses"][-1]
+    assert pose.header.frame_id == "left_camera_optical_frame"
+    rot = rotation_of(pose.pose.orientation)
+    truth = truth_at(cell, {"sec": pose.header.stamp.sec, "nanosec": pose.header.stamp.nanosec})
+    assert np.dot(rot[:, 2], rotation_of(truth.pose.orientation)[:, 2]) > np.cos(np.radians(0.5))
+    assert rot[:, 2][2] < 0  # the outward normal points back toward the cameras
+    n = rot[:, 2]
+    x_expected = np.array([1.0, 0.0, 0.0]) - n * n[0]  # the camera x axis projected onto the face
+    assert np.allclose(rot[:, 0], x_expected / np.linalg.norm(x_expected), atol=1e-9)
+
+
+def test_left_right_and_camera_infos_share_one_stamp(cell):
+    client = cell["client"]
+    boxes = {f"{side}/{kind}": client.subscribe(t, f"/t1/{side}/{kind}", qos_profile_sensor_data)
+             for side in ("left", "right") for kind, t in (("image_raw", Image), ("camera_info", CameraInfo))}
+
+    def common() -> set:
+        return set.intersection(*({stamp_ns(m.header.stamp) for m in box} for box in boxes.values()))
+
+    client.spin_until(common, 20.0, "one capture on all four topics")
+    assert {m.header.frame_id for m in boxes["left/image_raw"]} == {"left_camera_optical_frame"}
+    assert {m.header.frame_id for m in boxes["right/camera_info"]} == {"right_camera_optical_frame"}
+    info = boxes["right/camera_info"][0]
+    assert (info.width, info.height) == (1280, 960) and info.p[3] < 0  # right projection carries -fx * baseline
+
+
+def test_laser_off_is_a_failure_with_the_reason(cell):
+    client = cell["client"]
+    assert client.set_parameters("/t1/camera_driver", sim__laser_on=False)[0].successful
+    try:
+        ok, reply, _ = measure(client, "/t1")
+    finally:
+        assert client.set_parameters("/t1/camera_driver", sim__laser_on=True)[0].successful
+    assert not ok and "no laser found" in reply["error"]
+
+
+def test_no_part_under_the_laser_is_a_failure_with_the_reason(cell):
+    client = cell["client"]
+    results = client.set_parameters("/t1/camera_driver", sim__position=[0.0, 0.25, 0.5])  # below the view
+    assert results[0].successful
+    try:
+        ok, reply, _ = measure(client, "/t1")
+    finally:
+        client.set_parameters("/t1/camera_driver", sim__position=[0.055, 0.0, 0.35])
+    assert not ok
+    assert "no part under the laser" in reply["error"] or "no laser found" in reply["error"], reply["error"]
+
+
+def test_a_bad_runtime_parameter_is_refused_with_the_reason(cell):
+    result = cell["client"].set_parameters("/t1/camera_driver", sim__normal=[0.0, 0.0, 0.0])[0]
+    assert not result.successful and "non-zero" in result.reason
+    result = cell["client"].set_parameters("/t1/locator", mode="sometimes")[0]
+    assert not result.successful and "continuous" in result.reason
+
+
+def test_diagnostics_report_rate_success_and_skew_gap(cell):
+    client = cell["client"]
+    diags = client.subscribe(DiagnosticArray, "/diagnostics")
+
+    def locator_status():
+        for d in diags:
+            for s in d.status:
+                if "locator" in s.name:
+                    values = {kv.key: kv.value for kv in s.values}
+                    if int(values["processed"]) > 0 and values["skew_gap_m_median"] != "nan":
+                        return s, values
+        return None
+
+    client.spin_until(locator_status, 20.0, "a locator status on /diagnostics")
+    status, values = locator_status()
+    assert float(values["skew_gap_m_median"]) < 1e-4  # a good calibration: no drift warning
+    # the laser-off and no-part tests before may have left mostly failures in the history
+    assert status.level == DiagnosticStatus.OK or status.message.startswith("most measurements fail")
+    assert {"rate_hz", "success_ratio", "latency_ms_median", "last_error", "dropped_unpaired"} <= set(values)
+
+
+def test_locator_survives_a_driver_restart(cell):
+    stop(cell["driver"])
+    cell["driver"] = spawn("camera_driver", "/t1", "rate_hz:=4.0", "sim.part:=cloth_roll",
+                           log=cell["logs"] / "driver2.log")
+    ok, reply, _ = measure(cell["client"], "/t1")
+    assert ok, reply
+
+
+def test_on_demand_measure_asks_the_driver_for_a_pair(tmp_path):
+    driver = spawn("camera_driver", "/t3", "trigger:=on_demand", "sim.part:=bobbin", log=tmp_path / "driver.log")
+    locator = spawn("locator", "/t3", "mode:=on_demand", "measure_timeout_s:=30.0", log=tmp_path / "locator.log")
+    client = Client("on_demand_client")
+    try:
+        images = client.subscribe(Image, "/t3/left/image_raw", qos_profile_sensor_data)
+        ok, reply, sent = measure(client, "/t3", timeout=60.0)
+        assert ok, reply
+        assert reply["part"] == "bobbin"
+        client.spin_until(lambda: images, 5.0, "the requested pair on /t3/left/image_raw")
+        assert [stamp_ns(m.header.stamp) >= sent for m in images] == [True]
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            client.executor.spin_once(timeout_sec=0.1)
+        assert len(images) == 1  # nothing is captured without a request
+    finally:
+        client.close()
+        stop(driver)
+        stop(locator)
+
+
+def test_unsynchronised_stamps_give_a_failure_with_the_reason(tmp_path):
+    locator = spawn("locator", "/t4", "measure_timeout_s:=3.0", log=tmp_path / "locator.log")
+    client = Client("unsync_client")
+    try:
+        pubs = {side: client.node.create_publisher(Image, f"/t4/{side}/image_raw", 5) for side in ("left", "right")}
+        image = np.zeros((960, 1280), np.uint8)
+        future = client.node.create_client(Trigger, "/t4/locator/measure")
+        client.spin_until(future.service_is_ready, 30.0, "/t4/locator/measure")
+        call = future.call_async(Trigger.Request())
+        deadline = time.monotonic() + 20.0
+        while not call.done() and time.monotonic() < deadline:
+            now = client.node.get_clock().now()
+            for side, offset_ns in (("left", 0), ("right", 20_000_000)):  # right stamped 20 ms later
+                stamp = (now + Duration(nanoseconds=offset_ns)).to_msg()
+                header = Header(stamp=stamp, frame_id=f"{side}_camera_optical_frame")
+                pubs[side].publish(array_to_image(image, header=header))
+            client.executor.spin_once(timeout_sec=0.1)
+        assert call.done(), "no answer from ~/measure within 20 s"
+        response = call.result()
+        assert not response.success
+        assert "stamps differ by 20.0 ms" in json.loads(response.message)["error"]
+    finally:
+        client.close()
+        stop(locator)
+
+
+@pytest.mark.parametrize(("executable", "params", "words"), [
+    ("locator", ["mode:=sometimes"], "mode must be one of continuous, on_demand"),
+    ("locator", ["calibration_file:=/nonexistent/stereo.yaml"], "/nonexistent/stereo.yaml"),
+    ("camera_driver", ["source:=files"], "needs files_dir"),
+    ("camera_driver", ["source:=opencv", "opencv.left_device:=/dev/video-missing-9"], "cannot open video device"),
+])
+def test_start_up_errors_exit_with_a_clear_message(tmp_path, executable, params, words):
+    log = tmp_path / "node.log"
+    proc = spawn(executable, "/t5", *params, log=log)
+    try:
+        status = proc.wait(timeout=30)
+    finally:
+        stop(proc)
+    assert status == 2
+    assert words in log.read_text()
