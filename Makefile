@@ -35,6 +35,7 @@ demo: venv
 bench: venv
 	$(BIN)/python bench/sim_render.py
 	$(BIN)/python bench/locator.py
+	$(BIN)/python bench/ros_pipeline.py
 
 clean:
 	rm -rf $(VENV) build install log $(DEMO_OUT) *.egg-info

@@ -4,6 +4,7 @@ import json
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -14,8 +15,9 @@ from ros_processes import Client, spawn, stop
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
 
-from cyl_locator.nodes.image_encoding import array_to_image
+from cyl_locator.nodes.image_encoding import array_to_image, image_to_array
 from cyl_locator.nodes.messages import rotation_of, stamp_ns
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -79,6 +81,18 @@ def test_pose_topic_carries_the_face_frame(cell):
     n = rot[:, 2]
     x_expected = np.array([1.0, 0.0, 0.0]) - n * n[0]  # the camera x axis projected onto the face
     assert np.allclose(rot[:, 0], x_expected / np.linalg.norm(x_expected), atol=1e-9)
+
+
+def test_debug_image_and_markers_show_the_fit(cell):
+    client = cell["client"]
+    overlays = client.subscribe(Image, "/t1/locator/debug_image")
+    markers = client.subscribe(MarkerArray, "/t1/locator/markers")
+    client.spin_until(lambda: overlays and markers, 20.0, "a debug image and markers from /t1/locator")
+    overlay = overlays[0]
+    assert (overlay.encoding, overlay.width, overlay.height) == ("bgr8", 2 * 1280, 960)
+    disk, arrow = markers[-1].markers
+    assert disk.type == Marker.CYLINDER and abs(disk.scale.x - 2 * 0.055) < 1e-9
+    assert arrow.type == Marker.ARROW and disk.header.frame_id == "left_camera_optical_frame"
 
 
 def test_left_right_and_camera_infos_share_one_stamp(cell):
@@ -169,6 +183,9 @@ def test_on_demand_measure_asks_the_driver_for_a_pair(tmp_path):
         while time.monotonic() < end:
             client.executor.spin_once(timeout_sec=0.1)
         assert len(images) == 1  # nothing is captured without a request
+        for proc in (driver, locator):  # SIGTERM (as systemd or ros2 launch send it) ends both cleanly
+            proc.terminate()
+        assert [proc.wait(timeout=15) for proc in (driver, locator)] == [0, 0]
     finally:
         client.close()
         stop(driver)
@@ -191,7 +208,9 @@ def test_unsynchronised_stamps_give_a_failure_with_the_reason(tmp_path):
                 stamp = (now + Duration(nanoseconds=offset_ns)).to_msg()
                 header = Header(stamp=stamp, frame_id=f"{side}_camera_optical_frame")
                 pubs[side].publish(array_to_image(image, header=header))
-            client.executor.spin_once(timeout_sec=0.1)
+            next_pair = time.monotonic() + 0.2  # 200 ms apart: the nearest partner is always 20 ms off
+            while time.monotonic() < next_pair:
+                client.executor.spin_once(timeout_sec=0.05)
         assert call.done(), "no answer from ~/measure within 20 s"
         response = call.result()
         assert not response.success
@@ -216,3 +235,25 @@ def test_start_up_errors_exit_with_a_clear_message(tmp_path, executable, params,
         stop(proc)
     assert status == 2
     assert words in log.read_text()
+
+
+def test_files_source_replays_pairs_unchanged_then_stops(tmp_path):
+    for k in range(2):
+        folder = tmp_path / "pairs" / f"scene_{k:03d}"
+        folder.mkdir(parents=True)
+        cv2.imwrite(str(folder / "left.png"), np.full((6, 8), 10 + k, np.uint8))
+        cv2.imwrite(str(folder / "right.png"), np.full((6, 8, 3), 20 + k, np.uint8))
+    driver = spawn("camera_driver", "/t6", "source:=files", f"files_dir:={tmp_path / 'pairs'}", "files_loop:=false",
+                   "trigger:=on_demand", "frame_prefix:=cell7_", log=tmp_path / "driver.log")
+    client = Client("files_client")
+    try:
+        right = client.subscribe(Image, "/t6/right/image_raw")
+        replies = [client.call(Trigger, "/t6/camera_driver/capture", Trigger.Request()) for _ in range(3)]
+        assert [r.success for r in replies] == [True, True, False]
+        assert "played every pair once" in replies[2].message
+        client.spin_until(lambda: len(right) == 2, 10.0, "both replayed right images")
+        assert [(m.encoding, m.header.frame_id) for m in right] == [("bgr8", "cell7_right_camera_optical_frame")] * 2
+        assert [image_to_array(m)[0, 0, 0] for m in right] == [20, 21]
+    finally:
+        client.close()
+        stop(driver)

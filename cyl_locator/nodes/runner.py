@@ -1,12 +1,19 @@
-"""Entry-point helper: init, spin a multi-threaded executor, shut down cleanly (Ctrl-C, SIGTERM)."""
+"""Entry-point helper: init, spin a multi-threaded executor, shut down cleanly (Ctrl-C, SIGTERM).
+
+Signals only set a flag that the spin loop checks every 0.1 s: rclpy's own handlers can miss a signal
+that arrives while the node starts, leaving a process that ignores SIGTERM.
+"""
 
 import os
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from cyl_locator.calibration import CalibrationError
 from cyl_locator.nodes.parameters import Param, ParameterError
@@ -40,7 +47,10 @@ def run(factory: Callable[[], Node], executable: str, doc: str, table: Sequence[
         print(usage(executable, doc, table))
         return 0
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(config_file("fastdds_large_images.xml")))
-    rclpy.init(args=args)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         try:
@@ -50,8 +60,10 @@ def run(factory: Callable[[], Node], executable: str, doc: str, table: Sequence[
             return 2
         executor = MultiThreadedExecutor(num_threads=threads)
         executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        executor.shutdown(timeout_sec=5.0)
+    except ExternalShutdownException:
         pass
     finally:
         if node is not None:

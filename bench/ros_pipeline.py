@@ -1,0 +1,156 @@
+"""ROS pipeline benchmark: camera_driver (files source, 10 Hz, 1280x960) -> locator -> a subscriber process.
+
+Measures end-to-end latency (capture stamp -> pose received here), pairs measured vs published, and CPU
+and memory of both nodes at the start and the end of a 60 s run. Run by ``make bench``; writes
+bench/results/ros_pipeline.md, ros_pipeline.json and ros_pipeline.png. All traffic stays on loopback
+in a domain of its own.
+"""
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
+os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(REPO / "config" / "fastdds_localhost.xml")
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from sensor_msgs.msg import CameraInfo  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+RESULTS = Path(__file__).parent / "results"
+BIN = Path(sys.executable).parent
+RATE_HZ, DURATION_S, WARMUP_S, SCENES = 10.0, 60.0, 8.0, 10
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def proc_sample(pid: int) -> tuple[float, float]:
+    """(CPU seconds used so far, resident memory MiB) of a process."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    cpu = (int(fields[11]) + int(fields[12])) / TICK
+    rss_kb = next(int(line.split()[1]) for line in Path(f"/proc/{pid}/status").read_text().splitlines()
+                  if line.startswith("VmRSS:"))
+    return cpu, rss_kb / 1024
+
+
+def main() -> int:
+    """Render the pairs, run the graph, measure, write the results."""
+    work = Path(tempfile.mkdtemp(prefix="cyl_ros_bench_"))
+    subprocess.run([BIN / "cyl-sim", "--out", str(work), "--n", str(SCENES), "--seed", "5"], check=True,
+                   stdout=subprocess.DEVNULL)
+    ns = "/bench"
+    common = ["--ros-args", "-r", f"__ns:={ns}"]
+    driver = subprocess.Popen([BIN / "camera_driver", *common, "-p", "source:=files", "-p", f"files_dir:={work}",
+                               "-p", f"rate_hz:={RATE_HZ}", "-p", f"calibration_file:={work / 'stereo.yaml'}"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    locator = subprocess.Popen([BIN / "locator", *common, "-p", f"calibration_file:={work / 'stereo.yaml'}"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    rclpy.init()
+    node = Node("ros_pipeline_bench")
+    latency, captures, results, diags = [], [], [], []
+    node.create_subscription(PoseStamped, f"{ns}/locator/pose", lambda m: latency.append(
+        (time.time(), (time.time_ns() - (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)) / 1e6)), 50)
+    node.create_subscription(CameraInfo, f"{ns}/left/camera_info", lambda m: captures.append(time.time()), 50)
+    node.create_subscription(String, f"{ns}/locator/result", lambda m: results.append(json.loads(m.data)), 50)
+    node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    samples = []
+    start = time.time()
+    try:
+        while time.time() - start < WARMUP_S + DURATION_S:
+            executor.spin_once(timeout_sec=0.05)
+            if not samples or time.time() - samples[-1][0] >= 1.0:
+                samples.append((time.time(), proc_sample(driver.pid), proc_sample(locator.pid)))
+            assert driver.poll() is None and locator.poll() is None, "a node exited during the benchmark"
+    finally:
+        for proc in (driver, locator):
+            proc.terminate()
+            proc.wait(timeout=20)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+    t0 = start + WARMUP_S
+    lat = np.array([v for t, v in latency if t >= t0])
+    published = sum(1 for t in captures if t >= t0)
+    measured = sum(1 for t, _ in latency if t >= t0)
+    failures = [r["error"] for r in results if not r["ok"]]
+    window = [s for s in samples if s[0] >= t0]
+    first, last = window[:10], window[-10:]
+
+    def cpu_percent(part: list, k: int) -> float:
+        return 100 * (part[-1][k][0] - part[0][k][0]) / (part[-1][0] - part[0][0])
+
+    record = {
+        "rate_hz": RATE_HZ, "duration_s": DURATION_S, "published": published, "poses": measured,
+        "failures": len(failures), "failure_reasons": sorted(set(failures)),
+        "pipeline_ms": {"median": float(np.median([r["time_ms"] for r in results])),
+                        "p95": float(np.percentile([r["time_ms"] for r in results], 95))},
+        "latency_ms": {"median": float(np.median(lat)), "p95": float(np.percentile(lat, 95)), "max": float(lat.max())},
+        "driver": {"cpu_percent_start": cpu_percent(first, 1), "cpu_percent_end": cpu_percent(last, 1),
+                   "rss_mib_start": first[0][1][1], "rss_mib_end": last[-1][1][1]},
+        "locator": {"cpu_percent_start": cpu_percent(first, 2), "cpu_percent_end": cpu_percent(last, 2),
+                    "rss_mib_start": first[0][2][1], "rss_mib_end": last[-1][2][1]},
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
+    }
+    last_diag = {kv.key: kv.value for d in diags[-1:] for s in d.status if "locator" in s.name for kv in s.values}
+    record["locator_diagnostics_at_end"] = last_diag
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "ros_pipeline.json").write_text(json.dumps(record, indent=2))
+    lines = [
+        "# ROS pipeline benchmark", "",
+        f"camera_driver (files source, {SCENES} pre-rendered 1280x960 pairs looped) at {RATE_HZ:.0f} Hz -> locator "
+        f"(continuous) -> a subscriber process, {DURATION_S:.0f} s after {WARMUP_S:.0f} s warm-up; "
+        f"{record['machine']}; Fast DDS with config/fastdds_localhost.xml.", "",
+        "| measure | value |", "|---|---|",
+        f"| pairs published / poses received | {published} / {measured} |",
+        f"| failed measurements (the scenes' own failures) | {len(failures)} |",
+        f"| pipeline time in the node (ms) median / p95 | {record['pipeline_ms']['median']:.1f} / "
+        f"{record['pipeline_ms']['p95']:.1f} |",
+        f"| latency capture stamp -> pose received (ms) median / p95 / max | {record['latency_ms']['median']:.1f} / "
+        f"{record['latency_ms']['p95']:.1f} / {record['latency_ms']['max']:.1f} |",
+    ]
+    for name in ("driver", "locator"):
+        r = record[name]
+        lines.append(f"| {name} CPU % (first / last 10 s) | {r['cpu_percent_start']:.0f} / "
+                     f"{r['cpu_percent_end']:.0f} |")
+        lines.append(f"| {name} resident memory MiB (start / end) | {r['rss_mib_start']:.1f} / "
+                     f"{r['rss_mib_end']:.1f} |")
+    lines += ["", "Locator diagnostics at the end: " + ", ".join(f"{k}={v}" for k, v in last_diag.items()), ""]
+    (RESULTS / "ros_pipeline.md").write_text("\n".join(lines))
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    axes[0].hist(lat, bins=40)
+    axes[0].set(xlabel="latency (ms)", ylabel="poses", title="capture stamp -> pose received")
+    times = np.array([t for t, _ in latency if t >= t0]) - t0
+    axes[1].plot(times, lat, ".", ms=2)
+    axes[1].set(xlabel="time (s)", ylabel="latency (ms)", title="latency over the run")
+    st = np.array([s[0] for s in samples]) - t0
+    axes[2].plot(st, [s[1][1] for s in samples], label="camera_driver")
+    axes[2].plot(st, [s[2][1] for s in samples], label="locator")
+    axes[2].set(xlabel="time (s)", ylabel="resident memory (MiB)", title="memory")
+    axes[2].legend()
+    fig.tight_layout()
+    fig.savefig(RESULTS / "ros_pipeline.png", dpi=90)
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
