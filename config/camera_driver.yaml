@@ -19,7 +19,8 @@
       ambient: 1.0
       exposure: 0.45
       seed: 0
-      laser_on: true            # laser state while no laser controller is connected
+      laser_on: true            # laser state when laser_state_file is empty
+      laser_state_file: ""      # state file of cyl-laser-sim (--state-file): stripes follow the serial switch
     opencv:
       left_device: "0"          # index (/dev/videoN) or path
       right_device: "1"

@@ -19,6 +19,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from cyl_locator.nodes.image_encoding import array_to_image, image_to_array
 from cyl_locator.nodes.messages import rotation_of, stamp_ns
+from cyl_locator.robot.laser import LaserSwitch, SerialSettings
+from cyl_locator.sim.laser_controller import LaserControllerSim
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 CONTRACT_KEYS = {"ok", "frame_id", "position", "normal", "radius", "edge_points", "quality", "time_ms", "stamp"}
@@ -257,3 +259,25 @@ def test_files_source_replays_pairs_unchanged_then_stops(tmp_path):
     finally:
         client.close()
         stop(driver)
+
+
+def test_simulated_stripes_follow_the_serial_laser_switch(tmp_path):
+    controller = LaserControllerSim(link=tmp_path / "ttyLASER", state_file=tmp_path / "laser.json")
+    laser = LaserSwitch(SerialSettings(port=controller.port))
+    driver = spawn("camera_driver", "/t7", "trigger:=on_demand", f"sim.laser_state_file:={controller.state_file}",
+                   log=tmp_path / "driver.log")
+    locator = spawn("locator", "/t7", "mode:=on_demand", "measure_timeout_s:=30.0", log=tmp_path / "locator.log")
+    client = Client("laser_client")
+    try:
+        laser.set(False)
+        ok, reply, _ = measure(client, "/t7", timeout=60.0)
+        assert not ok and "no laser found" in reply["error"]
+        laser.set(True)
+        ok, reply, _ = measure(client, "/t7")
+        assert ok, reply
+    finally:
+        client.close()
+        stop(driver)
+        stop(locator)
+        laser.close()
+        controller.close()

@@ -27,6 +27,7 @@ from cyl_locator.nodes.messages import camera_info, face_pose
 from cyl_locator.nodes.parameters import Param, declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
+from cyl_locator.sim.laser_controller import read_state_file
 from cyl_locator.sim.scene import load_sim_config
 
 SOURCES = ("sim", "files", "opencv")
@@ -66,7 +67,9 @@ def parameter_table() -> tuple[Param, ...]:
         Param("sim.exposure", 0.45, "sim source: exposure (255 * exposure DN for white under ambient 1)",
               low=0.01, high=10.0),
         Param("sim.seed", 0, "sim source: texture and noise seed", low=0, high=2**31 - 1),
-        Param("sim.laser_on", True, "sim source: laser state while no laser controller is connected"),
+        Param("sim.laser_on", True, "sim source: laser state when sim.laser_state_file is empty"),
+        Param("sim.laser_state_file", "", "sim source: state file of the simulated laser controller "
+              "(cyl-laser-sim --state-file): the stripes follow the real switch; unreadable = laser off"),
         Param("opencv.left_device", "0", "opencv source: left device index or path", read_only=True),
         Param("opencv.right_device", "1", "opencv source: right device index or path", read_only=True),
         Param("opencv.side_by_side", False, "opencv source: one device delivering left|right halves",
@@ -176,7 +179,7 @@ class CameraDriver(Node):
                 self._sim.prepare()  # a changed scene is rendered before the exposure instant
                 # the simulated exposure happens at this instant, in the state read now
                 stamp = self.get_clock().now().to_msg()
-                shot = self._sim.capture(laser_on=self.p["sim.laser_on"])
+                shot = self._sim.capture(laser_on=self._laser_on())
                 left, right, truth = shot.left, shot.right, shot.truth
             elif self._files is not None:
                 pair = self._files.next_pair()
@@ -196,6 +199,16 @@ class CameraDriver(Node):
                 self.truth_pub.publish(face_pose(np.array(truth["centre"]), np.array(truth["normal"]), header))
             self.captured += 1
             return stamp
+
+    def _laser_on(self) -> bool:
+        path = self.p["sim.laser_state_file"]
+        if not path:
+            return self.p["sim.laser_on"]
+        try:
+            return read_state_file(path)
+        except (OSError, ValueError) as err:
+            self.get_logger().warning(f"laser state unknown, rendering it off: {err}", throttle_duration_sec=5.0)
+            return False
 
     def close(self) -> None:
         """Release the cameras."""

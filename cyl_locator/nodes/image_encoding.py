@@ -33,7 +33,7 @@ def image_to_array(msg: Image) -> np.ndarray:
     raw = np.frombuffer(msg.data, dtype=np.uint8, count=msg.step * (msg.height - 1) + row)
     rows = np.lib.stride_tricks.as_strided(raw, shape=(msg.height, row), strides=(msg.step, 1))
     order = ">" if msg.is_bigendian else "<"
-    pixels = np.ascontiguousarray(rows).view(np.dtype(dtype).newbyteorder(order)).astype(dtype)
+    pixels = rows.copy().view(np.dtype(dtype).newbyteorder(order)).astype(dtype, copy=False)
     return pixels.reshape(msg.height, msg.width) if channels == 1 else pixels.reshape(msg.height, msg.width, 3)
 
 

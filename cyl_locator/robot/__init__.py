@@ -1,0 +1,1 @@
+"""The cell's hardware without ROS: the serial laser switch (and, later, the UR arm and pick planning)."""
