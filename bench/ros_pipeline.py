@@ -66,8 +66,9 @@ def main() -> int:
     node.create_subscription(PoseStamped, f"{ns}/locator/pose", lambda m: latency.append(
         (time.time(), (time.time_ns() - (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)) / 1e6)), 50)
     node.create_subscription(CameraInfo, f"{ns}/left/camera_info", lambda m: captures.append(time.time()), 50)
-    node.create_subscription(String, f"{ns}/locator/result", lambda m: results.append(json.loads(m.data)), 50)
-    node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+    node.create_subscription(String, f"{ns}/locator/result",
+                             lambda m: results.append((time.time(), json.loads(m.data))), 50)
+    node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diags.append((time.time(), m)), 10)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     samples = []
@@ -90,7 +91,15 @@ def main() -> int:
     lat = np.array([v for t, v in latency if t >= t0])
     published = sum(1 for t in captures if t >= t0)
     measured = sum(1 for t, _ in latency if t >= t0)
-    failures = [r["error"] for r in results if not r["ok"]]
+    window_results = [r for t, r in results if t >= t0]
+    failures = [r["error"] for r in window_results if not r["ok"]]
+
+    def drops(diag: DiagnosticArray) -> int:
+        values = {kv.key: kv.value for s in diag.status if "locator" in s.name for kv in s.values}
+        return sum(int(values[k]) for k in ("dropped_stale", "dropped_unpaired", "dropped_busy"))
+
+    at_start = next(m for t, m in diags if t >= t0)
+    lost = drops(diags[-1][1]) - drops(at_start)
     window = [s for s in samples if s[0] >= t0]
     first, last = window[:10], window[-10:]
 
@@ -99,9 +108,10 @@ def main() -> int:
 
     record = {
         "rate_hz": RATE_HZ, "duration_s": DURATION_S, "published": published, "poses": measured,
+        "measured": len(window_results), "lost": lost,
         "failures": len(failures), "failure_reasons": sorted(set(failures)),
-        "pipeline_ms": {"median": float(np.median([r["time_ms"] for r in results])),
-                        "p95": float(np.percentile([r["time_ms"] for r in results], 95))},
+        "pipeline_ms": {"median": float(np.median([r["time_ms"] for r in window_results])),
+                        "p95": float(np.percentile([r["time_ms"] for r in window_results], 95))},
         "latency_ms": {"median": float(np.median(lat)), "p95": float(np.percentile(lat, 95)), "max": float(lat.max())},
         "driver": {"cpu_percent_start": cpu_percent(first, 1), "cpu_percent_end": cpu_percent(last, 1),
                    "rss_mib_start": first[0][1][1], "rss_mib_end": last[-1][1][1]},
@@ -109,7 +119,7 @@ def main() -> int:
                     "rss_mib_start": first[0][2][1], "rss_mib_end": last[-1][2][1]},
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
     }
-    last_diag = {kv.key: kv.value for d in diags[-1:] for s in d.status if "locator" in s.name for kv in s.values}
+    last_diag = {kv.key: kv.value for _, d in diags[-1:] for s in d.status if "locator" in s.name for kv in s.values}
     record["locator_diagnostics_at_end"] = last_diag
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "ros_pipeline.json").write_text(json.dumps(record, indent=2))
@@ -119,7 +129,9 @@ def main() -> int:
         f"(continuous) -> a subscriber process, {DURATION_S:.0f} s after {WARMUP_S:.0f} s warm-up; "
         f"{record['machine']}; Fast DDS with config/fastdds_localhost.xml.", "",
         "| measure | value |", "|---|---|",
-        f"| pairs published / poses received | {published} / {measured} |",
+        f"| pairs published / measured / lost (dropped by the locator) | {published} / {len(window_results)} / "
+        f"{lost} |",
+        f"| poses received | {measured} |",
         f"| failed measurements (the scenes' own failures) | {len(failures)} |",
         f"| pipeline time in the node (ms) median / p95 | {record['pipeline_ms']['median']:.1f} / "
         f"{record['pipeline_ms']['p95']:.1f} |",

@@ -95,6 +95,7 @@ class CameraDriver(Node):
         self.rig = load_rig_from(self.p)
         prefix = self.p["frame_prefix"]
         self.frames = {side: f"{prefix}{side}_camera_optical_frame" for side in ("left", "right")}
+        self._infos = {side: camera_info(self.rig, side, Header()) for side in ("left", "right")}  # rectification once
         self._source = self.p["source"]
         self._sim: SimCamera | None = None
         self._files: FileReplay | None = None
@@ -192,7 +193,9 @@ class CameraDriver(Node):
                 stamp = self.get_clock().now().to_msg()
             for side, image in (("left", left), ("right", right)):
                 header = Header(stamp=stamp, frame_id=self.frames[side])
-                self.info_pub[side].publish(camera_info(self.rig, side, header))
+                info = self._infos[side]
+                info.header = header
+                self.info_pub[side].publish(info)
                 self.pub[side].publish(array_to_image(image, header=header))
             if truth is not None and truth.get("centre") is not None:
                 header = Header(stamp=stamp, frame_id=self.frames["left"])

@@ -40,6 +40,7 @@ from cyl_locator.nodes.runner import run
 MODES = ("continuous", "on_demand")
 QOS_CHOICES = ("sensor_data", "reliable")
 HISTORY = 50  # measurements the diagnostics statistics run over
+PENDING_PAIRS = 2  # pairs waiting for the worker; older ones are dropped (and counted) when it lags
 CAPTURE_RETRY_S = 2.0  # on demand: capture again when the requested pair was not measured within this time
 
 
@@ -114,7 +115,7 @@ class Locator(Node):
         self.stats = Stats()
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
-        self._pending: tuple[Frame, Frame] | None = None
+        self._pending: deque[tuple[Frame, Frame]] = deque()
         self._waiters: list[Waiter] = []
         self._running = True
 
@@ -156,20 +157,21 @@ class Locator(Node):
             wanted = self.p["mode"] == "continuous" or any(w.after_ns <= pair[0].stamp_ns for w in self._waiters)
             if not wanted:
                 return
-            if self._pending is not None:
+            if len(self._pending) == PENDING_PAIRS:
+                self._pending.popleft()
                 self.stats.busy_drops += 1
-            self._pending = pair
+            self._pending.append(pair)
             self._wake.notify()
 
     # ---- measurement -------------------------------------------------------------------------------------
     def _work(self) -> None:
         while True:
             with self._lock:
-                while self._running and self._pending is None:
+                while self._running and not self._pending:
                     self._wake.wait(timeout=0.5)
                 if not self._running:
                     return
-                pair, self._pending = self._pending, None
+                pair = self._pending.popleft()
             self._process(*pair)
 
     def _process(self, left: Frame, right: Frame) -> None:

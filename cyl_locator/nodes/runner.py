@@ -4,6 +4,7 @@ Signals only set a flag that the spin loop checks every 0.1 s: rclpy's own handl
 that arrives while the node starts, leaving a process that ignores SIGTERM.
 """
 
+import gc
 import os
 import signal
 import sys
@@ -60,6 +61,7 @@ def run(factory: Callable[[], Node], executable: str, doc: str, table: Sequence[
             return 2
         executor = MultiThreadedExecutor(num_threads=threads)
         executor.add_node(node)
+        gc.freeze()  # start-up objects (imports, rclpy, OpenCV) leave the collector's work: shorter pauses
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
         executor.shutdown(timeout_sec=5.0)
