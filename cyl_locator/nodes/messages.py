@@ -9,6 +9,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from cyl_locator.calibration import StereoRig
 from cyl_locator.locate.circle import plane_basis
+from cyl_locator.robot.poses import from_quaternion_xyzw, quaternion_xyzw
 
 
 def stamp_ns(stamp: Time) -> int:
@@ -30,32 +31,14 @@ def face_rotation(normal: np.ndarray) -> np.ndarray:
 
 
 def quaternion(rotation: np.ndarray) -> Quaternion:
-    """Unit quaternion of a rotation matrix (Shepperd's method, w >= 0)."""
-    m = rotation
-    trace = np.trace(m)
-    if trace > 0:
-        s = 2.0 * np.sqrt(1.0 + trace)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
-    else:
-        i = int(np.argmax(np.diag(m)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
-        q = [0.0, 0.0, 0.0, (m[k, j] - m[j, k]) / s]
-        q[i] = 0.25 * s
-        q[j] = (m[j, i] + m[i, j]) / s
-        q[k] = (m[k, i] + m[i, k]) / s
-    q = np.array(q)
-    q *= np.sign(q[3]) if q[3] != 0 else 1.0
-    q /= np.linalg.norm(q)
-    return Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+    """Quaternion message of a rotation matrix (w >= 0)."""
+    x, y, z, w = quaternion_xyzw(rotation)
+    return Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
 
 
 def rotation_of(q: Quaternion) -> np.ndarray:
-    """Rotation matrix of a unit quaternion."""
-    x, y, z, w = q.x, q.y, q.z, q.w
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    """Rotation matrix of a quaternion message."""
+    return from_quaternion_xyzw([q.x, q.y, q.z, q.w])
 
 
 def face_pose(position: np.ndarray, normal: np.ndarray, header: Header) -> PoseStamped:
