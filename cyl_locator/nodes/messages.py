@@ -8,8 +8,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cyl_locator.calibration import StereoRig
-from cyl_locator.locate.circle import plane_basis
-from cyl_locator.robot.poses import from_quaternion_xyzw, quaternion_xyzw
+from cyl_locator.robot.poses import face_transform, from_quaternion_xyzw, quaternion_xyzw
 
 
 def stamp_ns(stamp: Time) -> int:
@@ -24,12 +23,6 @@ def camera_info(rig: StereoRig, side: str, header: Header) -> CameraInfo:
     return msg
 
 
-def face_rotation(normal: np.ndarray) -> np.ndarray:
-    """Columns x, y, z of the face frame: z = outward normal, x = the camera x axis projected on the face."""
-    basis = plane_basis(np.asarray(normal, dtype=float))
-    return np.stack([basis[0], basis[1], normal], axis=1)
-
-
 def quaternion(rotation: np.ndarray) -> Quaternion:
     """Quaternion message of a rotation matrix (w >= 0)."""
     x, y, z, w = quaternion_xyzw(rotation)
@@ -42,10 +35,10 @@ def rotation_of(q: Quaternion) -> np.ndarray:
 
 
 def face_pose(position: np.ndarray, normal: np.ndarray, header: Header) -> PoseStamped:
-    """PoseStamped of a face: origin at the centre (m), z along the outward normal, x as in face_rotation."""
+    """PoseStamped of a face (m): the frame of robot.poses.face_transform."""
     msg = PoseStamped(header=header)
     msg.pose = Pose(position=Point(x=float(position[0]), y=float(position[1]), z=float(position[2])),
-                    orientation=quaternion(face_rotation(normal)))
+                    orientation=quaternion(face_transform(position, normal)[:3, :3]))
     return msg
 
 

@@ -101,3 +101,15 @@ def angle_between(a: np.ndarray, b: np.ndarray) -> float:
     """Rotation angle (rad) between the orientations of two transforms or rotation matrices."""
     ra, rb = np.asarray(a)[:3, :3], np.asarray(b)[:3, :3]
     return float(np.linalg.norm(rotation_vector(ra.T @ rb)))
+
+
+def face_transform(position: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Frame of a measured end face (the locator's ~/pose convention).
+
+    Origin at the centre, z = outward normal, x = the camera x axis projected onto the face
+    (normalised x - n n_x), y = z cross x.
+    """
+    n = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
+    x = np.array([1.0, 0.0, 0.0]) - n * n[0]
+    x /= np.linalg.norm(x)
+    return transform(np.stack([x, np.cross(n, x), n], axis=1), position)

@@ -1,0 +1,107 @@
+"""Pick planning without ROS: the measured face into the base frame, validation, and the waypoints.
+
+Frames (eye-in-hand): ``base`` (UR controller base), ``tcp`` (the gripper's tool centre point), the left
+camera optical frame ``camera``, and ``face`` (origin at the end-face centre, z = outward normal).
+``base_T_face = base_T_tcp(at the capture) @ tcp_T_camera @ camera_T_face``. The gripper takes the part
+along its axis: the TCP z axis points into the face (-normal).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cyl_locator.robot.poses import angle_between, transform
+from cyl_locator.robot.ur_kinematics import Arm, UnreachableError
+
+
+class PickRefused(ValueError):  # noqa: N818 (a refusal is an outcome, not a bug)
+    """A measured part or planned motion that must not be executed; the message says why."""
+
+
+@dataclass(frozen=True)
+class PickSettings:
+    """Where the part is expected, how far it may be off, and how to approach, grasp, lift and place."""
+
+    expected_position: np.ndarray          # face centre in base (m)
+    expected_normal: np.ndarray            # outward face normal in base
+    max_offset: float = 0.05               # detection range: face centre from the expected one (m)
+    max_tilt_deg: float = 15.0             # detection range: normal from the expected one
+    approach: float = 0.08                 # pre-grasp distance above the face along the normal (m)
+    grasp_depth: float = 0.01              # TCP this far below the face along the axis at the grasp (m)
+    lift: float = 0.10                     # lift straight up along the normal after closing (m)
+    workspace_min: tuple[float, float, float] = (-0.8, -0.8, -0.05)  # box the TCP never leaves (base, m)
+    workspace_max: tuple[float, float, float] = (0.8, 0.8, 0.9)
+
+
+def face_in_base(base_T_tcp: np.ndarray, tcp_T_camera: np.ndarray, camera_T_face: np.ndarray) -> np.ndarray:
+    """base_T_face from the TCP pose at the capture, the hand-eye and the measured face."""
+    return base_T_tcp @ tcp_T_camera @ camera_T_face
+
+
+def check_detection_range(base_T_face: np.ndarray, s: PickSettings) -> None:
+    """PickRefused when the measured face is farther from the expected pose than the detection range."""
+    offset = float(np.linalg.norm(base_T_face[:3, 3] - s.expected_position))
+    if not np.isfinite(offset) or offset > s.max_offset:
+        raise PickRefused(f"part outside the detection range: {1000 * offset:.1f} mm from the expected position "
+                          f"(limit {1000 * s.max_offset:.0f} mm)")
+    n = np.asarray(s.expected_normal, dtype=float) / np.linalg.norm(s.expected_normal)
+    tilt = float(np.degrees(np.arccos(np.clip(base_T_face[:3, 2] @ n, -1.0, 1.0))))
+    if tilt > s.max_tilt_deg:
+        raise PickRefused(f"part outside the detection range: face tilted {tilt:.1f}° from the expected normal "
+                          f"(limit {s.max_tilt_deg}°)")
+
+
+def grasp_frame(base_T_face: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """base_T_tcp at the face centre, z into the face, x as close as possible to ``reference``'s x."""
+    z = -base_T_face[:3, 2]
+    x = reference[:3, 0] - z * (reference[:3, 0] @ z)
+    if np.linalg.norm(x) < 1e-6:  # reference x along the approach: use its y instead
+        x = reference[:3, 1] - z * (reference[:3, 1] @ z)
+    x /= np.linalg.norm(x)
+    return transform(np.stack([x, np.cross(z, x), z], axis=1), base_T_face[:3, 3])
+
+
+def plan(base_T_face: np.ndarray, base_T_view: np.ndarray, s: PickSettings) -> dict[str, np.ndarray]:
+    """The TCP waypoints of one pick (base frame): pre_grasp, grasp, lift; validated against the settings."""
+    check_detection_range(base_T_face, s)
+    at_face = grasp_frame(base_T_face, base_T_view)
+    z = at_face[:3, 2]
+
+    def along(d: float) -> np.ndarray:
+        t = at_face.copy()
+        t[:3, 3] = at_face[:3, 3] + d * z
+        return t
+    return {"pre_grasp": along(-s.approach), "grasp": along(s.grasp_depth),
+            "lift": along(s.grasp_depth - s.lift)}
+
+
+def check_motion(arm: Arm, waypoints: list[tuple[str, np.ndarray]], seed: np.ndarray, s: PickSettings,
+                 steps: int = 10) -> list[np.ndarray]:
+    """Joint solutions of the waypoints, each straight segment inside the workspace box and reachable.
+
+    Raises PickRefused naming the waypoint. Segments are checked at ``steps`` points (moveL is linear).
+    """
+    q = np.asarray(seed, dtype=float)
+    current = arm.tcp(q)
+    solutions = []
+    for name, target in waypoints:
+        for k in range(1, steps + 1):
+            f = k / steps
+            point = target[:3, 3] * f + current[:3, 3] * (1 - f)
+            if np.any(point < s.workspace_min) or np.any(point > s.workspace_max):
+                raise PickRefused(f"{name}: the TCP would leave the workspace box at "
+                                  f"{np.round(point, 3).tolist()} m (box {list(s.workspace_min)} .. "
+                                  f"{list(s.workspace_max)})")
+        try:
+            q = arm.solve(target, q)
+        except UnreachableError as err:
+            raise PickRefused(f"{name}: {err}") from None
+        solutions.append(q)
+        current = target
+    return solutions
+
+
+def pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """(position distance m, rotation angle rad) between two transforms."""
+    return float(np.linalg.norm(a[:3, 3] - b[:3, 3])), angle_between(a, b)
+

@@ -1,0 +1,75 @@
+"""Pick planning: frames chain, detection range, waypoints, workspace and reachability checks."""
+
+import numpy as np
+import pytest
+
+from cyl_locator.robot.pick import PickRefused, PickSettings, check_motion, face_in_base, plan, pose_error
+from cyl_locator.robot.poses import face_transform, from_pose_vector, inverse
+from cyl_locator.robot.ur_kinematics import Arm
+
+HOME = np.radians([0, -90, 90, -90, -90, 0])
+ARM = Arm(tool0_T_tcp=from_pose_vector([0, 0, 0.15, 0, 0, 0]))
+TCP_T_CAMERA = from_pose_vector([0.0, 0.09, -0.05, 0.0, 0.0, np.pi / 2])
+
+
+def test_face_transform_convention():
+    t = face_transform([0.1, 0.0, 0.4], [0.0, 0.1, -1.0])
+    n = np.array([0.0, 0.1, -1.0]) / np.linalg.norm([0.0, 0.1, -1.0])
+    assert np.allclose(t[:3, 2], n) and abs(t[1, 0]) < 1e-12 and np.isclose(np.linalg.det(t[:3, :3]), 1.0)
+
+
+def test_face_in_base_inverts_the_camera_chain():
+    base_T_tcp = ARM.tcp(HOME)
+    base_T_face = from_pose_vector([0.5, -0.1, 0.05, np.pi, 0.0, 0.0])  # face up, on the table
+    camera_T_face = inverse(base_T_tcp @ TCP_T_CAMERA) @ base_T_face
+    assert np.allclose(face_in_base(base_T_tcp, TCP_T_CAMERA, camera_T_face), base_T_face, atol=1e-12)
+
+
+def settings(**kw) -> PickSettings:
+    return PickSettings(**{"expected_position": np.array([-0.45, -0.13, 0.05]),
+                           "expected_normal": np.array([0, 0, 1.0]), **kw})
+
+
+def face_at(position, normal=(0, 0, 1.0)) -> np.ndarray:
+    n = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
+    t = np.eye(4)
+    x = np.cross([0, 1.0, 0], n)
+    x /= np.linalg.norm(x)
+    t[:3, :3] = np.stack([x, np.cross(n, x), n], axis=1)
+    t[:3, 3] = position
+    return t
+
+
+def test_waypoints_approach_along_the_axis_into_the_face():
+    s = settings()
+    face = face_at([-0.44, -0.12, 0.05])
+    view = ARM.tcp(HOME)
+    wp = plan(face, view, s)
+    assert np.allclose(wp["grasp"][:3, 2], [0, 0, -1])  # TCP z into the face
+    assert np.allclose(wp["pre_grasp"][:3, 3], face[:3, 3] + [0, 0, s.approach])
+    assert np.allclose(wp["grasp"][:3, 3], face[:3, 3] - [0, 0, s.grasp_depth])
+    assert np.allclose(wp["lift"][:3, 3], wp["grasp"][:3, 3] + [0, 0, s.lift])
+    assert pose_error(wp["grasp"], view)[1] < np.pi / 2  # x kept close to the view pose's
+    qs = check_motion(ARM, list(wp.items()), HOME, s)
+    assert len(qs) == 3 and all(np.allclose(ARM.tcp(q), t, atol=1e-7) for q, t in zip(qs, wp.values(), strict=True))
+
+
+@pytest.mark.parametrize(("face", "words"), [
+    (face_at([-0.35, -0.13, 0.05]), "100.0 mm from the expected position"),
+    (face_at([-0.45, -0.13, 0.05], normal=(0.5, 0, 1.0)), "tilted 26.6°"),
+    (face_at([np.nan, 0, 0]), "outside the detection range"),
+])
+def test_parts_outside_the_detection_range_are_refused(face, words):
+    with pytest.raises(PickRefused, match=words):
+        plan(face, ARM.tcp(HOME), settings())
+
+
+def test_motion_leaving_the_workspace_or_out_of_reach_is_refused():
+    s = settings(workspace_min=(-0.8, -0.8, 0.1))
+    wp = plan(face_at([-0.44, -0.12, 0.05]), ARM.tcp(HOME), s)
+    with pytest.raises(PickRefused, match="grasp: the TCP would leave the workspace box"):
+        check_motion(ARM, list(wp.items()), HOME, s)
+    far = settings(expected_position=np.array([-1.2, 0.0, 0.05]), max_offset=0.1)
+    wp = plan(face_at([-1.2, 0.0, 0.05]), ARM.tcp(HOME), far)
+    with pytest.raises(PickRefused, match="pre_grasp: .*beyond the arm's reach"):
+        check_motion(ARM, list(wp.items()), HOME, settings(workspace_min=(-2, -2, -1), workspace_max=(2, 2, 2)))
