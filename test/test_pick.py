@@ -71,5 +71,5 @@ def test_motion_leaving_the_workspace_or_out_of_reach_is_refused():
         check_motion(ARM, list(wp.items()), HOME, s)
     far = settings(expected_position=np.array([-1.2, 0.0, 0.05]), max_offset=0.1)
     wp = plan(face_at([-1.2, 0.0, 0.05]), ARM.tcp(HOME), far)
-    with pytest.raises(PickRefused, match="pre_grasp: .*beyond the arm's reach"):
+    with pytest.raises(PickRefused, match=r"pre_grasp: .*beyond the arm's reach"):
         check_motion(ARM, list(wp.items()), HOME, settings(workspace_min=(-2, -2, -1), workspace_max=(2, 2, 2)))
