@@ -29,6 +29,7 @@ setup(
             "cyl-sim = cyl_locator.cli.sim:main",
             "cyl-locate = cyl_locator.cli.locate:main",
             "cyl-laser-sim = cyl_locator.cli.laser_sim:main",
+            "cyl-ursim = cyl_locator.cli.ursim:main",
             "camera_driver = cyl_locator.nodes.camera_driver:main",
             "locator = cyl_locator.nodes.locator:main",
         ],

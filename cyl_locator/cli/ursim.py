@@ -1,0 +1,77 @@
+"""cyl-ursim: a Universal Robots controller simulator for the unmodified ur_rtde client."""
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+from cyl_locator.sim.ursim.arm_motion import ROBOT_MODE
+from cyl_locator.sim.ursim.controller import Controller
+from cyl_locator.sim.ursim.servers import URSim
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Options of ``cyl-ursim``."""
+    parser = argparse.ArgumentParser(
+        prog="cyl-ursim",
+        description="Simulated UR5e controller: RTDE (30004), dashboard (29999) and script ports (30001-30003) as "
+        "the ur_rtde client expects them, a UR5e moving at the commanded speeds, a gripper on digital output 0 "
+        "and a part to grasp. Starts at the home pose q = [0, -90, 90, -90, -90, 0] deg. Prints one JSON line "
+        "with the ports. Control port (JSON lines): {\"cmd\": \"state\"}, {\"cmd\": \"set_part\", \"name\": N, "
+        "\"face_pose\": [x, y, z, rx, ry, rz]}, {\"cmd\": \"fault\", \"name\": protective_stop | emergency_stop | "
+        "program_stopped | drop_connections | freeze_stream (\"seconds\") | refuse_connections (\"on\")}, "
+        "{\"cmd\": \"clear\"}.",
+    )
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="address to listen on (default 127.0.0.1; any 127.x.y.z keeps several apart)")
+    parser.add_argument("--rtde-port", type=int, default=30004)
+    parser.add_argument("--dashboard-port", type=int, default=29999)
+    parser.add_argument("--script-ports", type=int, nargs="*", default=[30001, 30002, 30003])
+    parser.add_argument("--control-port", type=int, default=0, help="fault/world control port (0: any free)")
+    parser.add_argument("--version", default="5.15.0.0", help="controller (PolyScope) version a.b.c.d")
+    parser.add_argument("--robot-mode", choices=sorted(ROBOT_MODE), default="power_off",
+                        help="robot mode at start (default power_off: power on and release the brakes)")
+    parser.add_argument("--tcp", type=float, nargs=6, metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
+                        default=[0.0, 0.0, 0.15, 0.0, 0.0, 0.0], help="TCP on the flange (m, rad; default 0.15 m)")
+    parser.add_argument("--world-file", type=Path, help="write the world state (part, gripper, arm) here as JSON")
+    parser.add_argument("--unlock-delay", type=float, default=5.0,
+                        help="seconds after a protective stop before it may be unlocked (real robots: 5)")
+    parser.add_argument("--max-runtime", type=float, default=1200.0,
+                        help="exit by itself after this many seconds (default 1200)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``cyl-ursim``."""
+    args = build_parser().parse_args(argv)
+    try:
+        version = tuple(int(x) for x in args.version.split("."))
+        if len(version) != 4:
+            raise ValueError
+    except ValueError:
+        print(f"cyl-ursim: --version must be a.b.c.d, got {args.version!r}", file=sys.stderr)
+        return 2
+    controller = Controller(version=version, robot_mode=args.robot_mode, tcp=args.tcp, world_file=args.world_file,
+                            unlock_delay_s=args.unlock_delay)
+    try:
+        sim = URSim(controller, args.host, args.rtde_port, args.dashboard_port, tuple(args.script_ports),
+                    args.control_port)
+    except OSError as err:
+        print(f"cyl-ursim: cannot listen on {args.host}: {err}", file=sys.stderr)
+        return 2
+    print(json.dumps({"host": args.host, **sim.ports}), flush=True)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    deadline = time.monotonic() + args.max_runtime
+    while not stop.is_set() and time.monotonic() < deadline:
+        stop.wait(0.2)
+    sim.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
