@@ -40,7 +40,9 @@ def _recv_exact(conn: socket.socket, size: int) -> bytes:
 class Listener:
     """Accepts connections on one port and runs ``handler(conn)`` in a thread each."""
 
-    def __init__(self, host: str, port: int, handler: Callable[[socket.socket], None], sim: "URSim") -> None:
+    def __init__(self, host: str, port: int, handler: Callable[[socket.socket], None], sim: "URSim",
+                 faults_apply: bool = True) -> None:
+        self.faults_apply = faults_apply  # the control channel itself is never refused or dropped
         self.sock = socket.create_server((host, port), reuse_port=False)
         self.sock.settimeout(0.2)
         self.port = self.sock.getsockname()[1]
@@ -55,11 +57,12 @@ class Listener:
                 conn, _ = self.sock.accept()
             except (TimeoutError, OSError):
                 continue
-            if self.sim.controller.faults["refuse"]:
+            if self.faults_apply and self.sim.controller.faults["refuse"]:
                 conn.close()
                 continue
             _nodelay(conn)
-            self.sim.track(conn)
+            if self.faults_apply:
+                self.sim.track(conn)
             threading.Thread(target=self._serve, args=(conn,), daemon=True).start()
 
     def _serve(self, conn: socket.socket) -> None:
@@ -89,7 +92,7 @@ class URSim:
         self._conns_lock = threading.Lock()
         self.listeners = {"rtde": Listener(host, rtde_port, self._rtde, self),
                           "dashboard": Listener(host, dashboard_port, self._dashboard, self),
-                          "control": Listener(host, control_port, self._control, self)}
+                          "control": Listener(host, control_port, self._control, self, faults_apply=False)}
         for port in script_ports:
             self.listeners[f"script_{port}"] = Listener(host, port, self._script, self)
         self._clock = threading.Thread(target=self._run_clock, daemon=True, name="ursim-clock")
