@@ -59,11 +59,11 @@ def main(argv: list[str] | None = None) -> int:
     server = socketserver.ThreadingTCPServer(("127.0.0.1", args.control_port), Control)
     server.daemon_threads = True
     threading.Thread(target=server.serve_forever, daemon=True).start()
-    print(json.dumps({"port": sim.port, "pty": sim.slave_path, "control_port": server.server_address[1],
-                      "state_file": str(args.state_file) if args.state_file else None}), flush=True)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
+    print(json.dumps({"port": sim.port, "pty": sim.slave_path, "control_port": server.server_address[1],
+                      "state_file": str(args.state_file) if args.state_file else None}), flush=True)
     deadline = time.monotonic() + args.max_runtime
     while not stop.is_set() and time.monotonic() < deadline:
         stop.wait(0.2)

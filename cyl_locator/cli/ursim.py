@@ -62,10 +62,10 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as err:
         print(f"cyl-ursim: cannot listen on {args.host}: {err}", file=sys.stderr)
         return 2
-    print(json.dumps({"host": args.host, **sim.ports}), flush=True)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
+    print(json.dumps({"host": args.host, **sim.ports}), flush=True)
     deadline = time.monotonic() + args.max_runtime
     while not stop.is_set() and time.monotonic() < deadline:
         stop.wait(0.2)

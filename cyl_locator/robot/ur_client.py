@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any
 
+import numpy as np
+
 
 class URError(RuntimeError):
     """The arm did not do what was asked, or the link to it failed; the message says which call and why."""
@@ -40,7 +42,7 @@ def _state(rx: Any, ctl: Any, io_bits: int = 8) -> dict:
             "emergency_stopped": rx.isEmergencyStopped(), "runtime_state": rx.getRuntimeState(),
             "digital_out": [bool(rx.getDigitalOutState(i)) for i in range(io_bits)],
             "program_running": bool(ctl.isProgramRunning()) if ctl is not None else False,
-            "steady": bool(ctl.isSteady()) if ctl is not None else False}
+            "steady": float(np.linalg.norm(rx.getActualTCPSpeed())) < 1e-4}
 
 
 def _worker(conn: Connection) -> None:  # pragma: no cover - runs in the child process
@@ -58,17 +60,23 @@ def _worker(conn: Connection) -> None:  # pragma: no cover - runs in the child p
             return
         try:
             if name == "connect":
-                (host,) = args
-                dash = dashboard_client.DashboardClient(host)
-                dash.connect()
+                host, receive_only = args
+                if not receive_only:
+                    dash = dashboard_client.DashboardClient(host)
+                    dash.connect()
                 rx = rtde_receive.RTDEReceiveInterface(host)
-                io = rtde_io.RTDEIOInterface(host)
+                if not rx.isConnected():
+                    raise ConnectionError(f"RTDE receive interface got no data from {host}")
+                if not receive_only:
+                    io = rtde_io.RTDEIOInterface(host)
                 result = True
             elif name == "start_control":
                 ctl = rtde_control.RTDEControlInterface(args[0])
                 result = True
             elif name == "state":
                 result = _state(rx, ctl)
+            elif name == "tcp_pose":
+                result = list(rx.getActualTCPPose())
             elif name == "dashboard":
                 result = getattr(dash, args[0])(*args[1:])
             elif name == "io":
@@ -105,8 +113,11 @@ class URClient:
         """Whether a worker is up (not whether the robot answers)."""
         return self._proc is not None and self._proc.is_alive()
 
-    def connect(self, control: bool = True) -> None:
-        """Start a fresh worker and connect dashboard, receive, IO (and control) to the robot."""
+    def connect(self, control: bool = True, receive_only: bool = False) -> None:
+        """Start a fresh worker and connect dashboard, receive, IO (and control) to the robot.
+
+        ``receive_only`` connects only the receive interface (a reader of the arm's state).
+        """
         self.kill()
         ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe()
@@ -114,9 +125,13 @@ class URClient:
         self._proc.start()
         child.close()
         self._conn = parent
-        self._request("connect", (self.host,), self.connect_timeout)
-        if control:
-            self._request("start_control", (self.host,), self.connect_timeout)
+        self._request("connect", (self.host, receive_only), self.connect_timeout)
+        if control and not receive_only:
+            self.start_control()
+
+    def start_control(self) -> None:
+        """Connect the control interface (uploads the control script; the robot must be running)."""
+        self._request("start_control", (self.host,), self.connect_timeout)
 
     def _request(self, name: str, args: tuple, timeout: float) -> Any:
         if not self.connected:
@@ -144,6 +159,10 @@ class URClient:
     def state(self) -> RobotState:
         """The robot's state now."""
         return RobotState(**self._request("state", (), self.timeout))
+
+    def tcp_pose(self) -> list[float]:
+        """The actual TCP pose vector in base (works with ``receive_only``)."""
+        return self._request("tcp_pose", (), self.timeout)
 
     def dashboard(self, method: str, *args: Any, timeout: float | None = None) -> Any:
         """A DashboardClient call (e.g. 'powerOn', 'brakeRelease', 'unlockProtectiveStop', 'robotmode')."""
