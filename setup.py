@@ -32,6 +32,7 @@ setup(
             "cyl-ursim = cyl_locator.cli.ursim:main",
             "camera_driver = cyl_locator.nodes.camera_driver:main",
             "locator = cyl_locator.nodes.locator:main",
+            "grasp = cyl_locator.nodes.grasp:main",
         ],
     },
 )

@@ -26,6 +26,8 @@ class SimSettings:
     ambient: float = 1.0
     exposure: float | None = None
     seed: int = 0
+    no_part: bool = False                       # an empty scene (laser on the background only)
+    background: tuple[float, ...] = ()          # (nx, ny, nz, distance): the plane behind the part
 
     def scene(self, config: SimConfig) -> Scene:
         """The scene these settings describe; ValueError names a bad setting."""
@@ -47,8 +49,13 @@ class SimSettings:
             raise ValueError(f"exposure must be > 0, got {exposure}")
         scene = config.scene(self.part or None, Pose(centre=centre, normal=normal / np.linalg.norm(normal),
                                                      roll=self.roll), seed=self.seed)
-        return scene.with_(lighting=replace(template.lighting, ambient=self.ambient),
-                           sensor=replace(template.sensor, exposure=exposure))
+        scene = scene.with_(lighting=replace(template.lighting, ambient=self.ambient),
+                            sensor=replace(template.sensor, exposure=exposure))
+        if self.background:
+            nx, ny, nz, distance = self.background
+            scene = scene.with_(background=replace(scene.background, normal=np.array([nx, ny, nz]),
+                                                   distance=distance))
+        return scene.with_(part=None) if self.no_part else scene
 
 
 @dataclass
@@ -101,3 +108,19 @@ class SimCamera:
             self._frame += 1
             left, right = expose_pair(self._cache[1], scene, frame=self._frame)
         return SimCapture(left=left, right=right, truth=ground_truth(scene, self.config.rig))
+
+
+def settings_in_world(base: SimSettings, base_T_camera: np.ndarray, part: str | None,
+                      base_T_face: np.ndarray | None, length: float) -> SimSettings:
+    """Settings for a camera at ``base_T_camera`` seeing a part's face at ``base_T_face`` (base frame).
+
+    The part stands on a table: the background is its face plane moved back by the part's ``length``.
+    Without a part the table is where the last one stood (or 0.5 m ahead).
+    """
+    if base_T_face is None:
+        return replace(base, no_part=True, background=(0.0, 0.0, -1.0, 0.5))
+    camera_T_face = np.linalg.inv(base_T_camera) @ base_T_face
+    centre, normal = camera_T_face[:3, 3], camera_T_face[:3, 2]
+    distance = float(normal @ (centre - length * normal)) / float(normal[2])
+    return replace(base, part=part or "", position=tuple(centre), normal=tuple(normal), no_part=False,
+                   background=(*normal, distance))

@@ -7,8 +7,10 @@ frames ``<frame_prefix>left_camera_optical_frame`` / ``...right...``. In ``sim``
 (std_srvs/Trigger) captures and publishes one pair (any trigger mode).
 """
 
+import json
 import threading
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -21,12 +23,14 @@ from std_srvs.srv import Trigger
 
 from cyl_locator.capture.files import FileReplay
 from cyl_locator.capture.opencv_camera import DeviceSettings, OpenCVStereo
-from cyl_locator.capture.sim_camera import SimCamera, SimSettings
+from cyl_locator.capture.sim_camera import SimCamera, SimSettings, settings_in_world
 from cyl_locator.nodes.image_encoding import array_to_image
 from cyl_locator.nodes.messages import camera_info, face_pose
 from cyl_locator.nodes.parameters import Param, declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
+from cyl_locator.robot.poses import from_pose_vector
+from cyl_locator.robot.ur_client import URClient, URError
 from cyl_locator.sim.laser_controller import read_state_file
 from cyl_locator.sim.scene import load_sim_config
 
@@ -67,6 +71,12 @@ def parameter_table() -> tuple[Param, ...]:
         Param("sim.exposure", 0.45, "sim source: exposure (255 * exposure DN for white under ambient 1)",
               low=0.01, high=10.0),
         Param("sim.seed", 0, "sim source: texture and noise seed", low=0, high=2**31 - 1),
+        Param("sim.robot_host", "", "sim source, world mode: the simulated robot (cyl-ursim) whose TCP pose, read "
+              "over RTDE at each capture, carries the camera (empty: poses are in the camera frame)", read_only=True),
+        Param("sim.world_file", "", "sim source, world mode: cyl-ursim's world file (the part's pose in base)",
+              read_only=True),
+        Param("sim.tcp_T_camera", [-0.035, 0.075, -0.09, 0.0, 0.0, 0.0], "sim source, world mode: the TRUE "
+              "hand-eye, left optical frame in the TCP frame as a UR pose vector (m, rad)", check=_vector(6)),
         Param("sim.laser_on", True, "sim source: laser state when sim.laser_state_file is empty"),
         Param("sim.laser_state_file", "", "sim source: state file of the simulated laser controller "
               "(cyl-laser-sim --state-file): the stripes follow the real switch; unreadable = laser off"),
@@ -100,9 +110,18 @@ class CameraDriver(Node):
         self._sim: SimCamera | None = None
         self._files: FileReplay | None = None
         self._cams: OpenCVStereo | None = None
+        self._robot: URClient | None = None
         if self._source == "sim":
             self._sim = SimCamera(load_sim_config(self.p["sim.config"] or None, rig=self.rig),
                                   self._sim_settings(self.p))
+            if self.p["sim.robot_host"]:
+                if not self.p["sim.world_file"]:
+                    raise ValueError("sim.robot_host needs sim.world_file (cyl-ursim --world-file)")
+                self._robot = URClient(self.p["sim.robot_host"])
+                try:
+                    self._robot.connect(receive_only=True)
+                except URError as err:
+                    raise OSError(f"cannot read the simulated robot: {err}") from None
         elif self._source == "files":
             if not self.p["files_dir"]:
                 raise ValueError("source 'files' needs files_dir")
@@ -157,13 +176,13 @@ class CameraDriver(Node):
     def _on_timer(self) -> None:
         try:
             self.capture()
-        except OSError as err:  # DeviceError included
+        except (OSError, URError) as err:  # DeviceError included
             self.get_logger().error(f"capture failed: {err}", throttle_duration_sec=5.0)
 
     def _on_capture(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         try:
             stamp = self.capture()
-        except OSError as err:  # DeviceError included
+        except (OSError, URError) as err:  # DeviceError included
             response.success, response.message = False, f"capture failed: {err}"
             return response
         if stamp is None:
@@ -177,6 +196,8 @@ class CameraDriver(Node):
         with self._capture_lock:
             truth = None
             if self._sim is not None:
+                if self._robot is not None:
+                    self._sim.configure(self._world_settings())
                 self._sim.prepare()  # a changed scene is rendered before the exposure instant
                 # the simulated exposure happens at this instant, in the state read now
                 stamp = self.get_clock().now().to_msg()
@@ -203,6 +224,16 @@ class CameraDriver(Node):
             self.captured += 1
             return stamp
 
+    def _world_settings(self) -> SimSettings:
+        """The scene as the arm's camera sees it now: TCP pose over RTDE, the part from the world file."""
+        base_T_camera = from_pose_vector(self._robot.tcp_pose()) @ from_pose_vector(self.p["sim.tcp_T_camera"])
+        world = json.loads(Path(self.p["sim.world_file"]).read_text(encoding="utf-8"))
+        part = world.get("part") or None
+        face = from_pose_vector(world["face_pose"]) if world.get("face_pose") else None
+        parts = self._sim.config.parts
+        length = parts[part].length if part in parts else 0.1
+        return settings_in_world(self._sim_settings(self.p), base_T_camera, part, face, length)
+
     def _laser_on(self) -> bool:
         path = self.p["sim.laser_state_file"]
         if not path:
@@ -214,9 +245,11 @@ class CameraDriver(Node):
             return False
 
     def close(self) -> None:
-        """Release the cameras."""
+        """Release the cameras and the robot link."""
         if self._cams is not None:
             self._cams.close()
+        if self._robot is not None:
+            self._robot.kill()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,0 +1,32 @@
+# grasp parameters (any node name matches). UR base frame, metres, radians; UR pose vectors [x, y, z, rx, ry, rz].
+/**:
+  ros__parameters:
+    robot_host: 127.0.0.1
+    handeye_file: ""                   # empty: config/handeye.yaml (tcp_T_camera)
+    calibration_file: ""               # the stereo rig (for the working point); empty: config/stereo.yaml
+    working_distance: 0.35             # face distance from the rig at the view pose
+    tcp: [0.0, 0.0, 0.15, 0.0, 0.0, 0.0]          # TCP on the flange, set on the robot
+    # view_pose: [x, y, z, rx, ry, rz]            # unset: derived from the expected face pose
+    expected_face_position: [-0.45, -0.25, 0.12]  # a bobbin standing on the table
+    expected_face_normal: [0.0, 0.0, 1.0]
+    max_offset_m: 0.035
+    max_tilt_deg: 10.0
+    approach_m: 0.08
+    grasp_depth_m: 0.01
+    lift_m: 0.10
+    place_pose: [-0.25, -0.45, 0.25, 3.141592653589793, 0.0, 0.0]
+    speed: 0.25
+    acceleration: 1.2
+    workspace_min: [-0.8, -0.8, 0.02]
+    workspace_max: [0.8, 0.8, 0.9]
+    gripper_output: 0
+    gripper_wait_s: 0.3
+    settle_s: 0.3
+    laser_port: ""                     # e.g. /dev/ttyUSB0; empty: no laser control
+    laser_baudrate: 9600
+    laser_mode: ascii                  # ascii | rts | dtr
+    laser_timeout_s: 0.5
+    locator_service: stereo/locator/measure
+    measure_timeout_s: 20.0
+    move_timeout_margin_s: 5.0
+    dry_run: false

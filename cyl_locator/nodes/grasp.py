@@ -1,0 +1,414 @@
+"""grasp: measures the part with the locator and picks it with a UR arm (ur_rtde), the laser on a serial line.
+
+Services: ``~/pick`` (std_srvs/Trigger, one full cycle), ``~/measure_in_base`` (measure only),
+``~/recover`` (after a fault: unlock the protective stop, restart the control script; an explicit step).
+Topics: ``~/object_pose`` (geometry_msgs/PoseStamped, frame ``base``: the UR controller's base),
+``~/state`` (std_msgs/String, the current step), ``/diagnostics``. Frames: ``base`` -> ``tool0`` (flange)
+-> TCP (``tcp`` parameter) -> left camera optical frame (hand-eye file). Metres, radians; UR pose vectors
+are [x, y, z, rx, ry, rz].
+"""
+
+import contextlib
+import json
+import math
+import threading
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import Header, String
+from std_srvs.srv import Trigger
+
+from cyl_locator.calibration.handeye_file import load_handeye
+from cyl_locator.nodes.messages import face_pose
+from cyl_locator.nodes.parameters import Param, declare, log_parameters
+from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
+from cyl_locator.nodes.runner import run
+from cyl_locator.paths import config_file
+from cyl_locator.robot.laser import LaserError, LaserSwitch, SerialSettings
+from cyl_locator.robot.pick import PickRefused, PickSettings, check_motion, face_in_base, plan
+from cyl_locator.robot.poses import face_transform, from_pose_vector, inverse, to_pose_vector, transform
+from cyl_locator.robot.ur_client import URClient, URError
+from cyl_locator.robot.ur_kinematics import Arm
+
+ROBOT_RUNNING = 7
+LASER_STATES = {None: "unknown", True: "on", False: "off"}
+POLL_S = 0.02
+
+
+class CycleError(RuntimeError):
+    """A pick cycle step that failed; ``step`` names it."""
+
+    def __init__(self, step: str, reason: str) -> None:
+        super().__init__(f"{step}: {reason}")
+        self.step, self.reason = step, reason
+
+
+def _vector(n: int):
+    def check(value: object) -> str | None:
+        if value is None:
+            return None
+        v = list(value)
+        return None if len(v) == n and all(math.isfinite(x) for x in v) else f"needs {n} finite numbers, got {v}"
+    return check
+
+
+def parameter_table() -> tuple[Param, ...]:
+    """The grasp node's parameters (defaults as in config/grasp.yaml)."""
+    return (
+        Param("robot_host", "127.0.0.1", "UR controller address (RTDE 30004, dashboard 29999)", read_only=True),
+        Param("handeye_file", "", "hand-eye calibration (tcp_T_camera); empty: config/handeye.yaml", read_only=True),
+        *CALIBRATION_PARAMS,
+        Param("working_distance", 0.35, "face distance from the rig at the view pose (m)", low=0.2, high=0.6),
+        Param("tcp", [0.0, 0.0, 0.15, 0.0, 0.0, 0.0], "TCP on the flange (pose vector, m/rad); set on the robot",
+              check=_vector(6), read_only=True),
+        Param("view_pose", Parameter.Type.DOUBLE_ARRAY, "TCP pose to measure from (base); unset: derived from the "
+              "expected face pose so that the face is at the rig's working point", check=_vector(6)),
+        Param("expected_face_position", [-0.45, -0.25, 0.12], "where the part's end-face centre should be (base, m)",
+              check=_vector(3)),
+        Param("expected_face_normal", [0.0, 0.0, 1.0], "its outward normal (base)", check=_vector(3)),
+        Param("max_offset_m", 0.035, "detection range: measured face centre from the expected one (m)",
+              low=0.001, high=0.2),
+        Param("max_tilt_deg", 10.0, "detection range: measured normal from the expected one (deg)", low=0.1, high=45.0),
+        Param("approach_m", 0.08, "pre-grasp distance above the face along its normal (m)", low=0.01, high=0.3),
+        Param("grasp_depth_m", 0.01, "TCP depth below the face at the grasp (m)", low=0.0, high=0.05),
+        Param("lift_m", 0.10, "lift along the normal after closing (m)", low=0.0, high=0.3),
+        Param("place_pose", [-0.25, -0.45, 0.25, math.pi, 0.0, 0.0], "TCP pose where the part is released (base)",
+              check=_vector(6)),
+        Param("speed", 0.25, "TCP speed of linear moves (m/s)", low=0.001, high=1.0),
+        Param("acceleration", 1.2, "TCP acceleration of linear moves (m/s^2)", low=0.01, high=5.0),
+        Param("workspace_min", [-0.8, -0.8, 0.02], "workspace box the TCP never leaves, lower corner (base, m)",
+              check=_vector(3)),
+        Param("workspace_max", [0.8, 0.8, 0.9], "workspace box, upper corner (base, m)", check=_vector(3)),
+        Param("gripper_output", 0, "standard digital output closing the gripper", low=0, high=7),
+        Param("gripper_wait_s", 0.3, "time for the gripper to close or open (s)", low=0.0, high=5.0),
+        Param("settle_s", 0.3, "wait after the arm stopped before measuring (s)", low=0.0, high=5.0),
+        Param("laser_port", "", "serial port of the laser switch (empty: no laser control)", read_only=True),
+        Param("laser_baudrate", 9600, "laser serial baud rate", low=300, high=921600, read_only=True),
+        Param("laser_mode", "ascii", "laser switching: ascii protocol, or the rts / dtr line",
+              choices=("ascii", "rts", "dtr"), read_only=True),
+        Param("laser_timeout_s", 0.5, "laser answer timeout (s)", low=0.05, high=10.0, read_only=True),
+        Param("locator_service", "stereo/locator/measure", "the locator's measure service"),
+        Param("measure_timeout_s", 20.0, "how long a measurement may take (s)", low=1.0, high=300.0),
+        Param("move_timeout_margin_s", 5.0, "a move may take this much longer than planned before it is stopped",
+              low=0.5, high=60.0),
+        Param("dry_run", False, "compute, validate and publish everything, but never move the arm"),
+    )
+
+
+class Grasp(Node):
+    """The grasp node."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__("grasp", **kwargs)
+        self.p = declare(self, parameter_table())
+        log_parameters(self, self.p)
+        self.tcp_T_camera, self.handeye_meta = load_handeye(self.p["handeye_file"] or config_file("handeye.yaml"))
+        self.rig = load_rig_from(self.p)
+        self.arm = Arm(tool0_T_tcp=from_pose_vector(self.p["tcp"]))
+        self.robot = URClient(self.p["robot_host"], timeout=5.0)
+        self.laser = (LaserSwitch(SerialSettings(port=self.p["laser_port"], baudrate=self.p["laser_baudrate"],
+                                                 timeout=self.p["laser_timeout_s"], mode=self.p["laser_mode"]))
+                      if self.p["laser_port"] else None)
+        self.state_text = "idle"
+        self.last_cycle_s = float("nan")
+        self.last_error = ""
+        self._busy = threading.Lock()
+        self.pose_pub = self.create_publisher(PoseStamped, "~/object_pose", 10)
+        self.state_pub = self.create_publisher(String, "~/state", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        group = MutuallyExclusiveCallbackGroup()  # one cycle at a time
+        self.create_service(Trigger, "~/pick", lambda rq, rs: self._serve(rs, self.pick), callback_group=group)
+        self.create_service(Trigger, "~/measure_in_base", lambda rq, rs: self._serve(rs, self.measure_in_base),
+                            callback_group=group)
+        self.create_service(Trigger, "~/recover", lambda rq, rs: self._serve(rs, self.recover), callback_group=group)
+        self.measure_client = self.create_client(Trigger, self.p["locator_service"],
+                                                 callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_timer(1.0, self._diagnostics, callback_group=MutuallyExclusiveCallbackGroup())
+        self.get_logger().info(f"grasp ready: robot {self.p['robot_host']}, hand-eye {self.handeye_meta or 'file'}, "
+                               f"laser {self.p['laser_port'] or 'none'}, dry_run={self.p['dry_run']}")
+
+    # ---- service plumbing -------------------------------------------------------------------------------
+    def _serve(self, response: Trigger.Response, action) -> Trigger.Response:
+        if not self._busy.acquire(blocking=False):
+            response.success, response.message = False, json.dumps({"ok": False, "error": "a cycle is running"})
+            return response
+        try:
+            response.message = json.dumps(action())
+            response.success = True
+        except CycleError as err:
+            self._abort(err)
+            response.success = False
+            response.message = json.dumps({"ok": False, "step": err.step, "error": err.reason})
+        finally:
+            self._busy.release()
+        return response
+
+    def _step(self, text: str) -> None:
+        self.state_text = text
+        self.state_pub.publish(String(data=text))
+        self.get_logger().info(f"step: {text}")
+
+    def _abort(self, err: CycleError) -> None:
+        """Stop safely: stopL, laser off, gripper left as it is; the next move needs a new request."""
+        self.last_error = str(err)
+        self.get_logger().error(f"cycle aborted at {err}")
+        if self.robot.connected:
+            try:
+                if self.robot.state().program_running:
+                    self.robot.control("stopL", 2.0)
+            except URError:
+                self.robot.kill()  # rebuilt from scratch on the next request
+        if self.laser is not None:
+            try:
+                self.laser.set(False)
+            except LaserError as laser_err:
+                self.get_logger().error(f"laser could not be switched off: {laser_err}")
+        self._step(f"fault at {err.step}: {err.reason}")
+
+    # ---- robot ------------------------------------------------------------------------------------------
+    def _ready_robot(self) -> None:
+        """Connect (rebuilding after faults), power on, release brakes, start control; state checked."""
+        step = "robot"
+        try:
+            if not self.robot.connected:
+                self.robot.connect(control=False)
+            state = self.robot.state()
+            if state.emergency_stopped:
+                raise CycleError(step, "emergency stop: release it on the robot, then power on")
+            if state.protective_stopped:
+                raise CycleError(step, "protective stop: inspect the cell, then call ~/recover")
+            if state.robot_mode != ROBOT_RUNNING:
+                self.robot.dashboard("closeSafetyPopup")
+                self.robot.dashboard("powerOn")
+                self.robot.dashboard("brakeRelease")
+                deadline = time.monotonic() + 15.0
+                while self.robot.state().robot_mode != ROBOT_RUNNING:
+                    if time.monotonic() > deadline:
+                        raise CycleError(step, "robot did not reach RUNNING within 15 s after power on")
+                    time.sleep(0.1)
+            if not self.robot.state().program_running:
+                self.robot.start_control()
+                self.robot.control("setTcp", list(self.p["tcp"]))
+        except URError as err:
+            self.robot.kill()
+            raise CycleError(step, str(err)) from None
+
+    def _move(self, step: str, target: np.ndarray) -> None:
+        """A linear move to base_T_tcp ``target``, supervised; CycleError on any doubt."""
+        if self.p["dry_run"]:
+            return
+        try:
+            start = np.array(self.robot.state().tcp_pose)
+            goal = to_pose_vector(target)
+            if not self.robot.control("moveL", goal.tolist(), self.p["speed"], self.p["acceleration"], True):
+                raise CycleError(step, "the robot refused the move (program stopped or protective stop)")
+            length = float(np.linalg.norm(goal[:3] - start[:3]))
+            deadline = time.monotonic() + length / self.p["speed"] + 1.0 + self.p["move_timeout_margin_s"]
+            time.sleep(POLL_S)
+            while True:
+                state = self.robot.state()
+                if state.protective_stopped or state.emergency_stopped:
+                    raise CycleError(step, "protective or emergency stop during the move")
+                if not state.program_running:
+                    raise CycleError(step, "the robot program stopped during the move")
+                if self.robot.control("getAsyncOperationProgress") < 0:
+                    break
+                if time.monotonic() > deadline:
+                    raise CycleError(step, "the move did not finish in time")
+                time.sleep(POLL_S)
+            reached = from_pose_vector(self.robot.state().tcp_pose)
+            if np.linalg.norm(reached[:3, 3] - target[:3, 3]) > 0.001:
+                raise CycleError(step, f"the arm stopped {1000 * np.linalg.norm(reached[:3, 3] - target[:3, 3]):.1f} "
+                                 "mm from the target")
+        except URError as err:
+            raise CycleError(step, str(err)) from None
+
+    def _gripper(self, close: bool) -> None:
+        step = "close gripper" if close else "open gripper"
+        if self.p["dry_run"]:
+            return
+        try:
+            self.robot.io("setStandardDigitalOut", self.p["gripper_output"], close)
+            time.sleep(self.p["gripper_wait_s"])
+            if self.robot.state().digital_out[self.p["gripper_output"]] != close:
+                raise CycleError(step, "the gripper output did not change")
+        except URError as err:
+            raise CycleError(step, str(err)) from None
+
+    def _laser(self, on: bool) -> None:
+        if self.laser is None:
+            return
+        try:
+            self.laser.set(on)
+        except LaserError as err:
+            raise CycleError("laser on" if on else "laser off", str(err)) from None
+
+    # ---- geometry ---------------------------------------------------------------------------------------
+    def _settings(self) -> PickSettings:
+        return PickSettings(expected_position=np.array(self.p["expected_face_position"]),
+                            expected_normal=np.array(self.p["expected_face_normal"]),
+                            max_offset=self.p["max_offset_m"], max_tilt_deg=self.p["max_tilt_deg"],
+                            approach=self.p["approach_m"], grasp_depth=self.p["grasp_depth_m"], lift=self.p["lift_m"],
+                            workspace_min=tuple(self.p["workspace_min"]), workspace_max=tuple(self.p["workspace_max"]))
+
+    def view_pose(self) -> np.ndarray:
+        """base_T_tcp to measure from: the parameter, or the expected face at the rig's working point."""
+        if self.p["view_pose"] is not None:
+            return from_pose_vector(self.p["view_pose"])
+        mid = 0.5 * (self.rig.camera_centre("left") + self.rig.camera_centre("right"))
+        axis = self.rig.viewing_axis()
+        camera_T_face = face_transform(mid + self.p["working_distance"] * axis, -axis)
+        n = np.array(self.p["expected_face_normal"], dtype=float)
+        n /= np.linalg.norm(n)
+        x = np.array([1.0, 0.0, 0.0]) - n * n[0]
+        x /= np.linalg.norm(x)
+        base_T_face = transform(np.stack([x, np.cross(n, x), n], axis=1), self.p["expected_face_position"])
+        return base_T_face @ inverse(camera_T_face) @ inverse(self.tcp_T_camera)
+
+    def _measure(self) -> tuple[np.ndarray, dict]:
+        """base_T_face from a fresh measurement at the current (still) TCP pose."""
+        step = "measure"
+        if not self.measure_client.wait_for_service(timeout_sec=5.0):
+            raise CycleError(step, f"locator service {self.measure_client.srv_name} not available")
+        try:
+            before = from_pose_vector(self.robot.state().tcp_pose)
+        except URError as err:
+            raise CycleError(step, str(err)) from None
+        done = threading.Event()
+        future = self.measure_client.call_async(Trigger.Request())
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(self.p["measure_timeout_s"]):
+            raise CycleError(step, f"no answer from the locator within {self.p['measure_timeout_s']} s")
+        answer = future.result()
+        result = json.loads(answer.message) if answer.message.startswith("{") else {"error": answer.message}
+        if not answer.success or not result.get("ok"):
+            raise CycleError(step, f"measurement refused: {result.get('error', 'no reason given')}")
+        try:
+            after = from_pose_vector(self.robot.state().tcp_pose)
+        except URError as err:
+            raise CycleError(step, str(err)) from None
+        if np.linalg.norm(after[:3, 3] - before[:3, 3]) > 2e-4:
+            raise CycleError(step, "the arm moved during the measurement")
+        camera_T_face = face_transform(np.array(result["position"]), np.array(result["normal"]))
+        base_T_face = face_in_base(before, self.tcp_T_camera, camera_T_face)
+        self.pose_pub.publish(face_pose(base_T_face[:3, 3], base_T_face[:3, 2],
+                                        Header(stamp=self.get_clock().now().to_msg(), frame_id="base")))
+        return base_T_face, result
+
+    # ---- actions ----------------------------------------------------------------------------------------
+    def measure_in_base(self) -> dict:
+        """Move to the view pose, measure with the laser on, report the face pose in base."""
+        start = time.monotonic()
+        self._ready_robot()
+        view = self.view_pose()
+        self._check(view)
+        self._step("move to view pose")
+        self._move("move to view pose", view)
+        base_T_face, result = self._laser_measure()
+        self._step("idle")
+        return {"ok": True, "face_pose_base": to_pose_vector(base_T_face).tolist(), "camera_result": result,
+                "time_s": time.monotonic() - start}
+
+    def _check(self, *targets: np.ndarray) -> None:
+        try:
+            q = np.array(self.robot.state().q)
+            check_motion(self.arm, [(f"waypoint {k}", t) for k, t in enumerate(targets)], q, self._settings())
+        except PickRefused as err:
+            raise CycleError("validate", str(err)) from None
+        except URError as err:
+            raise CycleError("validate", str(err)) from None
+
+    def _laser_measure(self) -> tuple[np.ndarray, dict]:
+        self._step("laser on")
+        self._laser(True)
+        try:
+            time.sleep(self.p["settle_s"])
+            self._step("measure")
+            return self._measure()
+        finally:
+            self._laser(False)
+
+    def pick(self) -> dict:
+        """One full cycle: view, measure, validate, pre-grasp, grasp, close, lift, place, release, back."""
+        start = time.monotonic()
+        self._ready_robot()
+        view = self.view_pose()
+        self._check(view)
+        self._step("move to view pose")
+        self._move("move to view pose", view)
+        base_T_face, result = self._laser_measure()
+        self._step("validate")
+        try:
+            waypoints = plan(base_T_face, view, self._settings())
+        except PickRefused as err:
+            raise CycleError("validate", str(err)) from None
+        place = from_pose_vector(self.p["place_pose"])
+        above = place.copy()
+        above[:3, 3] += np.array([0.0, 0.0, self.p["lift_m"]])
+        route = [("pre_grasp", waypoints["pre_grasp"]), ("grasp", waypoints["grasp"]), ("lift", waypoints["lift"]),
+                 ("above place", above), ("place", place), ("leave place", above), ("back to view", view)]
+        self._check(*[t for _, t in route])
+        for name, target in route[:2]:
+            self._step(name)
+            self._move(name, target)
+        self._step("close gripper")
+        self._gripper(True)
+        for name, target in route[2:5]:
+            self._step(name)
+            self._move(name, target)
+        self._step("open gripper")
+        self._gripper(False)
+        for name, target in route[5:]:
+            self._step(name)
+            self._move(name, target)
+        self.last_cycle_s = time.monotonic() - start
+        self._step("idle")
+        return {"ok": True, "part": result.get("part"), "face_pose_base": to_pose_vector(base_T_face).tolist(),
+                "commanded": {name: to_pose_vector(t).tolist() for name, t in route},
+                "camera_result": {k: result[k] for k in ("position", "normal", "radius", "stamp") if k in result},
+                "cycle_s": self.last_cycle_s, "dry_run": self.p["dry_run"]}
+
+    def recover(self) -> dict:
+        """Explicit recovery after a fault: unlock a protective stop and restart the control script."""
+        try:
+            if not self.robot.connected:
+                self.robot.connect(control=False)
+            if self.robot.state().protective_stopped:
+                self.robot.dashboard("unlockProtectiveStop")
+                self.robot.dashboard("closeSafetyPopup")
+            self.robot.kill()  # a fresh link: ur_rtde's own reconnect is not trusted after faults
+        except URError as err:
+            raise CycleError("recover", str(err)) from None
+        self._ready_robot()
+        self._step("idle")
+        return {"ok": True, "state": self.robot.state().__dict__}
+
+    # ---- diagnostics ------------------------------------------------------------------------------------
+    def _diagnostics(self) -> None:
+        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: pick cell",
+                                  hardware_id=self.p["robot_host"])
+        values = {"state": self.state_text, "last_cycle_s": f"{self.last_cycle_s:.2f}", "last_error": self.last_error,
+                  "robot_link": "up" if self.robot.connected else "down",
+                  "laser": "none" if self.laser is None else LASER_STATES[self.laser.state]}
+        status.level = DiagnosticStatus.WARN if self.state_text.startswith("fault") else DiagnosticStatus.OK
+        status.message = self.state_text
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        self.diag_pub.publish(DiagnosticArray(header=Header(stamp=self.get_clock().now().to_msg()), status=[status]))
+
+    def close(self) -> None:
+        """Laser off, robot link closed."""
+        if self.laser is not None:
+            with contextlib.suppress(LaserError):
+                self.laser.set(False)
+            self.laser.close()
+        self.robot.close()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``grasp``."""
+    return run(Grasp, "grasp", __doc__, parameter_table(), args)
