@@ -141,6 +141,16 @@ def test_a_bad_runtime_parameter_is_refused_with_the_reason(cell):
     assert not result.successful and "continuous" in result.reason
 
 
+def test_a_runtime_parameter_change_takes_effect(cell):
+    client = cell["client"]
+    assert client.set_parameters("/t1/locator", min_score=1.0)[0].successful
+    try:
+        ok, reply, _ = measure(client, "/t1")
+    finally:
+        assert client.set_parameters("/t1/locator", min_score=0.0)[0].successful
+    assert not ok and reply["error"].startswith("doubtful result: quality score")
+
+
 def test_diagnostics_report_rate_success_and_skew_gap(cell):
     client = cell["client"]
     diags = client.subscribe(DiagnosticArray, "/diagnostics")

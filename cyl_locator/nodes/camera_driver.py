@@ -161,7 +161,6 @@ class CameraDriver(Node):
                 return str(err)
         if self._files is not None and "files_loop" in changed:
             self._files.loop = changed["files_loop"]
-        self.p = new
         if "trigger" in changed or "rate_hz" in changed:
             self._set_timer(new["trigger"], new["rate_hz"])
         return None

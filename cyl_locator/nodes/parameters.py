@@ -54,8 +54,9 @@ def declare(node: Node, table: Sequence[Param], on_change: Callable[[dict[str, A
             ) -> dict[str, Any]:
     """Declare every parameter of ``table`` and return the effective values (ParameterError when refused).
 
-    ``on_change`` gets the changed values of a later set-parameters request after they passed their own
-    checks; it may refuse them by returning a reason.
+    The returned dict follows every accepted change. ``on_change`` gets the changed values of a later
+    set-parameters request after they passed their own checks, before they are applied; it may refuse
+    them by returning a reason.
     """
     by_name = {p.name: p for p in table}
     values = {}
@@ -79,6 +80,7 @@ def declare(node: Node, table: Sequence[Param], on_change: Callable[[dict[str, A
             reason = on_change(changed)
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
+        values.update(changed)
         return SetParametersResult(successful=True)
 
     node.add_on_set_parameters_callback(callback)

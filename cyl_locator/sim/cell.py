@@ -1,0 +1,109 @@
+"""The whole simulated cell as processes: cyl-ursim, cyl-laser-sim, camera_driver (world mode), locator, grasp.
+
+Every ROS process gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, the given ROS_DOMAIN_ID and the loopback
+Fast DDS profile; the robot listens on its own loopback address. ``close`` stops everything it started.
+"""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from cyl_locator.paths import config_file
+
+BIN = Path(sys.executable).parent
+
+
+class Cell:
+    """Start the simulated cell in ``work`` (logs, world and laser files); use as a context manager."""
+
+    def __init__(self, work: Path, domain_id: int, robot_host: str = "127.0.0.3", part: str = "bobbin",
+                 grasp_params: tuple[str, ...] = (), max_runtime_s: float = 1800.0) -> None:
+        self.work = Path(work)
+        self.work.mkdir(parents=True, exist_ok=True)
+        self.robot_host = robot_host
+        self.env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain_id),
+                    "FASTRTPS_DEFAULT_PROFILES_FILE": str(config_file("fastdds_localhost.xml"))}
+        self.env.pop("ROS_STATIC_PEERS", None)
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.world_file = self.work / "world.json"
+        self.laser_link = self.work / "ttyLASER"
+        runtime = str(max_runtime_s)
+        try:
+            ursim = self._start("ursim", ["cyl-ursim", "--host", robot_host, "--world-file", str(self.world_file),
+                                          "--unlock-delay", "1", "--max-runtime", runtime], ready_line=True)
+            self.robot_ports = json.loads(ursim)
+            laser = self._start("laser", ["cyl-laser-sim", "--link", str(self.laser_link), "--state-file",
+                                          str(self.work / "laser.json"), "--max-runtime", runtime], ready_line=True)
+            self.laser_ports = json.loads(laser)
+            self._control = socket.create_connection((robot_host, self.robot_ports["control"]), timeout=10)
+            self._control_stream = self._control.makefile("rw")
+            ros = ["--ros-args", "-r", "__ns:=/stereo"]
+            self._start("driver", ["camera_driver", *ros, "-p", "trigger:=on_demand", "-p",
+                                   f"sim.robot_host:={robot_host}", "-p", f"sim.world_file:={self.world_file}",
+                                   "-p", f"sim.laser_state_file:={self.work / 'laser.json'}",
+                                   "-p", f"sim.part:={part}"])
+            self._start("locator", ["locator", *ros, "-p", "mode:=on_demand", "-p", "measure_timeout_s:=30.0"])
+            grasp = ["grasp", "--ros-args", "-p", f"robot_host:={robot_host}", "-p", f"laser_port:={self.laser_link}"]
+            for p in grasp_params:
+                grasp += ["-p", p]
+            self._start("grasp", grasp)
+        except Exception:
+            self.close()
+            raise
+
+    def _start(self, name: str, args: list[str], ready_line: bool = False) -> str:
+        log = (self.work / f"{name}.log").open("w")
+        proc = subprocess.Popen([str(BIN / args[0]), *args[1:]], env=self.env, text=True,
+                                stdout=subprocess.PIPE if ready_line else log, stderr=log)
+        self.procs[name] = proc
+        if not ready_line:
+            return ""
+        line = proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"{name} did not start: see {self.work / f'{name}.log'}")
+        return line
+
+    def robot(self, **request: object) -> dict:
+        """A request on cyl-ursim's control channel (state, set_part, fault, clear)."""
+        self._control_stream.write(json.dumps(request) + "\n")
+        self._control_stream.flush()
+        return json.loads(self._control_stream.readline())
+
+    def laser_fault(self, name: str) -> None:
+        """Inject a fault into the laser controller (none, no_reply, garbage, slow, closed)."""
+        with socket.create_connection(("127.0.0.1", self.laser_ports["control_port"]), timeout=5) as s:
+            stream = s.makefile("rw")
+            stream.write(f"fault {name}\n")
+            stream.flush()
+            if stream.readline().strip() != "OK":
+                raise RuntimeError(f"laser fault {name!r} refused")
+
+    def alive(self) -> dict[str, bool]:
+        """Which processes are still running."""
+        return {name: proc.poll() is None for name, proc in self.procs.items()}
+
+    def close(self) -> None:
+        """SIGINT the nodes and SIGTERM the simulators, then kill what is left after 10 s."""
+        if hasattr(self, "_control"):
+            self._control.close()
+        for name, proc in reversed(list(self.procs.items())):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM if name in ("ursim", "laser") else signal.SIGINT)
+        deadline = time.monotonic() + 10.0
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=5)
+
+    def __enter__(self) -> "Cell":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

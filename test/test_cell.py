@@ -1,0 +1,98 @@
+"""The simulated cell end to end: real ur_rtde against cyl-ursim, real pyserial against cyl-laser-sim, real rclpy.
+
+Each pick renders the scene once from the new arm pose (~3 s), so these tests take about two minutes.
+"""
+
+import json
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+from ros_processes import Client
+from std_srvs.srv import Trigger
+
+from cyl_locator.sim.cell import Cell
+
+TRUE_FACE = [-0.447, -0.252, 0.12, 0.0, 0.0, 0.4]  # a bobbin standing on the table, 3 mm / 2 mm off nominal
+
+
+def call(client: Client, service: str, timeout: float = 120.0) -> tuple[bool, dict]:
+    response = client.call(Trigger, f"/grasp/{service}", Trigger.Request(), timeout=timeout)
+    return response.success, json.loads(response.message)
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory):
+    c = Cell(tmp_path_factory.mktemp("cell"), domain_id=int(os.environ["ROS_DOMAIN_ID"]), robot_host="127.0.0.7")
+    client = Client("cell_client")
+    yield c, client
+    client.close()
+    c.close()
+
+
+def test_a_full_pick_cycle_grasps_and_places_the_part(cell):
+    c, client = cell
+    assert c.robot(cmd="set_part", name="bobbin", face_pose=TRUE_FACE)["ok"]
+    ok, reply = call(client, "pick")
+    assert ok, reply
+    measured = np.array(reply["face_pose_base"])
+    assert np.linalg.norm(measured[:3] - TRUE_FACE[:3]) < 2e-4  # face centre in base within 0.2 mm
+    world = c.robot(cmd="state")
+    assert world["last_grasp"]["success"] and world["last_grasp"]["lateral_error_m"] < 5e-4
+    assert not world["holding"] and abs(world["face_pose"][0] - (-0.25)) < 0.002  # released at the place pose
+    assert all(c.alive().values())
+
+
+@pytest.mark.parametrize(("fault", "step", "words"), [
+    ("outside_range", "validate", "outside the detection range: 18.1 mm from the expected position (limit 10 mm)"),
+    ("no_part", "measure", "measurement refused"),
+    ("laser_no_reply", "laser on", "no answer from the laser"),
+])
+def test_doubtful_cycles_stop_safely_with_the_reason(cell, fault, step, words):
+    c, client = cell
+    face = list(TRUE_FACE)
+    if fault == "outside_range":  # 15 mm off, measurable, but the job allows 10 mm
+        face[0] += 0.015
+        assert client.set_parameters("/grasp", max_offset_m=0.01)[0].successful
+    c.robot(cmd="set_part", name="bobbin", face_pose=None if fault == "no_part" else face)
+    if fault == "laser_no_reply":
+        c.laser_fault("no_reply")
+    tcp_before = None
+    try:
+        ok, reply = call(client, "pick")
+        tcp_before = c.robot(cmd="state")["tcp_pose"]
+    finally:
+        c.laser_fault("none")
+        client.set_parameters("/grasp", max_offset_m=0.035)
+    assert not ok and reply["step"] == step and words in reply["error"], reply
+    world = c.robot(cmd="state")
+    assert not world["gripper_closed"] and world["tcp_pose"] == tcp_before  # nothing moved after the refusal
+    assert all(c.alive().values())
+
+
+def test_protective_stop_mid_move_aborts_then_recover_and_pick(cell):
+    c, client = cell
+    c.robot(cmd="set_part", name="bobbin", face_pose=TRUE_FACE)
+    # move the arm away so the cycle starts with a long move to the view pose
+    ok, _ = call(client, "measure_in_base")
+    assert ok
+    response = {}
+
+    def stop_soon() -> None:
+        time.sleep(1.5)
+        response.update(c.robot(cmd="fault", name="protective_stop"))
+
+    threading.Thread(target=stop_soon, daemon=True).start()
+    ok, reply = call(client, "pick")
+    assert not ok and "protective" in reply["error"], reply
+    ok, reply = call(client, "pick")  # a new request is refused until recovery
+    assert not ok and reply["step"] == "robot" and "~/recover" in reply["error"]
+    time.sleep(1.1)  # the unlock delay of the simulated controller
+    ok, reply = call(client, "recover")
+    assert ok, reply
+    c.robot(cmd="set_part", name="bobbin", face_pose=TRUE_FACE)
+    ok, reply = call(client, "pick")
+    assert ok, reply
+    assert all(c.alive().values())
