@@ -31,6 +31,7 @@ demo: venv
 		|| echo "demo: the bad cases are refused with their reasons (or located), as they should be"
 	@echo "demo: stereo pairs, calibration and ground truth in $(DEMO_OUT)/ (bad cases in $(DEMO_OUT)/bad/);"
 	@echo "demo: cyl-locate results above, overlays in $(DEMO_OUT)/overlays/ and $(DEMO_OUT)/bad/overlays/"
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(BIN)/cyl-demo --cycles 10 --out $(DEMO_OUT)/cell
 
 bench: venv
 	$(BIN)/python bench/sim_render.py
