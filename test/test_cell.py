@@ -49,6 +49,7 @@ def test_a_full_pick_cycle_grasps_and_places_the_part(cell):
     ("outside_range", "validate", "outside the detection range: 18.1 mm from the expected position (limit 10 mm)"),
     ("no_part", "measure", "measurement refused"),
     ("laser_no_reply", "laser on", "no answer from the laser"),
+    ("outside_workspace", "validate", "grasp: the TCP would leave the workspace box"),
 ])
 def test_doubtful_cycles_stop_safely_with_the_reason(cell, fault, step, words):
     c, client = cell
@@ -59,13 +60,15 @@ def test_doubtful_cycles_stop_safely_with_the_reason(cell, fault, step, words):
     c.robot(cmd="set_part", name="bobbin", face_pose=None if fault == "no_part" else face)
     if fault == "laser_no_reply":
         c.laser_fault("no_reply")
+    if fault == "outside_workspace":  # a floor above the grasp height
+        assert client.set_parameters("/grasp", workspace_min=[-0.8, -0.8, 0.115])[0].successful
     tcp_before = None
     try:
         ok, reply = call(client, "pick")
         tcp_before = c.robot(cmd="state")["tcp_pose"]
     finally:
         c.laser_fault("none")
-        client.set_parameters("/grasp", max_offset_m=0.035)
+        client.set_parameters("/grasp", max_offset_m=0.035, workspace_min=[-0.8, -0.8, 0.02])
     assert not ok and reply["step"] == step and words in reply["error"], reply
     world = c.robot(cmd="state")
     assert not world["gripper_closed"] and world["tcp_pose"] == tcp_before  # nothing moved after the refusal
@@ -95,4 +98,19 @@ def test_protective_stop_mid_move_aborts_then_recover_and_pick(cell):
     c.robot(cmd="set_part", name="bobbin", face_pose=TRUE_FACE)
     ok, reply = call(client, "pick")
     assert ok, reply
+    assert all(c.alive().values())
+
+
+def test_a_dropped_robot_connection_is_rebuilt(cell):
+    c, client = cell
+    c.robot(cmd="set_part", name="bobbin", face_pose=TRUE_FACE)
+    assert c.robot(cmd="fault", name="drop_connections")["ok"]
+    results = []
+    for _ in range(2):  # the first request may fail on the dead link (and rebuilds it); then it works
+        ok, reply = call(client, "pick")
+        results.append((ok, reply.get("step"), reply.get("error", "")))
+        if ok:
+            break
+        c.robot(cmd="set_part", name="bobbin", face_pose=TRUE_FACE)
+    assert results[-1][0], results
     assert all(c.alive().values())

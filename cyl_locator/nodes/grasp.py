@@ -161,8 +161,9 @@ class Grasp(Node):
             try:
                 if self.robot.state().program_running:
                     self.robot.control("stopL", 2.0)
-            except URError:
-                self.robot.kill()  # rebuilt from scratch on the next request
+            except URError as stop_err:
+                self.get_logger().error(f"stopL after the fault failed: {stop_err}")
+        self.robot.kill()  # after any fault the next request builds every ur_rtde interface anew
         if self.laser is not None:
             try:
                 self.laser.set(False)
@@ -175,6 +176,8 @@ class Grasp(Node):
         """Connect (rebuilding after faults), power on, release brakes, start control; state checked."""
         step = "robot"
         try:
+            if self.robot.connected and not self.robot.state().link_ok:
+                self.robot.kill()  # a link ur_rtde is reconnecting by itself: rebuild instead
             if not self.robot.connected:
                 self.robot.connect(control=False)
             state = self.robot.state()
@@ -306,7 +309,7 @@ class Grasp(Node):
         start = time.monotonic()
         self._ready_robot()
         view = self.view_pose()
-        self._check(view)
+        self._check(("view pose", view))
         self._step("move to view pose")
         self._move("move to view pose", view)
         base_T_face, result = self._laser_measure()
@@ -314,10 +317,11 @@ class Grasp(Node):
         return {"ok": True, "face_pose_base": to_pose_vector(base_T_face).tolist(), "camera_result": result,
                 "time_s": time.monotonic() - start}
 
-    def _check(self, *targets: np.ndarray) -> None:
+    def _check(self, *route: tuple[str, np.ndarray]) -> None:
+        """Every straight segment of ``route`` (named TCP poses, from the current pose) inside the limits."""
         try:
             q = np.array(self.robot.state().q)
-            check_motion(self.arm, [(f"waypoint {k}", t) for k, t in enumerate(targets)], q, self._settings())
+            check_motion(self.arm, list(route), q, self._settings())
         except PickRefused as err:
             raise CycleError("validate", str(err)) from None
         except URError as err:
@@ -338,7 +342,7 @@ class Grasp(Node):
         start = time.monotonic()
         self._ready_robot()
         view = self.view_pose()
-        self._check(view)
+        self._check(("view pose", view))
         self._step("move to view pose")
         self._move("move to view pose", view)
         base_T_face, result = self._laser_measure()
@@ -352,7 +356,7 @@ class Grasp(Node):
         above[:3, 3] += np.array([0.0, 0.0, self.p["lift_m"]])
         route = [("pre_grasp", waypoints["pre_grasp"]), ("grasp", waypoints["grasp"]), ("lift", waypoints["lift"]),
                  ("above place", above), ("place", place), ("leave place", above), ("back to view", view)]
-        self._check(*[t for _, t in route])
+        self._check(*route)
         for name, target in route[:2]:
             self._step(name)
             self._move(name, target)
@@ -395,6 +399,13 @@ class Grasp(Node):
         values = {"state": self.state_text, "last_cycle_s": f"{self.last_cycle_s:.2f}", "last_error": self.last_error,
                   "robot_link": "up" if self.robot.connected else "down",
                   "laser": "none" if self.laser is None else LASER_STATES[self.laser.state]}
+        if self.robot.connected:
+            try:
+                state = self.robot.state()
+                values.update(robot_mode=state.robot_mode, safety_mode=state.safety_mode,
+                              program_running=state.program_running)
+            except URError as err:
+                values["robot_link"] = f"error: {err}"
         status.level = DiagnosticStatus.WARN if self.state_text.startswith("fault") else DiagnosticStatus.OK
         status.message = self.state_text
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]

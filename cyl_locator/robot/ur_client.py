@@ -8,6 +8,7 @@ raises :class:`URError`; the child is then killed and the next ``connect`` build
 
 import contextlib
 import multiprocessing as mp
+import threading
 import time
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
@@ -34,6 +35,7 @@ class RobotState:
     digital_out: list[bool]
     program_running: bool
     steady: bool
+    link_ok: bool  # every interface's socket is up (ur_rtde's own reconnects are not trusted)
 
 
 def _state(rx: Any, ctl: Any, io_bits: int = 8) -> dict:
@@ -42,7 +44,8 @@ def _state(rx: Any, ctl: Any, io_bits: int = 8) -> dict:
             "emergency_stopped": rx.isEmergencyStopped(), "runtime_state": rx.getRuntimeState(),
             "digital_out": [bool(rx.getDigitalOutState(i)) for i in range(io_bits)],
             "program_running": bool(ctl.isProgramRunning()) if ctl is not None else False,
-            "steady": float(np.linalg.norm(rx.getActualTCPSpeed())) < 1e-4}
+            "steady": float(np.linalg.norm(rx.getActualTCPSpeed())) < 1e-4,
+            "link_ok": bool(rx.isConnected()) and (ctl is None or bool(ctl.isConnected()))}
 
 
 def _worker(conn: Connection) -> None:  # pragma: no cover - runs in the child process
@@ -107,6 +110,7 @@ class URClient:
         self.connect_timeout = connect_timeout
         self._proc: mp.process.BaseProcess | None = None
         self._conn: Connection | None = None
+        self._lock = threading.RLock()  # one request on the pipe at a time (cycle and diagnostics threads)
 
     @property
     def connected(self) -> bool:
@@ -118,6 +122,10 @@ class URClient:
 
         ``receive_only`` connects only the receive interface (a reader of the arm's state).
         """
+        with self._lock:
+            self._connect(control, receive_only)
+
+    def _connect(self, control: bool, receive_only: bool) -> None:
         self.kill()
         ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe()
@@ -134,6 +142,10 @@ class URClient:
         self._request("start_control", (self.host,), self.connect_timeout)
 
     def _request(self, name: str, args: tuple, timeout: float) -> Any:
+        with self._lock:
+            return self._request_locked(name, args, timeout)
+
+    def _request_locked(self, name: str, args: tuple, timeout: float) -> Any:
         if not self.connected:
             raise URError(f"{name}: not connected to the robot at {self.host}")
         try:
@@ -185,6 +197,10 @@ class URClient:
 
     def kill(self) -> None:
         """Terminate the worker at once (after a fault)."""
+        with self._lock:
+            self._kill()
+
+    def _kill(self) -> None:
         if self._proc is not None:
             if self._proc.is_alive():
                 self._proc.kill()
