@@ -26,6 +26,14 @@
     laser_baudrate: 9600
     laser_mode: ascii                  # ascii | rts | dtr
     laser_timeout_s: 0.5
+    laser_parity: none                 # none | even | odd
+    laser_on_command: LASER ON         # the ASCII protocol (see README)
+    laser_off_command: LASER OFF
+    laser_query_command: LASER?
+    laser_ack: OK
+    laser_state_on: "ON"
+    laser_state_off: "OFF"
+    laser_line_ending: "\\r\\n"         # escapes: \r \n
     locator_service: stereo/locator/measure
     measure_timeout_s: 20.0
     move_timeout_margin_s: 5.0

@@ -29,7 +29,7 @@ from cyl_locator.nodes.parameters import Param, declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
 from cyl_locator.paths import config_file
-from cyl_locator.robot.laser import LaserError, LaserSwitch, SerialSettings
+from cyl_locator.robot.laser import LaserError, LaserProtocol, LaserSwitch, SerialSettings
 from cyl_locator.robot.pick import PickRefused, PickSettings, check_motion, face_in_base, plan
 from cyl_locator.robot.poses import face_transform, from_pose_vector, inverse, to_pose_vector, transform
 from cyl_locator.robot.ur_client import URClient, URError
@@ -92,6 +92,14 @@ def parameter_table() -> tuple[Param, ...]:
         Param("laser_mode", "ascii", "laser switching: ascii protocol, or the rts / dtr line",
               choices=("ascii", "rts", "dtr"), read_only=True),
         Param("laser_timeout_s", 0.5, "laser answer timeout (s)", low=0.05, high=10.0, read_only=True),
+        Param("laser_parity", "none", "laser serial parity", choices=("none", "even", "odd"), read_only=True),
+        Param("laser_on_command", "LASER ON", "ASCII command switching the laser on", read_only=True),
+        Param("laser_off_command", "LASER OFF", "ASCII command switching it off", read_only=True),
+        Param("laser_query_command", "LASER?", "ASCII command asking for the state", read_only=True),
+        Param("laser_ack", "OK", "answer acknowledging on/off", read_only=True),
+        Param("laser_state_on", "ON", "answer to the query while on", read_only=True),
+        Param("laser_state_off", "OFF", "answer to the query while off", read_only=True),
+        Param("laser_line_ending", "\\r\\n", "line ending of commands, with escapes (\\r, \\n)", read_only=True),
         Param("locator_service", "stereo/locator/measure", "the locator's measure service"),
         Param("measure_timeout_s", 20.0, "how long a measurement may take (s)", low=1.0, high=300.0),
         Param("move_timeout_margin_s", 5.0, "a move may take this much longer than planned before it is stopped",
@@ -111,9 +119,15 @@ class Grasp(Node):
         self.rig = load_rig_from(self.p)
         self.arm = Arm(tool0_T_tcp=from_pose_vector(self.p["tcp"]))
         self.robot = URClient(self.p["robot_host"], timeout=5.0)
-        self.laser = (LaserSwitch(SerialSettings(port=self.p["laser_port"], baudrate=self.p["laser_baudrate"],
-                                                 timeout=self.p["laser_timeout_s"], mode=self.p["laser_mode"]))
-                      if self.p["laser_port"] else None)
+        self.laser = None
+        if self.p["laser_port"]:
+            protocol = LaserProtocol(on=self.p["laser_on_command"], off=self.p["laser_off_command"],
+                                     query=self.p["laser_query_command"], ack=self.p["laser_ack"],
+                                     state_on=self.p["laser_state_on"], state_off=self.p["laser_state_off"],
+                                     line_ending=self.p["laser_line_ending"].encode().decode("unicode_escape"))
+            self.laser = LaserSwitch(SerialSettings(port=self.p["laser_port"], baudrate=self.p["laser_baudrate"],
+                                                    parity=self.p["laser_parity"], timeout=self.p["laser_timeout_s"],
+                                                    mode=self.p["laser_mode"]), protocol)
         self.state_text = "idle"
         self.last_cycle_s = float("nan")
         self.last_error = ""
