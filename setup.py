@@ -31,6 +31,7 @@ setup(
             "cyl-laser-sim = cyl_locator.cli.laser_sim:main",
             "cyl-ursim = cyl_locator.cli.ursim:main",
             "cyl-demo = cyl_locator.cli.demo:main",
+            "cyl-calibrate = cyl_locator.cli.calibrate:main",
             "camera_driver = cyl_locator.nodes.camera_driver:main",
             "locator = cyl_locator.nodes.locator:main",
             "grasp = cyl_locator.nodes.grasp:main",

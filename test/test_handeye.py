@@ -1,0 +1,112 @@
+"""Hand-eye calibration on synthetic views with a known X and realistic noise."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from cyl_locator.calibration.handeye import HandEyeError, best, consistency, refine, solve
+from cyl_locator.calibration.handeye_file import load_handeye
+from cyl_locator.robot.poses import angle_between, from_pose_vector, inverse, rotation_matrix, to_pose_vector, transform
+
+TRUE_X = from_pose_vector([-0.035, 0.075, -0.09, 0.01, -0.02, 0.03])   # tcp_T_camera
+BASE_T_TARGET = from_pose_vector([-0.45, -0.25, 0.0, 0.0, 0.0, 0.4])   # the board on the table
+
+
+def noisy(t: np.ndarray, rng: np.random.Generator, mm: float, deg: float) -> np.ndarray:
+    r = rotation_matrix(np.deg2rad(deg) * rng.normal(size=3) / np.sqrt(3))
+    return transform(t[:3, :3] @ r, t[:3, 3] + mm / 1000 * rng.normal(size=3) / np.sqrt(3))
+
+
+def views(n: int, rng: np.random.Generator, robot=(0.1, 0.05), camera=(0.05, 0.02)):
+    """Robot poses around the board (tilted up to 25°), the board seen by the camera, with noise."""
+    robots, boards = [], []
+    for _ in range(n):
+        tilt = np.deg2rad(25) * rng.uniform(0.3, 1.0)
+        axis = rng.normal(size=3)
+        axis[2] = 0.0
+        look = rotation_matrix([np.pi, 0, 0]) @ rotation_matrix(tilt * axis / np.linalg.norm(axis)) @ \
+            rotation_matrix([0, 0, rng.uniform(-0.8, 0.8)])
+        # camera 0.35 m above the board centre, looking at it, then the TCP from the true X
+        cam = transform(look, BASE_T_TARGET[:3, 3] - 0.35 * look[:, 2] + rng.uniform(-0.03, 0.03, 3))
+        base_T_tcp = cam @ inverse(TRUE_X)
+        cam_T_target = inverse(cam) @ BASE_T_TARGET
+        robots.append(noisy(base_T_tcp, rng, *robot))
+        boards.append(noisy(cam_T_target, rng, *camera))
+    return robots, boards
+
+
+def test_every_method_recovers_x_and_the_best_is_within_half_a_millimetre():
+    rng = np.random.default_rng(4)
+    robots, boards = views(15, rng)
+    results = solve(robots, boards)
+    assert set(results) == {"tsai", "park", "horaud", "andreff", "daniilidis"}
+    chosen = best(results)
+    assert np.linalg.norm(chosen.tcp_T_camera[:3, 3] - TRUE_X[:3, 3]) < 5e-4
+    assert np.degrees(angle_between(chosen.tcp_T_camera, TRUE_X)) < 0.1
+    assert chosen.consistency.translation_rms_mm < 1.0 and chosen.consistency.rotation_rms_deg < 0.2
+    refined = refine(robots, boards, chosen)
+    assert np.linalg.norm(refined.tcp_T_camera[:3, 3] - TRUE_X[:3, 3]) < 5e-4
+    assert refined.consistency.score <= chosen.consistency.score + 1e-6
+
+
+def test_a_wrong_x_is_visibly_inconsistent():
+    rng = np.random.default_rng(5)
+    robots, boards = views(12, rng, robot=(0, 0), camera=(0, 0))
+    good = solve(robots, boards)["park"].consistency
+    bad = consistency(robots, boards, TRUE_X @ from_pose_vector([0.005, 0, 0, 0, 0, 0.01]))
+    assert good.translation_rms_mm < 0.01 and bad.translation_rms_mm > 2.0
+
+
+def test_degenerate_inputs_are_refused():
+    rng = np.random.default_rng(6)
+    robots, boards = views(6, rng)
+    with pytest.raises(HandEyeError, match="at least 3"):
+        solve(robots[:2], boards[:2])
+    with pytest.raises(HandEyeError, match="6 robot poses but 5 board poses"):
+        solve(robots, boards[:5])
+    same = [robots[0] @ transform(np.eye(3), [0.01 * k, 0, 0]) for k in range(6)]  # translations only
+    with pytest.raises(HandEyeError, match="fewer than two distinct axes"):
+        solve(same, boards)
+
+
+def run_cli(*args: str) -> tuple[int, dict]:
+    exe = Path(sys.executable).parent / "cyl-calibrate"
+    proc = subprocess.run([exe, *args], capture_output=True, text=True, timeout=120)
+    lines = proc.stdout.strip().splitlines()
+    assert len(lines) == 1, proc.stdout + proc.stderr
+    return proc.returncode, json.loads(lines[0])
+
+
+def test_cli_writes_the_file_the_grasp_node_loads(tmp_path):
+    rng = np.random.default_rng(8)
+    robots, boards = views(14, rng)
+    pairs = [{"base_T_tcp": to_pose_vector(b).tolist(), "cam_T_target": to_pose_vector(c).tolist()}
+             for b, c in zip(robots, boards, strict=True)]
+    (tmp_path / "pairs.yaml").write_text(yaml.safe_dump({"pairs": pairs}))
+    code, summary = run_cli("handeye", "--pairs", str(tmp_path / "pairs.yaml"), "--out", str(tmp_path / "out"),
+                            "--refine")
+    assert code == 0 and summary["ok"] and summary["pairs_used"] == 14
+    assert set(summary["methods"]) >= {"tsai", "park", "horaud", "andreff", "daniilidis"}
+    x, meta = load_handeye(tmp_path / "out" / "handeye.yaml")
+    assert np.linalg.norm(x[:3, 3] - TRUE_X[:3, 3]) < 5e-4 and meta["method"] == summary["method"]
+    assert np.allclose(summary["tcp_T_camera"]["translation"], x[:3, 3])
+    assert meta["residuals"] == summary["methods"][summary["method"]]
+    assert (tmp_path / "out" / "report.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(("body", "code", "words"), [
+    ("pairs: []", 1, "at least 3"),
+    ("pairs: [{base_T_tcp: [0, 0, 0]}]", 1, "pair 0: needs base_T_tcp and cam_T_target"),
+    ("nothing: 1", 1, "'pairs' list"),
+])
+def test_cli_bad_input_is_a_clear_error(tmp_path, body, code, words):
+    (tmp_path / "pairs.yaml").write_text(body)
+    status, summary = run_cli("handeye", "--pairs", str(tmp_path / "pairs.yaml"), "--out", str(tmp_path / "o"))
+    assert status == code and not summary["ok"] and words in summary["error"]
+    status, summary = run_cli("handeye", "--pairs", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "o"))
+    assert status == 2 and "missing.yaml" in summary["error"]
