@@ -1,0 +1,52 @@
+"""Stereo calibration on simulator-rendered chessboard views of the known default rig."""
+
+import numpy as np
+import pytest
+
+from cyl_locator.calibration.boards import Chessboard
+from cyl_locator.calibration.stereo_calibration import StereoCalibrationError, calibrate, find_corners
+from cyl_locator.robot.poses import angle_between, transform
+from cyl_locator.sim.board import board_pose, render_board
+
+BOARD = Chessboard(cols=9, rows=6, square=0.025)
+# (distance m, tilt about x deg, tilt about y deg, centre offset m): spread over depth, tilt and the image
+POSES = [(0.45, 0, 0, (0.04, 0.0)), (0.5, 20, 0, (0.03, -0.03)), (0.5, -20, 5, (0.06, 0.03)),
+         (0.5, 5, 25, (0.03, 0.0)), (0.55, -5, -25, (0.06, 0.0)), (0.6, 15, 15, (0.01, -0.05)),
+         (0.6, -15, -15, (0.08, 0.05)), (0.45, 10, -10, (0.05, 0.02)), (0.65, -25, 10, (0.02, 0.06)),
+         (0.55, 25, -20, (0.07, -0.05))]
+
+
+@pytest.fixture(scope="module")
+def views(sim_config):
+    rng = np.random.default_rng(2)
+    return [render_board(sim_config.rig, BOARD, board_pose(d, tx, ty, BOARD, off), rng) for d, tx, ty, off in POSES]
+
+
+def test_rendered_corners_are_where_the_rig_projects_them(sim_config, views):
+    pose = board_pose(*POSES[1][:3], BOARD, POSES[1][3])
+    truth = sim_config.rig.project("left", (pose[:3, :3] @ BOARD.corners().T).T + pose[:3, 3])
+    err = np.linalg.norm(find_corners(views[1][0], BOARD) - truth, axis=1)
+    assert np.median(err) < 0.08 and err.max() < 0.25
+
+
+def test_the_known_rig_is_recovered(sim_config, views):
+    result = calibrate(views, BOARD)
+    true_rig, rig = sim_config.rig, result.rig
+    assert result.used == list(range(len(POSES))) and result.skipped == []
+    assert result.rms < 0.15 and np.median(result.epipolar_errors) < 0.1
+    for side in ("left", "right"):
+        k, k0 = rig.camera(side).K, true_rig.camera(side).K
+        assert abs(k[0, 0] - k0[0, 0]) / k0[0, 0] < 3e-3 and abs(k[1, 1] - k0[1, 1]) / k0[1, 1] < 3e-3
+        assert np.linalg.norm(k[:2, 2] - k0[:2, 2]) < 3.0
+    assert abs(np.linalg.norm(rig.T) - np.linalg.norm(true_rig.T)) < 3e-4  # baseline within 0.3 mm
+    assert np.degrees(angle_between(transform(rig.R, rig.T), transform(true_rig.R, true_rig.T))) < 0.05
+
+
+def test_too_few_views_and_no_board_are_clear_errors(views):
+    with pytest.raises(StereoCalibrationError, match="found in both images of 4 pairs"):
+        calibrate(views[:4], BOARD)
+    blank = np.full_like(views[0][0], 128)
+    with pytest.raises(StereoCalibrationError, match="found in both images of 0 pairs"):
+        calibrate([(blank, blank)] * 6, BOARD)
+    with pytest.raises(StereoCalibrationError, match="differs from"):
+        calibrate([views[0], (views[1][0][:100], views[1][1])], BOARD)
