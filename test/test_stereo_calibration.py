@@ -36,10 +36,12 @@ def test_the_known_rig_is_recovered(sim_config, views):
     assert result.rms < 0.15 and np.median(result.epipolar_errors) < 0.1
     for side in ("left", "right"):
         k, k0 = rig.camera(side).K, true_rig.camera(side).K
-        assert abs(k[0, 0] - k0[0, 0]) / k0[0, 0] < 3e-3 and abs(k[1, 1] - k0[1, 1]) / k0[1, 1] < 3e-3
-        assert np.linalg.norm(k[:2, 2] - k0[:2, 2]) < 3.0
-    assert abs(np.linalg.norm(rig.T) - np.linalg.norm(true_rig.T)) < 3e-4  # baseline within 0.3 mm
-    assert np.degrees(angle_between(transform(rig.R, rig.T), transform(true_rig.R, true_rig.T))) < 0.05
+        # measured: focal lengths within 0.004 %, principal points within 0.25 px
+        assert abs(k[0, 0] - k0[0, 0]) / k0[0, 0] < 3e-4 and abs(k[1, 1] - k0[1, 1]) / k0[1, 1] < 3e-4
+        assert np.linalg.norm(k[:2, 2] - k0[:2, 2]) < 1.0
+    # measured: baseline within 0.007 mm, rotation within 0.007°
+    assert abs(np.linalg.norm(rig.T) - np.linalg.norm(true_rig.T)) < 5e-5
+    assert np.degrees(angle_between(transform(rig.R, rig.T), transform(true_rig.R, true_rig.T))) < 0.03
 
 
 def test_too_few_views_and_no_board_are_clear_errors(views):
