@@ -1,8 +1,15 @@
 """Stereo calibration on simulator-rendered chessboard views of the known default rig."""
 
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
 import numpy as np
 import pytest
 
+from cyl_locator.calibration import load_rig
 from cyl_locator.calibration.boards import Chessboard
 from cyl_locator.calibration.stereo_calibration import StereoCalibrationError, calibrate, find_corners
 from cyl_locator.robot.poses import angle_between, transform
@@ -52,3 +59,43 @@ def test_too_few_views_and_no_board_are_clear_errors(views):
         calibrate([(blank, blank)] * 6, BOARD)
     with pytest.raises(StereoCalibrationError, match="differs from"):
         calibrate([views[0], (views[1][0][:100], views[1][1])], BOARD)
+
+
+def run_cli(*args: str) -> tuple[int, dict, str]:
+    exe = Path(sys.executable).parent / "cyl-calibrate"
+    proc = subprocess.run([exe, *args], capture_output=True, text=True, timeout=300)
+    lines = proc.stdout.strip().splitlines()
+    assert len(lines) == 1, proc.stdout + proc.stderr
+    return proc.returncode, json.loads(lines[0]), proc.stderr
+
+
+def test_cli_writes_both_formats_and_a_consistent_report(tmp_path, views, sim_config):
+    folder = tmp_path / "views"
+    folder.mkdir()
+    for k, (left, right) in enumerate(views):
+        cv2.imwrite(str(folder / f"left_{k:02d}.png"), left)
+        cv2.imwrite(str(folder / f"right_{k:02d}.png"), right)
+    blank = np.full_like(views[0][0], 128)
+    cv2.imwrite(str(folder / "left_99.png"), blank)
+    cv2.imwrite(str(folder / "right_99.png"), blank)
+    code, summary, stderr = run_cli("stereo", "--pairs", str(folder), "--pattern", "9x6", "--square-size", "0.025",
+                                    "--out", str(tmp_path / "out"))
+    assert code == 0 and summary["ok"] and summary["pairs_used"] == 10 and summary["pairs_skipped"] == ["left_99.png"]
+    assert "reading 11/11" in stderr
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["rms"] == summary["rms"] and report["epipolar_error_px"]["median"] == summary["epipolar_error"]
+    assert abs(summary["baseline"] - np.linalg.norm(sim_config.rig.T)) < 5e-5
+    a = load_rig(tmp_path / "out" / "stereo.yaml")
+    b = load_rig(tmp_path / "out" / "left.yaml", tmp_path / "out" / "right.yaml")
+    assert np.allclose(a.T, b.T, atol=1e-9) and np.allclose(a.left.K, b.left.K)
+    assert (tmp_path / "out" / "report.png").stat().st_size > 20_000
+
+
+@pytest.mark.parametrize(("args", "words"), [
+    (["--pairs", "/nonexistent"], "no such folder"),
+    (["--left", "/nonexistent/*.png", "--right", "/nonexistent/*.png"], "no images found"),
+    (["--pairs", ".", "--pattern", "nine"], "COLSxROWS"),
+])
+def test_cli_bad_input(tmp_path, args, words):
+    code, summary, _ = run_cli("stereo", *args, "--out", str(tmp_path / "o"))
+    assert code != 0 and not summary["ok"] and words in summary["error"]

@@ -1,15 +1,24 @@
-"""cyl-calibrate: calibration tools. ``handeye``: eye-in-hand calibration from robot and board poses."""
+"""cyl-calibrate: calibration tools.
+
+``stereo``: the stereo rig from chessboard views; ``handeye``: the eye-in-hand calibration from robot and
+board poses.
+"""
 
 import argparse
+import glob
 import json
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import yaml
 
+from cyl_locator.calibration import CalibrationError, load_camera_info_pair, save_camera_info_pair, save_stereo_yaml
+from cyl_locator.calibration.boards import Chessboard
 from cyl_locator.calibration.handeye import HandEyeError, best, refine, solve
 from cyl_locator.calibration.handeye_file import save_handeye
+from cyl_locator.calibration.stereo_calibration import StereoCalibration, StereoCalibrationError, calibrate
 from cyl_locator.robot.poses import from_pose_vector, quaternion_xyzw, rotation_vector
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -19,6 +28,23 @@ def build_parser() -> argparse.ArgumentParser:
     """Options of ``cyl-calibrate``."""
     parser = argparse.ArgumentParser(prog="cyl-calibrate", description="Calibration tools of the cell.")
     sub = parser.add_subparsers(dest="command", required=True)
+    st = sub.add_parser("stereo", help="stereo calibration from chessboard views of both cameras",
+                        description="Zhang's method through OpenCV: sub-pixel corners, per-camera intrinsics, then the "
+                        "stereo extrinsics. Writes DIR/stereo.yaml, DIR/left.yaml + right.yaml (ROS camera_info), "
+                        "DIR/report.png and DIR/report.json; prints one JSON summary.")
+    src = st.add_mutually_exclusive_group(required=True)
+    src.add_argument("--left", help="glob of the left images (paired with --right by sorted order)")
+    src.add_argument("--pairs", type=Path, help="folder with left* and right* images (paired by sorted order)")
+    st.add_argument("--right", help="glob of the right images")
+    st.add_argument("--board", choices=("chessboard",), default="chessboard", help="target type")
+    st.add_argument("--pattern", default="9x6", help="inner corners COLSxROWS (default 9x6)")
+    st.add_argument("--square-size", type=float, default=0.030, help="square size in metres (default 0.030)")
+    st.add_argument("--model", choices=("plumb_bob", "rational_polynomial"), default="plumb_bob")
+    st.add_argument("--fix-intrinsics", nargs=2, type=Path, metavar=("LEFT_YAML", "RIGHT_YAML"),
+                    help="keep these cameras' intrinsics (ROS camera_info files); only the extrinsics are solved")
+    st.add_argument("--drop-outliers", action="store_true",
+                    help="drop views whose RMS is over 3x the median and solve again")
+    st.add_argument("--out", type=Path, required=True, help="output folder")
     he = sub.add_parser("handeye", help="eye-in-hand calibration: tcp_T_camera from robot and board poses",
                         description="Solve AX = XB with every OpenCV method (Tsai, Park, Horaud, Andreff, Daniilidis), "
                         "rank them by the consistency of the board's pose in the base frame, optionally refine the "
@@ -102,10 +128,106 @@ def _handeye(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _image_pairs(args: argparse.Namespace) -> list[tuple[Path, Path]]:
+    if args.pairs is not None:
+        if not args.pairs.is_dir():
+            raise StereoCalibrationError(f"{args.pairs}: no such folder")
+        lefts = sorted(p for p in args.pairs.iterdir() if p.name.startswith("left"))
+        rights = sorted(p for p in args.pairs.iterdir() if p.name.startswith("right"))
+    else:
+        if not args.right:
+            raise StereoCalibrationError("--left needs --right")
+        lefts, rights = sorted(map(Path, glob.glob(args.left))), sorted(map(Path, glob.glob(args.right)))
+    if not lefts or not rights:
+        raise StereoCalibrationError("no images found")
+    if len(lefts) != len(rights):
+        raise StereoCalibrationError(f"{len(lefts)} left but {len(rights)} right images")
+    return list(zip(lefts, rights, strict=True))
+
+
+def _stereo_report(out: Path, result: StereoCalibration, names: list[str]) -> dict:
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    rig = result.rig
+    report = {"rms": result.rms, "rms_left": result.rms_left, "rms_right": result.rms_right,
+              "per_view": [{"pair": names[k], "rms_left": a, "rms_right": b}
+                           for k, a, b in zip(result.used, result.per_view_left, result.per_view_right, strict=True)],
+              "skipped": [names[k] for k in result.skipped],
+              "epipolar_error_px": {"median": float(np.median(result.epipolar_errors)),
+                                    "p95": float(np.percentile(result.epipolar_errors, 95)),
+                                    "max": float(result.epipolar_errors.max())},
+              "baseline_m": float(np.linalg.norm(rig.T)), "image_size": [rig.left.width, rig.left.height]}
+    (out / "report.json").write_text(json.dumps(report, indent=2))
+    fig, axes = plt.subplots(2, 2, figsize=(13, 9))
+    x = np.arange(len(result.used))
+    axes[0, 0].bar(x - 0.2, result.per_view_left, 0.4, label="left")
+    axes[0, 0].bar(x + 0.2, result.per_view_right, 0.4, label="right")
+    axes[0, 0].set(xlabel="view", ylabel="RMS (px)", title="per-view reprojection RMS")
+    axes[0, 0].legend()
+    for corners, colour in ((result.corners_left, "tab:blue"), (result.corners_right, "tab:orange")):
+        pts = np.concatenate(corners)
+        axes[0, 1].plot(pts[:, 0], pts[:, 1], ".", ms=2, color=colour)
+    axes[0, 1].set(xlim=(0, rig.left.width), ylim=(rig.left.height, 0), title="corner coverage (left, right)")
+    res = np.concatenate(result.residuals_left)
+    pts = np.concatenate(result.corners_left)
+    axes[1, 0].quiver(pts[:, 0], pts[:, 1], res[:, 0], -res[:, 1], scale=5, scale_units="xy", width=0.002)
+    axes[1, 0].set(xlim=(0, rig.left.width), ylim=(rig.left.height, 0),
+                   title="left reprojection residuals (x100 px per px)")
+    axes[1, 1].hist(result.epipolar_errors, bins=40)
+    axes[1, 1].set(xlabel="px", title="epipolar error of the corner pairs")
+    fig.tight_layout()
+    fig.savefig(out / "report.png", dpi=80)
+    plt.close(fig)
+    return report
+
+
+def _stereo(args: argparse.Namespace) -> int:
+    try:
+        cols, rows = (int(v) for v in args.pattern.lower().split("x"))
+        board = Chessboard(cols=cols, rows=rows, square=args.square_size)
+    except ValueError:
+        _emit({"ok": False, "error": f"--pattern must be COLSxROWS, got {args.pattern!r}"})
+        return EXIT_USAGE
+    try:
+        files = _image_pairs(args)
+        images = []
+        for k, (left, right) in enumerate(files):
+            pair = [cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in (left, right)]
+            for path, image in zip((left, right), pair, strict=True):
+                if image is None:
+                    raise StereoCalibrationError(f"{path}: unreadable image")
+            images.append((pair[0], pair[1]))
+            print(f"\rcyl-calibrate: reading {k + 1}/{len(files)}", end="", file=sys.stderr, flush=True)
+        print(file=sys.stderr)
+        fixed = None
+        if args.fix_intrinsics:
+            fixed_rig = load_camera_info_pair(*args.fix_intrinsics)
+            fixed = (fixed_rig.left, fixed_rig.right)
+        result = calibrate(images, board, args.model, fixed, args.drop_outliers)
+    except (StereoCalibrationError, CalibrationError) as err:
+        _emit({"ok": False, "error": str(err)})
+        return EXIT_FAILED
+    args.out.mkdir(parents=True, exist_ok=True)
+    names = [left.name for left, _ in files]
+    save_stereo_yaml(result.rig, args.out / "stereo.yaml",
+                     meta={"method": f"cyl-calibrate stereo ({args.model}, {cols}x{rows} chessboard "
+                           f"{args.square_size} m, {len(result.used)} views)", "rms_px": result.rms})
+    save_camera_info_pair(result.rig, args.out / "left.yaml", args.out / "right.yaml")
+    report = _stereo_report(args.out, result, names)
+    _emit({"ok": True, "pairs_used": len(result.used), "pairs_skipped": report["skipped"], "rms": result.rms,
+           "rms_left": result.rms_left, "rms_right": result.rms_right,
+           "epipolar_error": report["epipolar_error_px"]["median"], "baseline": report["baseline_m"],
+           "out": str(args.out)})
+    return EXIT_OK
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``cyl-calibrate``."""
     args = build_parser().parse_args(argv)
-    return _handeye(args)
+    return _stereo(args) if args.command == "stereo" else _handeye(args)
 
 
 if __name__ == "__main__":
