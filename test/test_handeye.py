@@ -5,13 +5,17 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import yaml
 
+from cyl_locator.calibration.boards import Chessboard
 from cyl_locator.calibration.handeye import HandEyeError, best, consistency, refine, solve
 from cyl_locator.calibration.handeye_file import load_handeye
+from cyl_locator.paths import config_file
 from cyl_locator.robot.poses import angle_between, from_pose_vector, inverse, rotation_matrix, to_pose_vector, transform
+from cyl_locator.sim.board import render_board
 
 TRUE_X = from_pose_vector([-0.035, 0.075, -0.09, 0.01, -0.02, 0.03])   # tcp_T_camera
 BASE_T_TARGET = from_pose_vector([-0.45, -0.25, 0.0, 0.0, 0.0, 0.4])   # the board on the table
@@ -110,3 +114,35 @@ def test_cli_bad_input_is_a_clear_error(tmp_path, body, code, words):
     assert status == code and not summary["ok"] and words in summary["error"]
     status, summary = run_cli("handeye", "--pairs", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "o"))
     assert status == 2 and "missing.yaml" in summary["error"]
+
+
+def test_cli_from_rendered_board_images_with_reprojection_refinement(tmp_path, sim_config):
+    """Board images rendered from robot poses with a known hand-eye, 0.1 mm / 0.05° robot noise."""
+    rng = np.random.default_rng(12)
+    board = Chessboard(cols=9, rows=6, square=0.025)
+    centre = np.array([5 * 0.025, 3.5 * 0.025, 0.0])
+    base_T_board = from_pose_vector([-0.45, -0.25, 0.0, np.pi, 0.0, 0.2])  # face up: board z points down
+    poses = []
+    for k in range(12):
+        tilt = np.deg2rad(20) * rng.uniform(0.3, 1.0)
+        axis = rng.normal(size=3)
+        axis[2] = 0
+        look = rotation_matrix(tilt * axis / np.linalg.norm(axis)) @ rotation_matrix([0, 0, rng.uniform(-0.5, 0.5)])
+        # the left camera looks along its z at the board centre from 0.45 m, board z = camera z direction
+        centre_base = base_T_board[:3, :3] @ centre + base_T_board[:3, 3]
+        r = base_T_board[:3, :3] @ look
+        cam = transform(r, centre_base - 0.45 * r[:, 2] - r @ np.array([0.037, 0.0, 0.0]))
+        base_T_tcp = cam @ inverse(TRUE_X)
+        left, _ = render_board(sim_config.rig, board, inverse(cam) @ base_T_board, rng)
+        cv2.imwrite(str(tmp_path / f"left_{k:02d}.png"), left)
+        poses.append(to_pose_vector(noisy(base_T_tcp, rng, 0.1, 0.05)).tolist())
+    (tmp_path / "poses.yaml").write_text(yaml.safe_dump({"poses": poses}))
+    code, summary = run_cli("handeye", "--images", str(tmp_path), "--robot-poses", str(tmp_path / "poses.yaml"),
+                            "--calib", str(config_file("stereo.yaml")), "--pattern", "9x6", "--square-size",
+                            "0.025", "--refine", "--out", str(tmp_path / "out"))
+    assert code == 0 and summary["ok"], summary
+    assert summary["pairs_used"] >= 10 and summary["pairs_used"] + len(summary["images_skipped"]) == 12
+    x, _ = load_handeye(tmp_path / "out" / "handeye.yaml")
+    assert np.linalg.norm(x[:3, 3] - TRUE_X[:3, 3]) < 5e-4
+    assert np.degrees(angle_between(x, TRUE_X)) < 0.1
+    assert summary["reprojection_rms_px"] is not None and summary["reprojection_rms_px"] < 1.0

@@ -126,3 +126,46 @@ def refine(base_T_tcp: list[np.ndarray], cam_T_target: list[np.ndarray], start: 
     fit = least_squares(residuals, v0, loss="soft_l1", f_scale=1.0)
     x, _ = unpack(fit.x)
     return HandEyeResult(f"{start.method}+refined", x, consistency(base_T_tcp, cam_T_target, x))
+
+
+def board_poses(corners: list[np.ndarray], object_points: np.ndarray, k: np.ndarray,
+                d: np.ndarray) -> list[np.ndarray]:
+    """cam_T_target of each view from its detected corners (PnP with the camera's intrinsics)."""
+    poses = []
+    for c in corners:
+        ok, r, t = cv2.solvePnP(object_points, c.reshape(-1, 1, 2), k, d, flags=cv2.SOLVEPNP_ITERATIVE)
+        if not ok:
+            raise HandEyeError("the board pose could not be computed from its corners")
+        poses.append(transform(rotation_matrix(r.ravel()), t.ravel()))
+    return poses
+
+
+def refine_reprojection(base_T_tcp: list[np.ndarray], corners: list[np.ndarray], object_points: np.ndarray,
+                        k: np.ndarray, d: np.ndarray, start: HandEyeResult) -> tuple[HandEyeResult, float]:
+    """Refine X and the board's pose in base on the corners' reprojection error; (result, RMS px)."""
+    def unpack(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return transform(rotation_matrix(v[:3]), v[3:6]), transform(rotation_matrix(v[6:9]), v[9:12])
+
+    def residuals(v: np.ndarray) -> np.ndarray:
+        x, target = unpack(v)
+        out = []
+        for b, c in zip(base_T_tcp, corners, strict=True):
+            cam_T_target = inverse(b @ x) @ target
+            proj, _ = cv2.projectPoints(object_points, rotation_vector(cam_T_target[:3, :3]), cam_T_target[:3, 3],
+                                        k, d)
+            out.append((proj.reshape(-1, 2) - c).ravel())
+        return np.concatenate(out)
+
+    x0, t0 = start.tcp_T_camera, start.consistency.base_T_target
+    v0 = np.concatenate([rotation_vector(x0[:3, :3]), x0[:3, 3], rotation_vector(t0[:3, :3]), t0[:3, 3]])
+    fit = least_squares(residuals, v0, loss="soft_l1", f_scale=1.0)
+    x, _ = unpack(fit.x)
+    rms = float(np.sqrt(np.mean(fit.fun**2)))
+    return HandEyeResult(f"{start.method}+reprojection", x,
+                         consistency_of(base_T_tcp, corners, object_points, k, d, x)), rms
+
+
+def consistency_of(base_T_tcp: list[np.ndarray], corners: list[np.ndarray], object_points: np.ndarray,
+                   k: np.ndarray, d: np.ndarray, x: np.ndarray) -> Consistency:
+    """Consistency of X with board poses measured from the corners."""
+    return consistency(base_T_tcp, board_poses(corners, object_points, k, d), x)

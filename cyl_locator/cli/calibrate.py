@@ -14,11 +14,22 @@ import cv2
 import numpy as np
 import yaml
 
-from cyl_locator.calibration import CalibrationError, load_camera_info_pair, save_camera_info_pair, save_stereo_yaml
+from cyl_locator.calibration import (
+    CalibrationError,
+    load_camera_info_pair,
+    load_stereo_yaml,
+    save_camera_info_pair,
+    save_stereo_yaml,
+)
 from cyl_locator.calibration.boards import Chessboard
-from cyl_locator.calibration.handeye import HandEyeError, best, refine, solve
+from cyl_locator.calibration.handeye import HandEyeError, best, board_poses, refine, refine_reprojection, solve
 from cyl_locator.calibration.handeye_file import save_handeye
-from cyl_locator.calibration.stereo_calibration import StereoCalibration, StereoCalibrationError, calibrate
+from cyl_locator.calibration.stereo_calibration import (
+    StereoCalibration,
+    StereoCalibrationError,
+    calibrate,
+    find_corners,
+)
 from cyl_locator.robot.poses import from_pose_vector, quaternion_xyzw, rotation_vector
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -49,9 +60,18 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Solve AX = XB with every OpenCV method (Tsai, Park, Horaud, Andreff, Daniilidis), "
                         "rank them by the consistency of the board's pose in the base frame, optionally refine the "
                         "best, write DIR/handeye.yaml and DIR/report.png, print one JSON summary.")
-    he.add_argument("--pairs", type=Path, required=True,
-                    help="YAML: pairs: [{base_T_tcp: [x,y,z,rx,ry,rz], cam_T_target: [x,y,z,rx,ry,rz]}, ...] "
-                    "(UR pose vectors: metres, rotation vectors; base_T_tcp as RTDE getActualTCPPose reports it)")
+    he_src = he.add_mutually_exclusive_group(required=True)
+    he_src.add_argument("--pairs", type=Path,
+                        help="YAML: pairs: [{base_T_tcp: [x,y,z,rx,ry,rz], cam_T_target: [x,y,z,rx,ry,rz]}, ...] "
+                        "(UR pose vectors: metres, rotation vectors; base_T_tcp as RTDE getActualTCPPose reports)")
+    he_src.add_argument("--images", type=Path,
+                        help="folder of board images from the (left) camera: left*.png if any, else *.png, "
+                        "sorted; with --robot-poses and --calib")
+    he.add_argument("--robot-poses", type=Path,
+                    help="YAML: poses: [[x,y,z,rx,ry,rz], ...], the TCP pose in base at each image (sorted order)")
+    he.add_argument("--calib", type=Path, help="stereo.yaml whose left camera took the images (intrinsics)")
+    he.add_argument("--pattern", default="9x6", help="inner corners COLSxROWS (default 9x6)")
+    he.add_argument("--square-size", type=float, default=0.030, help="square size in metres (default 0.030)")
     he.add_argument("--out", type=Path, required=True, help="output folder")
     he.add_argument("--refine", action="store_true",
                     help="refine the best method's X by least squares on the views' pose residuals")
@@ -98,16 +118,56 @@ def _report(out: Path, results: dict, chosen_name: str) -> None:
     plt.close(fig)
 
 
+def _load_image_views(args: argparse.Namespace) -> tuple[list[np.ndarray], list[np.ndarray], dict]:
+    """Robot poses and board corners of the images where the board was found (+ what refinement needs)."""
+    if args.robot_poses is None or args.calib is None:
+        raise HandEyeError("--images needs --robot-poses and --calib")
+    cols, rows = (int(v) for v in args.pattern.lower().split("x"))
+    board = Chessboard(cols=cols, rows=rows, square=args.square_size)
+    files = sorted(args.images.glob("left*.png")) or sorted(args.images.glob("*.png"))
+    doc = yaml.safe_load(args.robot_poses.read_text(encoding="utf-8"))
+    poses = doc.get("poses") if isinstance(doc, dict) else None
+    if not files:
+        raise HandEyeError(f"{args.images}: no images")
+    if not isinstance(poses, list) or len(poses) != len(files):
+        raise HandEyeError(f"{args.robot_poses}: expected 'poses' with one pose per image ({len(files)})")
+    cam = load_stereo_yaml(args.calib).left
+    robots, corners, skipped = [], [], []
+    for path, pose in zip(files, poses, strict=True):
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            raise HandEyeError(f"{path}: unreadable image")
+        found = find_corners(image, board)
+        if found is None:
+            skipped.append(path.name)
+            continue
+        robots.append(from_pose_vector(pose))
+        corners.append(found)
+    obj = board.corners()
+    return robots, corners, {"skipped": skipped, "object_points": obj, "k": cam.K,
+                             "d": np.concatenate([cam.dist, np.zeros(max(0, 5 - len(cam.dist)))])}
+
+
 def _handeye(args: argparse.Namespace) -> int:
+    extra: dict = {}
     try:
-        robots, boards = _load_pairs(args.pairs)
+        if args.pairs is not None:
+            robots, boards = _load_pairs(args.pairs)
+        else:
+            robots, corners, extra = _load_image_views(args)
+            boards = board_poses(corners, extra["object_points"], extra["k"], extra["d"])
         results = solve(robots, boards)
-    except (OSError, yaml.YAMLError, HandEyeError) as err:
+    except (OSError, yaml.YAMLError, HandEyeError, CalibrationError, ValueError) as err:
         _emit({"ok": False, "error": str(err)})
         return EXIT_USAGE if isinstance(err, OSError | yaml.YAMLError) else EXIT_FAILED
     chosen = best(results)
+    reprojection_rms = None
     if args.refine:
-        refined = refine(robots, boards, chosen)
+        if args.pairs is not None:
+            refined = refine(robots, boards, chosen)
+        else:
+            refined, reprojection_rms = refine_reprojection(robots, corners, extra["object_points"], extra["k"],
+                                                            extra["d"], chosen)
         results[refined.method] = refined
         if refined.consistency.score < chosen.consistency.score:
             chosen = refined
@@ -122,6 +182,7 @@ def _handeye(args: argparse.Namespace) -> int:
     _report(args.out, results, chosen.method)
     x = chosen.tcp_T_camera
     _emit({"ok": True, "method": chosen.method, "pairs_used": len(robots), "methods": methods,
+           "images_skipped": extra.get("skipped", []), "reprojection_rms_px": reprojection_rms,
            "tcp_T_camera": {"translation": x[:3, 3].tolist(), "rotation_vector": rotation_vector(x[:3, :3]).tolist(),
                             "quaternion_xyzw": quaternion_xyzw(x[:3, :3]).tolist()},
            "out": str(args.out)})
