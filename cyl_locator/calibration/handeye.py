@@ -90,7 +90,10 @@ def solve(base_T_tcp: list[np.ndarray], cam_T_target: list[np.ndarray]) -> dict[
     t_t = [c[:3, 3].reshape(3, 1) for c in cam_T_target]
     results = {}
     for name, flag in METHODS.items():
-        r, t = cv2.calibrateHandEye(r_g, t_g, r_t, t_t, method=flag)
+        try:
+            r, t = cv2.calibrateHandEye(r_g, t_g, r_t, t_t, method=flag)
+        except cv2.error:
+            continue  # this method failed on these views (numerically degenerate); the others still count
         x = transform(r, t.ravel())
         if np.all(np.isfinite(x)):
             results[name] = HandEyeResult(name, x, consistency(base_T_tcp, cam_T_target, x))

@@ -7,7 +7,9 @@ board poses.
 import argparse
 import glob
 import json
+import os
 import sys
+import time
 from pathlib import Path
 
 import cv2
@@ -22,15 +24,25 @@ from cyl_locator.calibration import (
     save_stereo_yaml,
 )
 from cyl_locator.calibration.boards import Chessboard
-from cyl_locator.calibration.handeye import HandEyeError, best, board_poses, refine, refine_reprojection, solve
-from cyl_locator.calibration.handeye_file import save_handeye
+from cyl_locator.calibration.collect import view_poses
+from cyl_locator.calibration.handeye import (
+    METHODS,
+    HandEyeError,
+    best,
+    board_poses,
+    refine,
+    refine_reprojection,
+    solve,
+)
+from cyl_locator.calibration.handeye_file import load_handeye, save_handeye
 from cyl_locator.calibration.stereo_calibration import (
     StereoCalibration,
     StereoCalibrationError,
     calibrate,
     find_corners,
 )
-from cyl_locator.robot.poses import from_pose_vector, quaternion_xyzw, rotation_vector
+from cyl_locator.paths import config_file
+from cyl_locator.robot.poses import from_pose_vector, quaternion_xyzw, rotation_vector, to_pose_vector
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -73,6 +85,22 @@ def build_parser() -> argparse.ArgumentParser:
     he.add_argument("--pattern", default="9x6", help="inner corners COLSxROWS (default 9x6)")
     he.add_argument("--square-size", type=float, default=0.030, help="square size in metres (default 0.030)")
     he.add_argument("--out", type=Path, required=True, help="output folder")
+    co = sub.add_parser("collect", help="move the arm around the board and capture a stereo pair at each pose",
+                        description="Hand-eye data collection over RTDE and ROS: moves the UR arm through views of the "
+                        "board, captures a pair from the camera driver after each move, and writes DIR/left_NN.png, "
+                        "DIR/right_NN.png and DIR/poses.yaml (TCP poses in base) for `cyl-calibrate handeye --images`.")
+    co.add_argument("--robot-host", default="127.0.0.1", help="UR controller address")
+    co.add_argument("--board-centre", type=float, nargs=6, required=True, metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
+                    help="the board centre's pose in base (UR pose vector, z into the board)")
+    co.add_argument("--handeye-guess", type=Path, help="rough hand-eye to aim the camera (default config/handeye.yaml)")
+    co.add_argument("--tcp", type=float, nargs=6, default=[0.0, 0.0, 0.15, 0.0, 0.0, 0.0], help="TCP on the flange")
+    co.add_argument("--views", type=int, default=15, help="number of views (default 15)")
+    co.add_argument("--distance", type=float, default=0.45, help="camera to board centre (m)")
+    co.add_argument("--max-tilt", type=float, default=20.0, help="largest view tilt (deg)")
+    co.add_argument("--speed", type=float, default=0.25, help="TCP speed (m/s)")
+    co.add_argument("--namespace", default="/stereo", help="namespace of the camera driver")
+    co.add_argument("--settle", type=float, default=0.3, help="wait after each move (s)")
+    co.add_argument("--out", type=Path, required=True, help="output folder")
     he.add_argument("--refine", action="store_true",
                     help="refine the best method's X by least squares on the views' pose residuals")
     return parser
@@ -182,6 +210,7 @@ def _handeye(args: argparse.Namespace) -> int:
     _report(args.out, results, chosen.method)
     x = chosen.tcp_T_camera
     _emit({"ok": True, "method": chosen.method, "pairs_used": len(robots), "methods": methods,
+           "methods_failed": sorted(set(METHODS) - set(results)),
            "images_skipped": extra.get("skipped", []), "reprojection_rms_px": reprojection_rms,
            "tcp_T_camera": {"translation": x[:3, 3].tolist(), "rotation_vector": rotation_vector(x[:3, :3]).tolist(),
                             "quaternion_xyzw": quaternion_xyzw(x[:3, :3]).tolist()},
@@ -285,10 +314,65 @@ def _stereo(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _collect(args: argparse.Namespace) -> int:
+    from sensor_msgs.msg import Image  # noqa: PLC0415 (ROS only for this subcommand)
+    from std_srvs.srv import Trigger  # noqa: PLC0415
+
+    from cyl_locator.nodes.image_encoding import to_bgr_or_mono  # noqa: PLC0415
+    from cyl_locator.nodes.messages import stamp_ns  # noqa: PLC0415
+    from cyl_locator.nodes.ros_client import RosClient  # noqa: PLC0415
+    from cyl_locator.robot.ur_client import URClient, URError  # noqa: PLC0415
+    from cyl_locator.robot.ur_kinematics import Arm  # noqa: PLC0415
+
+    guess, _ = load_handeye(args.handeye_guess or config_file("handeye.yaml"))
+    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(config_file("fastdds_large_images.xml")))
+    robot = URClient(args.robot_host, timeout=10.0)
+    ros = RosClient("cyl_calibrate_collect")
+    args.out.mkdir(parents=True, exist_ok=True)
+    poses = []
+    try:
+        robot.connect(control=False)
+        robot.dashboard("powerOn")
+        robot.dashboard("brakeRelease")
+        robot.start_control()
+        robot.control("setTcp", list(args.tcp))
+        arm = Arm(tool0_T_tcp=from_pose_vector(args.tcp))
+        targets = view_poses(from_pose_vector(args.board_centre), guess, arm, np.array(robot.state().q), args.views,
+                             args.distance, args.max_tilt)
+        images = {side: ros.subscribe(Image, f"{args.namespace}/{side}/image_raw") for side in ("left", "right")}
+        for k, target in enumerate(targets):
+            if not robot.control("moveL", to_pose_vector(target).tolist(), args.speed, 1.2, timeout=60.0):
+                raise URError(f"view {k}: the robot refused the move")
+            time.sleep(args.settle)
+            pose = robot.tcp_pose()
+            counts = {side: len(images[side]) for side in images}
+            answer = ros.call(Trigger, f"{args.namespace}/camera_driver/capture", Trigger.Request(), timeout=30.0)
+            if not answer.success:
+                raise URError(f"view {k}: capture failed: {answer.message}")
+            ros.spin_until(lambda c=counts: all(len(images[side]) > c[side] for side in images), 30.0,
+                           f"view {k}'s stereo pair")
+            if stamp_ns(images["left"][-1].header.stamp) != stamp_ns(images["right"][-1].header.stamp):
+                raise URError(f"view {k}: left and right images of different captures")
+            for side in ("left", "right"):
+                cv2.imwrite(str(args.out / f"{side}_{k:02d}.png"), to_bgr_or_mono(images[side][-1]))
+            poses.append(list(pose))
+            print(f"\rcyl-calibrate: view {k + 1}/{len(targets)}", end="", file=sys.stderr, flush=True)
+        print(file=sys.stderr)
+    except (URError, TimeoutError, CalibrationError) as err:
+        _emit({"ok": False, "error": str(err), "views": len(poses)})
+        return EXIT_FAILED
+    finally:
+        ros.close()
+        robot.close()
+    (args.out / "poses.yaml").write_text(yaml.safe_dump({"poses": poses}))
+    _emit({"ok": True, "views": len(poses), "out": str(args.out)})
+    return EXIT_OK
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``cyl-calibrate``."""
     args = build_parser().parse_args(argv)
-    return _stereo(args) if args.command == "stereo" else _handeye(args)
+    return {"stereo": _stereo, "handeye": _handeye, "collect": _collect}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -21,7 +21,8 @@ def build_parser() -> argparse.ArgumentParser:
         "the ur_rtde client expects them, a UR5e moving at the commanded speeds, a gripper on digital output 0 "
         "and a part to grasp. Starts at the home pose q = [0, -90, 90, -90, -90, 0] deg. Prints one JSON line "
         "with the ports. Control port (JSON lines): {\"cmd\": \"state\"}, {\"cmd\": \"set_part\", \"name\": N, "
-        "\"face_pose\": [x, y, z, rx, ry, rz]}, {\"cmd\": \"fault\", \"name\": protective_stop | emergency_stop | "
+        "\"face_pose\": [x, y, z, rx, ry, rz]}, {\"cmd\": \"set_board\", \"board\": {\"pose\": [...], \"cols\": 9, "
+        "\"rows\": 6, \"square\": 0.03} or null}, {\"cmd\": \"fault\", \"name\": protective_stop | emergency_stop | "
         "program_stopped | drop_connections | freeze_stream (\"seconds\") | refuse_connections (\"on\")}, "
         "{\"cmd\": \"clear\"}.",
     )

@@ -21,6 +21,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
+from cyl_locator.calibration.boards import Chessboard
 from cyl_locator.capture.files import FileReplay
 from cyl_locator.capture.opencv_camera import DeviceSettings, OpenCVStereo
 from cyl_locator.capture.sim_camera import SimCamera, SimSettings, settings_in_world
@@ -29,8 +30,9 @@ from cyl_locator.nodes.messages import camera_info, face_pose
 from cyl_locator.nodes.parameters import Param, declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
-from cyl_locator.robot.poses import from_pose_vector
+from cyl_locator.robot.poses import from_pose_vector, inverse
 from cyl_locator.robot.ur_client import URClient, URError
+from cyl_locator.sim.board import render_board
 from cyl_locator.sim.laser_controller import read_state_file
 from cyl_locator.sim.scene import load_sim_config
 
@@ -111,6 +113,7 @@ class CameraDriver(Node):
         self._files: FileReplay | None = None
         self._cams: OpenCVStereo | None = None
         self._robot: URClient | None = None
+        self._board_frame = 0
         if self._source == "sim":
             self._sim = SimCamera(load_sim_config(self.p["sim.config"] or None, rig=self.rig),
                                   self._sim_settings(self.p))
@@ -194,9 +197,13 @@ class CameraDriver(Node):
         """Capture and publish one pair; returns its stamp, or None when the files source is exhausted."""
         with self._capture_lock:
             truth = None
-            if self._sim is not None:
-                if self._robot is not None:
-                    self._sim.configure(self._world_settings())
+            world = self._world() if self._robot is not None else None
+            if world is not None and world.get("board"):  # a calibration board in the simulated cell
+                stamp = self.get_clock().now().to_msg()
+                left, right = self._board_images(world["board"], world["base_T_camera"])
+            elif self._sim is not None:
+                if world is not None:
+                    self._sim.configure(self._world_settings(world))
                 self._sim.prepare()  # a changed scene is rendered before the exposure instant
                 # the simulated exposure happens at this instant, in the state read now
                 stamp = self.get_clock().now().to_msg()
@@ -223,10 +230,22 @@ class CameraDriver(Node):
             self.captured += 1
             return stamp
 
-    def _world_settings(self) -> SimSettings:
-        """The scene as the arm's camera sees it now: TCP pose over RTDE, the part from the world file."""
-        base_T_camera = from_pose_vector(self._robot.tcp_pose()) @ from_pose_vector(self.p["sim.tcp_T_camera"])
+    def _world(self) -> dict:
+        """cyl-ursim's world file, with the camera's pose in base now (TCP over RTDE x true hand-eye)."""
         world = json.loads(Path(self.p["sim.world_file"]).read_text(encoding="utf-8"))
+        world["base_T_camera"] = from_pose_vector(self._robot.tcp_pose()) @ from_pose_vector(self.p["sim.tcp_T_camera"])
+        return world
+
+    def _board_images(self, spec: dict, base_T_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Both images of the world's calibration board seen from ``base_T_camera``."""
+        board = Chessboard(cols=int(spec["cols"]), rows=int(spec["rows"]), square=float(spec["square"]))
+        camera_T_board = inverse(base_T_camera) @ from_pose_vector(spec["pose"])
+        self._board_frame += 1
+        return render_board(self.rig, board, camera_T_board, np.random.default_rng([7, self._board_frame]))
+
+    def _world_settings(self, world: dict) -> SimSettings:
+        """The scene as the arm's camera sees it now: the part from the world file."""
+        base_T_camera = world["base_T_camera"]
         part = world.get("part") or None
         face = from_pose_vector(world["face_pose"]) if world.get("face_pose") else None
         parts = self._sim.config.parts

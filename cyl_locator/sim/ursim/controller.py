@@ -82,6 +82,7 @@ class Controller:
         self.gripper = Gripper()
         self.part_name = ""
         self.base_T_face: np.ndarray | None = None
+        self.board: dict | None = None
         self.world_file = Path(world_file) if world_file else None
         self.start_time = time.monotonic()
         self.faults = {"freeze_until": 0.0, "refuse": False}
@@ -332,6 +333,12 @@ class Controller:
             self.gripper.holding = False
             self.write_world()
 
+    def set_board(self, board: dict | None) -> None:
+        """Put a calibration board in the world ({"pose": base pose vector, "cols", "rows", "square"}), or None."""
+        with self.lock:
+            self.board = board
+            self.write_world()
+
     def _close_gripper(self) -> None:
         g = self.gripper
         g.closed = True
@@ -357,7 +364,7 @@ class Controller:
     def world(self) -> dict:
         """The world state (part pose in base, gripper) as JSON-ready data."""
         with self.lock:
-            return {"part": self.part_name,
+            return {"part": self.part_name, "board": self.board,
                     "face_pose": to_pose_vector(self.base_T_face).tolist() if self.base_T_face is not None else None,
                     "gripper_closed": self.gripper.closed, "holding": self.gripper.holding,
                     "last_grasp": self.gripper.last_grasp, "tcp_pose": self.arm.tcp_pose().tolist(),

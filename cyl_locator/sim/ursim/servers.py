@@ -253,6 +253,9 @@ class URSim:
         if cmd == "set_part":
             c.set_part(request.get("name", "part"), request.get("face_pose"))
             return {"ok": True}
+        if cmd == "set_board":
+            c.set_board(request.get("board"))
+            return {"ok": True}
         if cmd == "clear":
             c.clear_faults()
             return {"ok": True}
