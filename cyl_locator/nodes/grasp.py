@@ -38,6 +38,7 @@ from cyl_locator.robot.ur_kinematics import Arm
 ROBOT_RUNNING = 7
 LASER_STATES = {None: "unknown", True: "on", False: "off"}
 POLL_S = 0.02
+GRIPPER_CONFIRM_S = 2.0  # the robot must report the changed output within this time
 
 
 class CycleError(RuntimeError):
@@ -251,9 +252,12 @@ class Grasp(Node):
             return
         try:
             self.robot.io("setStandardDigitalOut", self.p["gripper_output"], close)
-            time.sleep(self.p["gripper_wait_s"])
-            if self.robot.state().digital_out[self.p["gripper_output"]] != close:
-                raise CycleError(step, "the gripper output did not change")
+            time.sleep(self.p["gripper_wait_s"])  # the jaws' travel
+            deadline = time.monotonic() + GRIPPER_CONFIRM_S
+            while self.robot.state().digital_out[self.p["gripper_output"]] != close:
+                if time.monotonic() > deadline:
+                    raise CycleError(step, f"the gripper output did not change within {GRIPPER_CONFIRM_S} s")
+                time.sleep(POLL_S)
         except URError as err:
             raise CycleError(step, str(err)) from None
 

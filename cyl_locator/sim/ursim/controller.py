@@ -87,6 +87,9 @@ class Controller:
         self.start_time = time.monotonic()
         self.faults = {"freeze_until": 0.0, "refuse": False}
         self.drop_generation = 0  # servers close their connections when this changes
+        self._version = 0
+        self._outputs: dict | None = None
+        self._outputs_version = -1
         self.log: list[str] = []
         self.write_world()
 
@@ -111,7 +114,17 @@ class Controller:
         return int(powered) | (int(self.runtime_state == RUNTIME_PLAYING) << 1)
 
     def outputs(self) -> dict:
-        """Snapshot of every output variable the servers may stream (values as RTDE packs them)."""
+        """Snapshot of every output variable the servers may stream (values as RTDE packs them).
+
+        Computed at most once per clock tick and shared by every stream (they run at the tick rate).
+        """
+        with self.lock:
+            if self._outputs is None or self._outputs_version != self._version:
+                self._outputs = self._compute_outputs()
+                self._outputs_version = self._version
+            return self._outputs
+
+    def _compute_outputs(self) -> dict:
         with self.lock:
             arm = self.arm
             pose = list(arm.tcp_pose())
@@ -141,6 +154,7 @@ class Controller:
     def apply_inputs(self, values: dict) -> None:
         """Apply one RTDE input package (variable name -> value)."""
         with self.lock:
+            self._version += 1
             for name, value in values.items():
                 if name.startswith("input_int_register_"):
                     self.in_int[int(name.rsplit("_", 1)[1])] = value
@@ -233,6 +247,7 @@ class Controller:
     def tick(self, dt: float) -> None:
         """Advance the arm and the script by dt seconds."""
         with self.lock:
+            self._version += 1  # registers and modes may change anywhere below: a fresh snapshot next time
             was_moving = self.arm.moving
             self.arm.step(dt)
             if was_moving and not self.arm.moving:
