@@ -99,3 +99,11 @@ def test_cli_writes_both_formats_and_a_consistent_report(tmp_path, views, sim_co
 def test_cli_bad_input(tmp_path, args, words):
     code, summary, _ = run_cli("stereo", *args, "--out", str(tmp_path / "o"))
     assert code != 0 and not summary["ok"] and words in summary["error"]
+
+
+def test_fixed_intrinsics_are_kept_and_the_extrinsics_solved(sim_config, views):
+    true_rig = sim_config.rig
+    result = calibrate(views, BOARD, fixed=(true_rig.left, true_rig.right))
+    assert np.array_equal(result.rig.left.K, true_rig.left.K) and np.array_equal(result.rig.right.K, true_rig.right.K)
+    assert abs(np.linalg.norm(result.rig.T) - np.linalg.norm(true_rig.T)) < 5e-5
+    assert np.degrees(angle_between(transform(result.rig.R, result.rig.T), transform(true_rig.R, true_rig.T))) < 0.03
