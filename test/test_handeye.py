@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from cyl_locator.calibration.boards import Chessboard
+from cyl_locator.calibration.boards import Charuco, Chessboard
 from cyl_locator.calibration.handeye import HandEyeError, best, consistency, refine, solve
 from cyl_locator.calibration.handeye_file import load_handeye
 from cyl_locator.paths import config_file
@@ -116,11 +116,15 @@ def test_cli_bad_input_is_a_clear_error(tmp_path, body, code, words):
     assert status == 2 and "missing.yaml" in summary["error"]
 
 
-def test_cli_from_rendered_board_images_with_reprojection_refinement(tmp_path, sim_config):
+@pytest.mark.parametrize(("board", "options"), [
+    (Chessboard(cols=9, rows=6, square=0.025), ["--pattern", "9x6"]),
+    (Charuco(cols=11, rows=8, square=0.025, marker=0.018, dictionary="DICT_4X4_50"),
+     ["--board", "charuco", "--pattern", "11x8", "--marker-size", "0.018", "--dictionary", "DICT_4X4_50"]),
+])
+def test_cli_from_rendered_board_images_with_reprojection_refinement(tmp_path, sim_config, board, options):
     """Board images rendered from robot poses with a known hand-eye, 0.1 mm / 0.05° robot noise."""
     rng = np.random.default_rng(12)
-    board = Chessboard(cols=9, rows=6, square=0.025)
-    centre = np.array([5 * 0.025, 3.5 * 0.025, 0.0])
+    centre = np.array([board.squares[0] * 0.025 / 2, board.squares[1] * 0.025 / 2, 0.0])
     base_T_board = from_pose_vector([-0.45, -0.25, 0.0, np.pi, 0.0, 0.2])  # face up: board z points down
     poses = []
     for k in range(12):
@@ -138,8 +142,8 @@ def test_cli_from_rendered_board_images_with_reprojection_refinement(tmp_path, s
         poses.append(to_pose_vector(noisy(base_T_tcp, rng, 0.1, 0.05)).tolist())
     (tmp_path / "poses.yaml").write_text(yaml.safe_dump({"poses": poses}))
     code, summary = run_cli("handeye", "--images", str(tmp_path), "--robot-poses", str(tmp_path / "poses.yaml"),
-                            "--calib", str(config_file("stereo.yaml")), "--pattern", "9x6", "--square-size",
-                            "0.025", "--refine", "--out", str(tmp_path / "out"))
+                            "--calib", str(config_file("stereo.yaml")), *options, "--square-size", "0.025",
+                            "--refine", "--out", str(tmp_path / "out"))
     assert code == 0 and summary["ok"], summary
     assert summary["pairs_used"] >= 10 and summary["pairs_used"] + len(summary["images_skipped"]) == 12
     x, _ = load_handeye(tmp_path / "out" / "handeye.yaml")

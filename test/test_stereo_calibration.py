@@ -1,4 +1,4 @@
-"""Stereo calibration on simulator-rendered chessboard views of the known default rig."""
+"""Stereo calibration on simulator-rendered chessboard and ChArUco views of the known default rig."""
 
 import json
 import subprocess
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from cyl_locator.calibration import load_rig
-from cyl_locator.calibration.boards import Chessboard
-from cyl_locator.calibration.stereo_calibration import StereoCalibrationError, calibrate, find_corners
+from cyl_locator.calibration.boards import Charuco, Chessboard
+from cyl_locator.calibration.stereo_calibration import StereoCalibrationError, calibrate
 from cyl_locator.robot.poses import angle_between, transform
 from cyl_locator.sim.board import board_pose, render_board
 
@@ -21,6 +21,12 @@ POSES = [(0.45, 0, 0, (0.04, 0.0)), (0.5, 20, 0, (0.03, -0.03)), (0.5, -20, 5, (
          (0.5, 5, 25, (0.03, 0.0)), (0.55, -5, -25, (0.06, 0.0)), (0.6, 15, 15, (0.01, -0.05)),
          (0.6, -15, -15, (0.08, 0.05)), (0.45, 10, -10, (0.05, 0.02)), (0.65, -25, 10, (0.02, 0.06)),
          (0.55, 25, -20, (0.07, -0.05))]
+CHARUCO = Charuco(cols=11, rows=8, square=0.025, marker=0.018, dictionary="DICT_5X5_100")
+# six whole views, then four with the board half out of the image (a chessboard would be lost there)
+CHARUCO_POSES = [(0.5, 0, 0, (0.04, 0.0)), (0.5, 20, 0, (0.03, -0.03)), (0.55, -20, 5, (0.06, 0.03)),
+                 (0.55, 5, 25, (0.03, 0.0)), (0.6, -5, -25, (0.06, 0.0)), (0.6, 15, 15, (0.01, -0.05)),
+                 (0.45, -10, 10, (0.20, 0.08)), (0.45, 10, -10, (-0.12, -0.10)), (0.5, -25, 10, (0.16, -0.12)),
+                 (0.5, 25, -20, (-0.10, 0.12))]
 
 
 @pytest.fixture(scope="module")
@@ -29,10 +35,22 @@ def views(sim_config):
     return [render_board(sim_config.rig, BOARD, board_pose(d, tx, ty, BOARD, off), rng) for d, tx, ty, off in POSES]
 
 
-def test_rendered_corners_are_where_the_rig_projects_them(sim_config, views):
-    pose = board_pose(*POSES[1][:3], BOARD, POSES[1][3])
-    truth = sim_config.rig.project("left", (pose[:3, :3] @ BOARD.corners().T).T + pose[:3, 3])
-    err = np.linalg.norm(find_corners(views[1][0], BOARD) - truth, axis=1)
+@pytest.fixture(scope="module")
+def charuco_views(sim_config):
+    rng = np.random.default_rng(3)
+    return [render_board(sim_config.rig, CHARUCO, board_pose(d, tx, ty, CHARUCO, off), rng)
+            for d, tx, ty, off in CHARUCO_POSES]
+
+
+@pytest.mark.parametrize(("board", "poses", "fixture", "view"), [(BOARD, POSES, "views", 1),
+                                                                 (CHARUCO, CHARUCO_POSES, "charuco_views", 1),
+                                                                 (CHARUCO, CHARUCO_POSES, "charuco_views", 6)])
+def test_rendered_corners_are_where_the_rig_projects_them(request, sim_config, board, poses, fixture, view):
+    pose = board_pose(*poses[view][:3], board, poses[view][3])
+    found = board.detect(request.getfixturevalue(fixture)[view][0])
+    truth = sim_config.rig.project("left", (pose[:3, :3] @ board.corners()[found.ids].T).T + pose[:3, 3])
+    err = np.linalg.norm(found.points - truth, axis=1)
+    # measured: median 0.04-0.05 px, max 0.09 px
     assert np.median(err) < 0.08 and err.max() < 0.25
 
 
@@ -49,6 +67,35 @@ def test_the_known_rig_is_recovered(sim_config, views):
     # measured: baseline within 0.007 mm, rotation within 0.007°
     assert abs(np.linalg.norm(rig.T) - np.linalg.norm(true_rig.T)) < 5e-5
     assert np.degrees(angle_between(transform(rig.R, rig.T), transform(true_rig.R, true_rig.T))) < 0.03
+
+
+def test_charuco_partial_views_count_and_recover_the_rig(sim_config, charuco_views):
+    found = [(CHARUCO.detect(left), CHARUCO.detect(right)) for left, right in charuco_views]
+    counts = [(len(a.ids), len(b.ids), len(a.common(b)[0].ids)) for a, b in found]
+    assert all(c == (70, 70, 70) for c in counts[:6]) and all(8 <= min(c) < 40 for c in counts[6:])
+    result = calibrate(charuco_views, CHARUCO)
+    true_rig, rig = sim_config.rig, result.rig
+    assert result.used == list(range(10)) and result.skipped == [] and result.outliers == []
+    assert result.rms < 0.15 and np.median(result.epipolar_errors) < 0.1
+    assert [len(c) for c in result.corners_left] == [c[2] for c in counts]  # the corners both cameras saw
+    for side in ("left", "right"):
+        k, k0 = rig.camera(side).K, true_rig.camera(side).K
+        # measured: focal lengths within 0.013 %, principal points within 0.4 px
+        assert abs(k[0, 0] - k0[0, 0]) / k0[0, 0] < 5e-4 and abs(k[1, 1] - k0[1, 1]) / k0[1, 1] < 5e-4
+        assert np.linalg.norm(k[:2, 2] - k0[:2, 2]) < 1.0
+    # measured: baseline within 0.013 mm, rotation within 0.022°
+    assert abs(np.linalg.norm(rig.T) - np.linalg.norm(true_rig.T)) < 5e-5
+    assert np.degrees(angle_between(transform(rig.R, rig.T), transform(true_rig.R, true_rig.T))) < 0.04
+
+
+def test_an_outlier_view_is_reported_and_dropped_on_request(views):
+    # the right image of view 3 replaced by the right image of view 4: corners found but inconsistent
+    spoiled = [*views[:3], (views[3][0], views[4][1]), *views[4:]]
+    kept = calibrate(spoiled, BOARD)
+    assert kept.outliers == [3] and 3 in kept.used
+    dropped = calibrate(spoiled, BOARD, drop_outliers=True)
+    assert dropped.outliers == [3] and 3 not in dropped.used and dropped.skipped == []
+    assert dropped.rms < 0.15 < kept.rms
 
 
 def test_too_few_views_and_no_board_are_clear_errors(views):
@@ -91,8 +138,25 @@ def test_cli_writes_both_formats_and_a_consistent_report(tmp_path, views, sim_co
     assert (tmp_path / "out" / "report.png").stat().st_size > 20_000
 
 
+def test_cli_charuco_board(tmp_path, charuco_views, sim_config):
+    for k, (left, right) in enumerate(charuco_views):
+        cv2.imwrite(str(tmp_path / f"left_{k:02d}.png"), left)
+        cv2.imwrite(str(tmp_path / f"right_{k:02d}.png"), right)
+    code, summary, _ = run_cli("stereo", "--left", str(tmp_path / "left_*.png"),
+                               "--right", str(tmp_path / "right_*.png"), "--board", "charuco", "--pattern", "11x8",
+                               "--square-size", "0.025", "--marker-size", "0.018", "--dictionary", "DICT_5X5_100",
+                               "--out", str(tmp_path / "out"))
+    assert code == 0 and summary["ok"] and summary["pairs_used"] == 10 and summary["outlier_views"] == []
+    assert abs(summary["baseline"] - np.linalg.norm(sim_config.rig.T)) < 5e-5
+    assert "11x8 ChArUco" in (tmp_path / "out" / "stereo.yaml").read_text()
+
+
 @pytest.mark.parametrize(("args", "words"), [
     (["--pairs", "/nonexistent"], "no such folder"),
+    (["--pairs", ".", "--board", "charuco", "--dictionary", "DICT_9X9_1"], "unknown ArUco dictionary"),
+    (["--pairs", ".", "--board", "charuco", "--square-size", "0.02", "--marker-size", "0.03"],
+     "smaller than the square"),
+    (["--pairs", ".", "--board", "charuco", "--pattern", "12x12", "--dictionary", "DICT_4X4_50"], "need 72 markers"),
     (["--left", "/nonexistent/*.png", "--right", "/nonexistent/*.png"], "no images found"),
     (["--pairs", ".", "--pattern", "nine"], "COLSxROWS"),
 ])

@@ -131,19 +131,19 @@ def refine(base_T_tcp: list[np.ndarray], cam_T_target: list[np.ndarray], start: 
     return HandEyeResult(f"{start.method}+refined", x, consistency(base_T_tcp, cam_T_target, x))
 
 
-def board_poses(corners: list[np.ndarray], object_points: np.ndarray, k: np.ndarray,
+def board_poses(corners: list[np.ndarray], object_points: list[np.ndarray], k: np.ndarray,
                 d: np.ndarray) -> list[np.ndarray]:
-    """cam_T_target of each view from its detected corners (PnP with the camera's intrinsics)."""
+    """cam_T_target of each view from its detected corners and their board points (PnP, camera intrinsics)."""
     poses = []
-    for c in corners:
-        ok, r, t = cv2.solvePnP(object_points, c.reshape(-1, 1, 2), k, d, flags=cv2.SOLVEPNP_ITERATIVE)
+    for c, obj in zip(corners, object_points, strict=True):
+        ok, r, t = cv2.solvePnP(obj, c.reshape(-1, 1, 2), k, d, flags=cv2.SOLVEPNP_ITERATIVE)
         if not ok:
             raise HandEyeError("the board pose could not be computed from its corners")
         poses.append(transform(rotation_matrix(r.ravel()), t.ravel()))
     return poses
 
 
-def refine_reprojection(base_T_tcp: list[np.ndarray], corners: list[np.ndarray], object_points: np.ndarray,
+def refine_reprojection(base_T_tcp: list[np.ndarray], corners: list[np.ndarray], object_points: list[np.ndarray],
                         k: np.ndarray, d: np.ndarray, start: HandEyeResult) -> tuple[HandEyeResult, float]:
     """Refine X and the board's pose in base on the corners' reprojection error; (result, RMS px)."""
     def unpack(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -152,9 +152,9 @@ def refine_reprojection(base_T_tcp: list[np.ndarray], corners: list[np.ndarray],
     def residuals(v: np.ndarray) -> np.ndarray:
         x, target = unpack(v)
         out = []
-        for b, c in zip(base_T_tcp, corners, strict=True):
+        for b, c, obj in zip(base_T_tcp, corners, object_points, strict=True):
             cam_T_target = inverse(b @ x) @ target
-            proj, _ = cv2.projectPoints(object_points, rotation_vector(cam_T_target[:3, :3]), cam_T_target[:3, 3],
+            proj, _ = cv2.projectPoints(obj, rotation_vector(cam_T_target[:3, :3]), cam_T_target[:3, 3],
                                         k, d)
             out.append((proj.reshape(-1, 2) - c).ravel())
         return np.concatenate(out)
@@ -168,7 +168,7 @@ def refine_reprojection(base_T_tcp: list[np.ndarray], corners: list[np.ndarray],
                          consistency_of(base_T_tcp, corners, object_points, k, d, x)), rms
 
 
-def consistency_of(base_T_tcp: list[np.ndarray], corners: list[np.ndarray], object_points: np.ndarray,
+def consistency_of(base_T_tcp: list[np.ndarray], corners: list[np.ndarray], object_points: list[np.ndarray],
                    k: np.ndarray, d: np.ndarray, x: np.ndarray) -> Consistency:
     """Consistency of X with board poses measured from the corners."""
     return consistency(base_T_tcp, board_poses(corners, object_points, k, d), x)

@@ -1,7 +1,7 @@
 """cyl-calibrate: calibration tools.
 
-``stereo``: the stereo rig from chessboard views; ``handeye``: the eye-in-hand calibration from robot and
-board poses.
+``stereo``: the stereo rig from board views; ``handeye``: the eye-in-hand calibration from robot and board
+poses; ``collect``: hand-eye views over RTDE; ``board``: a printable calibration board.
 """
 
 import argparse
@@ -23,7 +23,7 @@ from cyl_locator.calibration import (
     save_camera_info_pair,
     save_stereo_yaml,
 )
-from cyl_locator.calibration.boards import Chessboard
+from cyl_locator.calibration.boards import Board, BoardError, board_image, make_board
 from cyl_locator.calibration.collect import view_poses
 from cyl_locator.calibration.handeye import (
     METHODS,
@@ -39,7 +39,6 @@ from cyl_locator.calibration.stereo_calibration import (
     StereoCalibration,
     StereoCalibrationError,
     calibrate,
-    find_corners,
 )
 from cyl_locator.paths import config_file
 from cyl_locator.robot.poses import from_pose_vector, quaternion_xyzw, rotation_vector, to_pose_vector
@@ -47,11 +46,25 @@ from cyl_locator.robot.poses import from_pose_vector, quaternion_xyzw, rotation_
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 
+def _board_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--board", choices=("chessboard", "charuco"), default="chessboard", help="target type")
+    parser.add_argument("--pattern", default="9x6",
+                        help="COLSxROWS: inner corners of a chessboard, squares of a ChArUco board (default 9x6)")
+    parser.add_argument("--square-size", type=float, default=0.030, help="square size in metres (default 0.030)")
+    parser.add_argument("--marker-size", type=float,
+                        help="ChArUco marker size in metres (default 0.75 x the square size)")
+    parser.add_argument("--dictionary", default="DICT_5X5_100", help="ChArUco marker dictionary (OpenCV name)")
+
+
+def _board(args: argparse.Namespace) -> Board:
+    return make_board(args.board, args.pattern, args.square_size, args.marker_size, args.dictionary)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Options of ``cyl-calibrate``."""
     parser = argparse.ArgumentParser(prog="cyl-calibrate", description="Calibration tools of the cell.")
     sub = parser.add_subparsers(dest="command", required=True)
-    st = sub.add_parser("stereo", help="stereo calibration from chessboard views of both cameras",
+    st = sub.add_parser("stereo", help="stereo calibration from board views of both cameras",
                         description="Zhang's method through OpenCV: sub-pixel corners, per-camera intrinsics, then the "
                         "stereo extrinsics. Writes DIR/stereo.yaml, DIR/left.yaml + right.yaml (ROS camera_info), "
                         "DIR/report.png and DIR/report.json; prints one JSON summary.")
@@ -59,9 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--left", help="glob of the left images (paired with --right by sorted order)")
     src.add_argument("--pairs", type=Path, help="folder with left* and right* images (paired by sorted order)")
     st.add_argument("--right", help="glob of the right images")
-    st.add_argument("--board", choices=("chessboard",), default="chessboard", help="target type")
-    st.add_argument("--pattern", default="9x6", help="inner corners COLSxROWS (default 9x6)")
-    st.add_argument("--square-size", type=float, default=0.030, help="square size in metres (default 0.030)")
+    _board_options(st)
     st.add_argument("--model", choices=("plumb_bob", "rational_polynomial"), default="plumb_bob")
     st.add_argument("--fix-intrinsics", nargs=2, type=Path, metavar=("LEFT_YAML", "RIGHT_YAML"),
                     help="keep these cameras' intrinsics (ROS camera_info files); only the extrinsics are solved")
@@ -82,8 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     he.add_argument("--robot-poses", type=Path,
                     help="YAML: poses: [[x,y,z,rx,ry,rz], ...], the TCP pose in base at each image (sorted order)")
     he.add_argument("--calib", type=Path, help="stereo.yaml whose left camera took the images (intrinsics)")
-    he.add_argument("--pattern", default="9x6", help="inner corners COLSxROWS (default 9x6)")
-    he.add_argument("--square-size", type=float, default=0.030, help="square size in metres (default 0.030)")
+    _board_options(he)
     he.add_argument("--out", type=Path, required=True, help="output folder")
     co = sub.add_parser("collect", help="move the arm around the board and capture a stereo pair at each pose",
                         description="Hand-eye data collection over RTDE and ROS: moves the UR arm through views of the "
@@ -103,6 +113,12 @@ def build_parser() -> argparse.ArgumentParser:
     co.add_argument("--out", type=Path, required=True, help="output folder")
     he.add_argument("--refine", action="store_true",
                     help="refine the best method's X by least squares on the views' pose residuals")
+    bo = sub.add_parser("board", help="write a printable calibration board (PNG at a given resolution)",
+                        description="Draws the board the other subcommands detect, at true size for --dpi: print it "
+                        "at 100 %% scale and measure a square to check the printer.")
+    _board_options(bo)
+    bo.add_argument("--dpi", type=int, default=300, help="print resolution (default 300)")
+    bo.add_argument("--out", type=Path, required=True, help="PNG file to write")
     return parser
 
 
@@ -150,8 +166,7 @@ def _load_image_views(args: argparse.Namespace) -> tuple[list[np.ndarray], list[
     """Robot poses and board corners of the images where the board was found (+ what refinement needs)."""
     if args.robot_poses is None or args.calib is None:
         raise HandEyeError("--images needs --robot-poses and --calib")
-    cols, rows = (int(v) for v in args.pattern.lower().split("x"))
-    board = Chessboard(cols=cols, rows=rows, square=args.square_size)
+    board = _board(args)
     files = sorted(args.images.glob("left*.png")) or sorted(args.images.glob("*.png"))
     doc = yaml.safe_load(args.robot_poses.read_text(encoding="utf-8"))
     poses = doc.get("poses") if isinstance(doc, dict) else None
@@ -160,19 +175,19 @@ def _load_image_views(args: argparse.Namespace) -> tuple[list[np.ndarray], list[
     if not isinstance(poses, list) or len(poses) != len(files):
         raise HandEyeError(f"{args.robot_poses}: expected 'poses' with one pose per image ({len(files)})")
     cam = load_stereo_yaml(args.calib).left
-    robots, corners, skipped = [], [], []
+    robots, corners, objs, skipped = [], [], [], []
     for path, pose in zip(files, poses, strict=True):
         image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if image is None:
             raise HandEyeError(f"{path}: unreadable image")
-        found = find_corners(image, board)
+        found = board.detect(image)
         if found is None:
             skipped.append(path.name)
             continue
         robots.append(from_pose_vector(pose))
-        corners.append(found)
-    obj = board.corners()
-    return robots, corners, {"skipped": skipped, "object_points": obj, "k": cam.K,
+        corners.append(found.points)
+        objs.append(board.corners()[found.ids])
+    return robots, corners, {"skipped": skipped, "object_points": objs, "k": cam.K,
                              "d": np.concatenate([cam.dist, np.zeros(max(0, 5 - len(cam.dist)))])}
 
 
@@ -185,7 +200,7 @@ def _handeye(args: argparse.Namespace) -> int:
             robots, corners, extra = _load_image_views(args)
             boards = board_poses(corners, extra["object_points"], extra["k"], extra["d"])
         results = solve(robots, boards)
-    except (OSError, yaml.YAMLError, HandEyeError, CalibrationError, ValueError) as err:
+    except (OSError, yaml.YAMLError, HandEyeError, CalibrationError, BoardError, ValueError) as err:
         _emit({"ok": False, "error": str(err)})
         return EXIT_USAGE if isinstance(err, OSError | yaml.YAMLError) else EXIT_FAILED
     chosen = best(results)
@@ -245,7 +260,7 @@ def _stereo_report(out: Path, result: StereoCalibration, names: list[str]) -> di
     report = {"rms": result.rms, "rms_left": result.rms_left, "rms_right": result.rms_right,
               "per_view": [{"pair": names[k], "rms_left": a, "rms_right": b}
                            for k, a, b in zip(result.used, result.per_view_left, result.per_view_right, strict=True)],
-              "skipped": [names[k] for k in result.skipped],
+              "skipped": [names[k] for k in result.skipped], "outliers": [names[k] for k in result.outliers],
               "epipolar_error_px": {"median": float(np.median(result.epipolar_errors)),
                                     "p95": float(np.percentile(result.epipolar_errors, 95)),
                                     "max": float(result.epipolar_errors.max())},
@@ -276,10 +291,9 @@ def _stereo_report(out: Path, result: StereoCalibration, names: list[str]) -> di
 
 def _stereo(args: argparse.Namespace) -> int:
     try:
-        cols, rows = (int(v) for v in args.pattern.lower().split("x"))
-        board = Chessboard(cols=cols, rows=rows, square=args.square_size)
-    except ValueError:
-        _emit({"ok": False, "error": f"--pattern must be COLSxROWS, got {args.pattern!r}"})
+        board = _board(args)
+    except BoardError as err:
+        _emit({"ok": False, "error": str(err)})
         return EXIT_USAGE
     try:
         files = _image_pairs(args)
@@ -303,11 +317,12 @@ def _stereo(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     names = [left.name for left, _ in files]
     save_stereo_yaml(result.rig, args.out / "stereo.yaml",
-                     meta={"method": f"cyl-calibrate stereo ({args.model}, {cols}x{rows} chessboard "
-                           f"{args.square_size} m, {len(result.used)} views)", "rms_px": result.rms})
+                     meta={"method": f"cyl-calibrate stereo ({args.model}, {board.describe()}, {len(result.used)} "
+                           "views)", "rms_px": result.rms})
     save_camera_info_pair(result.rig, args.out / "left.yaml", args.out / "right.yaml")
     report = _stereo_report(args.out, result, names)
-    _emit({"ok": True, "pairs_used": len(result.used), "pairs_skipped": report["skipped"], "rms": result.rms,
+    _emit({"ok": True, "pairs_used": len(result.used), "pairs_skipped": report["skipped"],
+           "outlier_views": report["outliers"], "rms": result.rms,
            "rms_left": result.rms_left, "rms_right": result.rms_right,
            "epipolar_error": report["epipolar_error_px"]["median"], "baseline": report["baseline_m"],
            "out": str(args.out)})
@@ -369,10 +384,27 @@ def _collect(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _print_board(args: argparse.Namespace) -> int:
+    try:
+        board = _board(args)
+    except BoardError as err:
+        _emit({"ok": False, "error": str(err)})
+        return EXIT_USAGE
+    px_per_m = args.dpi / 0.0254
+    image = board_image(board, px_per_m)
+    if not cv2.imwrite(str(args.out), image):
+        _emit({"ok": False, "error": f"{args.out}: cannot write the image"})
+        return EXIT_FAILED
+    h, w = image.shape
+    _emit({"ok": True, "board": board.describe(), "out": str(args.out), "pixels": [w, h],
+           "size_m": [w / px_per_m, h / px_per_m], "square_px": board.square * px_per_m})
+    return EXIT_OK
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``cyl-calibrate``."""
     args = build_parser().parse_args(argv)
-    return {"stereo": _stereo, "handeye": _handeye, "collect": _collect}[args.command](args)
+    return {"stereo": _stereo, "handeye": _handeye, "collect": _collect, "board": _print_board}[args.command](args)
 
 
 if __name__ == "__main__":

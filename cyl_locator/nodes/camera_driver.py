@@ -21,7 +21,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
-from cyl_locator.calibration.boards import Chessboard
+from cyl_locator.calibration.boards import board_from_spec
 from cyl_locator.capture.files import FileReplay
 from cyl_locator.capture.opencv_camera import DeviceSettings, OpenCVStereo
 from cyl_locator.capture.sim_camera import SimCamera, SimSettings, settings_in_world
@@ -238,7 +238,7 @@ class CameraDriver(Node):
 
     def _board_images(self, spec: dict, base_T_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Both images of the world's calibration board seen from ``base_T_camera``."""
-        board = Chessboard(cols=int(spec["cols"]), rows=int(spec["rows"]), square=float(spec["square"]))
+        board = board_from_spec(spec)
         camera_T_board = inverse(base_T_camera) @ from_pose_vector(spec["pose"])
         self._board_frame += 1
         return render_board(self.rig, board, camera_T_board, np.random.default_rng([7, self._board_frame]))

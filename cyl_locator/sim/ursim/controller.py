@@ -349,7 +349,11 @@ class Controller:
             self.write_world()
 
     def set_board(self, board: dict | None) -> None:
-        """Put a calibration board in the world ({"pose": base pose vector, "cols", "rows", "square"}), or None."""
+        """Put a calibration board in the world, or None.
+
+        {"pose": base pose vector, "cols", "rows", "square"} (a chessboard's inner corners), or with
+        "type": "charuco", "marker", "dictionary" (cols x rows squares).
+        """
         with self.lock:
             self.board = board
             self.write_world()
