@@ -32,6 +32,7 @@ setup(
             "cyl-ursim = cyl_locator.cli.ursim:main",
             "cyl-demo = cyl_locator.cli.demo:main",
             "cyl-calibrate = cyl_locator.cli.calibrate:main",
+            "cyl-cloud = cyl_locator.cli.cloud:main",
             "camera_driver = cyl_locator.nodes.camera_driver:main",
             "locator = cyl_locator.nodes.locator:main",
             "grasp = cyl_locator.nodes.grasp:main",

@@ -64,7 +64,7 @@ def _trace_fillet(o: np.ndarray, d: np.ndarray, t0: np.ndarray, t1: np.ndarray, 
     return result
 
 
-def _cast_part(o: np.ndarray, d: np.ndarray, part: Part) -> tuple[np.ndarray, np.ndarray]:
+def cast_part(o: np.ndarray, d: np.ndarray, part: Part) -> tuple[np.ndarray, np.ndarray]:
     """Nearest part hit (t, surface id) for rays o + t d in the part frame."""
     n = len(d)
     t_best = np.full(n, np.inf)
@@ -105,7 +105,7 @@ def _cast_part(o: np.ndarray, d: np.ndarray, part: Part) -> tuple[np.ndarray, np
     return t_best, surface
 
 
-def _part_normals(local: np.ndarray, surface: np.ndarray, part: Part) -> np.ndarray:
+def part_normals(local: np.ndarray, surface: np.ndarray, part: Part) -> np.ndarray:
     """Outward unit normals in the part frame at hit points."""
     normal = np.zeros_like(local)
     rho = np.hypot(local[:, 0], local[:, 1])
@@ -146,7 +146,7 @@ def cast(origin: np.ndarray, directions: np.ndarray, part: Part | None, pose: Po
         t = np.where(t_bg > 0, t_bg, np.inf)
         s = np.where(np.isfinite(t), BACKGROUND, NONE).astype(np.int8)
         if part is not None:
-            t_part, s_part = _cast_part(o_local, d @ frame.T, part)
+            t_part, s_part = cast_part(o_local, d @ frame.T, part)
             closer = t_part < t
             t[closer] = t_part[closer]
             s[closer] = s_part[closer]
@@ -161,7 +161,7 @@ def cast(origin: np.ndarray, directions: np.ndarray, part: Part | None, pose: Po
     is_part = surface >= FACE
     if part is not None and np.any(is_part):
         local[is_part] = (point[is_part] - pose.centre) @ frame.T
-        normal[is_part] = _part_normals(local[is_part], surface[is_part], part) @ frame
+        normal[is_part] = part_normals(local[is_part], surface[is_part], part) @ frame
     bg = surface == BACKGROUND
     basis = background_basis(background)
     local[bg] = point[bg] @ basis.T

@@ -1,0 +1,101 @@
+"""Point-cloud filters: voxel-grid down-sampling, statistical outlier removal, dominant plane, normals.
+
+Points are (N, 3) arrays in metres in one frame (a camera optical frame for clouds from the stereo pair);
+the functions return new arrays or boolean masks and never modify their input.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+class CloudError(ValueError):
+    """A cloud the pipeline cannot work on (empty, too few points); the message says why."""
+
+
+def require(points: np.ndarray, at_least: int, what: str) -> None:
+    """Raise CloudError unless ``points`` is (N, 3) with N >= ``at_least`` finite rows."""
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise CloudError(f"{what}: expected (N, 3) points, got shape {points.shape}")
+    if len(points) < at_least:
+        raise CloudError(f"{what}: {len(points)} points, at least {at_least} needed")
+
+
+def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """The centroid of the points in each occupied ``voxel``-sized cube (metres), one point per voxel."""
+    if voxel <= 0 or len(points) == 0:
+        return points.copy()
+    cells = np.floor(points / voxel).astype(np.int64)
+    cells -= cells.min(axis=0)
+    span = cells.max(axis=0) + 1
+    key = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    return np.stack([np.bincount(inverse, weights=points[:, i]) for i in range(3)], axis=1) / counts[:, None]
+
+
+def statistical_inliers(points: np.ndarray, k: int = 16, std_ratio: float = 2.0) -> np.ndarray:
+    """Mask of the points whose mean distance to their ``k`` neighbours is within mean + std_ratio * std."""
+    if len(points) <= k:
+        return np.ones(len(points), dtype=bool)
+    dist, _ = cKDTree(points).query(points, k=k + 1)
+    mean = dist[:, 1:].mean(axis=1)
+    return mean <= mean.mean() + std_ratio * mean.std()
+
+
+@dataclass(frozen=True)
+class Plane:
+    """n . x + d = 0 with |n| = 1 (metres)."""
+
+    normal: np.ndarray
+    d: float
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Signed distances (m) of the points from the plane."""
+        return points @ self.normal + self.d
+
+
+def _plane_through(points: np.ndarray) -> Plane:
+    centroid = points.mean(axis=0)
+    normal = np.linalg.svd(points - centroid, full_matrices=False)[2][2]
+    return Plane(normal, float(-normal @ centroid))
+
+
+def dominant_plane(points: np.ndarray, threshold: float, iterations: int = 200, sample: int = 4000,
+                   rng: np.random.Generator | None = None) -> tuple[Plane, np.ndarray]:
+    """RANSAC plane with the most points within ``threshold`` (m), refined by least squares; (plane, inliers).
+
+    Hypotheses are scored on a random ``sample`` of the points, the refinement uses all of them.
+    """
+    require(points, 3, "plane fit")
+    rng = rng if rng is not None else np.random.default_rng(0)
+    subset = points[rng.choice(len(points), sample, replace=False)] if len(points) > sample else points
+    best, best_count = None, 2
+    for a, b, c in rng.integers(0, len(subset), size=(iterations, 3)):
+        normal = np.cross(subset[b] - subset[a], subset[c] - subset[a])
+        norm = np.linalg.norm(normal)
+        if norm < 1e-12:
+            continue
+        normal /= norm
+        count = int(np.count_nonzero(np.abs((subset - subset[a]) @ normal) < threshold))
+        if count > best_count:
+            best, best_count = Plane(normal, float(-normal @ subset[a])), count
+    if best is None:
+        raise CloudError("plane fit: no three points span a plane")
+    for _ in range(2):  # least squares on the inliers, twice (the first set came from the sample)
+        best = _plane_through(points[np.abs(best.distance(points)) < threshold])
+    return best, np.abs(best.distance(points)) < threshold
+
+
+def estimate_normals(points: np.ndarray, k: int = 16, viewpoint: np.ndarray | None = None) -> np.ndarray:
+    """Unit normals (N, 3) from the PCA of each point's ``k`` neighbours, turned towards ``viewpoint``."""
+    require(points, 3, "normal estimation")
+    k = min(k, len(points))
+    _, idx = cKDTree(points).query(points, k=k)
+    nbrs = points[idx] - points[idx].mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nbrs, nbrs)
+    normals = np.linalg.eigh(cov)[1][:, :, 0]  # eigenvector of the smallest eigenvalue
+    vp = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, dtype=float)
+    flip = np.einsum("ni,ni->n", normals, vp - points) < 0
+    normals[flip] *= -1
+    return normals

@@ -1,0 +1,46 @@
+"""Euclidean cluster extraction: connected components of the radius neighbour graph (KD-tree), metres."""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+
+@dataclass(frozen=True)
+class Cluster:
+    """One cluster: indices into the clustered points, and its extent (same frame, metres)."""
+
+    index: np.ndarray
+    centroid: np.ndarray
+    bbox_min: np.ndarray
+    bbox_max: np.ndarray
+
+    @property
+    def size(self) -> int:
+        """Number of points."""
+        return len(self.index)
+
+
+def euclidean_clusters(points: np.ndarray, tolerance: float, min_size: int = 1,
+                       max_size: int | None = None) -> list[Cluster]:
+    """Clusters of points linked by neighbours closer than ``tolerance``, largest first.
+
+    Clusters with fewer than ``min_size`` or more than ``max_size`` points are left out (PCL's rule).
+    """
+    if len(points) == 0:
+        return []
+    pairs = cKDTree(points).query_pairs(tolerance, output_type="ndarray")
+    n = len(points)
+    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    order = np.argsort(labels, kind="stable")
+    groups = np.split(order, np.flatnonzero(np.diff(labels[order])) + 1)
+    clusters = []
+    for index in groups:
+        if len(index) < min_size or (max_size is not None and len(index) > max_size):
+            continue
+        p = points[index]
+        clusters.append(Cluster(index, p.mean(axis=0), p.min(axis=0), p.max(axis=0)))
+    return sorted(clusters, key=lambda c: -c.size)

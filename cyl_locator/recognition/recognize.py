@@ -1,0 +1,205 @@
+"""3-D recognition: segment a scene cloud into objects and match each to the template database.
+
+Stages: voxel grid, dominant plane (the table) removed, statistical outliers removed, Euclidean clusters;
+per cluster normals and a VFH signature, the nearest templates of each part name by signature, and a
+registration of each candidate: coarse point-to-point ICP from rolls about the viewing axis (the VFH
+leaves the roll open), then point-to-plane ICP from the best start. The candidate explaining most of the
+cluster (ICP fitness, then RMSE) names the object if its fitness reaches ``min_fitness`` and its RMSE and
+signature distance stay within their limits (anything else is clutter). Poses are
+4x4 transforms in the scene cloud's frame (a camera optical frame), metres.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from cyl_locator.recognition.cloud_filters import (
+    Plane,
+    dominant_plane,
+    estimate_normals,
+    statistical_inliers,
+    voxel_downsample,
+)
+from cyl_locator.recognition.clusters import Cluster, euclidean_clusters
+from cyl_locator.recognition.icp import IcpResult, evaluate, icp
+from cyl_locator.recognition.templates import TemplateDatabase
+from cyl_locator.recognition.vfh import vfh
+from cyl_locator.robot.poses import rotation_matrix, transform
+
+COARSE_REACH = 5.0  # coarse ICP pairs points up to this many max_corr apart (occluded clusters start far off)
+CONFIDENT_FITNESS = 0.97  # a coarse alignment explaining this share of the sample needs no other start
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Segmentation and matching parameters (metres unless named)."""
+
+    voxel: float = 0.003
+    remove_plane: bool = True
+    plane_threshold: float = 0.004
+    outlier_k: int = 16
+    outlier_std: float = 2.5
+    tolerance: float = 0.008
+    min_size: int = 100
+    max_size: int | None = None
+    normals_k: int = 16
+    candidates_per_name: int = 1
+    signature_margin: float = 0.6  # candidates farther than the nearest one by more than this are not tried
+    rolls: int = 8
+    coarse_points: int = 200
+    coarse_iterations: int = 20
+    fine_points: int = 1500
+    max_corr: float = 0.008
+    iterations: int = 20
+    min_fitness: float = 0.85
+    max_rmse: float = 0.0025  # measured on the simulated sensor: parts <= 1.9 mm, clutter >= 2.6 mm
+    max_signature_distance: float = 1.25  # Hellinger; parts <= 1.0, clutter >= 1.5
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    """The filtered scene points, the table plane (or None) and the clusters (indices into ``points``)."""
+
+    points: np.ndarray
+    plane: Plane | None
+    clusters: list[Cluster]
+
+
+@dataclass(frozen=True)
+class Match:
+    """A cluster recognised as a template: template_T... the template-to-scene transform and the part pose."""
+
+    cluster: Cluster
+    template: int
+    name: str
+    scene_T_template: np.ndarray
+    scene_T_part: np.ndarray
+    fitness: float
+    rmse: float
+    signature_distance: float
+
+
+def segment(points: np.ndarray, settings: Settings = Settings(), viewpoint: np.ndarray | None = None) -> Segmentation:
+    """Down-sample, remove the table and outliers, and cluster the rest.
+
+    Of the points off the table only those on the sensor's side (``viewpoint``, default the origin) are kept.
+    """
+    pts = voxel_downsample(points[np.all(np.isfinite(points), axis=1)], settings.voxel)
+    plane = None
+    if settings.remove_plane and len(pts) >= 3:
+        plane, on_plane = dominant_plane(pts, settings.plane_threshold)
+        side = plane.distance(np.zeros(3) if viewpoint is None else np.asarray(viewpoint, dtype=float))
+        keep = ~on_plane if abs(side) < settings.plane_threshold else ~on_plane & (plane.distance(pts) * side > 0)
+        pts = pts[keep]
+    if np.isfinite(settings.outlier_std):
+        pts = pts[statistical_inliers(pts, settings.outlier_k, settings.outlier_std)]
+    clusters = euclidean_clusters(pts, settings.tolerance, settings.min_size, settings.max_size)
+    return Segmentation(pts, plane, clusters)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / max(float(np.linalg.norm(v)), 1e-12)
+
+
+def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector a to unit vector b."""
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(a @ b)
+    return rotation_matrix(axis / s * np.arctan2(s, c)) if s > 1e-12 else np.eye(3)
+
+
+def _starts(template_points: np.ndarray, template_normals: np.ndarray, cluster_points: np.ndarray,
+            cluster_normals: np.ndarray, rolls: int) -> list[np.ndarray]:
+    """Template-to-scene guesses: the template's view direction turned onto the cluster's, then rolled about it.
+
+    The first roll lines up the mean normals as seen along the viewing axis (for a tilted cylinder face that
+    is the tilt direction); the others are spread evenly around it, for when the first is wrong.
+    """
+    tc, cc = template_points.mean(axis=0), cluster_points.mean(axis=0)
+    view = _unit(cc)
+    turn = _turn(_unit(tc), view)
+    a = turn @ template_normals.mean(axis=0)
+    b = cluster_normals.mean(axis=0)
+    a, b = a - (a @ view) * view, b - (b @ view) * view
+    first = float(np.arctan2(view @ np.cross(a, b), a @ b))
+    out = []
+    for k in range(rolls):
+        r = rotation_matrix(view * (first + 2 * np.pi * k / rolls)) @ turn
+        out.append(transform(r, cc - r @ tc))
+    return out
+
+
+def _confident(result: IcpResult, settings: Settings) -> bool:
+    return result.fitness >= CONFIDENT_FITNESS and result.rmse < settings.max_corr / 2
+
+
+def coarse_align(cluster_points: np.ndarray, cluster_normals: np.ndarray, template_points: np.ndarray,
+                 template_normals: np.ndarray, tree: cKDTree, settings: Settings, rng: np.random.Generator,
+                 starts: int | None = None) -> IcpResult:
+    """template_T_cluster by point-to-point ICP of a sample of the cluster from the first ``starts`` starts.
+
+    It stops at the first confident start (all are tried by default). Its fitness and RMSE are those of the
+    sample at ``max_corr``, so candidates compare on one scale.
+    """
+    coarse = cluster_points[rng.choice(len(cluster_points), min(settings.coarse_points, len(cluster_points)),
+                                       replace=False)]
+    best, best_score = None, (-1.0, 0.0)
+    for start in _starts(template_points, template_normals, cluster_points, cluster_normals,
+                         settings.rolls)[:starts]:
+        # the cluster moves onto the template: every cluster point should lie on the template's surface
+        result = icp(coarse, template_points, np.linalg.inv(start), COARSE_REACH * settings.max_corr,
+                     settings.coarse_iterations, "point", tolerance=1e-5, tree=tree)
+        fitness, rmse = evaluate(coarse, tree, result.transform, settings.max_corr)
+        if (fitness, -rmse) > best_score:
+            best, best_score = IcpResult(result.transform, fitness, rmse, result.iterations, result.converged), \
+                (fitness, -rmse)
+        if _confident(best, settings):
+            break
+    return best
+
+
+def register(cluster_points: np.ndarray, template_points: np.ndarray, template_normals: np.ndarray,
+             template_T_cluster: np.ndarray, tree: cKDTree, settings: Settings,
+             rng: np.random.Generator) -> IcpResult:
+    """scene_T_template by point-to-plane ICP from a coarse alignment; fitness and RMSE over every cluster point."""
+    sample = rng.choice(len(cluster_points), min(settings.fine_points, len(cluster_points)), replace=False)
+    fine = icp(cluster_points[sample], template_points, template_T_cluster, settings.max_corr, settings.iterations,
+               "plane", template_normals, tolerance=1e-6, tree=tree)
+    fitness, rmse = evaluate(cluster_points, tree, fine.transform, settings.max_corr)
+    return IcpResult(np.linalg.inv(fine.transform), fitness, rmse, fine.iterations, fine.converged)
+
+
+def recognize(points: np.ndarray, database: TemplateDatabase, settings: Settings = Settings(),
+              viewpoint: np.ndarray | None = None) -> tuple[Segmentation, list[Match]]:
+    """Segment the scene and recognise each cluster; unrecognised clusters are left out of the matches."""
+    seg = segment(points, settings, viewpoint)
+    matches = []
+    for cluster in seg.clusters:
+        pts = seg.points[cluster.index]
+        normals = estimate_normals(pts, settings.normals_k, viewpoint)
+        signature = vfh(pts, normals, viewpoint)
+        candidates = database.nearest_per_name(signature, settings.candidates_per_name)
+        if candidates[0][1] > settings.max_signature_distance:
+            continue  # no template looks like it: clutter
+        rng = np.random.default_rng(0)
+        best = None
+        for index, distance in candidates:
+            if distance > candidates[0][1] + settings.signature_margin:
+                break
+            template = database.templates[index]
+            tree = cKDTree(template.points)
+            # once a candidate is confident, the others get one start (the one lining up the normals)
+            starts = 1 if best is not None and _confident(best[1], settings) else None
+            coarse = coarse_align(pts, normals, template.points, template.normals, tree, settings, rng, starts)
+            if best is None or (coarse.fitness, -coarse.rmse) > (best[1].fitness, -best[1].rmse):
+                best = (index, coarse, distance, tree)
+        index, coarse, distance, tree = best
+        template = database.templates[index]
+        result = register(pts, template.points, template.normals, coarse.transform, tree, settings, rng)
+        if (result.fitness < settings.min_fitness or result.rmse > settings.max_rmse
+                or distance > settings.max_signature_distance):
+            continue
+        matches.append(Match(cluster, index, template.name, result.transform,
+                             result.transform @ template.sensor_T_part, result.fitness, result.rmse, distance))
+    return seg, matches

@@ -1,0 +1,180 @@
+"""Tabletop scenes for the coarse recogniser: several parts standing on a table, clutter, a depth camera.
+
+A scene holds parts (the part table's cylinders, face centre and outward normal in the camera optical
+frame), clutter spheres that match no template, and the table plane. ``depth_cloud`` ray-casts it from a
+pinhole depth camera at the frame origin and returns the points seen (metres, camera optical frame) with
+depth noise growing with the square of the range, like a stereo or structured-light sensor, and a label per
+point: the part index, or TABLE / CLUTTER. ``random_scene`` places parts at least a gap apart.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cyl_locator.recognition.templates import TemplateDatabase, make_template
+from cyl_locator.robot.poses import rotation_matrix
+from cyl_locator.sim.geometry import FACE, cast_part, part_normals
+from cyl_locator.sim.scene import Part, Pose, unit
+
+TABLE, CLUTTER = -1, -2
+TEMPLATE_TILTS_DEG = np.arange(0.0, 65.0, 5.0)  # face tilts of the template views (a scene sees up to ~55°)
+
+
+@dataclass(frozen=True)
+class Placed:
+    """A part at a pose (face centre, outward face normal; camera optical frame)."""
+
+    part: Part
+    pose: Pose
+
+
+@dataclass(frozen=True)
+class Sphere:
+    """A clutter object."""
+
+    centre: np.ndarray
+    radius: float
+
+
+@dataclass(frozen=True)
+class Tabletop:
+    """Parts, clutter and the table plane n . x = d (n towards the camera)."""
+
+    parts: list[Placed]
+    clutter: list[Sphere] = field(default_factory=list)
+    table_normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
+    table_d: float = -0.6
+
+
+@dataclass(frozen=True)
+class DepthCamera:
+    """Pinhole depth sensor at the frame origin looking along +z: focal length and size in pixels."""
+
+    focal_px: float = 580.0
+    width: int = 640
+    height: int = 480
+    noise_at_1m: float = 0.0015  # depth sigma (m) at 1 m range; scales with range squared
+
+    def rays(self) -> np.ndarray:
+        """Unit ray directions (height * width, 3), row by row."""
+        u, v = np.meshgrid(np.arange(self.width) - (self.width - 1) / 2, np.arange(self.height) - (self.height - 1) / 2)
+        d = np.stack([u.ravel() / self.focal_px, v.ravel() / self.focal_px, np.ones(u.size)], axis=1)
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def cast_scene(scene: Tabletop, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Range, label and unit normal of the first hit of each ray from the origin (inf / -3 where none)."""
+    n = len(directions)
+    t = np.full(n, np.inf)
+    label = np.full(n, -3, dtype=np.int64)
+    normal = np.zeros((n, 3))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        denom = directions @ scene.table_normal
+        t_table = np.where(denom < 0, scene.table_d / denom, np.inf)
+    hit = (t_table > 0) & (t_table < t)
+    t[hit], label[hit], normal[hit] = t_table[hit], TABLE, scene.table_normal
+    for sphere in scene.clutter:
+        b = directions @ sphere.centre
+        disc = b**2 - (sphere.centre @ sphere.centre - sphere.radius**2)
+        with np.errstate(invalid="ignore"):
+            ts = np.where(disc > 0, b - np.sqrt(disc), np.inf)
+        hit = (ts > 0) & (ts < t)
+        t[hit], label[hit] = ts[hit], CLUTTER
+        normal[hit] = (ts[hit, None] * directions[hit] - sphere.centre) / sphere.radius
+    for k, placed in enumerate(scene.parts):
+        frame = placed.pose.frame()
+        tp, surface = cast_part(frame @ -placed.pose.centre, directions @ frame.T, placed.part)
+        hit = (surface >= FACE) & (tp < t)
+        t[hit], label[hit] = tp[hit], k
+        local = (tp[hit, None] * directions[hit] - placed.pose.centre) @ frame.T
+        normal[hit] = part_normals(local, surface[hit], placed.part) @ frame
+    return t, label, normal
+
+
+def depth_cloud(scene: Tabletop, camera: DepthCamera, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Points seen (N, 3) with range noise, and their labels (part index, TABLE or CLUTTER)."""
+    dirs = camera.rays()
+    t, label, _ = cast_scene(scene, dirs)
+    seen = np.isfinite(t) & (label >= CLUTTER)
+    t = t[seen] + rng.standard_normal(seen.sum()) * camera.noise_at_1m * t[seen] ** 2
+    return t[:, None] * dirs[seen], label[seen]
+
+
+def standing_pose(table_normal: np.ndarray, table_d: float, foot: np.ndarray, part: Part, tilt: np.ndarray,
+                  roll: float = 0.0) -> Pose:
+    """A part standing on the table at ``foot`` (a table point), its axis tilted by rotation vector ``tilt``."""
+    axis = rotation_matrix(tilt) @ table_normal
+    foot = foot + (table_d - foot @ table_normal) * table_normal  # onto the plane
+    return Pose(centre=foot + axis * part.length, normal=unit(axis), roll=roll)
+
+
+def random_scene(parts: dict[str, Part], rng: np.random.Generator, n_parts: int = 3, n_clutter: int = 2,
+                 gap: float = 0.03, max_tilt_deg: float = 15.0, view_tilt_deg: float = 25.0,
+                 distance: float = 0.75, spread: float = 0.22) -> tuple[Tabletop, list[str]]:
+    """Parts (drawn from the table, repeats allowed) on a table seen obliquely; their names in order."""
+    tilt = np.deg2rad(view_tilt_deg)
+    table_normal = rotation_matrix([tilt, 0.0, 0.0]) @ np.array([0.0, 0.0, -1.0])
+    table_d = float(table_normal @ np.array([0.0, 0.0, distance]))
+    ex = unit(np.cross(table_normal, [0.0, 1.0, 0.0]))
+    ey = np.cross(table_normal, ex)
+    centre = np.array([0.0, 0.0, distance])
+    names = list(parts)
+    placed, chosen, footprints = [], [], []
+    for _ in range(200 * n_parts):
+        if len(placed) == n_parts:
+            break
+        name = names[rng.integers(len(names))]
+        part = parts[name]
+        foot = centre + rng.uniform(-spread, spread) * ex + rng.uniform(-spread, spread) * ey
+        # a tilted part leans over by length * tilt: keep that clear of the others too
+        lean = part.length * np.sin(np.deg2rad(max_tilt_deg))
+        if any(np.linalg.norm(foot - f) < r + part.radius + lean + gap for f, r in footprints):
+            continue
+        axis_tilt = rng.normal(size=3)
+        axis_tilt -= (axis_tilt @ table_normal) * table_normal
+        axis_tilt *= np.deg2rad(rng.uniform(0, max_tilt_deg)) / max(np.linalg.norm(axis_tilt), 1e-12)
+        placed.append(Placed(part, standing_pose(table_normal, table_d, foot, part, axis_tilt,
+                                                 rng.uniform(0, 2 * np.pi))))
+        chosen.append(name)
+        footprints.append((foot, part.radius + lean))
+    clutter = []
+    for _ in range(200 * max(n_clutter, 1)):
+        if len(clutter) == n_clutter:
+            break
+        radius = rng.uniform(0.015, 0.03)
+        foot = centre + rng.uniform(-spread, spread) * ex + rng.uniform(-spread, spread) * ey
+        foot = foot + (table_d - foot @ table_normal) * table_normal
+        if any(np.linalg.norm(foot - f) < r + radius + gap for f, r in footprints):
+            continue
+        clutter.append(Sphere(foot + radius * table_normal, radius))
+        footprints.append((foot, radius))
+    return Tabletop(placed, clutter, table_normal, table_d), chosen
+
+
+def part_views(part: Part, camera: DepthCamera, tilts_deg: np.ndarray, distance: float = 0.75,
+               rng: np.random.Generator | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The part alone on the optical axis, its face turned ``tilt`` from the camera: (points, camera_T_part).
+
+    One view per tilt is enough for a cylinder: other azimuths are rolls about the viewing axis, which the
+    VFH ignores and the registration finds. Noise-free unless ``rng`` is given.
+    """
+    views = []
+    for tilt in np.deg2rad(np.asarray(tilts_deg, dtype=float)):
+        normal = np.array([np.sin(tilt), 0.0, -np.cos(tilt)])
+        pose = Pose(centre=np.array([0.0, 0.0, distance]) + normal * part.length / 2, normal=normal)
+        scene = Tabletop([Placed(part, pose)], table_normal=np.array([0.0, 0.0, -1.0]), table_d=-100.0)
+        points, label = depth_cloud(scene, camera if rng is not None else
+                                    DepthCamera(camera.focal_px, camera.width, camera.height, 0.0),
+                                    rng if rng is not None else np.random.default_rng(0))
+        camera_T_part = np.eye(4)
+        camera_T_part[:3, :3], camera_T_part[:3, 3] = pose.frame().T, pose.centre
+        views.append((points[label == 0], camera_T_part))
+    return views
+
+
+def simulator_templates(parts: dict[str, Part], camera: DepthCamera, voxel: float,
+                        tilts_deg: np.ndarray = TEMPLATE_TILTS_DEG) -> TemplateDatabase:
+    """A template database of every part, one view per tilt, seen by ``camera`` and down-sampled by ``voxel``."""
+    return TemplateDatabase([make_template(name, points, voxel, camera_T_part)
+                             for name, part in parts.items()
+                             for points, camera_T_part in part_views(part, camera, tilts_deg)], voxel)
