@@ -16,6 +16,7 @@ from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.boards import Board, Charuco, board_image
 from cyl_locator.calibration.rig import SIDES
 from cyl_locator.robot.poses import rotation_matrix, transform
+from cyl_locator.sim.sensor import expose_radiance
 
 
 def _box_filtered_square_wave(u: np.ndarray, width: np.ndarray) -> np.ndarray:
@@ -92,11 +93,7 @@ def render_board(rig: StereoRig, board: Board, camera_T_board: np.ndarray, rng: 
         if isinstance(board, Charuco):
             albedo = _with_markers(board, albedo, u, v, footprint)
         shading = 0.8 + 0.2 * np.abs(np.nan_to_num(denom)).reshape(h, w)
-        radiance = albedo * shading
-        radiance = cv2.GaussianBlur(radiance, (0, 0), blur_sigma_px) if blur_sigma_px > 0 else radiance
-        electrons = 255.0 * exposure * radiance * full_well_e / 255.0
-        noisy = electrons + rng.standard_normal(electrons.shape) * np.sqrt(electrons + read_noise_e**2)
-        images.append(np.clip(np.rint(noisy * 255.0 / full_well_e), 0, 255).astype(np.uint8))
+        images.append(expose_radiance(albedo * shading, rng, exposure, blur_sigma_px, full_well_e, read_noise_e))
     return images[0], images[1]
 
 

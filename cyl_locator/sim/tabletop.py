@@ -9,14 +9,18 @@ point: the part index, or TABLE / CLUTTER. ``random_scene`` places parts at leas
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
+from cyl_locator.calibration import StereoRig
+from cyl_locator.recognition.pipeline import PartShape, StereoRecognizer
+from cyl_locator.recognition.silhouette_fit import Cylinder
 from cyl_locator.recognition.templates import TemplateDatabase, make_template
 from cyl_locator.robot.poses import rotation_matrix
 from cyl_locator.sim.geometry import FACE, cast_part, part_normals
 from cyl_locator.sim.scene import Part, Pose, unit
 
-TABLE, CLUTTER = -1, -2
+TABLE, CLUTTER, NOTHING = -1, -2, -3
 TEMPLATE_TILTS_DEG = np.arange(0.0, 65.0, 5.0)  # face tilts of the template views (a scene sees up to ~55°)
 
 
@@ -62,39 +66,57 @@ class DepthCamera:
         return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
-def cast_scene(scene: Tabletop, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Range, label and unit normal of the first hit of each ray from the origin (inf / -3 where none)."""
+def cast_scene(scene: Tabletop, directions: np.ndarray,
+               origin: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Range, label, unit normal and surface coordinates of the first hit of each ray (inf / NOTHING if none).
+
+    Surface coordinates (metres, for textures): the table's in-plane position (x, y, 0); a part's frame
+    coordinates; a ball's point relative to its centre.
+    """
+    o = np.zeros(3) if origin is None else np.asarray(origin, dtype=float)
     n = len(directions)
     t = np.full(n, np.inf)
-    label = np.full(n, -3, dtype=np.int64)
+    label = np.full(n, NOTHING, dtype=np.int64)
     normal = np.zeros((n, 3))
+    surface = np.zeros((n, 3))
     with np.errstate(invalid="ignore", divide="ignore"):
         denom = directions @ scene.table_normal
-        t_table = np.where(denom < 0, scene.table_d / denom, np.inf)
+        t_table = np.where(denom < 0, (scene.table_d - scene.table_normal @ o) / denom, np.inf)
     hit = (t_table > 0) & (t_table < t)
     t[hit], label[hit], normal[hit] = t_table[hit], TABLE, scene.table_normal
+    surface[hit, :2] = (o + t_table[hit, None] * directions[hit]) @ _plane_basis(scene.table_normal).T
     for sphere in scene.clutter:
-        b = directions @ sphere.centre
-        disc = b**2 - (sphere.centre @ sphere.centre - sphere.radius**2)
+        rel = sphere.centre - o
+        b = directions @ rel
+        disc = b**2 - (rel @ rel - sphere.radius**2)
         with np.errstate(invalid="ignore"):
             ts = np.where(disc > 0, b - np.sqrt(disc), np.inf)
         hit = (ts > 0) & (ts < t)
         t[hit], label[hit] = ts[hit], CLUTTER
-        normal[hit] = (ts[hit, None] * directions[hit] - sphere.centre) / sphere.radius
+        normal[hit] = (o + ts[hit, None] * directions[hit] - sphere.centre) / sphere.radius
+        surface[hit] = normal[hit] * sphere.radius
     for k, placed in enumerate(scene.parts):
         frame = placed.pose.frame()
-        tp, surface = cast_part(frame @ -placed.pose.centre, directions @ frame.T, placed.part)
-        hit = (surface >= FACE) & (tp < t)
+        tp, sid = cast_part(frame @ (o - placed.pose.centre), directions @ frame.T, placed.part)
+        hit = (sid >= FACE) & (tp < t)
         t[hit], label[hit] = tp[hit], k
-        local = (tp[hit, None] * directions[hit] - placed.pose.centre) @ frame.T
-        normal[hit] = part_normals(local, surface[hit], placed.part) @ frame
-    return t, label, normal
+        local = (o + tp[hit, None] * directions[hit] - placed.pose.centre) @ frame.T
+        normal[hit] = part_normals(local, sid[hit], placed.part) @ frame
+        surface[hit] = local
+    return t, label, normal, surface
+
+
+def _plane_basis(normal: np.ndarray) -> np.ndarray:
+    """Rows e1, e2: an orthonormal basis of the plane with this normal."""
+    e1 = np.cross(normal, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(normal, e1)])
 
 
 def depth_cloud(scene: Tabletop, camera: DepthCamera, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Points seen (N, 3) with range noise, and their labels (part index, TABLE or CLUTTER)."""
     dirs = camera.rays()
-    t, label, _ = cast_scene(scene, dirs)
+    t, label, _, _ = cast_scene(scene, dirs)
     seen = np.isfinite(t) & (label >= CLUTTER)
     t = t[seen] + rng.standard_normal(seen.sum()) * camera.noise_at_1m * t[seen] ** 2
     return t[:, None] * dirs[seen], label[seen]
@@ -115,8 +137,7 @@ def random_scene(parts: dict[str, Part], rng: np.random.Generator, n_parts: int 
     tilt = np.deg2rad(view_tilt_deg)
     table_normal = rotation_matrix([tilt, 0.0, 0.0]) @ np.array([0.0, 0.0, -1.0])
     table_d = float(table_normal @ np.array([0.0, 0.0, distance]))
-    ex = unit(np.cross(table_normal, [0.0, 1.0, 0.0]))
-    ey = np.cross(table_normal, ex)
+    ex, ey = _plane_basis(table_normal)
     centre = np.array([0.0, 0.0, distance])
     names = list(parts)
     placed, chosen, footprints = [], [], []
@@ -178,3 +199,27 @@ def simulator_templates(parts: dict[str, Part], camera: DepthCamera, voxel: floa
     return TemplateDatabase([make_template(name, points, voxel, camera_T_part)
                              for name, part in parts.items()
                              for points, camera_T_part in part_views(part, camera, tilts_deg)], voxel)
+
+
+def part_silhouettes(part: Part, camera: DepthCamera, tilts_deg: np.ndarray = TEMPLATE_TILTS_DEG,
+                     distance: float = 0.75) -> list[np.ndarray]:
+    """The part's outline (N, 2 pixels) seen by ``camera`` at each face tilt, for 2-D shape matching."""
+    outlines = []
+    for tilt in np.deg2rad(np.asarray(tilts_deg, dtype=float)):
+        normal = np.array([np.sin(tilt), 0.0, -np.cos(tilt)])
+        pose = Pose(centre=np.array([0.0, 0.0, distance]) + normal * part.length / 2, normal=normal)
+        scene = Tabletop([Placed(part, pose)], table_normal=np.array([0.0, 0.0, -1.0]), table_d=-100.0)
+        _, label, _, _ = cast_scene(scene, camera.rays())
+        mask = (label == 0).reshape(camera.height, camera.width).astype(np.uint8)
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        outlines.append(max(contours, key=len).reshape(-1, 2))
+    return outlines
+
+
+def simulator_recognizer(rig: StereoRig, parts: dict[str, Part], voxel: float = 0.003) -> StereoRecognizer:
+    """The stereo recogniser with templates, shapes and outlines of the simulator's part table."""
+    camera = DepthCamera()
+    shapes = {name: PartShape(Cylinder(p.radius, p.fillet_radius, p.length), p.bore_radius)
+              for name, p in parts.items()}
+    outlines = {name: part_silhouettes(p, camera) for name, p in parts.items()}
+    return StereoRecognizer(rig, simulator_templates(parts, camera, voxel), shapes, outlines)

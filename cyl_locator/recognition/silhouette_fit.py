@@ -1,0 +1,114 @@
+"""Model-based pose of a cylindrical part from its silhouette in the left image.
+
+Every sub-pixel silhouette point's viewing ray grazes the part: the smallest signed distance between the
+ray and the part's surface (a rounded cylinder: radius, fillet, length) is zero. Least squares over the
+face centre and the normal (two angles), or over the centre alone in a known face plane, with a robust
+loss, so outline points where another object touches the silhouette do not pull the fit. Left optical
+frame, metres; the part frame is the simulator's (origin at the face centre, z the outward face normal).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from cyl_locator.robot.poses import rotation_matrix
+
+_SAMPLES = 24
+_REFINES = 3
+MAX_RAYS = 160
+
+
+@dataclass(frozen=True)
+class Cylinder:
+    """Outer radius, fillet radius of the rounded edge and axial length (m)."""
+
+    radius: float
+    fillet: float
+    length: float
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Face centre and unit normal, RMS miss distance (m) of the silhouette rays that fit, and their count."""
+
+    centre: np.ndarray
+    normal: np.ndarray
+    silhouette_rms: float
+    inliers: int
+
+
+def _frame(normal: np.ndarray) -> np.ndarray:
+    """Rows ex, ey, ez with ez = normal (any roll: the part is symmetric about its axis)."""
+    ez = normal / np.linalg.norm(normal)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(ez[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    ex = helper - ez * (helper @ ez)
+    ex /= np.linalg.norm(ex)
+    return np.stack([ex, np.cross(ez, ex), ez])
+
+
+def rounded_cylinder_sdf(local: np.ndarray, shape: Cylinder) -> np.ndarray:
+    """Signed distance (m) of part-frame points (..., 3) from the part's surface.
+
+    The face z = 0 meets the side through the rounded edge; the body ends sharp-edged at z = -length.
+    Exact at the surface, a bound elsewhere.
+    """
+    rho = np.hypot(local[..., 0], local[..., 1])
+    qx = rho - (shape.radius - shape.fillet)
+    qz = local[..., 2] + shape.fillet
+    top = np.hypot(np.maximum(qx, 0.0), np.maximum(qz, 0.0)) + np.minimum(np.maximum(qx, qz), 0.0) - shape.fillet
+    return np.maximum(top, -(local[..., 2] + shape.length))
+
+
+def ray_miss(origin: np.ndarray, directions: np.ndarray, centre: np.ndarray, normal: np.ndarray,
+             shape: Cylinder) -> np.ndarray:
+    """Smallest signed distance (m) between each ray and the part (0 for a grazing ray, < 0 if it enters)."""
+    frame = _frame(normal)
+    o = frame @ (origin - centre)
+    d = directions @ frame.T
+    # the ray's closest approach to the part's centre, then a window around it, refined twice
+    mid = centre - normal * shape.length / 2
+    t0 = (mid - origin) @ directions.T
+    reach = shape.length / 2 + shape.radius
+    lo, hi = t0 - reach, t0 + reach
+    for _ in range(_REFINES + 1):
+        t = lo[:, None] + (hi - lo)[:, None] * np.linspace(0, 1, _SAMPLES)[None, :]
+        sdf = rounded_cylinder_sdf(o + t[..., None] * d[:, None, :], shape)
+        k = np.argmin(sdf, axis=1)
+        step = (hi - lo) / (_SAMPLES - 1)
+        centre_t = t[np.arange(len(t)), k]
+        lo, hi = centre_t - 2 * step, centre_t + 2 * step
+    return sdf[np.arange(len(sdf)), k]
+
+
+def fit_silhouette(origin: np.ndarray, directions: np.ndarray, shape: Cylinder, centre: np.ndarray,
+                   normal: np.ndarray, plane_d: float | None = None, scale_m: float = 0.0005) -> FitResult:
+    """Face centre and normal from silhouette rays, starting from ``centre`` / ``normal``.
+
+    With ``plane_d`` the face plane n . x = d is known (normal and offset, from the stereo pair): only the
+    centre's position in that plane is fitted. ``scale_m`` is the robust loss's scale: misses beyond it
+    count less (another object touching the outline, a shadowed edge).
+    """
+    if len(directions) > MAX_RAYS:
+        keep = np.linspace(0, len(directions) - 1, MAX_RAYS).astype(int)
+        directions = directions[keep]
+    base = _frame(normal).T  # columns ex, ey, ez
+    if plane_d is not None:
+        centre = centre + (plane_d - normal @ centre) * normal
+
+    def unpack(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if plane_d is not None:
+            return centre + base[:, 0] * x[0] + base[:, 1] * x[1], normal
+        return x[:3], (base @ rotation_matrix(np.array([x[3], x[4], 0.0])))[:, 2]
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        return ray_miss(origin, directions, *unpack(x), shape)
+
+    x0 = np.zeros(2) if plane_d is not None else np.concatenate([centre, [0.0, 0.0]])
+    scale = [0.001] * 2 if plane_d is not None else [0.001] * 3 + [0.01] * 2
+    fit = least_squares(residuals, x0, loss="soft_l1", f_scale=scale_m, x_scale=scale, diff_step=1e-6,
+                        max_nfev=60)
+    c, n = unpack(fit.x)
+    miss = ray_miss(origin, directions, c, n, shape)
+    good = np.abs(miss) < 3 * scale_m
+    return FitResult(c, n, float(np.sqrt(np.mean(miss[good] ** 2))) if good.any() else float("inf"), int(good.sum()))

@@ -1,0 +1,101 @@
+"""Recognition from simulated stereo pairs of tabletop scenes: dense cloud, face plane, silhouette, fusion."""
+
+import numpy as np
+import pytest
+
+from cyl_locator.recognition.contours import face_ellipse, outline_points, silhouettes
+from cyl_locator.recognition.face_plane import face_pixels, refine_face_plane
+from cyl_locator.recognition.silhouette_fit import Cylinder, fit_silhouette, ray_miss
+from cyl_locator.recognition.stereo_cloud import DenseStereo
+from cyl_locator.robot.poses import rotation_matrix
+from cyl_locator.sim.scene import load_parts
+from cyl_locator.sim.tabletop import random_scene, simulator_recognizer
+from cyl_locator.sim.tabletop_render import render_tabletop
+
+PARTS = load_parts()
+
+
+@pytest.fixture(scope="module")
+def scenes(sim_config):
+    out = []
+    for seed in (0, 4, 5):
+        rng = np.random.default_rng(seed)
+        scene, names = random_scene(PARTS, rng, spread=0.14)
+        out.append((scene, names, *render_tabletop(sim_config.rig, scene, rng)))
+    return out
+
+
+def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0))))
+
+
+def test_dense_cloud_of_a_fronto_parallel_table_is_unbiased(sim_config):
+    rng = np.random.default_rng(1)
+    scene, _ = random_scene(PARTS, rng, n_parts=0, n_clutter=0, view_tilt_deg=0.0)
+    left, right = render_tabletop(sim_config.rig, scene, rng)
+    cloud = DenseStereo(sim_config.rig, (0.45, 1.1), 0.5).cloud(left, right)
+    distance = cloud.points @ scene.table_normal - scene.table_d
+    assert len(cloud.points) > 200_000 and abs(np.median(distance)) < 2e-4
+    assert np.median(np.abs(distance - np.median(distance))) < 1.5e-3  # 0.15 px of disparity at half scale
+    # the pixels are the left camera's view of the points
+    assert np.allclose(sim_config.rig.project("left", cloud.points[:50]), cloud.pixels[:50])
+
+
+def test_photometric_face_plane_recovers_the_truth_from_a_biased_start(sim_config, scenes):
+    scene, _, left, right = scenes[0]
+    rig = sim_config.rig
+    for placed in scene.parts:
+        part, truth = placed.part, placed.pose
+        start_n = rotation_matrix([0.008, -0.006, 0.0]) @ truth.normal  # 0.6° off
+        start_c = truth.centre + 0.001 * truth.normal  # 1 mm off, like the dense cloud on a slanted face
+        pixels = face_pixels(rig, start_c, start_n, part.radius - part.fillet_radius - 0.004,
+                             part.bore_radius + 0.003 if part.bore_radius else 0.0, np.random.default_rng(0))
+        plane = refine_face_plane(rig, left, right, pixels, start_n, float(start_n @ start_c))
+        # measured: 0.005-0.025 mm; 0.02-0.04° on the roll's full face, 0.1-0.2° on a bobbin's narrow annulus
+        assert abs(plane.d - plane.normal @ truth.centre) < 1e-4 and angle_deg(plane.normal, truth.normal) < 0.3
+
+
+def test_silhouette_rays_graze_the_true_part_and_locate_it_in_its_plane(sim_config, scenes):
+    scene, _, left, _ = scenes[0]
+    rig = sim_config.rig
+    outlines = silhouettes(left)
+    for placed in scene.parts:
+        shape = Cylinder(placed.part.radius, placed.part.fillet_radius, placed.part.length)
+        centre_px = rig.project("left", placed.pose.centre[None])[0]
+        outline = min(outlines, key=lambda o: np.linalg.norm(o.mean(axis=0) - centre_px))
+        origin, rays = rig.rays("left", outline_points(left, outline))
+        miss = ray_miss(origin, rays, placed.pose.centre, placed.pose.normal, shape)
+        assert abs(np.median(miss)) < 5e-4  # within about a pixel of grazing
+        n, c = placed.pose.normal, placed.pose.centre
+        fit = fit_silhouette(origin, rays, shape, c + np.cross(n, [1.0, 0.0, 0.0]) * 0.003, n, float(n @ c))
+        assert np.linalg.norm(fit.centre - c) < 1e-3
+
+
+def test_the_face_ellipse_is_found_at_the_face_end(sim_config, scenes):
+    scene, _, left, _ = scenes[0]
+    rig = sim_config.rig
+    outlines = silhouettes(left)
+    for placed in scene.parts:
+        centre_px = rig.project("left", placed.pose.centre[None])[0]
+        outline = min(outlines, key=lambda o: np.linalg.norm(o.mean(axis=0) - centre_px))
+        ellipse = face_ellipse(left, outline)
+        # the far end's ellipse would be 60-300 px away; measured here 2-16 px (2-D alone is coarse)
+        assert ellipse is not None and np.linalg.norm(ellipse.centre - centre_px) < 25.0
+
+
+def test_fused_recognition_beats_each_branch(sim_config, scenes):
+    recognizer = simulator_recognizer(sim_config.rig, PARTS)
+    errors = {"fused": [], "3d": []}
+    for scene, names, left, right in scenes:
+        result = recognizer.recognize(left, right)
+        assert len(result.objects) == len(scene.parts)
+        for obj in result.objects:
+            k = int(np.argmin([np.linalg.norm(p.pose.centre - obj.fused.centre) for p in scene.parts]))
+            truth = scene.parts[k].pose
+            assert obj.name == names[k]
+            for key, est in (("fused", obj.fused), ("3d", obj.branch_3d)):
+                error_mm = np.linalg.norm(est.centre - truth.centre) * 1000
+                errors[key].append((error_mm, angle_deg(est.normal, truth.normal)))
+    fused, only_3d = np.median(errors["fused"], axis=0), np.median(errors["3d"], axis=0)
+    # measured on these scenes: fused 0.4-0.5 mm / 0.06-0.1°, 3-D alone 1.2-1.4 mm / 0.4-0.5°
+    assert fused[0] < 0.7 and fused[1] < 0.3 and fused[0] < only_3d[0] and fused[1] < only_3d[1]
