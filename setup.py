@@ -36,6 +36,7 @@ setup(
             "camera_driver = cyl_locator.nodes.camera_driver:main",
             "locator = cyl_locator.nodes.locator:main",
             "grasp = cyl_locator.nodes.grasp:main",
+            "recognizer = cyl_locator.nodes.recognizer:main",
         ],
     },
 )

@@ -1,13 +1,15 @@
-"""Cell PC: camera driver + locator in one namespace, parameters from the package's config/ (or yours).
+"""Cell PC: camera driver + locator (+ recognizer) in one namespace, parameters from config/ (or yours).
 
 ros2 launch cyl_locator cyl_locator.launch.py namespace:=stereo \
-        driver_params:=/path/camera_driver.yaml locator_params:=/path/locator.yaml
+        driver_params:=/path/camera_driver.yaml locator_params:=/path/locator.yaml \
+        recognizer:=true recognizer_params:=/path/recognizer.yaml
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
@@ -15,7 +17,7 @@ from launch import LaunchDescription
 
 
 def generate_launch_description() -> LaunchDescription:
-    """Both nodes under ``namespace``, each with its parameter file."""
+    """The nodes under ``namespace``, each with its parameter file; the recognizer unless recognizer:=false."""
     config = os.path.join(get_package_share_directory("cyl_locator"), "config")
     namespace = LaunchConfiguration("namespace")
     return LaunchDescription([
@@ -26,6 +28,12 @@ def generate_launch_description() -> LaunchDescription:
                               description="locator parameter file"),
         Node(package="cyl_locator", executable="camera_driver", name="camera_driver", namespace=namespace,
              parameters=[LaunchConfiguration("driver_params")], output="screen"),
+        DeclareLaunchArgument("recognizer", default_value="true", description="start the coarse recognizer"),
+        DeclareLaunchArgument("recognizer_params", default_value=os.path.join(config, "recognizer.yaml"),
+                              description="recognizer parameter file"),
         Node(package="cyl_locator", executable="locator", name="locator", namespace=namespace,
              parameters=[LaunchConfiguration("locator_params")], output="screen"),
+        Node(package="cyl_locator", executable="recognizer", name="recognizer", namespace=namespace,
+             parameters=[LaunchConfiguration("recognizer_params")], output="screen",
+             condition=IfCondition(LaunchConfiguration("recognizer"))),
     ])

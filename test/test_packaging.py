@@ -35,7 +35,7 @@ def test_colcon_installs_the_ament_package(workspace):
     share = workspace / "install" / "cyl_locator" / "share"
     assert (share / "ament_index" / "resource_index" / "packages" / "cyl_locator").is_file()
     assert (share / "cyl_locator" / "package.xml").is_file()
-    for name in ("stereo.yaml", "parts.yaml", "sim.yaml", "camera_driver.yaml", "locator.yaml",
+    for name in ("stereo.yaml", "parts.yaml", "sim.yaml", "camera_driver.yaml", "locator.yaml", "recognizer.yaml",
                  "fastdds_large_images.xml", "fastdds_localhost.xml"):
         assert (share / "cyl_locator" / "config" / name).is_file()
     assert (share / "cyl_locator" / "launch" / "cyl_locator.launch.py").is_file()
@@ -46,9 +46,9 @@ def test_launch_file_starts_the_installed_nodes_with_the_shipped_parameters():
     tree = ast.parse((REPO / "launch" / "cyl_locator.launch.py").read_text())
     calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "Node"]
     executables = {kw.value.value for c in calls for kw in c.keywords if kw.arg == "executable"}
-    assert executables == {"camera_driver", "locator"} <= set(console_scripts())
+    assert executables == {"camera_driver", "locator", "recognizer"} <= set(console_scripts())
     defaults = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and str(n.value).endswith(".yaml")]
-    assert set(defaults) == {"camera_driver.yaml", "locator.yaml"}
+    assert set(defaults) == {"camera_driver.yaml", "locator.yaml", "recognizer.yaml"}
     assert all((REPO / "config" / name).is_file() for name in defaults)
     assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description" for n in tree.body)
 
@@ -64,7 +64,7 @@ def test_installed_executables_start(workspace):
         assert exe.is_file(), f"{name} not installed under lib/cyl_locator"
         result = subprocess.run([exe, "--help"], env=env, cwd=workspace, capture_output=True, text=True, timeout=120)
         assert result.returncode == 0 and "usage" in result.stdout.lower(), result.stderr
-        if name in ("camera_driver", "locator"):  # nodes list their parameters
+        if name in ("camera_driver", "locator", "recognizer"):  # nodes list their parameters
             assert f"ros2 run cyl_locator {name}" in result.stdout and "calibration_file = ''" in result.stdout
     # the installed copy finds its configuration in share/, not in the source tree
     probe = "import cyl_locator, cyl_locator.paths as p; print(cyl_locator.__file__); print(p.config_dir())"

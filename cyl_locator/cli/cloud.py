@@ -1,7 +1,8 @@
 """cyl-cloud: point-cloud tools of the coarse recogniser (PCD / PLY files, metres, one JSON object on stdout).
 
 ``cluster``: Euclidean clusters of a cloud; ``register``: ICP of one cloud onto another; ``recognize``:
-which templates are in a scene and where (template-to-scene transforms).
+which templates are in a scene and where (template-to-scene transforms); ``templates``: the template
+database of the part table.
 """
 
 import argparse
@@ -67,6 +68,13 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--keep-plane", action="store_true", help="do not remove the dominant plane")
     rc.add_argument("--min-fitness", type=float, default=DEFAULTS.min_fitness,
                     help=f"smallest ICP fitness of a recognised object (default {DEFAULTS.min_fitness})")
+    tp = sub.add_parser("templates", help="build the template database of the part table (simulated views)",
+                        description="Renders every part of the part table alone from the depth camera, one view per "
+                        "face tilt (0-60°), and writes the views' points, normals and VFH signatures as one .npz "
+                        "for `recognize --database` and the recognizer node's templates_file.")
+    tp.add_argument("--out", type=Path, required=True, help=".npz file to write")
+    tp.add_argument("--parts", type=Path, help="part table (default: the package's config/parts.yaml)")
+    tp.add_argument("--voxel", type=float, default=DEFAULTS.voxel, help=f"voxel size in m (default {DEFAULTS.voxel})")
     return parser
 
 
@@ -130,11 +138,25 @@ def _recognize(args: argparse.Namespace) -> dict:
             "clusters": len(seg.clusters)}
 
 
+def _templates(args: argparse.Namespace) -> dict:
+    from cyl_locator.sim.scene import load_parts  # noqa: PLC0415 (the simulator only for this subcommand)
+    from cyl_locator.sim.tabletop import DepthCamera, simulator_templates  # noqa: PLC0415
+
+    try:
+        parts = load_parts(args.parts)
+    except (KeyError, TypeError) as err:
+        raise CloudError(f"{args.parts}: not a part table ({err})") from None
+    database = simulator_templates(parts, DepthCamera(), args.voxel)
+    database.save(args.out)
+    return {"templates": len(database.templates), "parts": database.names, "voxel": args.voxel, "out": str(args.out)}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``cyl-cloud``."""
     args = build_parser().parse_args(argv)
     try:
-        record = {"cluster": _cluster, "register": _register, "recognize": _recognize}[args.command](args)
+        record = {"cluster": _cluster, "register": _register, "recognize": _recognize,
+                  "templates": _templates}[args.command](args)
     except OSError as err:
         _emit({"ok": False, "error": f"{err.filename or ''}: {err.strerror or err}"})
         return EXIT_USAGE

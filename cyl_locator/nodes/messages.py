@@ -1,9 +1,9 @@
-"""Conversions between core types and ROS messages: camera info, poses, markers, stamps."""
+"""Conversions between core types and ROS messages: camera info, poses, markers, stamps, point clouds."""
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Vector3
-from sensor_msgs.msg import CameraInfo
+from sensor_msgs.msg import CameraInfo, PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -56,3 +56,31 @@ def face_markers(position: np.ndarray, normal: np.ndarray, radius: float, header
     arrow.scale = Vector3(x=0.004, y=0.008, z=0.01)
     arrow.color = ColorRGBA(r=0.1, g=0.3, b=1.0, a=0.9)
     return MarkerArray(markers=[disk, arrow])
+
+
+_POINT_FIELD_TYPES = {PointField.FLOAT32: "f4", PointField.FLOAT64: "f8"}
+
+
+def cloud_points(msg: PointCloud2) -> np.ndarray:
+    """The x, y, z of a PointCloud2 (N, 3) in metres, NaN rows included; ValueError if it has no float x, y, z."""
+    fields = {f.name: f for f in msg.fields}
+    if not all(k in fields and fields[k].datatype in _POINT_FIELD_TYPES for k in "xyz"):
+        raise ValueError("point cloud without float32/float64 x, y, z fields")
+    order = ">" if msg.is_bigendian else "<"
+    dtype = np.dtype({"names": list("xyz"), "formats": [order + _POINT_FIELD_TYPES[fields[k].datatype] for k in "xyz"],
+                      "offsets": [fields[k].offset for k in "xyz"], "itemsize": msg.point_step})
+    n = msg.width * msg.height
+    if msg.point_step <= 0 or len(msg.data) < n * msg.point_step:
+        raise ValueError(f"point cloud data holds {len(msg.data)} bytes, {n} points of {msg.point_step} need more")
+    records = np.frombuffer(bytes(msg.data), dtype=dtype, count=n) if msg.row_step == msg.width * msg.point_step \
+        else np.concatenate([np.frombuffer(bytes(msg.data[r * msg.row_step:(r + 1) * msg.row_step]), dtype=dtype,
+                                           count=msg.width) for r in range(msg.height)])
+    return np.stack([records[k].astype(float) for k in "xyz"], axis=1)
+
+
+def points_message(points: np.ndarray, header: Header) -> PointCloud2:
+    """An unorganised PointCloud2 of (N, 3) points (float32 x, y, z)."""
+    data = np.asarray(points, dtype="<f4")
+    fields = [PointField(name=k, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, k in enumerate("xyz")]
+    return PointCloud2(header=header, height=1, width=len(data), fields=fields, is_bigendian=False, point_step=12,
+                       row_step=12 * len(data), data=data.tobytes(), is_dense=bool(np.isfinite(data).all()))

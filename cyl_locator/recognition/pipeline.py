@@ -6,7 +6,8 @@
   outlines, and the pose from the face's ellipse alone (depth only from the known part size).
 - Fused, as the reference method: the face plane (orientation and depth) from the stereo pair, refined
   photometrically on the face (``face_plane``), and the face centre's position in that plane from the
-  silhouette; the class from the 3-D branch.
+  silhouette; the class from the 3-D branch. A refinement that moves beyond the 3-D branch's error gates
+  is not taken (the 3-D value stays).
 All poses in the left optical frame, metres; every branch's result is reported.
 """
 
@@ -26,6 +27,12 @@ from cyl_locator.recognition.templates import TemplateDatabase
 from cyl_locator.robot.poses import rotation_matrix
 
 FACE_MARGIN = 0.004  # m kept clear of the rounded edge (and of the bore) when aligning the face
+# the fusion keeps the 3-D branch's plane or centre when a refinement moves beyond what that branch's
+# errors allow (measured: 3-D branch p95 4.6 mm, 0.9°): an occluded face or a merged silhouette
+MAX_PLANE_TURN_DEG = 2.0
+MAX_PLANE_SHIFT = 0.003
+MAX_SILHOUETTE_SHIFT = 0.004
+MAX_SILHOUETTE_RMS = 0.0015
 
 
 @dataclass(frozen=True)
@@ -109,14 +116,17 @@ class StereoRecognizer:
         pixels = face_pixels(self.rig, c3, n3, cyl.radius - cyl.fillet - FACE_MARGIN,
                              shape.bore_radius + FACE_MARGIN if shape.bore_radius else 0.0, rng)
         plane = refine_face_plane(self.rig, left, right, pixels, n3, float(n3 @ c3)) if len(pixels) > 100 else None
+        if plane is not None and not _agrees(plane.normal, plane.d - plane.normal @ c3, n3):
+            plane = None  # the alignment ran off (occluded face, little texture): keep the 3-D plane
+        normal, d = (plane.normal, plane.d) if plane is not None else (n3, float(n3 @ c3))
+        start = c3 + (d - normal @ c3) * normal
+        fused, only_2d, name_2d, silhouette_rms = Estimate(start, normal), None, None, None
         outline = _silhouette_of(outlines, self.rig.project("left", c3[None])[0])
-        on_plane = c3 + (plane.d - plane.normal @ c3) * plane.normal if plane else c3
-        fused, only_2d, name_2d, silhouette_rms = Estimate(on_plane, plane.normal if plane else n3), None, None, None
         if outline is not None:
             origin, rays = self.rig.rays("left", outline_points(left, outline))
-            fit = fit_silhouette(origin, rays, cyl, c3, plane.normal, plane.d) if plane else \
-                fit_silhouette(origin, rays, cyl, c3, n3)
-            fused, silhouette_rms = Estimate(fit.centre, fit.normal), fit.silhouette_rms
+            fit = fit_silhouette(origin, rays, cyl, start, normal, d)
+            if np.linalg.norm(fit.centre - start) < MAX_SILHOUETTE_SHIFT and fit.silhouette_rms < MAX_SILHOUETTE_RMS:
+                fused, silhouette_rms = Estimate(fit.centre, fit.normal), fit.silhouette_rms
             only_2d, name_2d = self._ellipse_pose(left, outline, cyl), self._shape_class(outline)
         return RecognisedObject(match.name, fused, branch_3d, only_2d, name_2d, match.fitness, match.rmse,
                                 match.signature_distance, silhouette_rms, plane.rms if plane else None)
@@ -151,6 +161,19 @@ class StereoRecognizer:
         if not self.outlines:
             return None
         return min(self.outlines, key=lambda name: min(shape_distance(outline, t) for t in self.outlines[name]))
+
+
+def _agrees(normal: np.ndarray, shift: float, reference: np.ndarray) -> bool:
+    """Whether a refined face plane stays within the gates of the 3-D branch's plane."""
+    turn = np.degrees(np.arccos(np.clip(normal @ reference, -1.0, 1.0)))
+    return bool(turn < MAX_PLANE_TURN_DEG and abs(shift) < MAX_PLANE_SHIFT)
+
+
+def from_match(match: Match) -> RecognisedObject:
+    """A part recognised by the 3-D branch alone (a depth camera's cloud): its estimate is the fused one."""
+    estimate = Estimate(match.scene_T_part[:3, 3], match.scene_T_part[:3, 2])
+    return RecognisedObject(match.name, estimate, estimate, None, None, match.fitness, match.rmse,
+                            match.signature_distance, None, None)
 
 
 def _silhouette_of(outlines: list[np.ndarray], pixel: np.ndarray) -> np.ndarray | None:

@@ -14,6 +14,7 @@ import numpy as np
 
 from cyl_locator.calibration import StereoRig
 from cyl_locator.recognition.pipeline import PartShape, StereoRecognizer
+from cyl_locator.recognition.recognize import Settings
 from cyl_locator.recognition.silhouette_fit import Cylinder
 from cyl_locator.recognition.templates import TemplateDatabase, make_template
 from cyl_locator.robot.poses import rotation_matrix
@@ -216,10 +217,13 @@ def part_silhouettes(part: Part, camera: DepthCamera, tilts_deg: np.ndarray = TE
     return outlines
 
 
-def simulator_recognizer(rig: StereoRig, parts: dict[str, Part], voxel: float = 0.003) -> StereoRecognizer:
-    """The stereo recogniser with templates, shapes and outlines of the simulator's part table."""
+def simulator_recognizer(rig: StereoRig, parts: dict[str, Part], database: TemplateDatabase | None = None,
+                         settings: Settings | None = None,
+                         depth_range: tuple[float, float] = (0.45, 1.1)) -> StereoRecognizer:
+    """The stereo recogniser with the part table's shapes and outlines, and its templates (built if not given)."""
     camera = DepthCamera()
     shapes = {name: PartShape(Cylinder(p.radius, p.fillet_radius, p.length), p.bore_radius)
               for name, p in parts.items()}
     outlines = {name: part_silhouettes(p, camera) for name, p in parts.items()}
-    return StereoRecognizer(rig, simulator_templates(parts, camera, voxel), shapes, outlines)
+    database = database if database is not None else simulator_templates(parts, camera, 0.003)
+    return StereoRecognizer(rig, database, shapes, outlines, settings, depth_range)

@@ -1,0 +1,222 @@
+"""recognizer: the coarse mode — which part is in view and roughly where, from the stereo pair (laser off).
+
+Subscribes ``left/image_raw`` and ``right/image_raw`` (like the locator; paired the same way) and, with
+``use_point_cloud``, ``points`` (sensor_msgs/PointCloud2 in the left optical frame, e.g. from an RGB-D
+camera: then the 3-D branch runs on it). Publishes ``~/pose`` (geometry_msgs/PoseStamped of the nearest
+recognised part: origin at its face centre, z along the outward face normal), ``~/detections``
+(std_msgs/String, JSON of every recognition: every part with class, fused pose and each branch's result),
+``~/markers`` (RViz) and ``/diagnostics``. Service ``~/recognize`` (std_srvs/Trigger) recognises on a pair
+(or cloud) captured after the request; success when at least one part was recognised.
+"""
+
+import json
+import threading
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, PoseStamped, Vector3
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import ColorRGBA, Header, String
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from cyl_locator.capture.stereo_sync import Frame
+from cyl_locator.nodes.image_encoding import EncodingError, to_bgr_or_mono
+from cyl_locator.nodes.messages import cloud_points, face_pose, stamp_ns
+from cyl_locator.nodes.pair_worker import PairWorker, pairing_parameters
+from cyl_locator.nodes.parameters import Param, declare, log_parameters
+from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
+from cyl_locator.nodes.runner import run
+from cyl_locator.recognition.pipeline import Estimate, Recognition, from_match
+from cyl_locator.recognition.recognize import Settings, recognize
+from cyl_locator.recognition.templates import TemplateDatabase
+from cyl_locator.sim.scene import load_parts
+from cyl_locator.sim.tabletop import simulator_recognizer
+
+MODES = ("on_demand", "continuous")
+
+
+def parameter_table() -> tuple[Param, ...]:
+    """The recognizer's parameters (defaults as in config/recognizer.yaml)."""
+    return (
+        *CALIBRATION_PARAMS,
+        Param("mode", "on_demand", "on_demand: recognise only for ~/recognize; continuous: every pair (about 1 s "
+              "each)", choices=MODES),
+        Param("recognize_timeout_s", 20.0, "~/recognize gives up after this long without a fresh result (s)",
+              low=0.5, high=300.0),
+        *pairing_parameters(),
+        Param("parts_file", "", "part table the templates are built from (empty: the package's "
+              "config/parts.yaml)", read_only=True),
+        Param("templates_file", "", "template database (.npz from `cyl-cloud templates`; empty: built from the "
+              "part table at start-up, ~10 s)", read_only=True),
+        Param("use_point_cloud", False, "run the 3-D branch on the 'points' PointCloud2 instead of the stereo "
+              "pair (no 2-D branch, no fusion)", read_only=True),
+        Param("min_fitness", 0.85, "smallest ICP fitness of a recognised part (share of its points explained)",
+              low=0.0, high=1.0, read_only=True),
+        Param("depth_min", 0.45, "nearest depth of the dense stereo search (m)", low=0.05, high=10.0,
+              read_only=True),
+        Param("depth_max", 1.1, "farthest depth of the dense stereo search (m)", low=0.1, high=20.0,
+              read_only=True),
+        Param("diagnostics_period_s", 1.0, "period of /diagnostics (s)", low=0.1, high=60.0),
+    )
+
+
+def _vector(e: Estimate) -> dict:
+    return {"position": [float(v) for v in e.centre], "normal": [float(v) for v in e.normal]}
+
+
+class Recognizer(Node):
+    """The recognizer node; ``close`` stops the worker thread."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__("recognizer", **kwargs)
+        self.p = declare(self, parameter_table())
+        log_parameters(self, self.p)
+        if self.p["depth_min"] >= self.p["depth_max"]:
+            raise ValueError("depth_min must be smaller than depth_max")
+        self.rig = load_rig_from(self.p)
+        self.parts = load_parts(self.p["parts_file"] or None)
+        database = TemplateDatabase.load(self.p["templates_file"]) if self.p["templates_file"] else None
+        self.core = simulator_recognizer(self.rig, self.parts, database, Settings(min_fitness=self.p["min_fitness"]),
+                                         (self.p["depth_min"], self.p["depth_max"]))
+        self.processed, self.failures, self.last_error, self.last_time_ms = 0, 0, "", 0.0
+        self.pose_pub = self.create_publisher(PoseStamped, "~/pose", 10)
+        self.detections_pub = self.create_publisher(String, "~/detections", 10)
+        self.marker_pub = self.create_publisher(MarkerArray, "~/markers", 2)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_service(Trigger, "~/recognize", self._on_recognize, callback_group=ReentrantCallbackGroup())
+        self.create_timer(self.p["diagnostics_period_s"], self._publish_diagnostics,
+                          callback_group=MutuallyExclusiveCallbackGroup())
+        self._cloud_lock = threading.Lock()
+        self._cloud_waiters: list[tuple[int, threading.Event, list]] = []
+        if self.p["use_point_cloud"]:
+            self.create_subscription(PointCloud2, "points", self._on_cloud, 2,
+                                     callback_group=MutuallyExclusiveCallbackGroup())
+            self.pairs = None
+        else:
+            self.pairs = PairWorker(self, self.p, self._process_pair, lambda: self.p["mode"] == "continuous",
+                                    "recognizer")
+        self.get_logger().info(f"recognizer ready: {len(self.core.database.templates)} templates of "
+                               f"{', '.join(self.core.database.names)}, mode={self.p['mode']}")
+
+    # ---- recognition -------------------------------------------------------------------------------------
+    def _process_pair(self, left: Frame, right: Frame) -> dict:
+        header = Header(stamp=left.data.header.stamp, frame_id=left.data.header.frame_id)
+        try:
+            images = [to_bgr_or_mono(f.data) for f in (left, right)]
+        except EncodingError as err:
+            return self._publish(header, None, f"image not decodable: {err}")
+        gray = [i if i.ndim == 2 else i.mean(axis=2).astype(np.uint8) for i in images]
+        try:
+            result = self.core.recognize(gray[0], gray[1])
+        except (ValueError, np.linalg.LinAlgError) as err:
+            return self._publish(header, None, f"recognition failed: {err}")
+        return self._publish(header, result, "")
+
+    def _on_cloud(self, msg: PointCloud2) -> None:
+        with self._cloud_lock:
+            wanted = self.p["mode"] == "continuous" or any(t <= stamp_ns(msg.header.stamp)
+                                                           for t, _, _ in self._cloud_waiters)
+        if not wanted:
+            return
+        header = Header(stamp=msg.header.stamp, frame_id=msg.header.frame_id)
+        start = time.perf_counter()
+        try:
+            points = cloud_points(msg)
+            seg, matches = recognize(points, self.core.database, self.core.settings)
+        except ValueError as err:
+            reply = self._publish(header, None, f"point cloud not usable: {err}")
+        else:
+            objects = [from_match(m) for m in matches]
+            reply = self._publish(header, Recognition(objects, len(seg.clusters), len(points),
+                                                      {"3d": 1000 * (time.perf_counter() - start)}), "")
+        with self._cloud_lock:
+            for waiter in [w for w in self._cloud_waiters if w[0] <= stamp_ns(msg.header.stamp)]:
+                waiter[2].append(reply)
+                waiter[1].set()
+                self._cloud_waiters.remove(waiter)
+
+    def _publish(self, header: Header, result: Recognition | None, error: str) -> dict:
+        """Publish one recognition (or its failure) and return its JSON."""
+        self.processed += 1
+        reply = {"ok": False, "error": error, "frame_id": header.frame_id,
+                 "stamp": {"sec": header.stamp.sec, "nanosec": header.stamp.nanosec}, "objects": []}
+        if result is not None:
+            objects = sorted(result.objects, key=lambda o: float(np.linalg.norm(o.fused.centre)))
+            reply.update(ok=bool(objects), error="" if objects else "no part recognised "
+                         f"({result.clusters} objects in view, none like a template)",
+                         clusters=result.clusters, time_ms={k: round(v, 1) for k, v in result.timings_ms.items()})
+            for o in objects:
+                entry = {"part": o.name, **_vector(o.fused), "branches": {"3d": _vector(o.branch_3d)},
+                         "fitness": o.fitness, "rmse": o.rmse, "signature_distance": o.signature_distance,
+                         "silhouette_rms": o.silhouette_rms, "face_rms": o.face_rms}
+                if o.branch_2d is not None:
+                    entry["branches"]["2d"] = {**_vector(o.branch_2d), "part": o.name_2d}
+                reply["objects"].append(entry)
+            if objects:
+                self.pose_pub.publish(face_pose(objects[0].fused.centre, objects[0].fused.normal, header))
+                self.marker_pub.publish(self._markers(objects, header))
+            self.last_time_ms = sum(result.timings_ms.values())
+        if not reply["ok"]:
+            self.failures += 1
+            self.last_error = reply["error"]
+        self.detections_pub.publish(String(data=json.dumps(reply)))
+        return reply
+
+    def _markers(self, objects: list, header: Header) -> MarkerArray:
+        """Each part as a cylinder of its size (its body behind the face) with its name above it."""
+        markers = []
+        for k, o in enumerate(objects):
+            part = self.parts[o.name]
+            body = Marker(header=header, ns="parts", id=2 * k, type=Marker.CYLINDER, action=Marker.ADD)
+            body.pose = face_pose(o.fused.centre - o.fused.normal * part.length / 2, o.fused.normal, header).pose
+            body.scale = Vector3(x=2 * part.radius, y=2 * part.radius, z=part.length)
+            body.color = ColorRGBA(r=0.9, g=0.6, b=0.1, a=0.5)
+            label = Marker(header=header, ns="labels", id=2 * k + 1, type=Marker.TEXT_VIEW_FACING, action=Marker.ADD)
+            tip = o.fused.centre + o.fused.normal * 0.03
+            label.pose.position = Point(x=float(tip[0]), y=float(tip[1]), z=float(tip[2]))
+            label.scale.z = 0.02
+            label.color = ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
+            label.text = o.name
+            markers += [body, label]
+        return MarkerArray(markers=[Marker(header=header, action=Marker.DELETEALL), *markers])
+
+    def _on_recognize(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        timeout = self.p["recognize_timeout_s"]
+        if self.pairs is not None:
+            reply, reason = self.pairs.wait_for_result(timeout, self.p["mode"] == "on_demand")
+        else:
+            done, box = threading.Event(), []
+            with self._cloud_lock:
+                self._cloud_waiters.append((time.time_ns(), done, box))
+            reply, reason = (box[0], "") if done.wait(timeout) else \
+                (None, f"no point cloud on {self.resolve_topic_name('points')} within {timeout} s")
+        if reason:
+            response.success, response.message = False, json.dumps({"ok": False, "error": reason, "objects": []})
+        else:
+            response.success, response.message = bool(reply["ok"]), json.dumps(reply)
+        return response
+
+    def _publish_diagnostics(self) -> None:
+        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: coarse recognizer",
+                                  hardware_id=self.rig.source)
+        values = {"processed": self.processed, "failures": self.failures, "last_time_ms": round(self.last_time_ms),
+                  "templates": len(self.core.database.templates), "last_error": self.last_error}
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        status.level = DiagnosticStatus.WARN if self.processed and self.failures == self.processed else \
+            DiagnosticStatus.OK
+        status.message = f"no recognition succeeded: {self.last_error}" if status.level else "ok"
+        self.diag_pub.publish(DiagnosticArray(header=Header(stamp=self.get_clock().now().to_msg()), status=[status]))
+
+    def close(self) -> None:
+        """Stop the worker thread."""
+        if self.pairs is not None:
+            self.pairs.close()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``recognizer``."""
+    return run(Recognizer, "recognizer", __doc__, parameter_table(), args)
