@@ -37,6 +37,7 @@ bench: venv
 	$(BIN)/python bench/sim_render.py
 	$(BIN)/python bench/locator.py
 	$(BIN)/python bench/ros_pipeline.py
+	$(BIN)/python bench/recognition.py
 
 clean:
 	rm -rf $(VENV) build install log $(DEMO_OUT) *.egg-info

@@ -3,9 +3,8 @@
 60 scenes (2-4 parts of the part table, 0-3 clutter balls, parts at least 3 cm apart, tilted up to 15°,
 seen from 25° off the table normal; occlusion where it happens). For each scene: the stereo pair (laser off)
 through the full recogniser (2-D, 3-D and fused results), and the 3-D branch alone on an RGB-D-like depth
-cloud of the same scene. One core. With Open3D importable (optional, e.g. ``pip install open3d`` in a
-separate venv with PYTHONPATH pointing here), our ICP and Open3D's are compared on the same clusters and
-starts. Writes bench/results/recognition.md, recognition.json and recognition_errors.png.
+cloud of the same scene. One core. Writes bench/results/recognition.md, recognition.json and
+recognition_errors.png.
 """
 
 import os
@@ -22,16 +21,13 @@ from pathlib import Path
 import cv2
 import matplotlib
 import numpy as np
-from scipy.spatial import cKDTree
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from cyl_locator.calibration import load_rig
 from cyl_locator.paths import config_file
-from cyl_locator.recognition.cloud_filters import estimate_normals
-from cyl_locator.recognition.icp import icp
-from cyl_locator.recognition.recognize import Settings, coarse_align, recognize
+from cyl_locator.recognition.recognize import recognize
 from cyl_locator.sim.scene import load_parts
 from cyl_locator.sim.tabletop import DepthCamera, depth_cloud, random_scene, simulator_recognizer
 from cyl_locator.sim.tabletop_render import render_tabletop
@@ -63,7 +59,7 @@ def main() -> int:
     recognizer = simulator_recognizer(rig, parts)
     camera = DepthCamera()
     rng = np.random.default_rng(20261212)
-    records, icp_pairs = [], []
+    records = []
     for k in range(SCENES):
         scene, names = random_scene(parts, rng, n_parts=int(rng.integers(2, 5)), n_clutter=int(rng.integers(0, 4)),
                                     spread=0.14)
@@ -71,7 +67,7 @@ def main() -> int:
         result = recognizer.recognize(left, right)
         cloud, _ = depth_cloud(scene, camera, rng)
         start = time.perf_counter()
-        seg, rgbd = recognize(cloud, recognizer.database)
+        _, rgbd = recognize(cloud, recognizer.database)
         rgbd_ms = 1000 * (time.perf_counter() - start)
         rec = {"scene": k, "parts": names, "clutter": len(scene.clutter), "time_ms": sum(result.timings_ms.values()),
                "stage_ms": result.timings_ms, "rgbd_ms": rgbd_ms, "found": [], "false": 0, "rgbd_found": [],
@@ -96,60 +92,13 @@ def main() -> int:
                                       "rgbd": pose_error(match.scene_T_part[:3, 3], match.scene_T_part[:3, 2],
                                                          scene.parts[i])})
         records.append(rec)
-        if k < 10:
-            icp_pairs += icp_cases(seg, rgbd, scene, names, recognizer.database)
         print(f"[{k + 1:2d}/{SCENES}] {len(names)} parts, {len(rec['found'])} found, {rec['false']} false, "
               f"{rec['time_ms']:.0f} ms", file=sys.stderr)
-    comparison = compare_icp(icp_pairs)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "recognition.json").write_text(json.dumps({"scenes": records, "icp": comparison}, indent=1) + "\n")
-    write_table(records, comparison)
+    (RESULTS / "recognition.json").write_text(json.dumps({"scenes": records}, indent=1) + "\n")
+    write_table(records)
     write_plot(records)
     return 0
-
-
-def icp_cases(seg, matches: list, scene, names: list[str], database) -> list[dict]:
-    """Per recognised cluster: its points, its template and the coarse start, for the ICP comparison."""
-    cases = []
-    for match in matches:
-        i = nearest(scene.parts, match.scene_T_part[:3, 3])
-        if i is None or names[i] != match.name:
-            continue
-        pts = seg.points[match.cluster.index]
-        template = database.templates[match.template]
-        coarse = coarse_align(pts, estimate_normals(pts, 16), template.points, template.normals,
-                              cKDTree(template.points), Settings(), np.random.default_rng(0))
-        cases.append({"source": pts, "target": template.points, "target_normals": template.normals,
-                      "init": coarse.transform, "sensor_T_part": template.sensor_T_part, "placed": scene.parts[i]})
-    return cases
-
-
-def compare_icp(cases: list[dict]) -> dict:
-    """Our point-to-plane ICP against Open3D's on the same clouds and starts (if Open3D is importable)."""
-    try:
-        import open3d as o3d  # noqa: PLC0415 (optional, benchmark only)
-    except ImportError:
-        return {"open3d": None, "cases": len(cases)}
-    out = {"open3d": o3d.__version__, "cases": len(cases), "ours": [], "open3d_icp": []}
-    for case in cases:
-        start = time.perf_counter()
-        ours = icp(case["source"], case["target"], case["init"], 0.008, 30, "plane", case["target_normals"])
-        ours_ms = 1000 * (time.perf_counter() - start)
-        src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(case["source"]))
-        tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(case["target"]))
-        tgt.normals = o3d.utility.Vector3dVector(case["target_normals"])
-        start = time.perf_counter()
-        theirs = o3d.pipelines.registration.registration_icp(
-            src, tgt, 0.008, case["init"], o3d.pipelines.registration.TransformationEstimationPointToPlane(),
-            o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=30))
-        theirs_ms = 1000 * (time.perf_counter() - start)
-        for key, transform, fitness, rmse, ms in (
-                ("ours", ours.transform, ours.fitness, ours.rmse, ours_ms),
-                ("open3d_icp", np.asarray(theirs.transformation), theirs.fitness, theirs.inlier_rmse, theirs_ms)):
-            part = np.linalg.inv(transform) @ case["sensor_T_part"]
-            out[key].append({"fitness": fitness, "rmse_mm": 1000 * rmse, "time_ms": ms,
-                             **pose_error(part[:3, 3], part[:3, 2], case["placed"])})
-    return out
 
 
 def stats(values: list[float]) -> str:
@@ -160,7 +109,7 @@ def stats(values: list[float]) -> str:
     return f"{np.median(v):.2f} / {np.percentile(v, 95):.2f} / {v.max():.2f}"
 
 
-def write_table(records: list[dict], comparison: dict) -> None:
+def write_table(records: list[dict]) -> None:
     """bench/results/recognition.md."""
     total = sum(len(r["parts"]) for r in records)
     found = [f for r in records for f in r["found"]]
@@ -196,18 +145,7 @@ def write_table(records: list[dict], comparison: dict) -> None:
     lines += ["Reference method (paper): fused 0.94 mm / 4.8°, 2-D only 1.3 mm / 9.7°, 3-D only 2.1 mm / 5.0°. "
               "Targets: recognition ≥ 98 %, fused position ≤ 0.5 mm median, orientation ≤ 2° median, ≤ 300 ms "
               "per scene.", ""]
-    if comparison.get("open3d"):
-        lines += [f"ICP against Open3D {comparison['open3d']} (point-to-plane, same {comparison['cases']} "
-                  "clusters, templates and coarse starts, 8 mm correspondences, 30 iterations):", "",
-                  "| | fitness (median) | RMSE mm (median) | part position mm | part axis ° | time ms |",
-                  "|---|---|---|---|---|---|"]
-        for key, label in (("ours", "cyl_locator icp"), ("open3d_icp", "Open3D registration_icp")):
-            rows = comparison[key]
-            lines.append(f"| {label} | {np.median([r['fitness'] for r in rows]):.3f} | "
-                         f"{np.median([r['rmse_mm'] for r in rows]):.3f} | {stats([r['position_mm'] for r in rows])} | "
-                         f"{stats([r['orientation_deg'] for r in rows])} | {stats([r['time_ms'] for r in rows])} |")
-    else:
-        lines.append("ICP against Open3D: not run here (Open3D not importable; see the module docstring).")
+    lines.append("ICP against Open3D's: [icp_open3d.md](icp_open3d.md) (`bench/icp_open3d.py`, needs Open3D).")
     (RESULTS / "recognition.md").write_text("\n".join(lines) + "\n")
 
 
