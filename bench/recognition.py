@@ -51,6 +51,21 @@ def nearest(placed_parts: list, centre: np.ndarray) -> int | None:
     return k if k >= 0 and d[k] < MATCH_RADIUS else None
 
 
+def in_view(rig, placed, margin_px: float = 5.0) -> bool:
+    """Whether the whole part (both end circles) projects inside both images."""
+    frame = placed.pose.frame()
+    ring = np.linspace(0, 2 * np.pi, 36, endpoint=False)
+    circle = placed.part.radius * (np.cos(ring)[:, None] * frame[0] + np.sin(ring)[:, None] * frame[1])
+    ends = np.concatenate([placed.pose.centre + circle, placed.pose.centre - placed.part.length * frame[2] + circle])
+    for side in ("left", "right"):
+        px = rig.project(side, ends)
+        cam = rig.camera(side)
+        if not (np.all(px >= margin_px) and np.all(px[:, 0] <= cam.width - 1 - margin_px)
+                and np.all(px[:, 1] <= cam.height - 1 - margin_px)):
+            return False
+    return True
+
+
 def main() -> int:
     """Render, recognise, score and write the results."""
     cv2.setNumThreads(1)
@@ -69,7 +84,8 @@ def main() -> int:
         start = time.perf_counter()
         _, rgbd = recognize(cloud, recognizer.database)
         rgbd_ms = 1000 * (time.perf_counter() - start)
-        rec = {"scene": k, "parts": names, "clutter": len(scene.clutter), "time_ms": sum(result.timings_ms.values()),
+        rec = {"scene": k, "parts": names, "in_view": [in_view(rig, p) for p in scene.parts],
+               "clutter": len(scene.clutter), "time_ms": sum(result.timings_ms.values()),
                "stage_ms": result.timings_ms, "rgbd_ms": rgbd_ms, "found": [], "false": 0, "rgbd_found": [],
                "rgbd_false": 0}
         for obj in result.objects:
@@ -77,7 +93,7 @@ def main() -> int:
             if i is None:
                 rec["false"] += 1
                 continue
-            entry = {"part": names[i], "name": obj.name, "name_2d": obj.name_2d,
+            entry = {"index": i, "part": names[i], "name": obj.name, "name_2d": obj.name_2d,
                      "3d": pose_error(obj.branch_3d.centre, obj.branch_3d.normal, scene.parts[i]),
                      "fused": pose_error(obj.fused.centre, obj.fused.normal, scene.parts[i])}
             if obj.branch_2d is not None:
@@ -88,7 +104,7 @@ def main() -> int:
             if i is None:
                 rec["rgbd_false"] += 1
                 continue
-            rec["rgbd_found"].append({"part": names[i], "name": match.name,
+            rec["rgbd_found"].append({"index": i, "part": names[i], "name": match.name,
                                       "rgbd": pose_error(match.scene_T_part[:3, 3], match.scene_T_part[:3, 2],
                                                          scene.parts[i])})
         records.append(rec)
@@ -117,25 +133,34 @@ def write_table(records: list[dict]) -> None:
     correct = sum(f["name"] == f["part"] for f in found)
     correct_2d = sum(f["name_2d"] == f["part"] for f in found)
     correct_rgbd = sum(f["name"] == f["part"] for f in rgbd)
+    whole = sum(sum(r["in_view"]) for r in records)
+
+    def whole_ok(key: str, name_key: str = "name") -> int:
+        return sum(f[name_key] == f["part"] and r["in_view"][f["index"]] for r in records for f in r[key])
+
     lines = [
         "# Coarse recognition benchmark", "",
         f"{len(records)} simulated tabletop scenes, {total} parts (2-4 per scene of {{unwinding_disk, cloth_roll, "
         f"bobbin}}, {sum(r['clutter'] for r in records)} clutter balls), 25° oblique view at ~0.75 m; "
         f"{platform.processor() or platform.machine()}, one core. `python bench/recognition.py`.", "",
-        "| | recognised (right class) | false detections | position error mm (median / p95 / max) | "
-        "orientation error ° (median / p95 / max) |",
-        "|---|---|---|---|---|",
+        f"{whole} of the parts are wholly inside both images; the others are cut by the image border.", "",
+        "| | recognised (right class) | of the parts wholly in view | false detections | position error mm "
+        "(median / p95 / max) | orientation error ° (median / p95 / max) |",
+        "|---|---|---|---|---|---|",
     ]
-    for label, key, items, ok, false in (
-            ("2-D only (left image: silhouette, face ellipse, Hu moments)", "2d", found, correct_2d, None),
-            ("3-D only (stereo cloud: VFH + ICP)", "3d", found, correct, sum(r["false"] for r in records)),
-            ("fused (face plane from the pair, position from the silhouette)", "fused", found, correct,
+    for label, key, items, ok, ok_whole, false in (
+            ("2-D only (left image: silhouette, face ellipse, Hu moments)", "2d", found, correct_2d,
+             whole_ok("found", "name_2d"), None),
+            ("3-D only (stereo cloud: VFH + ICP)", "3d", found, correct, whole_ok("found"),
              sum(r["false"] for r in records)),
+            ("fused (face plane from the pair, position from the silhouette)", "fused", found, correct,
+             whole_ok("found"), sum(r["false"] for r in records)),
             ("3-D only on a depth camera cloud (RGB-D / PointCloud2 path)", "rgbd", rgbd, correct_rgbd,
-             sum(r["rgbd_false"] for r in records))):
+             whole_ok("rgbd_found"), sum(r["rgbd_false"] for r in records))):
         pos = [f[key]["position_mm"] for f in items if key in f]
         ang = [f[key]["orientation_deg"] for f in items if key in f]
-        lines.append(f"| {label} | {ok}/{total} ({100 * ok / total:.1f} %) | {'–' if false is None else false} | "
+        lines.append(f"| {label} | {ok}/{total} ({100 * ok / total:.1f} %) | {ok_whole}/{whole} "
+                     f"({100 * ok_whole / max(whole, 1):.1f} %) | {'–' if false is None else false} | "
                      f"{stats(pos)} | {stats(ang)} |")
     times = [r["time_ms"] for r in records]
     stages = {s: [r["stage_ms"][s] for r in records] for s in records[0]["stage_ms"]}

@@ -54,19 +54,23 @@ def test_rendered_corners_are_where_the_rig_projects_them(request, sim_config, b
     assert np.median(err) < 0.08 and err.max() < 0.25
 
 
-def test_the_known_rig_is_recovered(sim_config, views):
-    result = calibrate(views, BOARD)
-    true_rig, rig = sim_config.rig, result.rig
-    assert result.used == list(range(len(POSES))) and result.skipped == []
-    assert result.rms < 0.15 and np.median(result.epipolar_errors) < 0.1
+def assert_rig_close(rig, true_rig, focal_rel: float, rotation_deg: float) -> None:
+    """Focal lengths within ``focal_rel``, principal points within 1 px, baseline within 0.05 mm, rotation."""
     for side in ("left", "right"):
         k, k0 = rig.camera(side).K, true_rig.camera(side).K
-        # measured: focal lengths within 0.004 %, principal points within 0.25 px
-        assert abs(k[0, 0] - k0[0, 0]) / k0[0, 0] < 3e-4 and abs(k[1, 1] - k0[1, 1]) / k0[1, 1] < 3e-4
+        assert abs(k[0, 0] - k0[0, 0]) / k0[0, 0] < focal_rel and abs(k[1, 1] - k0[1, 1]) / k0[1, 1] < focal_rel
         assert np.linalg.norm(k[:2, 2] - k0[:2, 2]) < 1.0
-    # measured: baseline within 0.007 mm, rotation within 0.007°
     assert abs(np.linalg.norm(rig.T) - np.linalg.norm(true_rig.T)) < 5e-5
-    assert np.degrees(angle_between(transform(rig.R, rig.T), transform(true_rig.R, true_rig.T))) < 0.03
+    assert np.degrees(angle_between(transform(rig.R, rig.T), transform(true_rig.R, true_rig.T))) < rotation_deg
+
+
+def test_the_known_rig_is_recovered(sim_config, views):
+    result = calibrate(views, BOARD)
+    assert result.used == list(range(len(POSES))) and result.skipped == []
+    assert result.rms < 0.15 and np.median(result.epipolar_errors) < 0.1
+    # measured: focal lengths within 0.004 %, principal points within 0.25 px, baseline within 0.007 mm,
+    # rotation within 0.007°
+    assert_rig_close(result.rig, sim_config.rig, 3e-4, 0.03)
 
 
 def test_charuco_partial_views_count_and_recover_the_rig(sim_config, charuco_views):
@@ -74,18 +78,12 @@ def test_charuco_partial_views_count_and_recover_the_rig(sim_config, charuco_vie
     counts = [(len(a.ids), len(b.ids), len(a.common(b)[0].ids)) for a, b in found]
     assert all(c == (70, 70, 70) for c in counts[:6]) and all(8 <= min(c) < 40 for c in counts[6:])
     result = calibrate(charuco_views, CHARUCO)
-    true_rig, rig = sim_config.rig, result.rig
     assert result.used == list(range(10)) and result.skipped == [] and result.outliers == []
     assert result.rms < 0.15 and np.median(result.epipolar_errors) < 0.1
     assert [len(c) for c in result.corners_left] == [c[2] for c in counts]  # the corners both cameras saw
-    for side in ("left", "right"):
-        k, k0 = rig.camera(side).K, true_rig.camera(side).K
-        # measured: focal lengths within 0.013 %, principal points within 0.4 px
-        assert abs(k[0, 0] - k0[0, 0]) / k0[0, 0] < 5e-4 and abs(k[1, 1] - k0[1, 1]) / k0[1, 1] < 5e-4
-        assert np.linalg.norm(k[:2, 2] - k0[:2, 2]) < 1.0
-    # measured: baseline within 0.013 mm, rotation within 0.022°
-    assert abs(np.linalg.norm(rig.T) - np.linalg.norm(true_rig.T)) < 5e-5
-    assert np.degrees(angle_between(transform(rig.R, rig.T), transform(true_rig.R, true_rig.T))) < 0.04
+    # measured: focal lengths within 0.013 %, principal points within 0.4 px, baseline within 0.013 mm,
+    # rotation within 0.022°
+    assert_rig_close(result.rig, sim_config.rig, 5e-4, 0.04)
 
 
 def test_an_outlier_view_is_reported_and_dropped_on_request(views):
