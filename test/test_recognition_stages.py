@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from cyl_locator.recognition.cloud_filters import (
     CloudError,
@@ -12,6 +13,7 @@ from cyl_locator.recognition.cloud_filters import (
 )
 from cyl_locator.recognition.clusters import euclidean_clusters
 from cyl_locator.recognition.icp import icp
+from cyl_locator.recognition.recognize import Settings, coarse_align, coverage, recognize, register
 from cyl_locator.recognition.templates import TemplateDatabase, make_template
 from cyl_locator.recognition.vfh import SIZE, hellinger, vfh
 from cyl_locator.robot.poses import angle_between, rotation_matrix, transform
@@ -148,3 +150,20 @@ def test_template_database_round_trip_and_nearest(tmp_path):
     (tmp_path / "bad.npz").write_bytes(b"not a zip")
     with pytest.raises(CloudError, match="not a template database"):
         TemplateDatabase.load(tmp_path / "bad.npz")
+
+
+def test_a_face_on_roll_is_not_taken_for_the_larger_disk():
+    """Face-on, a roll is a flat disc that fits on the disk's larger face: coverage tells them apart."""
+    database = TemplateDatabase([make_template(name, points, 0.003, pose) for name in ("cloth_roll", "unwinding_disk")
+                                 for points, pose in part_views(PARTS[name], CAMERA, [0.0, 10.0])], 0.003)
+    (roll, _), = part_views(PARTS["cloth_roll"], CAMERA, [5.0], rng=np.random.default_rng(4))
+    disk_face = next(t for t in database.templates if t.name == "unwinding_disk")
+    _, matches = recognize(roll, database, Settings(remove_plane=False))
+    assert [m.name for m in matches] == ["cloth_roll"] and matches[0].coverage > 0.8
+    # the disk explains the roll's points as well as the roll does, but the roll covers only about
+    # ((55 + 8) / 70)^2 of it (8 mm correspondences)
+    tree, rng = cKDTree(disk_face.points), np.random.default_rng(0)
+    start = coarse_align(roll, estimate_normals(roll, 16), disk_face.points, disk_face.normals, tree, Settings(), rng)
+    on_disk = register(roll, disk_face.points, disk_face.normals, start.transform, tree, Settings(), rng)
+    covered = coverage(roll, disk_face.points, np.linalg.inv(on_disk.transform), 0.008)
+    assert on_disk.fitness > 0.95 and covered < 0.82 and covered < matches[0].coverage - 0.1

@@ -3,10 +3,10 @@
 Stages: voxel grid, dominant plane (the table) removed, statistical outliers removed, Euclidean clusters;
 per cluster normals and a VFH signature, the nearest templates of each part name by signature, and a
 registration of each candidate: coarse point-to-point ICP from rolls about the viewing axis (the VFH
-leaves the roll open), then point-to-plane ICP from the best start. The candidate explaining most of the
-cluster (ICP fitness, then RMSE) names the object if its fitness reaches ``min_fitness`` and its RMSE and
-signature distance stay within their limits (anything else is clutter). Poses are
-4x4 transforms in the scene cloud's frame (a camera optical frame), metres.
+leaves the roll open), then point-to-plane ICP from the best start. The candidate that best explains the
+cluster and is best covered by it (ICP fitness plus template coverage) names the object if its fitness
+and coverage reach their minimums and its RMSE and signature distance stay within their limits (anything
+else is clutter). Poses are 4x4 transforms in the scene cloud's frame (a camera optical frame), metres.
 """
 
 from dataclasses import dataclass
@@ -55,6 +55,7 @@ class Settings:
     min_fitness: float = 0.85
     max_rmse: float = 0.0025  # measured on the simulated sensor: parts <= 1.9 mm, clutter >= 2.6 mm
     max_signature_distance: float = 1.25  # Hellinger; parts <= 1.0, clutter >= 1.5
+    min_coverage: float = 0.25  # share of the template explained by the cluster (occlusion lowers it)
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,7 @@ class Match:
     fitness: float
     rmse: float
     signature_distance: float
+    coverage: float
 
 
 def segment(points: np.ndarray, settings: Settings = Settings(), viewpoint: np.ndarray | None = None) -> Segmentation:
@@ -170,6 +172,18 @@ def register(cluster_points: np.ndarray, template_points: np.ndarray, template_n
     return IcpResult(np.linalg.inv(fine.transform), fitness, rmse, fine.iterations, fine.converged)
 
 
+def coverage(cluster_points: np.ndarray, template_points: np.ndarray, template_T_cluster: np.ndarray,
+             max_corr: float) -> float:
+    """Share of the template's points with a cluster point within ``max_corr`` (the cluster moved onto it).
+
+    Fitness alone cannot tell a small part from a larger one it fits on (a face-on roll on a disk's face);
+    the larger template is then only partly covered.
+    """
+    moved = cluster_points @ template_T_cluster[:3, :3].T + template_T_cluster[:3, 3]
+    dist, _ = cKDTree(moved).query(template_points, distance_upper_bound=max_corr)
+    return float(np.isfinite(dist).mean())
+
+
 def recognize(points: np.ndarray, database: TemplateDatabase, settings: Settings = Settings(),
               viewpoint: np.ndarray | None = None) -> tuple[Segmentation, list[Match]]:
     """Segment the scene and recognise each cluster; unrecognised clusters are left out of the matches."""
@@ -192,14 +206,17 @@ def recognize(points: np.ndarray, database: TemplateDatabase, settings: Settings
             # once a candidate is confident, the others get one start (the one lining up the normals)
             starts = 1 if best is not None and _confident(best[1], settings) else None
             coarse = coarse_align(pts, normals, template.points, template.normals, tree, settings, rng, starts)
-            if best is None or (coarse.fitness, -coarse.rmse) > (best[1].fitness, -best[1].rmse):
-                best = (index, coarse, distance, tree)
-        index, coarse, distance, tree = best
+            score = coarse.fitness + coverage(pts, template.points, coarse.transform, settings.max_corr)
+            if best is None or (score, -coarse.rmse) > (best[4], -best[1].rmse):
+                best = (index, coarse, distance, tree, score)
+        index, coarse, distance, tree, _ = best
         template = database.templates[index]
         result = register(pts, template.points, template.normals, coarse.transform, tree, settings, rng)
+        covered = coverage(pts, template.points, np.linalg.inv(result.transform), settings.max_corr)
         if (result.fitness < settings.min_fitness or result.rmse > settings.max_rmse
-                or distance > settings.max_signature_distance):
+                or distance > settings.max_signature_distance or covered < settings.min_coverage):
             continue
         matches.append(Match(cluster, index, template.name, result.transform,
-                             result.transform @ template.sensor_T_part, result.fitness, result.rmse, distance))
+                             result.transform @ template.sensor_T_part, result.fitness, result.rmse, distance,
+                             covered))
     return seg, matches
