@@ -106,3 +106,16 @@ def test_bad_clouds_are_clear_errors(tmp_path, content, code, words):
                     ["recognize", "--scene", path, "--template", path]):
         status, out = run(*command)
         assert status == code and not out["ok"] and words in out["error"], out
+
+
+def test_recognize_with_the_simulator_database_gives_part_poses(tmp_path, scene):
+    path, tabletop, names, _, _ = scene
+    code, built = run("templates", "--out", tmp_path / "db.npz")
+    assert code == 0 and built["templates"] == 39
+    code, out = run("recognize", "--scene", path, "--database", tmp_path / "db.npz")
+    assert code == 0 and len(out["objects"]) == 3
+    for obj in out["objects"]:
+        part_pose = np.array(obj["part_pose"])
+        k = int(np.argmin([np.linalg.norm(p.pose.centre - part_pose[:3, 3]) for p in tabletop.parts]))
+        assert obj["template"] == names[k] and obj["coverage"] > 0.5
+        assert np.linalg.norm(part_pose[:3, 3] - tabletop.parts[k].pose.centre) < 0.002

@@ -132,10 +132,14 @@ def _recognize(args: argparse.Namespace) -> dict:
         templates.append(make_template(path.name, cloud.points, settings.voxel, viewpoint=cloud.viewpoint[:3]))
     seg, matches = recognize(scene.points, TemplateDatabase(templates, settings.voxel), settings,
                              viewpoint=scene.viewpoint[:3])
-    return {"objects": [{"template": m.name, "pose": m.scene_T_template.tolist(), "fitness": m.fitness,
-                         "rmse": m.rmse, "cluster_size": m.cluster.size,
-                         "signature_distance": m.signature_distance} for m in matches],
-            "clusters": len(seg.clusters)}
+    objects = []
+    for m in matches:
+        entry = {"template": m.name, "pose": m.scene_T_template.tolist(), "fitness": m.fitness, "rmse": m.rmse,
+                 "coverage": m.coverage, "cluster_size": m.cluster.size, "signature_distance": m.signature_distance}
+        if m.template < len(templates) - len(args.template):  # a database view: its part frame is known
+            entry["part_pose"] = m.scene_T_part.tolist()
+        objects.append(entry)
+    return {"objects": objects, "clusters": len(seg.clusters)}
 
 
 def _templates(args: argparse.Namespace) -> dict:

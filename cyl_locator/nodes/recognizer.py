@@ -152,7 +152,7 @@ class Recognizer(Node):
             for o in objects:
                 entry = {"part": o.name, **_vector(o.fused), "branches": {"3d": _vector(o.branch_3d)},
                          "fitness": o.fitness, "rmse": o.rmse, "signature_distance": o.signature_distance,
-                         "silhouette_rms": o.silhouette_rms, "face_rms": o.face_rms}
+                         "coverage": o.coverage, "silhouette_rms": o.silhouette_rms, "face_rms": o.face_rms}
                 if o.branch_2d is not None:
                     entry["branches"]["2d"] = {**_vector(o.branch_2d), "part": o.name_2d}
                 reply["objects"].append(entry)

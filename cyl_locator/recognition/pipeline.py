@@ -63,6 +63,7 @@ class RecognisedObject:
     fitness: float
     rmse: float
     signature_distance: float
+    coverage: float
     silhouette_rms: float | None
     face_rms: float | None
 
@@ -129,7 +130,8 @@ class StereoRecognizer:
                 fused, silhouette_rms = Estimate(fit.centre, fit.normal), fit.silhouette_rms
             only_2d, name_2d = self._ellipse_pose(left, outline, cyl), self._shape_class(outline)
         return RecognisedObject(match.name, fused, branch_3d, only_2d, name_2d, match.fitness, match.rmse,
-                                match.signature_distance, silhouette_rms, plane.rms if plane else None)
+                                match.signature_distance, match.coverage, silhouette_rms,
+                                plane.rms if plane else None)
 
     def _ellipse_pose(self, left: np.ndarray, outline: np.ndarray, cyl: Cylinder) -> Estimate | None:
         """The 2-D-only pose: the face's ellipse and the part's known radius (weak perspective).
@@ -173,7 +175,7 @@ def from_match(match: Match) -> RecognisedObject:
     """A part recognised by the 3-D branch alone (a depth camera's cloud): its estimate is the fused one."""
     estimate = Estimate(match.scene_T_part[:3, 3], match.scene_T_part[:3, 2])
     return RecognisedObject(match.name, estimate, estimate, None, None, match.fitness, match.rmse,
-                            match.signature_distance, None, None)
+                            match.signature_distance, match.coverage, None, None)
 
 
 def _silhouette_of(outlines: list[np.ndarray], pixel: np.ndarray) -> np.ndarray | None:
