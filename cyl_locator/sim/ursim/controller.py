@@ -393,6 +393,8 @@ class Controller:
     def write_world(self) -> None:
         """Write the world state to the world file (atomically), if there is one."""
         if self.world_file:
-            tmp = self.world_file.with_name(self.world_file.name + ".tmp")
-            tmp.write_text(json.dumps(self.world()))
-            tmp.replace(self.world_file)
+            with self.lock:
+                data = json.dumps(self.world())
+                tmp = self.world_file.with_name(f"{self.world_file.name}.{threading.get_ident()}.tmp")
+                tmp.write_text(data)
+                tmp.replace(self.world_file)

@@ -11,6 +11,7 @@ import socket
 import struct
 import threading
 import time
+import traceback
 from collections.abc import Callable
 
 from cyl_locator.sim.ursim.controller import Controller
@@ -241,6 +242,9 @@ class URSim:
                 request = json.loads(raw)
                 reply = self.handle_control(request)
             except (ValueError, KeyError, TypeError) as err:
+                reply = {"ok": False, "error": f"{type(err).__name__}: {err}"}
+            except Exception as err:  # the control channel answers every request, and says why
+                traceback.print_exc()
                 reply = {"ok": False, "error": f"{type(err).__name__}: {err}"}
             conn.sendall((json.dumps(reply) + "\n").encode())
 
