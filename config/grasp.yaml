@@ -36,5 +36,12 @@
     laser_line_ending: "\\r\\n"         # escapes: \r \n
     locator_service: stereo/locator/measure
     measure_timeout_s: 20.0
+    recognizer_service: stereo/recognizer/recognize   # coarse search when the view pose finds no measurable part; "" off
+    recognize_timeout_s: 30.0
+    # overview_pose: [x, y, z, rx, ry, rz]        # unset: derived from the expected face pose
+    overview_distance: 0.5             # face distance from the rig at the derived overview pose
+    overview_tilt_deg: 35.0            # the recognizer needs to see the part's side
+    search_radius_m: 0.15              # a part found farther from the expected position is not picked
+    search_tilt_deg: 30.0
     move_timeout_margin_s: 5.0
     dry_run: false

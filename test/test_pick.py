@@ -3,7 +3,17 @@
 import numpy as np
 import pytest
 
-from cyl_locator.robot.pick import PickRefused, PickSettings, check_motion, face_in_base, plan, pose_error
+from cyl_locator.robot.pick import (
+    PickRefused,
+    PickSettings,
+    check_motion,
+    check_range,
+    face_in_base,
+    overview_direction,
+    plan,
+    pose_error,
+    target_frame,
+)
 from cyl_locator.robot.poses import face_transform, from_pose_vector, inverse
 from cyl_locator.robot.ur_kinematics import Arm
 
@@ -73,3 +83,29 @@ def test_motion_leaving_the_workspace_or_out_of_reach_is_refused():
     wp = plan(face_at([-1.2, 0.0, 0.05]), ARM.tcp(HOME), far)
     with pytest.raises(PickRefused, match=r"pre_grasp: .*beyond the arm's reach"):
         check_motion(ARM, list(wp.items()), HOME, settings(workspace_min=(-2, -2, -1), workspace_max=(2, 2, 2)))
+
+
+def test_check_range_names_the_range_and_the_excess():
+    face = face_at([0.03, 0.04, 0.0], [0.0, np.sin(0.2), np.cos(0.2)])
+    check_range(face, np.zeros(3), np.array([0, 0, 1.0]), 0.051, 12.0, "search range")
+    with pytest.raises(PickRefused, match=r"outside the search range: 50.0 mm .*limit 49 mm"):
+        check_range(face, np.zeros(3), np.array([0, 0, 1.0]), 0.049, 12.0, "search range")
+    with pytest.raises(PickRefused, match=r"tilted 11.5° .*limit 11.0°"):
+        check_range(face, np.zeros(3), np.array([0, 0, 1.0]), 0.051, 11.0, "search range")
+
+
+def test_target_frame_is_right_handed_with_x_from_the_base_x():
+    t = target_frame(np.array([0.1, 0.2, 0.3]), np.array([0.0, 0.6, 0.8]))
+    assert np.allclose(t[:3, 2], [0.0, 0.6, 0.8]) and np.allclose(t[:3, 0], [1.0, 0.0, 0.0])
+    assert np.isclose(np.linalg.det(t[:3, :3]), 1.0) and np.allclose(t[:3, 3], [0.1, 0.2, 0.3])
+    along_x = target_frame(np.zeros(3), np.array([1.0, 0.0, 0.0]))  # base x unusable: base y instead
+    assert np.allclose(along_x[:3, 0], [0.0, 1.0, 0.0]) and np.isclose(np.linalg.det(along_x[:3, :3]), 1.0)
+
+
+def test_overview_direction_tilts_the_normal_toward_the_robot():
+    d = overview_direction(np.array([-0.45, -0.25, 0.12]), np.array([0, 0, 1.0]), 35.0)
+    assert np.isclose(np.linalg.norm(d), 1.0) and np.isclose(np.degrees(np.arccos(d[2])), 35.0)
+    toward_base = np.array([0.45, 0.25]) / np.linalg.norm([0.45, 0.25])
+    assert np.allclose(d[:2] / np.linalg.norm(d[:2]), toward_base)
+    assert np.allclose(overview_direction(np.array([0.0, 0.0, 0.3]), np.array([0, 0, 1.0]), 20.0),
+                       [np.sin(np.radians(20)), 0.0, np.cos(np.radians(20))])  # above the base: about base y

@@ -33,9 +33,13 @@ def test_dense_cloud_of_a_fronto_parallel_table_is_unbiased(sim_config):
     rng = np.random.default_rng(1)
     scene, _ = random_scene(PARTS, rng, n_parts=0, n_clutter=0, view_tilt_deg=0.0)
     left, right = render_tabletop(sim_config.rig, scene, rng)
-    cloud = DenseStereo(sim_config.rig, (0.45, 1.1), 0.5).cloud(left, right)
+    stereo = DenseStereo(sim_config.rig, (0.45, 1.1), 0.5)
+    cloud = stereo.cloud(left, right)
     distance = cloud.points @ scene.table_normal - scene.table_d
-    assert len(cloud.points) > 200_000 and abs(np.median(distance)) < 2e-4
+    # SGBM alone leaves the first minDisparity + numDisparities columns (at half scale) empty; padding fills them
+    band = cloud.pixels[:, 0] < 2 * (stereo.d_min + stereo.matcher.getNumDisparities())
+    assert band.sum() > 30_000 and (~band).sum() > 200_000
+    assert abs(np.median(distance[~band])) < 2e-4 and abs(np.median(distance[band])) < 8e-4  # 0.13 px there
     assert np.median(np.abs(distance - np.median(distance))) < 1.5e-3  # 0.15 px of disparity at half scale
     # the pixels are the left camera's view of the points
     assert np.allclose(sim_config.rig.project("left", cloud.points[:50]), cloud.pixels[:50])

@@ -2,6 +2,8 @@
 
 Services: ``~/pick`` (std_srvs/Trigger, one full cycle), ``~/measure_in_base`` (measure only),
 ``~/recover`` (after a fault: unlock the protective stop, restart the control script; an explicit step).
+Coarse to fine: when the locator finds no part at the view pose, or one outside the detection range, the
+recognizer (``recognizer_service``) looks from the overview pose and the rig moves over what it found.
 Topics: ``~/object_pose`` (geometry_msgs/PoseStamped, frame ``base``: the UR controller's base),
 ``~/state`` (std_msgs/String, the current step), ``/diagnostics``. Frames: ``base`` -> ``tool0`` (flange)
 -> TCP (``tcp`` parameter) -> left camera optical frame (hand-eye file). Metres, radians; UR pose vectors
@@ -9,6 +11,7 @@ are [x, y, z, rx, ry, rz].
 """
 
 import contextlib
+import dataclasses
 import json
 import math
 import threading
@@ -30,8 +33,18 @@ from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
 from cyl_locator.paths import config_file
 from cyl_locator.robot.laser import LaserError, LaserProtocol, LaserSwitch, SerialSettings
-from cyl_locator.robot.pick import PickRefused, PickSettings, check_motion, face_in_base, plan
-from cyl_locator.robot.poses import face_transform, from_pose_vector, inverse, to_pose_vector, transform
+from cyl_locator.robot.pick import (
+    PickRefused,
+    PickSettings,
+    check_detection_range,
+    check_motion,
+    check_range,
+    face_in_base,
+    overview_direction,
+    plan,
+    target_frame,
+)
+from cyl_locator.robot.poses import face_transform, from_pose_vector, inverse, to_pose_vector
 from cyl_locator.robot.ur_client import URClient, URError
 from cyl_locator.robot.ur_kinematics import Arm
 
@@ -47,6 +60,10 @@ class CycleError(RuntimeError):
     def __init__(self, step: str, reason: str) -> None:
         super().__init__(f"{step}: {reason}")
         self.step, self.reason = step, reason
+
+
+class MeasurementRefused(CycleError):  # noqa: N818 (an outcome, like PickRefused)
+    """The locator answered but found no measurable part: a coarse search may still find it."""
 
 
 def _vector(n: int):
@@ -103,6 +120,21 @@ def parameter_table() -> tuple[Param, ...]:
         Param("laser_line_ending", "\\r\\n", "line ending of commands, with escapes (\\r, \\n)", read_only=True),
         Param("locator_service", "stereo/locator/measure", "the locator's measure service"),
         Param("measure_timeout_s", 20.0, "how long a measurement may take (s)", low=1.0, high=300.0),
+        Param("recognizer_service", "stereo/recognizer/recognize", "the coarse recognizer's service, used when the "
+              "part cannot be measured at the view pose (not found, or out of the detection range); empty: no "
+              "coarse search", read_only=True),
+        Param("recognize_timeout_s", 30.0, "how long a coarse recognition may take (s)", low=1.0, high=300.0),
+        Param("overview_pose", Parameter.Type.DOUBLE_ARRAY, "TCP pose of the coarse search (base); unset: the "
+              "expected face seen from overview_distance, tilted by overview_tilt_deg toward the robot",
+              check=_vector(6)),
+        Param("overview_distance", 0.5, "face distance from the rig at the derived overview pose (m)",
+              low=0.3, high=1.0),
+        Param("overview_tilt_deg", 35.0, "tilt of the derived overview from the expected normal: the recognizer "
+              "needs to see the part's side (deg)", low=0.0, high=60.0),
+        Param("search_radius_m", 0.15, "coarse search range: a part farther from the expected position is not "
+              "picked (m)", low=0.001, high=1.0),
+        Param("search_tilt_deg", 30.0, "coarse search range: largest normal tilt from the expected one (deg)",
+              low=0.1, high=90.0),
         Param("move_timeout_margin_s", 5.0, "a move may take this much longer than planned before it is stopped",
               low=0.5, high=60.0),
         Param("dry_run", False, "compute, validate and publish everything, but never move the arm"),
@@ -143,6 +175,9 @@ class Grasp(Node):
         self.create_service(Trigger, "~/recover", lambda rq, rs: self._serve(rs, self.recover), callback_group=group)
         self.measure_client = self.create_client(Trigger, self.p["locator_service"],
                                                  callback_group=MutuallyExclusiveCallbackGroup())
+        self.recognize_client = self.create_client(Trigger, self.p["recognizer_service"],
+                                                   callback_group=MutuallyExclusiveCallbackGroup()) \
+            if self.p["recognizer_service"] else None
         self.create_timer(1.0, self._diagnostics, callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(f"grasp ready: robot {self.p['robot_host']}, hand-eye {self.handeye_meta or 'file'}, "
                                f"laser {self.p['laser_port'] or 'none'}, dry_run={self.p['dry_run']}")
@@ -277,63 +312,150 @@ class Grasp(Node):
                             approach=self.p["approach_m"], grasp_depth=self.p["grasp_depth_m"], lift=self.p["lift_m"],
                             workspace_min=tuple(self.p["workspace_min"]), workspace_max=tuple(self.p["workspace_max"]))
 
+    def _seeing(self, base_T_target: np.ndarray, distance: float) -> np.ndarray:
+        """base_T_tcp putting the target on the rig's viewing axis at ``distance``, its z toward the rig."""
+        mid = 0.5 * (self.rig.camera_centre("left") + self.rig.camera_centre("right"))
+        axis = self.rig.viewing_axis()
+        camera_T_target = face_transform(mid + distance * axis, -axis)
+        return base_T_target @ inverse(camera_T_target) @ inverse(self.tcp_T_camera)
+
     def view_pose(self) -> np.ndarray:
         """base_T_tcp to measure from: the parameter, or the expected face at the rig's working point."""
         if self.p["view_pose"] is not None:
             return from_pose_vector(self.p["view_pose"])
-        mid = 0.5 * (self.rig.camera_centre("left") + self.rig.camera_centre("right"))
-        axis = self.rig.viewing_axis()
-        camera_T_face = face_transform(mid + self.p["working_distance"] * axis, -axis)
-        n = np.array(self.p["expected_face_normal"], dtype=float)
-        n /= np.linalg.norm(n)
-        x = np.array([1.0, 0.0, 0.0]) - n * n[0]
-        x /= np.linalg.norm(x)
-        base_T_face = transform(np.stack([x, np.cross(n, x), n], axis=1), self.p["expected_face_position"])
-        return base_T_face @ inverse(camera_T_face) @ inverse(self.tcp_T_camera)
+        return self._seeing(target_frame(self.p["expected_face_position"], self.p["expected_face_normal"]),
+                            self.p["working_distance"])
 
-    def _measure(self) -> tuple[np.ndarray, dict]:
-        """base_T_face from a fresh measurement at the current (still) TCP pose."""
-        step = "measure"
-        if not self.measure_client.wait_for_service(timeout_sec=5.0):
-            raise CycleError(step, f"locator service {self.measure_client.srv_name} not available")
+    def overview_pose(self) -> np.ndarray:
+        """base_T_tcp of the coarse search: the parameter, or the expected face seen from above and aside."""
+        if self.p["overview_pose"] is not None:
+            return from_pose_vector(self.p["overview_pose"])
+        position = self.p["expected_face_position"]
+        toward = overview_direction(position, self.p["expected_face_normal"], self.p["overview_tilt_deg"])
+        return self._seeing(target_frame(position, toward), self.p["overview_distance"])
+
+    def _call(self, client, step: str, timeout: float) -> tuple[dict, np.ndarray]:
+        """A Trigger call made while the arm stands still: (answer JSON, base_T_tcp at the call).
+
+        CycleError when the service is missing, slow or the arm moved; the answer may still say ``ok: false``.
+        """
+        if not client.wait_for_service(timeout_sec=5.0):
+            raise CycleError(step, f"service {client.srv_name} not available")
         try:
             before = from_pose_vector(self.robot.state().tcp_pose)
         except URError as err:
             raise CycleError(step, str(err)) from None
         done = threading.Event()
-        future = self.measure_client.call_async(Trigger.Request())
+        future = client.call_async(Trigger.Request())
         future.add_done_callback(lambda _: done.set())
-        if not done.wait(self.p["measure_timeout_s"]):
-            raise CycleError(step, f"no answer from the locator within {self.p['measure_timeout_s']} s")
+        if not done.wait(timeout):
+            raise CycleError(step, f"no answer from {client.srv_name} within {timeout} s")
         answer = future.result()
         result = json.loads(answer.message) if answer.message.startswith("{") else {"error": answer.message}
-        if not answer.success or not result.get("ok"):
-            raise CycleError(step, f"measurement refused: {result.get('error', 'no reason given')}")
+        if not answer.success:
+            result["ok"] = False
         try:
             after = from_pose_vector(self.robot.state().tcp_pose)
         except URError as err:
             raise CycleError(step, str(err)) from None
         if np.linalg.norm(after[:3, 3] - before[:3, 3]) > 2e-4:
-            raise CycleError(step, "the arm moved during the measurement")
+            raise CycleError(step, f"the arm moved during the {step}")
+        return result, before
+
+    def _measure(self) -> tuple[np.ndarray, dict]:
+        """base_T_face from a fresh measurement at the current (still) TCP pose."""
+        result, base_T_tcp = self._call(self.measure_client, "measure", self.p["measure_timeout_s"])
+        if not result.get("ok"):
+            raise MeasurementRefused("measure", f"measurement refused: {result.get('error', 'no reason given')}")
         camera_T_face = face_transform(np.array(result["position"]), np.array(result["normal"]))
-        base_T_face = face_in_base(before, self.tcp_T_camera, camera_T_face)
+        base_T_face = face_in_base(base_T_tcp, self.tcp_T_camera, camera_T_face)
         self.pose_pub.publish(face_pose(base_T_face[:3, 3], base_T_face[:3, 2],
                                         Header(stamp=self.get_clock().now().to_msg(), frame_id="base")))
         return base_T_face, result
+
+    def _recognize(self, why: str) -> tuple[np.ndarray, dict]:
+        """base_T_face of the recognised part nearest the expected position, inside the search range."""
+        step = "recognize"
+        try:
+            result, base_T_tcp = self._call(self.recognize_client, step, self.p["recognize_timeout_s"])
+        except CycleError as err:
+            raise CycleError(step, f"{why}; coarse search failed: {err.reason}") from None
+        if not result.get("ok"):
+            raise CycleError(step, f"{why}; coarse search found nothing: {result.get('error', 'no reason given')}")
+        found = []
+        for obj in result.get("objects", []):
+            position, normal = np.array(obj["position"], dtype=float), np.array(obj["normal"], dtype=float)
+            if np.all(np.isfinite(position)) and np.all(np.isfinite(normal)) and np.linalg.norm(normal) > 0.5:
+                found.append((face_in_base(base_T_tcp, self.tcp_T_camera, face_transform(position, normal)), obj))
+        if not found:
+            raise CycleError(step, f"{why}; coarse search: no usable pose in the recognizer's answer")
+        expected = np.array(self.p["expected_face_position"])
+        base_T_face, obj = min(found, key=lambda f: float(np.linalg.norm(f[0][:3, 3] - expected)))
+        try:
+            check_range(base_T_face, expected, np.array(self.p["expected_face_normal"]), self.p["search_radius_m"],
+                        self.p["search_tilt_deg"], "search range")
+        except PickRefused as err:
+            raise CycleError(step, f"{why}; the nearest recognised {obj.get('part', 'part')} is {err}") from None
+        return base_T_face, {"part": obj.get("part"), "face_pose_base": to_pose_vector(base_T_face).tolist(),
+                             "fitness": obj.get("fitness")}
+
+    def _locate(self) -> tuple[np.ndarray, dict, np.ndarray, PickSettings, dict | None]:
+        """Measure at the view pose; when the part is not measurable there, coarse to fine.
+
+        Returns (base_T_face, locator result, the view it was measured from, the settings it is validated
+        against, the coarse search's result or None). Coarse to fine: recognise from the overview pose, move
+        the rig over the recognised part, measure again; that measurement must lie in the detection range
+        around the coarse pose and in the search range around the expected one.
+        """
+        settings = self._settings()
+        view = self.view_pose()
+        self._check(("view pose", view))
+        self._step("move to view pose")
+        self._move("move to view pose", view)
+        try:
+            base_T_face, result = self._laser_measure()
+        except MeasurementRefused as err:
+            if self.recognize_client is None:
+                raise
+            why = err.reason
+        else:
+            try:
+                check_detection_range(base_T_face, settings)
+                return base_T_face, result, view, settings, None
+            except PickRefused as err:
+                if self.recognize_client is None:  # reported as measured; a pick refuses it when planning
+                    return base_T_face, result, view, settings, None
+                why = str(err)
+        self.get_logger().warning(f"{why}: coarse search from the overview pose")
+        overview = self.overview_pose()
+        self._check(("overview pose", overview))
+        self._step("move to overview pose")
+        self._move("move to overview pose", overview)
+        self._step("recognize")
+        coarse, coarse_info = self._recognize(why)
+        settings = dataclasses.replace(settings, expected_position=coarse[:3, 3], expected_normal=coarse[:3, 2])
+        view = self._seeing(target_frame(coarse[:3, 3], coarse[:3, 2]), self.p["working_distance"])
+        self._check(("view over the part", view))
+        self._step("move over the part")
+        self._move("move over the part", view)
+        base_T_face, result = self._laser_measure()
+        try:
+            check_range(base_T_face, np.array(self.p["expected_face_position"]),
+                        np.array(self.p["expected_face_normal"]), self.p["search_radius_m"],
+                        self.p["search_tilt_deg"], "search range")
+        except PickRefused as err:
+            raise CycleError("validate", str(err)) from None
+        return base_T_face, result, view, settings, coarse_info
 
     # ---- actions ----------------------------------------------------------------------------------------
     def measure_in_base(self) -> dict:
         """Move to the view pose, measure with the laser on, report the face pose in base."""
         start = time.monotonic()
         self._ready_robot()
-        view = self.view_pose()
-        self._check(("view pose", view))
-        self._step("move to view pose")
-        self._move("move to view pose", view)
-        base_T_face, result = self._laser_measure()
+        base_T_face, result, _, _, coarse = self._locate()
         self._step("idle")
         return {"ok": True, "face_pose_base": to_pose_vector(base_T_face).tolist(), "camera_result": result,
-                "time_s": time.monotonic() - start}
+                "coarse": coarse, "time_s": time.monotonic() - start}
 
     def _check(self, *route: tuple[str, np.ndarray]) -> None:
         """Every straight segment of ``route`` (named TCP poses, from the current pose) inside the limits."""
@@ -359,14 +481,10 @@ class Grasp(Node):
         """One full cycle: view, measure, validate, pre-grasp, grasp, close, lift, place, release, back."""
         start = time.monotonic()
         self._ready_robot()
-        view = self.view_pose()
-        self._check(("view pose", view))
-        self._step("move to view pose")
-        self._move("move to view pose", view)
-        base_T_face, result = self._laser_measure()
+        base_T_face, result, view, settings, coarse = self._locate()
         self._step("validate")
         try:
-            waypoints = plan(base_T_face, view, self._settings())
+            waypoints = plan(base_T_face, view, settings)
         except PickRefused as err:
             raise CycleError("validate", str(err)) from None
         place = from_pose_vector(self.p["place_pose"])
@@ -393,7 +511,7 @@ class Grasp(Node):
         return {"ok": True, "part": result.get("part"), "face_pose_base": to_pose_vector(base_T_face).tolist(),
                 "commanded": {name: to_pose_vector(t).tolist() for name, t in route},
                 "camera_result": {k: result[k] for k in ("position", "normal", "radius", "stamp") if k in result},
-                "cycle_s": self.last_cycle_s, "dry_run": self.p["dry_run"]}
+                "coarse": coarse, "cycle_s": self.last_cycle_s, "dry_run": self.p["dry_run"]}
 
     def recover(self) -> dict:
         """Explicit recovery after a fault: unlock a protective stop and restart the control script."""

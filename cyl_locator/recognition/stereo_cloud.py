@@ -63,9 +63,15 @@ class DenseStereo:
         return out[0], out[1]
 
     def disparity(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """Disparity (px at ``scale``) of the rectified left image; values <= d_min are invalid."""
+        """Disparity (px at ``scale``) of the rectified left image; values <= d_min are invalid.
+
+        SGBM leaves the first d_min + numDisparities columns empty; padding both images on the left by
+        that much lets those columns match wherever their true disparity keeps them inside the right image.
+        """
         rl, rr = self.rectify(left, right)
-        return self.matcher.compute(rl, rr).astype(np.float32) / 16.0
+        pad = max(0, self.d_min + self.matcher.getNumDisparities())
+        rl, rr = (cv2.copyMakeBorder(i, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0) for i in (rl, rr))
+        return self.matcher.compute(rl, rr)[:, pad:].astype(np.float32) / 16.0
 
     def cloud(self, left: np.ndarray, right: np.ndarray) -> StereoCloud:
         """The points matched in the depth range."""

@@ -38,17 +38,54 @@ def face_in_base(base_T_tcp: np.ndarray, tcp_T_camera: np.ndarray, camera_T_face
     return base_T_tcp @ tcp_T_camera @ camera_T_face
 
 
+def check_range(base_T_face: np.ndarray, position: np.ndarray, normal: np.ndarray, max_offset: float,
+                max_tilt_deg: float, what: str) -> None:
+    """PickRefused when the face is out of a range around (``position``, ``normal``).
+
+    Out means the centre farther than ``max_offset`` (m) or the normal tilted more than ``max_tilt_deg``;
+    ``what`` names the range in the message.
+    """
+    offset = float(np.linalg.norm(base_T_face[:3, 3] - position))
+    if not np.isfinite(offset) or offset > max_offset:
+        raise PickRefused(f"part outside the {what}: {1000 * offset:.1f} mm from the expected position "
+                          f"(limit {1000 * max_offset:.0f} mm)")
+    n = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
+    tilt = float(np.degrees(np.arccos(np.clip(base_T_face[:3, 2] @ n, -1.0, 1.0))))
+    if tilt > max_tilt_deg:
+        raise PickRefused(f"part outside the {what}: face tilted {tilt:.1f}° from the expected normal "
+                          f"(limit {max_tilt_deg}°)")
+
+
 def check_detection_range(base_T_face: np.ndarray, s: PickSettings) -> None:
     """PickRefused when the measured face is farther from the expected pose than the detection range."""
-    offset = float(np.linalg.norm(base_T_face[:3, 3] - s.expected_position))
-    if not np.isfinite(offset) or offset > s.max_offset:
-        raise PickRefused(f"part outside the detection range: {1000 * offset:.1f} mm from the expected position "
-                          f"(limit {1000 * s.max_offset:.0f} mm)")
-    n = np.asarray(s.expected_normal, dtype=float) / np.linalg.norm(s.expected_normal)
-    tilt = float(np.degrees(np.arccos(np.clip(base_T_face[:3, 2] @ n, -1.0, 1.0))))
-    if tilt > s.max_tilt_deg:
-        raise PickRefused(f"part outside the detection range: face tilted {tilt:.1f}° from the expected normal "
-                          f"(limit {s.max_tilt_deg}°)")
+    check_range(base_T_face, s.expected_position, s.expected_normal, s.max_offset, s.max_tilt_deg,
+                "detection range")
+
+
+def target_frame(position: np.ndarray, toward_camera: np.ndarray) -> np.ndarray:
+    """base_T_target: origin at ``position``, z = ``toward_camera`` (unit), x = base x projected (else base y)."""
+    z = np.asarray(toward_camera, dtype=float) / np.linalg.norm(toward_camera)
+    x = np.array([1.0, 0.0, 0.0]) - z * z[0]
+    if np.linalg.norm(x) < 1e-6:
+        x = np.array([0.0, 1.0, 0.0]) - z * z[1]
+    x /= np.linalg.norm(x)
+    return transform(np.stack([x, np.cross(z, x), z], axis=1), position)
+
+
+def overview_direction(position: np.ndarray, normal: np.ndarray, tilt_deg: float) -> np.ndarray:
+    """Unit direction from the face to an overview camera (base frame).
+
+    ``normal`` tilted by ``tilt_deg`` toward the base's z axis (where the robot stands), so the camera sees
+    the part's side as well as its face.
+    """
+    n = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
+    inward = -np.asarray(position, dtype=float) * np.array([1.0, 1.0, 0.0])
+    inward -= n * (inward @ n)
+    if np.linalg.norm(inward) < 1e-6:  # straight above the base or the face turned toward it: tilt about base y
+        inward = np.array([1.0, 0.0, 0.0]) - n * n[0]
+    inward /= np.linalg.norm(inward)
+    t = np.radians(tilt_deg)
+    return np.cos(t) * n + np.sin(t) * inward
 
 
 def grasp_frame(base_T_face: np.ndarray, reference: np.ndarray) -> np.ndarray:

@@ -1,5 +1,7 @@
 """The whole simulated cell as processes: cyl-ursim, cyl-laser-sim, camera_driver (world mode), locator, grasp.
 
+With ``recognizer`` the recognizer runs too and the grasp node searches coarse to fine; without, it does not.
+
 Every ROS process gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, the given ROS_DOMAIN_ID and the loopback
 Fast DDS profile; the robot listens on its own loopback address. ``close`` stops everything it started.
 """
@@ -22,7 +24,7 @@ class Cell:
     """Start the simulated cell in ``work`` (logs, world and laser files); use as a context manager."""
 
     def __init__(self, work: Path, domain_id: int, robot_host: str = "127.0.0.3", part: str = "bobbin",
-                 grasp_params: tuple[str, ...] = (), max_runtime_s: float = 1800.0) -> None:
+                 grasp_params: tuple[str, ...] = (), max_runtime_s: float = 1800.0, recognizer: bool = False) -> None:
         self.work = Path(work)
         self.work.mkdir(parents=True, exist_ok=True)
         self.robot_host = robot_host
@@ -48,7 +50,11 @@ class Cell:
                                    "-p", f"sim.laser_state_file:={self.work / 'laser.json'}",
                                    "-p", f"sim.part:={part}"])
             self._start("locator", ["locator", *ros, "-p", "mode:=on_demand", "-p", "measure_timeout_s:=30.0"])
-            grasp = ["grasp", "--ros-args", "-p", f"robot_host:={robot_host}", "-p", f"laser_port:={self.laser_link}"]
+            if recognizer:
+                self._start("recognizer", ["recognizer", *ros, "-p", "mode:=on_demand"])
+            coarse = "stereo/recognizer/recognize" if recognizer else "''"
+            grasp = ["grasp", "--ros-args", "-p", f"robot_host:={robot_host}", "-p", f"laser_port:={self.laser_link}",
+                     "-p", f"recognizer_service:={coarse}"]
             for p in grasp_params:
                 grasp += ["-p", p]
             self._start("grasp", grasp)

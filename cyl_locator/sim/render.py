@@ -58,13 +58,15 @@ def albedo(scene: Scene, hits: Hits, focal_px: float) -> np.ndarray:
         footprint = hits.t[face] / focal_px
         rings = 1 + part.ring_contrast * band_limited_rings(rho, part.ring_period, phase, footprint)
         fibres = fractal_noise(loc[face, 0] / 0.0006, loc[face, 1] / 0.0006, seed + 23)
-        out[face] = part.albedo * rings * (0.88 + 0.24 * fibres)
+        winding = fractal_noise(loc[face, 0] / 0.002, loc[face, 1] / 0.002, seed + 29)
+        out[face] = part.albedo * rings * (0.88 + 0.24 * fibres) * (0.8 + 0.4 * winding)
     curved = (s == FILLET) | (s == SIDE) | (s == BORE)
     if np.any(curved):
         arc = np.arctan2(loc[curved, 1], loc[curved, 0]) * part.radius
         n = fractal_noise(arc / 0.001, loc[curved, 2] / 0.003, seed + 37)
+        winding = fractal_noise(arc / 0.002, loc[curved, 2] / 0.002, seed + 41)
         base = np.where(s[curved] == BORE, 0.3, part.side_albedo)
-        out[curved] = base * (0.85 + 0.3 * n)
+        out[curved] = base * (0.85 + 0.3 * n) * (0.8 + 0.4 * winding)
     return out
 
 
