@@ -31,13 +31,14 @@ demo: venv
 		|| echo "demo: the bad cases are refused with their reasons (or located), as they should be"
 	@echo "demo: stereo pairs, calibration and ground truth in $(DEMO_OUT)/ (bad cases in $(DEMO_OUT)/bad/);"
 	@echo "demo: cyl-locate results above, overlays in $(DEMO_OUT)/overlays/ and $(DEMO_OUT)/bad/overlays/"
-	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(BIN)/cyl-demo --cycles 10 --out $(DEMO_OUT)/cell
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(BIN)/cyl-demo --cycles 10 --far 3 --out $(DEMO_OUT)/cell
 
 bench: venv
 	$(BIN)/python bench/sim_render.py
 	$(BIN)/python bench/locator.py
 	$(BIN)/python bench/ros_pipeline.py
 	$(BIN)/python bench/recognition.py
+	$(BIN)/python bench/overview.py
 
 clean:
 	rm -rf $(VENV) build install log $(DEMO_OUT) *.egg-info

@@ -41,6 +41,7 @@
     # overview_pose: [x, y, z, rx, ry, rz]        # unset: derived from the expected face pose
     overview_distance: 0.5             # face distance from the rig at the derived overview pose
     overview_tilt_deg: 35.0            # the recognizer needs to see the part's side
+    overview_azimuths_deg: [0.0, 90.0] # overviews tried in turn: tilt azimuth, 0 toward the robot, 90 counter-clockwise
     search_radius_m: 0.15              # a part found farther from the expected position is not picked
     search_tilt_deg: 30.0
     move_timeout_margin_s: 5.0

@@ -69,6 +69,7 @@ def test_no_part_in_the_search_range_stops_before_any_move_toward_it(cell, offse
     assert not ok and reply["step"] == "recognize" and "measurement refused" in reply["error"], reply
     assert words in reply["error"], reply
     world = c.robot(cmd="state")
-    # still at the overview pose (TCP 0.44 m high; the view pose is at 0.38 m, every grasp waypoint lower)
-    assert world["tcp_pose"][2] > 0.42 and not world["gripper_closed"]
+    assert "overview pose: " in reply["error"] and "overview pose 2: " in reply["error"]  # both overviews tried
+    # still at an overview pose (TCP above 0.4 m; the pre-grasp would be at 0.2 m), nothing grasped
+    assert world["tcp_pose"][2] > 0.3 and not world["gripper_closed"]
     assert all(c.alive().values())

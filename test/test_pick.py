@@ -109,3 +109,6 @@ def test_overview_direction_tilts_the_normal_toward_the_robot():
     assert np.allclose(d[:2] / np.linalg.norm(d[:2]), toward_base)
     assert np.allclose(overview_direction(np.array([0.0, 0.0, 0.3]), np.array([0, 0, 1.0]), 20.0),
                        [np.sin(np.radians(20)), 0.0, np.cos(np.radians(20))])  # above the base: about base y
+    turned = overview_direction(np.array([-0.45, -0.25, 0.12]), np.array([0, 0, 1.0]), 35.0, 90.0)
+    assert np.isclose(np.degrees(np.arccos(turned[2])), 35.0)
+    assert np.allclose(turned[:2] / np.linalg.norm(turned[:2]), [-toward_base[1], toward_base[0]])  # counter-clockwise

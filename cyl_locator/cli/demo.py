@@ -1,4 +1,7 @@
-"""cyl-demo: pick cycles in the simulated cell (cyl-ursim, cyl-laser-sim, camera_driver, locator, grasp)."""
+"""cyl-demo: pick cycles in the simulated cell (cyl-ursim, cyl-laser-sim, camera_driver, locator, grasp).
+
+With ``--far`` the recognizer runs too, and parts placed out of the laser's reach are found coarse to fine.
+"""
 
 import argparse
 import json
@@ -26,20 +29,32 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=1, help="random placements seed")
     parser.add_argument("--max-offset", type=float, default=0.025, help="placement offset per axis (m)")
     parser.add_argument("--max-tilt", type=float, default=3.0, help="placement tilt (deg)")
+    parser.add_argument("--far", type=int, default=0, help="of the cycles, the last N place the part 50-80 mm off "
+                        "nominal (not toward the robot), out of the laser's reach: found coarse to fine with the "
+                        "recognizer (default 0)")
     parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID") or 64),
                         help="ROS_DOMAIN_ID of the cell's processes (default: $ROS_DOMAIN_ID or 64)")
     return parser
 
 
-def placement(rng: np.random.Generator, part: str, max_offset: float, max_tilt_deg: float) -> list[float]:
-    """A face pose vector in base: on the table near the expected spot, slightly tilted, turned at random."""
+def placement(rng: np.random.Generator, part: str, max_offset: float, max_tilt_deg: float,
+              far: bool = False) -> list[float]:
+    """A face pose vector in base: on the table near the expected spot, slightly tilted, turned at random.
+
+    ``far``: 50-80 mm from the expected spot instead, in any direction but the robot's (within 60° of it the
+    default overview sees the part too steeply to recognise it reliably: bench/results/overview.md).
+    """
     tilt = np.deg2rad(max_tilt_deg) * np.sqrt(rng.uniform())
     direction = rng.uniform(0, 2 * np.pi)
     axis = np.array([np.cos(direction), np.sin(direction), 0.0])
     spin = from_pose_vector([0, 0, 0, 0, 0, rng.uniform(-np.pi, np.pi)])
     lean = from_pose_vector([0, 0, 0, *(tilt * axis)])
     r = (lean @ spin)[:3, :3]
-    xy = np.array(TABLE_XY) + rng.uniform(-max_offset, max_offset, 2)
+    if far:
+        angle = np.arctan2(-TABLE_XY[1], -TABLE_XY[0]) + np.radians(rng.uniform(60.0, 300.0))
+        xy = np.array(TABLE_XY) + rng.uniform(0.05, 0.08) * np.array([np.cos(angle), np.sin(angle)])
+    else:
+        xy = np.array(TABLE_XY) + rng.uniform(-max_offset, max_offset, 2)
     return [float(xy[0]), float(xy[1]), PARTS[part], *rotation_vector(r).tolist()]
 
 
@@ -58,12 +73,12 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     print(f"demo: starting the simulated cell (logs in {args.out})", flush=True)
-    with Cell(args.out, domain_id=args.domain_id) as cell:
+    with Cell(args.out, domain_id=args.domain_id, recognizer=args.far > 0) as cell:
         client = RosClient("cyl_demo")
         try:
             for k in range(args.cycles):
                 part = str(rng.choice(list(PARTS)))
-                true_face = placement(rng, part, args.max_offset, args.max_tilt)
+                true_face = placement(rng, part, args.max_offset, args.max_tilt, far=k >= args.cycles - args.far)
                 cell.robot(cmd="set_part", name=part, face_pose=true_face)
                 client.set_parameters("/grasp", expected_face_position=[*TABLE_XY, PARTS[part]])
                 start = time.monotonic()
@@ -77,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
                     measured = np.array(reply["face_pose_base"])
                     truth = from_pose_vector(true_face)
                     row["measured_face"] = measured.tolist()
+                    row["coarse"] = (reply.get("coarse") or {}).get("part")
                     row["position_error_mm"] = 1000 * float(np.linalg.norm(measured[:3] - truth[:3, 3]))
                     normal = from_pose_vector(measured)[:3, 2]
                     row["normal_error_deg"] = float(np.degrees(np.arccos(np.clip(normal @ truth[:3, 2], -1, 1))))
@@ -108,6 +124,7 @@ def _row_text(r: dict) -> str:
         return (f"{head}  measured ({1000 * m[0]:7.1f}, {1000 * m[1]:7.1f}, {1000 * m[2]:6.1f}) mm  pose error "
                 f"{r['position_error_mm']:.3f} mm {r['normal_error_deg']:.2f}°  grasp error "
                 f"{r['grasp_error_mm']:.3f} mm  {r['cycle_s']:.1f} s  "
+                f"{'coarse to fine (' + r['coarse'] + ')  ' if r.get('coarse') else ''}"
                 f"{'picked' if r['ok'] else 'FAILED: ' + r['error']}")
     return f"{head}  FAILED at {r['step']}: {r['error']}  {r['cycle_s']:.1f} s"
 
@@ -120,8 +137,8 @@ def _report(out: Path, rows: list[dict]) -> None:
 
     (out / "report.json").write_text(json.dumps(rows, indent=2))
     lines = ["# Simulated cell: pick cycles", "",
-             "| cycle | part | true face (mm) | measured (mm) | pose error (mm) | normal (°) | grasp error (mm) | "
-             "cycle (s) | result |", "|---|---|---|---|---|---|---|---|---|"]
+             "| cycle | part | true face (mm) | coarse search | measured (mm) | pose error (mm) | normal (°) | "
+             "grasp error (mm) | cycle (s) | result |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         t = ", ".join(f"{1000 * v:.1f}" for v in r["true_face"][:3])
         m = ", ".join(f"{1000 * v:.1f}" for v in r["measured_face"][:3]) if "measured_face" in r else "–"
@@ -129,7 +146,9 @@ def _report(out: Path, rows: list[dict]) -> None:
         ne = f"{r['normal_error_deg']:.2f}" if "normal_error_deg" in r else "–"
         ge = f"{r['grasp_error_mm']:.3f}" if "grasp_error_mm" in r else "–"
         result = "picked" if r["ok"] else f"failed at {r['step'] or 'grasp'}: {r['error']}"
-        lines.append(f"| {r['cycle']} | {r['part']} | {t} | {m} | {pe} | {ne} | {ge} | {r['cycle_s']:.1f} | {result} |")
+        coarse = f"found {r['coarse']}" if r.get("coarse") else "–"
+        lines.append(f"| {r['cycle']} | {r['part']} | {t} | {coarse} | {m} | {pe} | {ne} | {ge} | {r['cycle_s']:.1f} | "
+                     f"{result} |")
     (out / "report.md").write_text("\n".join(lines) + "\n")
     good = [r for r in rows if "grasp_error_mm" in r]
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))

@@ -43,8 +43,9 @@ from cyl_locator.robot.pick import (
     overview_direction,
     plan,
     target_frame,
+    tcp_seeing,
 )
-from cyl_locator.robot.poses import face_transform, from_pose_vector, inverse, to_pose_vector
+from cyl_locator.robot.poses import face_transform, from_pose_vector, to_pose_vector
 from cyl_locator.robot.ur_client import URClient, URError
 from cyl_locator.robot.ur_kinematics import Arm
 
@@ -66,6 +67,10 @@ class MeasurementRefused(CycleError):  # noqa: N818 (an outcome, like PickRefuse
     """The locator answered but found no measurable part: a coarse search may still find it."""
 
 
+class CoarseMiss(CycleError):  # noqa: N818 (an outcome)
+    """The recognizer found no part in the search range from one overview pose: another one may."""
+
+
 def _vector(n: int):
     def check(value: object) -> str | None:
         if value is None:
@@ -73,6 +78,11 @@ def _vector(n: int):
         v = list(value)
         return None if len(v) == n and all(math.isfinite(x) for x in v) else f"needs {n} finite numbers, got {v}"
     return check
+
+
+def _angles(value: object) -> str | None:
+    v = list(value)
+    return None if 1 <= len(v) <= 8 and all(math.isfinite(x) for x in v) else f"needs 1 to 8 finite angles, got {v}"
 
 
 def parameter_table() -> tuple[Param, ...]:
@@ -131,6 +141,9 @@ def parameter_table() -> tuple[Param, ...]:
               low=0.3, high=1.0),
         Param("overview_tilt_deg", 35.0, "tilt of the derived overview from the expected normal: the recognizer "
               "needs to see the part's side (deg)", low=0.0, high=60.0),
+        Param("overview_azimuths_deg", [0.0, 90.0], "derived overviews, tried in turn until one finds the part: "
+              "azimuths of the tilt about the expected normal, 0 toward the robot, 90 a quarter turn "
+              "counter-clockwise seen from above (deg)", check=_angles),
         Param("search_radius_m", 0.15, "coarse search range: a part farther from the expected position is not "
               "picked (m)", low=0.001, high=1.0),
         Param("search_tilt_deg", 30.0, "coarse search range: largest normal tilt from the expected one (deg)",
@@ -312,27 +325,26 @@ class Grasp(Node):
                             approach=self.p["approach_m"], grasp_depth=self.p["grasp_depth_m"], lift=self.p["lift_m"],
                             workspace_min=tuple(self.p["workspace_min"]), workspace_max=tuple(self.p["workspace_max"]))
 
-    def _seeing(self, base_T_target: np.ndarray, distance: float) -> np.ndarray:
-        """base_T_tcp putting the target on the rig's viewing axis at ``distance``, its z toward the rig."""
-        mid = 0.5 * (self.rig.camera_centre("left") + self.rig.camera_centre("right"))
-        axis = self.rig.viewing_axis()
-        camera_T_target = face_transform(mid + distance * axis, -axis)
-        return base_T_target @ inverse(camera_T_target) @ inverse(self.tcp_T_camera)
-
     def view_pose(self) -> np.ndarray:
         """base_T_tcp to measure from: the parameter, or the expected face at the rig's working point."""
         if self.p["view_pose"] is not None:
             return from_pose_vector(self.p["view_pose"])
-        return self._seeing(target_frame(self.p["expected_face_position"], self.p["expected_face_normal"]),
-                            self.p["working_distance"])
+        target = target_frame(self.p["expected_face_position"], self.p["expected_face_normal"])
+        return tcp_seeing(self.rig, self.tcp_T_camera, target, self.p["working_distance"])
 
-    def overview_pose(self) -> np.ndarray:
-        """base_T_tcp of the coarse search: the parameter, or the expected face seen from above and aside."""
+    def overview_poses(self) -> list[np.ndarray]:
+        """base_T_tcp of the coarse search, tried in turn.
+
+        The parameter, or the expected face seen from above and aside: tilted toward the robot, turned by
+        each of ``overview_azimuths_deg``.
+        """
         if self.p["overview_pose"] is not None:
-            return from_pose_vector(self.p["overview_pose"])
-        position = self.p["expected_face_position"]
-        toward = overview_direction(position, self.p["expected_face_normal"], self.p["overview_tilt_deg"])
-        return self._seeing(target_frame(position, toward), self.p["overview_distance"])
+            return [from_pose_vector(self.p["overview_pose"])]
+        position, normal = self.p["expected_face_position"], self.p["expected_face_normal"]
+        return [tcp_seeing(self.rig, self.tcp_T_camera,
+                           target_frame(position, overview_direction(position, normal, self.p["overview_tilt_deg"],
+                                                                     azimuth)), self.p["overview_distance"])
+                for azimuth in self.p["overview_azimuths_deg"]]
 
     def _call(self, client, step: str, timeout: float) -> tuple[dict, np.ndarray]:
         """A Trigger call made while the arm stands still: (answer JSON, base_T_tcp at the call).
@@ -374,30 +386,48 @@ class Grasp(Node):
         return base_T_face, result
 
     def _recognize(self, why: str) -> tuple[np.ndarray, dict]:
-        """base_T_face of the recognised part nearest the expected position, inside the search range."""
+        """base_T_face of the recognised part nearest the expected position, inside the search range.
+
+        CoarseMiss when nothing usable was recognised (another overview may find it); CycleError on faults.
+        """
         step = "recognize"
         try:
             result, base_T_tcp = self._call(self.recognize_client, step, self.p["recognize_timeout_s"])
         except CycleError as err:
             raise CycleError(step, f"{why}; coarse search failed: {err.reason}") from None
         if not result.get("ok"):
-            raise CycleError(step, f"{why}; coarse search found nothing: {result.get('error', 'no reason given')}")
+            raise CoarseMiss(step, f"coarse search found nothing: {result.get('error', 'no reason given')}")
         found = []
         for obj in result.get("objects", []):
             position, normal = np.array(obj["position"], dtype=float), np.array(obj["normal"], dtype=float)
             if np.all(np.isfinite(position)) and np.all(np.isfinite(normal)) and np.linalg.norm(normal) > 0.5:
                 found.append((face_in_base(base_T_tcp, self.tcp_T_camera, face_transform(position, normal)), obj))
         if not found:
-            raise CycleError(step, f"{why}; coarse search: no usable pose in the recognizer's answer")
+            raise CoarseMiss(step, "coarse search: no usable pose in the recognizer's answer")
         expected = np.array(self.p["expected_face_position"])
         base_T_face, obj = min(found, key=lambda f: float(np.linalg.norm(f[0][:3, 3] - expected)))
         try:
-            check_range(base_T_face, expected, np.array(self.p["expected_face_normal"]), self.p["search_radius_m"],
-                        self.p["search_tilt_deg"], "search range")
+            self._check_search_range(base_T_face)
         except PickRefused as err:
-            raise CycleError(step, f"{why}; the nearest recognised {obj.get('part', 'part')} is {err}") from None
+            raise CoarseMiss(step, f"the nearest recognised {obj.get('part', 'part')} is {err}") from None
         return base_T_face, {"part": obj.get("part"), "face_pose_base": to_pose_vector(base_T_face).tolist(),
                              "fitness": obj.get("fitness")}
+
+    def _coarse_search(self, why: str) -> tuple[np.ndarray, dict]:
+        """Recognise from each overview pose in turn until a part in the search range is found."""
+        misses = []
+        for k, overview in enumerate(self.overview_poses()):
+            name = "overview pose" if k == 0 else f"overview pose {k + 1}"
+            self._check((name, overview))
+            self._step(f"move to {name}")
+            self._move(f"move to {name}", overview)
+            self._step("recognize")
+            try:
+                return self._recognize(why)
+            except CoarseMiss as miss:
+                misses.append(f"{name}: {miss.reason}")
+                self.get_logger().warning(f"{misses[-1]}")
+        raise CycleError("recognize", f"{why}; " + "; ".join(misses))
 
     def _locate(self) -> tuple[np.ndarray, dict, np.ndarray, PickSettings, dict | None]:
         """Measure at the view pose; when the part is not measurable there, coarse to fine.
@@ -427,25 +457,24 @@ class Grasp(Node):
                     return base_T_face, result, view, settings, None
                 why = str(err)
         self.get_logger().warning(f"{why}: coarse search from the overview pose")
-        overview = self.overview_pose()
-        self._check(("overview pose", overview))
-        self._step("move to overview pose")
-        self._move("move to overview pose", overview)
-        self._step("recognize")
-        coarse, coarse_info = self._recognize(why)
+        coarse, coarse_info = self._coarse_search(why)
         settings = dataclasses.replace(settings, expected_position=coarse[:3, 3], expected_normal=coarse[:3, 2])
-        view = self._seeing(target_frame(coarse[:3, 3], coarse[:3, 2]), self.p["working_distance"])
+        view = tcp_seeing(self.rig, self.tcp_T_camera, target_frame(coarse[:3, 3], coarse[:3, 2]),
+                          self.p["working_distance"])
         self._check(("view over the part", view))
         self._step("move over the part")
         self._move("move over the part", view)
         base_T_face, result = self._laser_measure()
         try:
-            check_range(base_T_face, np.array(self.p["expected_face_position"]),
-                        np.array(self.p["expected_face_normal"]), self.p["search_radius_m"],
-                        self.p["search_tilt_deg"], "search range")
+            self._check_search_range(base_T_face)
         except PickRefused as err:
             raise CycleError("validate", str(err)) from None
         return base_T_face, result, view, settings, coarse_info
+
+    def _check_search_range(self, base_T_face: np.ndarray) -> None:
+        """PickRefused when a face is farther from the expected pose than the coarse search may look."""
+        check_range(base_T_face, np.array(self.p["expected_face_position"]), np.array(self.p["expected_face_normal"]),
+                    self.p["search_radius_m"], self.p["search_tilt_deg"], "search range")
 
     # ---- actions ----------------------------------------------------------------------------------------
     def measure_in_base(self) -> dict:

@@ -60,13 +60,18 @@ def rounded_cylinder_sdf(local: np.ndarray, shape: Cylinder) -> np.ndarray:
     return np.maximum(top, -(local[..., 2] + shape.length))
 
 
-def ray_miss(origin: np.ndarray, directions: np.ndarray, centre: np.ndarray, normal: np.ndarray,
-             shape: Cylinder) -> np.ndarray:
-    """Smallest signed distance (m) between each ray and the part (0 for a grazing ray, < 0 if it enters)."""
+def _part_frame_rays(origin: np.ndarray, directions: np.ndarray, centre: np.ndarray,
+                     normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ray origin (3,) and directions (N, 3) in the part frame."""
     frame = _frame(normal)
-    o = frame @ (origin - centre)
-    d = directions @ frame.T
-    # the ray's closest approach to the part's centre, then a window around it, refined twice
+    return frame @ (origin - centre), directions @ frame.T
+
+
+def closest_approach(origin: np.ndarray, directions: np.ndarray, centre: np.ndarray, normal: np.ndarray,
+                     shape: Cylinder) -> tuple[np.ndarray, np.ndarray]:
+    """(miss, t): each ray's smallest signed distance (m) to the part and the ray parameter where it occurs."""
+    o, d = _part_frame_rays(origin, directions, centre, normal)
+    # the ray's closest approach to the part's centre, then a window around it, refined
     mid = centre - normal * shape.length / 2
     t0 = (mid - origin) @ directions.T
     reach = shape.length / 2 + shape.radius
@@ -78,7 +83,20 @@ def ray_miss(origin: np.ndarray, directions: np.ndarray, centre: np.ndarray, nor
         step = (hi - lo) / (_SAMPLES - 1)
         centre_t = t[np.arange(len(t)), k]
         lo, hi = centre_t - 2 * step, centre_t + 2 * step
-    return sdf[np.arange(len(sdf)), k]
+    return sdf[np.arange(len(sdf)), k], centre_t
+
+
+def ray_miss(origin: np.ndarray, directions: np.ndarray, centre: np.ndarray, normal: np.ndarray,
+             shape: Cylinder) -> np.ndarray:
+    """Smallest signed distance (m) between each ray and the part (0 for a grazing ray, < 0 if it enters)."""
+    return closest_approach(origin, directions, centre, normal, shape)[0]
+
+
+def _sdf_along(origin: np.ndarray, directions: np.ndarray, t: np.ndarray, centre: np.ndarray, normal: np.ndarray,
+               shape: Cylinder) -> np.ndarray:
+    """The part's signed distance at the ray points origin + t * direction."""
+    o, d = _part_frame_rays(origin, directions, centre, normal)
+    return rounded_cylinder_sdf(o + t[:, None] * d, shape)
 
 
 def fit_silhouette(origin: np.ndarray, directions: np.ndarray, shape: Cylinder, centre: np.ndarray,
@@ -101,13 +119,28 @@ def fit_silhouette(origin: np.ndarray, directions: np.ndarray, shape: Cylinder, 
             return centre + base[:, 0] * x[0] + base[:, 1] * x[1], normal
         return x[:3], (base @ rotation_matrix(np.array([x[3], x[4], 0.0])))[:, 2]
 
+    last: dict[str, np.ndarray] = {}
+
     def residuals(x: np.ndarray) -> np.ndarray:
-        return ray_miss(origin, directions, *unpack(x), shape)
+        miss, last["t"] = closest_approach(origin, directions, *unpack(x), shape)
+        last["x"], last["miss"] = x.copy(), miss
+        return miss
+
+    def jacobian(x: np.ndarray) -> np.ndarray:
+        """Each miss is a minimum over its ray: to first order its change is the SDF's at the fixed closest point."""
+        if "x" not in last or not np.array_equal(last["x"], x):
+            residuals(x)
+        columns = []
+        for i, h in enumerate(steps):
+            moved = x.copy()
+            moved[i] += h
+            columns.append((_sdf_along(origin, directions, last["t"], *unpack(moved), shape) - last["miss"]) / h)
+        return np.stack(columns, axis=1)
 
     x0 = np.zeros(2) if plane_d is not None else np.concatenate([centre, [0.0, 0.0]])
     scale = [0.001] * 2 if plane_d is not None else [0.001] * 3 + [0.01] * 2
-    fit = least_squares(residuals, x0, loss="soft_l1", f_scale=scale_m, x_scale=scale, diff_step=1e-6,
-                        max_nfev=60)
+    steps = [1e-4 * s for s in scale]  # 0.1 µm, 1 µrad
+    fit = least_squares(residuals, x0, jac=jacobian, loss="soft_l1", f_scale=scale_m, x_scale=scale, max_nfev=60)
     c, n = unpack(fit.x)
     miss = ray_miss(origin, directions, c, n, shape)
     good = np.abs(miss) < 3 * scale_m

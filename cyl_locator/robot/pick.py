@@ -10,7 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cyl_locator.robot.poses import angle_between, transform
+from cyl_locator.calibration import StereoRig
+from cyl_locator.robot.poses import angle_between, face_transform, inverse, transform
 from cyl_locator.robot.ur_kinematics import Arm, UnreachableError
 
 
@@ -72,11 +73,20 @@ def target_frame(position: np.ndarray, toward_camera: np.ndarray) -> np.ndarray:
     return transform(np.stack([x, np.cross(z, x), z], axis=1), position)
 
 
-def overview_direction(position: np.ndarray, normal: np.ndarray, tilt_deg: float) -> np.ndarray:
+def tcp_seeing(rig: StereoRig, tcp_T_camera: np.ndarray, base_T_target: np.ndarray, distance: float) -> np.ndarray:
+    """base_T_tcp putting the target on the rig's viewing axis at ``distance`` (m), its z toward the rig."""
+    mid = 0.5 * (rig.camera_centre("left") + rig.camera_centre("right"))
+    axis = rig.viewing_axis()
+    return base_T_target @ inverse(face_transform(mid + distance * axis, -axis)) @ inverse(tcp_T_camera)
+
+
+def overview_direction(position: np.ndarray, normal: np.ndarray, tilt_deg: float,
+                       azimuth_deg: float = 0.0) -> np.ndarray:
     """Unit direction from the face to an overview camera (base frame).
 
-    ``normal`` tilted by ``tilt_deg`` toward the base's z axis (where the robot stands), so the camera sees
-    the part's side as well as its face.
+    ``normal`` tilted by ``tilt_deg`` toward the base's z axis (where the robot stands), turned by
+    ``azimuth_deg`` about the normal (90: to the robot's left), so the camera sees the part's side as well
+    as its face.
     """
     n = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
     inward = -np.asarray(position, dtype=float) * np.array([1.0, 1.0, 0.0])
@@ -84,6 +94,8 @@ def overview_direction(position: np.ndarray, normal: np.ndarray, tilt_deg: float
     if np.linalg.norm(inward) < 1e-6:  # straight above the base or the face turned toward it: tilt about base y
         inward = np.array([1.0, 0.0, 0.0]) - n * n[0]
     inward /= np.linalg.norm(inward)
+    a = np.radians(azimuth_deg)
+    inward = np.cos(a) * inward + np.sin(a) * np.cross(n, inward)
     t = np.radians(tilt_deg)
     return np.cos(t) * n + np.sin(t) * inward
 
