@@ -30,8 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-offset", type=float, default=0.025, help="placement offset per axis (m)")
     parser.add_argument("--max-tilt", type=float, default=3.0, help="placement tilt (deg)")
     parser.add_argument("--far", type=int, default=0, help="of the cycles, the last N place the part 50-80 mm off "
-                        "nominal (not toward the robot), out of the laser's reach: found coarse to fine with the "
-                        "recognizer (default 0)")
+                        "nominal, out of the laser's reach: found coarse to fine with the recognizer (default 0)")
     parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID") or 64),
                         help="ROS_DOMAIN_ID of the cell's processes (default: $ROS_DOMAIN_ID or 64)")
     return parser
@@ -41,8 +40,7 @@ def placement(rng: np.random.Generator, part: str, max_offset: float, max_tilt_d
               far: bool = False) -> list[float]:
     """A face pose vector in base: on the table near the expected spot, slightly tilted, turned at random.
 
-    ``far``: 50-80 mm from the expected spot instead, in any direction but the robot's (within 60° of it the
-    default overview sees the part too steeply to recognise it reliably: bench/results/overview.md).
+    ``far``: 50-80 mm from the expected spot instead, in any direction.
     """
     tilt = np.deg2rad(max_tilt_deg) * np.sqrt(rng.uniform())
     direction = rng.uniform(0, 2 * np.pi)
@@ -51,7 +49,7 @@ def placement(rng: np.random.Generator, part: str, max_offset: float, max_tilt_d
     lean = from_pose_vector([0, 0, 0, *(tilt * axis)])
     r = (lean @ spin)[:3, :3]
     if far:
-        angle = np.arctan2(-TABLE_XY[1], -TABLE_XY[0]) + np.radians(rng.uniform(60.0, 300.0))
+        angle = rng.uniform(0.0, 2 * np.pi)
         xy = np.array(TABLE_XY) + rng.uniform(0.05, 0.08) * np.array([np.cos(angle), np.sin(angle)])
     else:
         xy = np.array(TABLE_XY) + rng.uniform(-max_offset, max_offset, 2)

@@ -433,9 +433,10 @@ class Grasp(Node):
         """Measure at the view pose; when the part is not measurable there, coarse to fine.
 
         Returns (base_T_face, locator result, the view it was measured from, the settings it is validated
-        against, the coarse search's result or None). Coarse to fine: recognise from the overview pose, move
-        the rig over the recognised part, measure again; that measurement must lie in the detection range
-        around the coarse pose and in the search range around the expected one.
+        against, the coarse search's result or None). Coarse to fine: recognise from the overview poses, move
+        the rig over the recognised part, measure again (and once more centred on that measurement when it
+        lies outside the detection range around the coarse pose); the measurement must lie in the detection
+        range around the pose it was measured over and in the search range around the expected one.
         """
         settings = self._settings()
         view = self.view_pose()
@@ -458,18 +459,36 @@ class Grasp(Node):
                 why = str(err)
         self.get_logger().warning(f"{why}: coarse search from the overview pose")
         coarse, coarse_info = self._coarse_search(why)
-        settings = dataclasses.replace(settings, expected_position=coarse[:3, 3], expected_normal=coarse[:3, 2])
-        view = tcp_seeing(self.rig, self.tcp_T_camera, target_frame(coarse[:3, 3], coarse[:3, 2]),
+        base_T_face, result, view, settings = self._measure_over(coarse, settings, "move over the part")
+        try:
+            check_detection_range(base_T_face, settings)
+        except PickRefused as err:  # a coarse pose off by more than the range: centre on the measurement, once
+            self.get_logger().warning(f"{err}: measuring again centred on the measured part")
+            base_T_face, result, view, settings = self._measure_over(base_T_face, settings, "re-centre")
+        return base_T_face, result, view, settings, coarse_info
+
+    def _measure_over(self, guess: np.ndarray, settings: PickSettings,
+                      step: str) -> tuple[np.ndarray, dict, np.ndarray, PickSettings]:
+        """Move the rig over a face guess (base_T_face) and measure: (face, result, view, settings around the guess).
+
+        The guess and the measurement must lie in the search range.
+        """
+        try:
+            self._check_search_range(guess)
+        except PickRefused as err:
+            raise CycleError("validate", str(err)) from None
+        view = tcp_seeing(self.rig, self.tcp_T_camera, target_frame(guess[:3, 3], guess[:3, 2]),
                           self.p["working_distance"])
-        self._check(("view over the part", view))
-        self._step("move over the part")
-        self._move("move over the part", view)
+        self._check((step, view))
+        self._step(step)
+        self._move(step, view)
         base_T_face, result = self._laser_measure()
         try:
             self._check_search_range(base_T_face)
         except PickRefused as err:
             raise CycleError("validate", str(err)) from None
-        return base_T_face, result, view, settings, coarse_info
+        settings = dataclasses.replace(settings, expected_position=guess[:3, 3], expected_normal=guess[:3, 2])
+        return base_T_face, result, view, settings
 
     def _check_search_range(self, base_T_face: np.ndarray) -> None:
         """PickRefused when a face is farther from the expected pose than the coarse search may look."""
