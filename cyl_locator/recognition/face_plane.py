@@ -18,6 +18,7 @@ from cyl_locator.robot.poses import rotation_matrix
 
 MAX_PIXELS = 6000
 SMOOTH_PX = 1.5
+RIGHT_MARGIN_PX = 24  # how far the face may move in the right image during the fit
 
 
 @dataclass(frozen=True)
@@ -64,10 +65,7 @@ def face_pixels(rig: StereoRig, centre: np.ndarray, normal: np.ndarray, radius: 
 
 
 def _bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Image values at sub-pixel points, in float64.
-
-    Not cv2.remap: it rounds positions to 1/32 px, which leaves the finite-difference Jacobian zero.
-    """
+    """Image values at sub-pixel points, in float64 (cv2.remap would round the positions to 1/32 px)."""
     h, w = image.shape
     x = np.clip(uv[:, 0], 0, w - 1.001)
     y = np.clip(uv[:, 1], 0, h - 1.001)
@@ -78,12 +76,21 @@ def _bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy
 
 
+def _smoothed_window(image: np.ndarray, points: np.ndarray, margin: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The image around ``points`` (+ ``margin`` px), Gaussian-smoothed in float32, and its top-left corner."""
+    pad = margin + int(np.ceil(4 * SMOOTH_PX))
+    h, w = image.shape
+    lo = np.clip(np.floor(points.min(axis=0)).astype(int) - pad, 0, [w - 2, h - 2])
+    hi = np.clip(np.ceil(points.max(axis=0)).astype(int) + pad + 1, lo + 2, [w, h])
+    window = image[lo[1]:hi[1], lo[0]:hi[0]].astype(np.float32)
+    return cv2.GaussianBlur(window, (0, 0), SMOOTH_PX), lo
+
+
 def refine_face_plane(rig: StereoRig, left: np.ndarray, right: np.ndarray, pixels: np.ndarray,
                       normal: np.ndarray, d: float) -> FacePlane:
     """The plane (start: n . x = d) best mapping the left ``pixels`` onto the right image."""
-    gl = cv2.GaussianBlur(left.astype(np.float32), (0, 0), SMOOTH_PX)
-    gr = cv2.GaussianBlur(right.astype(np.float32), (0, 0), SMOOTH_PX)
-    values = gl[pixels[:, 1].astype(int), pixels[:, 0].astype(int)].astype(float)
+    gl, left_at = _smoothed_window(left, pixels)
+    values = gl[pixels[:, 1].astype(int) - left_at[1], pixels[:, 0].astype(int) - left_at[0]].astype(float)
     origin, rays = rig.rays("left", pixels)
     basis = _basis(normal)
 
@@ -91,16 +98,44 @@ def refine_face_plane(rig: StereoRig, left: np.ndarray, right: np.ndarray, pixel
         n = (basis @ rotation_matrix(np.array([x[0], x[1], 0.0])))[:, 2]
         return n, d + x[2]
 
-    def residuals(x: np.ndarray) -> np.ndarray:
+    steps = (1e-4, 1e-4, 1e-6)  # rad, rad, m
+    last: dict[str, object] = {}
+
+    def in_right(x: np.ndarray) -> np.ndarray:
+        """Where the left pixels fall in the right image for plane parameters ``x``."""
         n, dist = plane(x)
         t = (dist - origin @ n) / (rays @ n)
-        uv = rig.project("right", origin + t[:, None] * rays)
+        return rig.project("right", origin + t[:, None] * rays)
+
+    gr, right_at = _smoothed_window(right, in_right(np.zeros(3)), RIGHT_MARGIN_PX)
+
+    def right_pixels(x: np.ndarray) -> np.ndarray:
+        return in_right(x) - right_at  # in the smoothed window
+    gu = cv2.Sobel(gr, cv2.CV_32F, 1, 0, ksize=3, scale=1 / 8)
+    gv = cv2.Sobel(gr, cv2.CV_32F, 0, 1, ksize=3, scale=1 / 8)
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        uv = right_pixels(x)
         seen = _bilinear(gr, uv)
         a = np.column_stack([seen, np.ones_like(seen)])  # gain and offset between the cameras
         coef, *_ = np.linalg.lstsq(a, values, rcond=None)
+        last.update(x=x.copy(), uv=uv, gain=coef[0])
         return values - a @ coef
 
-    fit = least_squares(residuals, np.zeros(3), loss="soft_l1", f_scale=5.0, x_scale=[0.005, 0.005, 0.0005],
-                        diff_step=[1e-4, 1e-4, 1e-6], max_nfev=100)
+    def jacobian(x: np.ndarray) -> np.ndarray:
+        """The right image's gradient times the pixels' motion; gain and offset held (variable projection)."""
+        if "x" not in last or not np.array_equal(last["x"], x):
+            residuals(x)
+        uv = last["uv"]
+        grad = np.stack([_bilinear(gu, uv), _bilinear(gv, uv)], axis=1)
+        columns = []
+        for i, h in enumerate(steps):
+            moved = x.copy()
+            moved[i] += h
+            columns.append(-last["gain"] * np.sum(grad * (right_pixels(moved) - uv), axis=1) / h)
+        return np.stack(columns, axis=1)
+
+    fit = least_squares(residuals, np.zeros(3), jac=jacobian, loss="soft_l1", f_scale=5.0,
+                        x_scale=[0.005, 0.005, 0.0005], max_nfev=100)
     n, dist = plane(fit.x)
     return FacePlane(n, float(dist), float(np.sqrt(np.mean(fit.fun**2))), len(pixels))
