@@ -70,18 +70,18 @@ def dominant_plane(points: np.ndarray, threshold: float, iterations: int = 200, 
     require(points, 3, "plane fit")
     rng = rng if rng is not None else np.random.default_rng(0)
     subset = points[rng.choice(len(points), sample, replace=False)] if len(points) > sample else points
-    best, best_count = None, 2
-    for a, b, c in rng.integers(0, len(subset), size=(iterations, 3)):
-        normal = np.cross(subset[b] - subset[a], subset[c] - subset[a])
-        norm = np.linalg.norm(normal)
-        if norm < 1e-12:
-            continue
-        normal /= norm
-        count = int(np.count_nonzero(np.abs((subset - subset[a]) @ normal) < threshold))
-        if count > best_count:
-            best, best_count = Plane(normal, float(-normal @ subset[a])), count
-    if best is None:
+    a, b, c = subset[rng.integers(0, len(subset), size=(iterations, 3))].transpose(1, 0, 2)
+    normals = np.cross(b - a, c - a)
+    norms = np.linalg.norm(normals, axis=1)
+    spans = norms >= 1e-12
+    normals[spans] /= norms[spans, None]
+    offsets = -np.einsum("ij,ij->i", normals, a)
+    counts = np.count_nonzero(np.abs(subset @ normals.T + offsets) < threshold, axis=0)  # every hypothesis at once
+    counts[~spans] = 0
+    k = int(np.argmax(counts))
+    if counts[k] <= 2:
         raise CloudError("plane fit: no three points span a plane")
+    best = Plane(normals[k], float(offsets[k]))
     for _ in range(2):  # least squares on the inliers, twice (the first set came from the sample)
         best = _plane_through(points[np.abs(best.distance(points)) < threshold])
     return best, np.abs(best.distance(points)) < threshold
