@@ -1,10 +1,12 @@
 """Recognition from simulated stereo pairs of tabletop scenes: dense cloud, face plane, silhouette, fusion."""
 
+import cv2
 import numpy as np
 import pytest
 
 from cyl_locator.recognition.contours import face_ellipse, outline_points, silhouettes
 from cyl_locator.recognition.face_plane import face_pixels, refine_face_plane
+from cyl_locator.recognition.image_window import smoothed_window
 from cyl_locator.recognition.silhouette_fit import Cylinder, fit_silhouette, ray_miss
 from cyl_locator.recognition.stereo_cloud import DenseStereo
 from cyl_locator.robot.poses import rotation_matrix
@@ -35,14 +37,26 @@ def test_dense_cloud_of_a_fronto_parallel_table_is_unbiased(sim_config):
     left, right = render_tabletop(sim_config.rig, scene, rng)
     stereo = DenseStereo(sim_config.rig, (0.45, 1.1), 0.5)
     cloud = stereo.cloud(left, right)
-    distance = cloud.points @ scene.table_normal - scene.table_d
+    distance = cloud @ scene.table_normal - scene.table_d
     # SGBM alone leaves the first minDisparity + numDisparities columns (at half scale) empty; padding fills them
-    band = cloud.pixels[:, 0] < 2 * (stereo.d_min + stereo.matcher.getNumDisparities())
+    band = sim_config.rig.project("left", cloud)[:, 0] < 2 * (stereo.d_min + stereo.matcher.getNumDisparities())
     assert band.sum() > 30_000 and (~band).sum() > 200_000
     assert abs(np.median(distance[~band])) < 2e-4 and abs(np.median(distance[band])) < 8e-4  # 0.13 px there
     assert np.median(np.abs(distance - np.median(distance))) < 1.5e-3  # 0.15 px of disparity at half scale
-    # the pixels are the left camera's view of the points
-    assert np.allclose(sim_config.rig.project("left", cloud.points[:50]), cloud.pixels[:50])
+
+
+def test_a_smoothed_window_equals_the_smoothed_image_inside_its_margin():
+    image = np.random.default_rng(2).integers(0, 256, (120, 160)).astype(np.uint8)
+    whole = cv2.GaussianBlur(image.astype(np.float32), (0, 0), 1.5)
+    inside_image, at_border = np.array([[40.3, 50.0], [70.0, 61.7]]), np.array([[2.0, 3.0], [150.0, 30.0]])
+    for points in (inside_image, at_border):
+        window, corner = smoothed_window(image, points, 1.5, margin_px=5)
+        lo = np.maximum(np.floor(points.min(axis=0)).astype(int) - 5, 0)
+        hi = np.ceil(points.max(axis=0)).astype(int) + 5
+        inside = window[lo[1] - corner[1]:hi[1] - corner[1] + 1, lo[0] - corner[0]:hi[0] - corner[0] + 1]
+        expected = whole[lo[1]:hi[1] + 1, lo[0]:hi[0] + 1]
+        assert inside.shape == expected.shape
+        assert np.abs(inside - expected).max() < 1e-3  # at the image border both reflect the same pixels
 
 
 def test_photometric_face_plane_recovers_the_truth_from_a_biased_start(sim_config, scenes):

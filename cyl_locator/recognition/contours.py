@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from cyl_locator.recognition.image_window import smoothed_window
+
 MIN_AREA_PX = 1500
 COVERAGE_BINS = 36
 EDGE_BLUR_PX = 1.5
@@ -69,10 +71,11 @@ def shape_distance(contour: np.ndarray, template: np.ndarray) -> float:
                                  template.reshape(-1, 1, 2).astype(np.int32), cv2.CONTOURS_MATCH_I1, 0.0))
 
 
-def _normal_gradient(smooth: np.ndarray, ellipse: Ellipse, n: int) -> np.ndarray:
+def _normal_gradient(gray: np.ndarray, ellipse: Ellipse, n: int) -> np.ndarray:
     """Signed image derivative along the outward normal at n points of the ellipse (grey levels per px)."""
     pts, nrm = ellipse.sample(n)
-    probe = np.concatenate([pts + 1.5 * nrm, pts - 1.5 * nrm]).astype(np.float32)
+    smooth, corner = smoothed_window(gray, pts, EDGE_BLUR_PX, 1.5)
+    probe = (np.concatenate([pts + 1.5 * nrm, pts - 1.5 * nrm]) - corner).astype(np.float32)
     values = cv2.remap(smooth, probe[:, 0].reshape(1, -1), probe[:, 1].reshape(1, -1), cv2.INTER_LINEAR,
                        borderMode=cv2.BORDER_REPLICATE).ravel()
     return (values[:n] - values[n:]) / 3.0
@@ -91,14 +94,12 @@ def _end_ellipse(outline: np.ndarray, centre: np.ndarray, along: np.ndarray, len
     cap = outline[end * (rel @ along) > length / 2 - a]
     if len(cap) < 10:
         return None
-    best, best_cost = None, np.inf
-    for b in np.linspace(0.05 * a, a, 60):
-        c = centre + end * (length / 2 - b) * along
-        d = cap - c
-        cost = float(np.median(np.abs(np.hypot((d @ across) / a, (d @ along) / b) - 1.0)))
-        if cost < best_cost:
-            best, best_cost = Ellipse(c, float(a), float(b), float(np.arctan2(across[1], across[0])), cap), cost
-    return best
+    b = np.linspace(0.05 * a, a, 60)[:, None]  # candidate minor semi-axes, each with its centre
+    centres = centre + end * (length / 2 - b) * along
+    d = cap[None, :, :] - centres[:, None, :]
+    cost = np.median(np.abs(np.hypot((d @ across) / a, (d @ along) / b) - 1.0), axis=1)
+    k = int(np.argmin(cost))
+    return Ellipse(centres[k], float(a), float(b[k, 0]), float(np.arctan2(across[1], across[0])), cap)
 
 
 def face_ellipse(gray: np.ndarray, contour: np.ndarray) -> Ellipse | None:
@@ -115,7 +116,6 @@ def face_ellipse(gray: np.ndarray, contour: np.ndarray) -> Ellipse | None:
     angle = np.deg2rad(deg) + (np.pi / 2 if h > w else 0.0)
     along = np.array([np.cos(angle), np.sin(angle)])
     length, width = max(w, h), min(w, h)
-    smooth = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), EDGE_BLUR_PX)
     best, best_score = None, -1.0
     for end in (1.0, -1.0):
         ellipse = _end_ellipse(contour.astype(float), np.array([cx, cy]), along, length, width, end)
@@ -123,7 +123,7 @@ def face_ellipse(gray: np.ndarray, contour: np.ndarray) -> Ellipse | None:
             continue
         pts, _ = ellipse.sample(COVERAGE_BINS * 2)
         inner = end * ((pts - ellipse.centre) @ along) < -0.3 * ellipse.b  # the half facing the body
-        g = _normal_gradient(smooth, ellipse, len(pts))[inner]
+        g = _normal_gradient(gray, ellipse, len(pts))[inner]
         score = abs(float(g.mean())) if len(g) else 0.0  # a coherent step, grey levels per pixel
         if score > best_score:
             best, best_score = ellipse, score
@@ -135,9 +135,9 @@ def _edges_along(gray: np.ndarray, pts: np.ndarray, nrm: np.ndarray, reach: floa
 
     Returns the edge points and the step size there (grey levels per pixel) for the points where one was found.
     """
-    smooth = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), 1.0)
+    smooth, corner = smoothed_window(gray, pts, 1.0, reach)
     steps = np.arange(-reach, reach + 0.25, 0.5)
-    probe = pts[:, None, :] + steps[None, :, None] * nrm[:, None, :]
+    probe = pts[:, None, :] + steps[None, :, None] * nrm[:, None, :] - corner
     values = cv2.remap(smooth, probe[..., 0].astype(np.float32), probe[..., 1].astype(np.float32),
                        cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     grad = np.abs(np.diff(values, axis=1)) / 0.5

@@ -14,9 +14,10 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from cyl_locator.calibration import StereoRig
+from cyl_locator.recognition.image_window import smoothed_window
 from cyl_locator.robot.poses import rotation_matrix
 
-MAX_PIXELS = 6000
+MAX_PIXELS = 3000
 SMOOTH_PX = 1.5
 RIGHT_MARGIN_PX = 24  # how far the face may move in the right image during the fit
 
@@ -76,20 +77,10 @@ def _bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy
 
 
-def _smoothed_window(image: np.ndarray, points: np.ndarray, margin: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """The image around ``points`` (+ ``margin`` px), Gaussian-smoothed in float32, and its top-left corner."""
-    pad = margin + int(np.ceil(4 * SMOOTH_PX))
-    h, w = image.shape
-    lo = np.clip(np.floor(points.min(axis=0)).astype(int) - pad, 0, [w - 2, h - 2])
-    hi = np.clip(np.ceil(points.max(axis=0)).astype(int) + pad + 1, lo + 2, [w, h])
-    window = image[lo[1]:hi[1], lo[0]:hi[0]].astype(np.float32)
-    return cv2.GaussianBlur(window, (0, 0), SMOOTH_PX), lo
-
-
 def refine_face_plane(rig: StereoRig, left: np.ndarray, right: np.ndarray, pixels: np.ndarray,
                       normal: np.ndarray, d: float) -> FacePlane:
     """The plane (start: n . x = d) best mapping the left ``pixels`` onto the right image."""
-    gl, left_at = _smoothed_window(left, pixels)
+    gl, left_at = smoothed_window(left, pixels, SMOOTH_PX)
     values = gl[pixels[:, 1].astype(int) - left_at[1], pixels[:, 0].astype(int) - left_at[0]].astype(float)
     origin, rays = rig.rays("left", pixels)
     basis = _basis(normal)
@@ -107,7 +98,7 @@ def refine_face_plane(rig: StereoRig, left: np.ndarray, right: np.ndarray, pixel
         t = (dist - origin @ n) / (rays @ n)
         return rig.project("right", origin + t[:, None] * rays)
 
-    gr, right_at = _smoothed_window(right, in_right(np.zeros(3)), RIGHT_MARGIN_PX)
+    gr, right_at = smoothed_window(right, in_right(np.zeros(3)), SMOOTH_PX, RIGHT_MARGIN_PX)
 
     def right_pixels(x: np.ndarray) -> np.ndarray:
         return in_right(x) - right_at  # in the smoothed window
@@ -136,6 +127,6 @@ def refine_face_plane(rig: StereoRig, left: np.ndarray, right: np.ndarray, pixel
         return np.stack(columns, axis=1)
 
     fit = least_squares(residuals, np.zeros(3), jac=jacobian, loss="soft_l1", f_scale=5.0,
-                        x_scale=[0.005, 0.005, 0.0005], max_nfev=100)
+                        x_scale=[0.005, 0.005, 0.0005], max_nfev=100, ftol=1e-5, xtol=1e-5)
     n, dist = plane(fit.x)
     return FacePlane(n, float(dist), float(np.sqrt(np.mean(fit.fun**2))), len(pixels))

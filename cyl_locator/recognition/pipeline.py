@@ -99,13 +99,13 @@ class StereoRecognizer:
         cloud = self.stereo.cloud(left, right)
         timings["stereo"] = 1000 * (time.perf_counter() - start)
         start = time.perf_counter()
-        seg, matches = recognize(cloud.points, self.database, self.settings)
+        seg, matches = recognize(cloud, self.database, self.settings)
         timings["3d"] = 1000 * (time.perf_counter() - start)
         start = time.perf_counter()
         outlines = silhouettes(left)
         objects = [self._object(left, right, match, outlines) for match in matches]
         timings["2d_and_fusion"] = 1000 * (time.perf_counter() - start)
-        return Recognition(objects, len(seg.clusters), len(cloud.points), timings)
+        return Recognition(objects, len(seg.clusters), len(cloud), timings)
 
     def _object(self, left: np.ndarray, right: np.ndarray, match: Match,
                 outlines: list[np.ndarray]) -> RecognisedObject:
