@@ -13,7 +13,15 @@ from cyl_locator.recognition.cloud_filters import (
 )
 from cyl_locator.recognition.clusters import euclidean_clusters
 from cyl_locator.recognition.icp import icp
-from cyl_locator.recognition.recognize import Settings, coarse_align, coverage, recognize, register
+from cyl_locator.recognition.recognize import (
+    Settings,
+    coarse_align,
+    coverage,
+    face_on,
+    face_start,
+    recognize,
+    register,
+)
 from cyl_locator.recognition.templates import TemplateDatabase, make_template
 from cyl_locator.recognition.vfh import SIZE, hellinger, vfh
 from cyl_locator.robot.poses import angle_between, rotation_matrix, transform
@@ -167,3 +175,45 @@ def test_a_face_on_roll_is_not_taken_for_the_larger_disk():
     on_disk = register(roll, disk_face.points, disk_face.normals, start.transform, tree, Settings(), rng)
     covered = coverage(roll, disk_face.points, np.linalg.inv(on_disk.transform), 0.008)
     assert on_disk.fitness > 0.95 and covered < 0.82 and covered < matches[0].coverage - 0.1
+
+
+def _face_on_bobbin(tilt_deg: float, side_kept: float) -> tuple[np.ndarray, np.ndarray]:
+    """A noisy bobbin view with only ``side_kept`` of its side points (dense stereo misses a grazing side)."""
+    (points, camera_T_part), = part_views(PARTS["bobbin"], CAMERA, [tilt_deg], rng=np.random.default_rng(3))
+    local_z = (points - camera_T_part[:3, 3]) @ camera_T_part[:3, 2]
+    keep = (local_z > -0.003) | (np.random.default_rng(1).random(len(points)) < side_kept)
+    return points[keep], camera_T_part
+
+
+def test_a_face_on_part_showing_little_side_is_recognised_from_its_face():
+    database = TemplateDatabase([make_template(name, points, 0.003, pose) for name in PARTS
+                                 for points, pose in part_views(PARTS[name], CAMERA, [0.0, 10.0, 20.0, 30.0])],
+                                0.003)
+    cluster, truth = _face_on_bobbin(12.0, 0.3)
+    points = voxel_downsample(cluster, 0.003)
+    # the premise: no view is near by signature (measured 1.40 for the nearest, a roll's)
+    nearest = database.nearest_per_name(vfh(points, estimate_normals(points, 16)))[0][1]
+    assert nearest > Settings().max_signature_distance
+    centre, normal = face_on(points, 0.004, np.zeros(3))
+    assert np.linalg.norm(centre - truth[:3, 3]) < 0.002 and np.degrees(np.arccos(normal @ truth[:3, 2])) < 1.0
+    _, matches = recognize(cluster, database, Settings(remove_plane=False))
+    assert [m.name for m in matches] == ["bobbin"]
+    assert np.linalg.norm(matches[0].scene_T_part[:3, 3] - truth[:3, 3]) < 0.001  # measured 0.08 mm
+
+
+def test_face_on_needs_most_of_the_cluster_in_one_plane():
+    directions = np.random.default_rng(0).normal(size=(4000, 3))
+    ball = np.array([0.0, 0.0, 0.7]) + 0.025 * directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    assert face_on(voxel_downsample(ball[ball[:, 2] < 0.7], 0.003), 0.004, np.zeros(3)) is None  # the seen cap
+    (side_on, _), = part_views(PARTS["bobbin"], CAMERA, [50.0])
+    assert face_on(voxel_downsample(side_on, 0.003), 0.004, np.zeros(3)) is None
+
+
+def test_a_face_start_puts_a_view_on_its_own_face_unmoved():
+    (_, camera_T_part), = part_views(PARTS["bobbin"], CAMERA, [20.0])
+    start = face_start(camera_T_part, camera_T_part[:3, 3], camera_T_part[:3, 2], np.zeros(3))
+    np.testing.assert_allclose(start, np.eye(4), atol=1e-9)
+    # turned about the viewing axis, the part's face and the side it shows turn with it
+    turn = transform(rotation_matrix(unit(camera_T_part[:3, 3]) * 0.7), np.zeros(3))
+    moved = turn @ camera_T_part
+    np.testing.assert_allclose(face_start(camera_T_part, moved[:3, 3], moved[:3, 2], np.zeros(3)), turn, atol=1e-9)

@@ -86,7 +86,7 @@ def test_silhouette_rays_graze_the_true_part_and_locate_it_in_its_plane(sim_conf
         assert abs(np.median(miss)) < 5e-4  # within about a pixel of grazing
         n, c = placed.pose.normal, placed.pose.centre
         fit = fit_silhouette(origin, rays, shape, c + np.cross(n, [1.0, 0.0, 0.0]) * 0.003, n, float(n @ c))
-        assert np.linalg.norm(fit.centre - c) < 1e-3
+        assert np.linalg.norm(fit.centre - c) < 6e-4  # measured 0.01-0.31 mm from 3 mm off
 
 
 def test_the_face_ellipse_is_found_at_the_face_end(sim_config, scenes):
@@ -115,5 +115,5 @@ def test_fused_recognition_beats_each_branch(sim_config, scenes):
                 error_mm = np.linalg.norm(est.centre - truth.centre) * 1000
                 errors[key].append((error_mm, angle_deg(est.normal, truth.normal)))
     fused, only_3d = np.median(errors["fused"], axis=0), np.median(errors["3d"], axis=0)
-    # measured on these scenes: fused 0.4-0.5 mm / 0.06-0.1°, 3-D alone 1.2-1.4 mm / 0.4-0.5°
-    assert fused[0] < 0.7 and fused[1] < 0.3 and fused[0] < only_3d[0] and fused[1] < only_3d[1]
+    # measured on these scenes: fused 0.23 mm / 0.12°, 3-D alone 0.81 mm / 0.33° (median)
+    assert fused[0] < 0.4 and fused[1] < 0.3 and fused[0] < only_3d[0] and fused[1] < only_3d[1]

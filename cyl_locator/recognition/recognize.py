@@ -1,12 +1,14 @@
 """3-D recognition: segment a scene cloud into objects and match each to the template database.
 
 Stages: voxel grid, dominant plane (the table) removed, statistical outliers removed, Euclidean clusters;
-per cluster normals and a VFH signature, the nearest templates of each part name by signature, and a
-registration of each candidate: coarse point-to-point ICP from rolls about the viewing axis (the VFH
-leaves the roll open), then point-to-plane ICP from the best start. The candidate that best explains the
-cluster and is best covered by it (ICP fitness plus template coverage) names the object if its fitness
-and coverage reach their minimums and its RMSE and signature distance stay within their limits (anything
-else is clutter). Poses are 4x4 transforms in the scene cloud's frame (a camera optical frame), metres.
+per cluster normals and a VFH signature, the nearest templates of each part name by signature (and, for
+a cluster mostly in one plane, a face seen nearly along the part's axis, each part's view at that face's
+tilt, started with its face on the cluster's), and a registration of each candidate: coarse point-to-point
+ICP from rolls about the viewing axis (the VFH leaves the roll open), then point-to-plane ICP from the best
+start. The candidate that best explains the cluster and is best covered by it (ICP fitness plus template
+coverage) names the object if its fitness and coverage reach their minimums and its RMSE and (unless it
+came from the face) signature distance stay within their limits (anything else is clutter). Poses are
+4x4 transforms in the scene cloud's frame (a camera optical frame), metres.
 """
 
 from dataclasses import dataclass
@@ -24,11 +26,13 @@ from cyl_locator.recognition.cloud_filters import (
 from cyl_locator.recognition.clusters import Cluster, euclidean_clusters
 from cyl_locator.recognition.icp import IcpResult, evaluate, icp
 from cyl_locator.recognition.templates import TemplateDatabase
-from cyl_locator.recognition.vfh import vfh
+from cyl_locator.recognition.vfh import hellinger, vfh
 from cyl_locator.robot.poses import rotation_matrix, transform
 
 COARSE_REACH = 5.0  # coarse ICP pairs points up to this many max_corr apart (occluded clusters start far off)
 CONFIDENT_FITNESS = 0.97  # a coarse alignment explaining this share of the sample needs no other start
+FACE_ON_SHARE = 0.5  # a cluster this much in one plane is an end face seen nearly head-on (a ball's cap far less)
+SETTLED_COVERAGE = 0.8  # a confident coarse alignment covering this much of its template: no face route needed
 
 
 @dataclass(frozen=True)
@@ -132,23 +136,58 @@ def _starts(template_points: np.ndarray, template_normals: np.ndarray, cluster_p
     return out
 
 
+def face_on(points: np.ndarray, threshold: float, viewpoint: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(centre, unit normal towards the viewpoint) of a cluster's dominant plane if it holds most of the cluster.
+
+    A cylinder seen within some 35° of its axis shows little of its side (and dense stereo matches little of
+    that grazing side): its cluster is mostly the face, whose centroid is the face centre.
+    """
+    plane, inliers = dominant_plane(points, threshold)
+    if inliers.mean() < FACE_ON_SHARE:
+        return None
+    normal = plane.normal if plane.distance(viewpoint) > 0 else -plane.normal
+    centre = points[inliers].mean(axis=0)
+    return centre - plane.distance(centre) * plane.normal, normal
+
+
+def _azimuth(part_axes: np.ndarray, direction: np.ndarray) -> float:
+    """Azimuth (rad) of a direction about a part frame's z axis (columns of ``part_axes``)."""
+    local = part_axes.T @ direction
+    return float(np.arctan2(local[1], local[0]))
+
+
+def face_start(sensor_T_part: np.ndarray, centre: np.ndarray, normal: np.ndarray,
+               viewpoint: np.ndarray) -> np.ndarray:
+    """Template-to-scene guess putting a template's face on a scene face, the sensor on the same side of it.
+
+    The part is symmetric about its axis; only the side a view shows depends on the roll about it.
+    """
+    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    ex = _unit(helper - (helper @ normal) * normal)
+    axes = np.stack([ex, np.cross(normal, ex), normal], axis=1)
+    roll = _azimuth(axes, _unit(viewpoint - centre)) - _azimuth(sensor_T_part[:3, :3], _unit(-sensor_T_part[:3, 3]))
+    return transform(axes @ rotation_matrix([0.0, 0.0, roll]), centre) @ np.linalg.inv(sensor_T_part)
+
+
 def _confident(result: IcpResult, settings: Settings) -> bool:
     return result.fitness >= CONFIDENT_FITNESS and result.rmse < settings.max_corr / 2
 
 
 def coarse_align(cluster_points: np.ndarray, cluster_normals: np.ndarray, template_points: np.ndarray,
                  template_normals: np.ndarray, tree: cKDTree, settings: Settings, rng: np.random.Generator,
-                 starts: int | None = None) -> IcpResult:
+                 starts: int | None = None, first: np.ndarray | None = None) -> IcpResult:
     """template_T_cluster by point-to-point ICP of a sample of the cluster from the first ``starts`` starts.
 
-    It stops at the first confident start (all are tried by default). Its fitness and RMSE are those of the
-    sample at ``max_corr``, so candidates compare on one scale.
+    ``first`` (template-to-scene) is tried before the rolls. It stops at the first confident start (all are
+    tried by default). Its fitness and RMSE are those of the sample at ``max_corr``, so candidates compare on
+    one scale.
     """
     coarse = cluster_points[rng.choice(len(cluster_points), min(settings.coarse_points, len(cluster_points)),
                                        replace=False)]
     best, best_score = None, (-1.0, 0.0)
-    for start in _starts(template_points, template_normals, cluster_points, cluster_normals,
-                         settings.rolls)[:starts]:
+    guesses = [] if first is None else [first]
+    for start in (guesses + _starts(template_points, template_normals, cluster_points, cluster_normals,
+                                    settings.rolls))[:starts]:
         # the cluster moves onto the template: every cluster point should lie on the template's surface
         result = icp(coarse, template_points, np.linalg.inv(start), COARSE_REACH * settings.max_corr,
                      settings.coarse_iterations, "point", tolerance=1e-5, tree=tree)
@@ -188,35 +227,96 @@ def recognize(points: np.ndarray, database: TemplateDatabase, settings: Settings
               viewpoint: np.ndarray | None = None) -> tuple[Segmentation, list[Match]]:
     """Segment the scene and recognise each cluster; unrecognised clusters are left out of the matches."""
     seg = segment(points, settings, viewpoint)
+    vp = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, dtype=float)
     matches = []
     for cluster in seg.clusters:
         pts = seg.points[cluster.index]
         normals = estimate_normals(pts, settings.normals_k, viewpoint)
         signature = vfh(pts, normals, viewpoint)
-        candidates = database.nearest_per_name(signature, settings.candidates_per_name)
-        if candidates[0][1] > settings.max_signature_distance:
-            continue  # no template looks like it: clutter
         rng = np.random.default_rng(0)
-        best = None
-        for index, distance in candidates:
-            if distance > candidates[0][1] + settings.signature_margin:
-                break
-            template = database.templates[index]
-            tree = cKDTree(template.points)
-            # once a candidate is confident, the others get one start (the one lining up the normals)
-            starts = 1 if best is not None and _confident(best[1], settings) else None
-            coarse = coarse_align(pts, normals, template.points, template.normals, tree, settings, rng, starts)
-            score = coarse.fitness + coverage(pts, template.points, coarse.transform, settings.max_corr)
-            if best is None or (score, -coarse.rmse) > (best[4], -best[1].rmse):
-                best = (index, coarse, distance, tree, score)
-        index, coarse, distance, tree, _ = best
-        template = database.templates[index]
-        result = register(pts, template.points, template.normals, coarse.transform, tree, settings, rng)
+        best = _best_aligned(pts, normals, _by_signature(signature, database, settings), database, settings, rng)
+        if best is None or not (_confident(best.coarse, settings) and best.covered >= SETTLED_COVERAGE):
+            best = _best_aligned(pts, normals, _by_face(pts, signature, database, settings, vp), database, settings,
+                                 rng, best)
+        if best is None:
+            continue  # no template looks like it: clutter
+        template = database.templates[best.index]
+        result = register(pts, template.points, template.normals, best.coarse.transform, best.tree, settings, rng)
         covered = coverage(pts, template.points, np.linalg.inv(result.transform), settings.max_corr)
-        if (result.fitness < settings.min_fitness or result.rmse > settings.max_rmse
-                or distance > settings.max_signature_distance or covered < settings.min_coverage):
+        if (result.fitness < settings.min_fitness or result.rmse > settings.max_rmse or covered < settings.min_coverage
+                or (best.distance > settings.max_signature_distance and not best.by_face)):
             continue
-        matches.append(Match(cluster, index, template.name, result.transform,
-                             result.transform @ template.sensor_T_part, result.fitness, result.rmse, distance,
+        matches.append(Match(cluster, best.index, template.name, result.transform,
+                             result.transform @ template.sensor_T_part, result.fitness, result.rmse, best.distance,
                              covered))
     return seg, matches
+
+
+@dataclass(frozen=True)
+class _Aligned:
+    """A candidate template coarsely aligned to a cluster: its ICP result, signature distance and coverage."""
+
+    index: int
+    coarse: IcpResult
+    distance: float
+    tree: cKDTree
+    covered: float
+    by_face: bool
+
+    @property
+    def rank(self) -> tuple[float, float]:
+        """Fitness plus coverage, then the lower RMSE."""
+        return self.coarse.fitness + self.covered, -self.coarse.rmse
+
+
+def _best_aligned(points: np.ndarray, normals: np.ndarray, tries: dict[int, tuple[float, np.ndarray | None]],
+                  database: TemplateDatabase, settings: Settings, rng: np.random.Generator,
+                  best: _Aligned | None = None) -> _Aligned | None:
+    """The best of ``best`` and the coarse alignments of the tries (index -> (signature distance, first start))."""
+    for index, (distance, first) in tries.items():
+        template = database.templates[index]
+        tree = cKDTree(template.points)
+        # a face's start needs no rolls; once a candidate is confident, the others get one start too
+        starts = 1 if first is not None or (best is not None and _confident(best.coarse, settings)) else None
+        coarse = coarse_align(points, normals, template.points, template.normals, tree, settings, rng, starts, first)
+        aligned = _Aligned(index, coarse, distance, tree,
+                           coverage(points, template.points, coarse.transform, settings.max_corr), first is not None)
+        if best is None or aligned.rank > best.rank:
+            best = aligned
+    return best
+
+
+def _by_signature(signature: np.ndarray, database: TemplateDatabase,
+                  settings: Settings) -> dict[int, tuple[float, None]]:
+    """Views by signature: index -> (signature distance, no start of its own).
+
+    The nearest view of each part, those within ``signature_margin`` of the nearest, if that is within
+    ``max_signature_distance``.
+    """
+    candidates = database.nearest_per_name(signature, settings.candidates_per_name)
+    nearest = candidates[0][1]
+    if nearest > settings.max_signature_distance:
+        return {}
+    return {i: (d, None) for i, d in candidates if d <= nearest + settings.signature_margin}
+
+
+def _by_face(points: np.ndarray, signature: np.ndarray, database: TemplateDatabase, settings: Settings,
+             viewpoint: np.ndarray) -> dict[int, tuple[float, np.ndarray]]:
+    """Views by face: index -> (signature distance, start).
+
+    For a cluster that is mostly one face (its signature is then unreliable), each part's view at the face's
+    tilt, starting with its face on the cluster's.
+    """
+    face = face_on(points, settings.plane_threshold, viewpoint)
+    if face is None:
+        return {}
+    centre, normal = face
+    tilt = float(np.arccos(np.clip(normal @ _unit(viewpoint - centre), -1.0, 1.0)))
+    tries = {}
+    for name in database.names:
+        index = database.nearest_tilt(name, tilt)
+        if index is not None:
+            template = database.templates[index]
+            tries[index] = (hellinger(signature, template.signature),
+                            face_start(template.sensor_T_part, centre, normal, viewpoint))
+    return tries

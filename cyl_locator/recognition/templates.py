@@ -40,6 +40,14 @@ def make_template(name: str, points: np.ndarray, voxel: float, sensor_T_part: np
                     np.eye(4) if sensor_T_part is None else np.asarray(sensor_T_part, dtype=float))
 
 
+def face_tilt(sensor_T_part: np.ndarray) -> float | None:
+    """Angle (rad) between a part's face normal and the direction to the sensor; None without a part pose."""
+    centre = sensor_T_part[:3, 3]
+    if np.linalg.norm(centre) < 1e-9:
+        return None  # a template from a cloud file: its part frame is the sensor's
+    return float(np.arccos(np.clip(-centre @ sensor_T_part[:3, 2] / np.linalg.norm(centre), -1.0, 1.0)))
+
+
 class TemplateDatabase:
     """Templates and the nearest-signature search over them."""
 
@@ -63,6 +71,12 @@ class TemplateDatabase:
                 taken[name] = taken.get(name, 0) + 1
                 out.append((int(i), float(d)))
         return out
+
+    def nearest_tilt(self, name: str, tilt: float) -> int | None:
+        """The view of ``name`` whose face is turned nearest ``tilt`` (rad) from its sensor, if any has a part pose."""
+        tilts = [(abs(view_tilt - tilt), i) for i, t in enumerate(self.templates)
+                 if t.name == name and (view_tilt := face_tilt(t.sensor_T_part)) is not None]
+        return min(tilts)[1] if tilts else None
 
     def save(self, path: str | Path) -> None:
         """Write the database as one compressed ``.npz`` file."""
