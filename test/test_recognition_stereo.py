@@ -40,9 +40,10 @@ def test_dense_cloud_of_a_fronto_parallel_table_is_unbiased(sim_config):
     distance = cloud @ scene.table_normal - scene.table_d
     # SGBM alone leaves the first minDisparity + numDisparities columns (at half scale) empty; padding fills them
     band = sim_config.rig.project("left", cloud)[:, 0] < 2 * (stereo.d_min + stereo.matcher.getNumDisparities())
-    assert band.sum() > 30_000 and (~band).sum() > 200_000
+    # one point per 2 x 2 block of the 640 x 480 disparity image: nearly every block of the table is matched
+    assert band.sum() > 7_500 and (~band).sum() > 50_000 and len(cloud) > 0.9 * 320 * 240
     assert abs(np.median(distance[~band])) < 2e-4 and abs(np.median(distance[band])) < 8e-4  # 0.13 px there
-    assert np.median(np.abs(distance - np.median(distance))) < 1.5e-3  # 0.15 px of disparity at half scale
+    assert np.median(np.abs(distance - np.median(distance))) < 1.2e-3  # measured 0.93 mm: 0.1 px at half scale
 
 
 def test_a_smoothed_window_equals_the_smoothed_image_inside_its_margin():
@@ -115,5 +116,5 @@ def test_fused_recognition_beats_each_branch(sim_config, scenes):
                 error_mm = np.linalg.norm(est.centre - truth.centre) * 1000
                 errors[key].append((error_mm, angle_deg(est.normal, truth.normal)))
     fused, only_3d = np.median(errors["fused"], axis=0), np.median(errors["3d"], axis=0)
-    # measured on these scenes: fused 0.23 mm / 0.12°, 3-D alone 0.81 mm / 0.33° (median)
+    # measured on these scenes: fused 0.23 mm / 0.09°, 3-D alone 0.70 mm / 0.39° (median)
     assert fused[0] < 0.4 and fused[1] < 0.3 and fused[0] < only_3d[0] and fused[1] < only_3d[1]
