@@ -81,9 +81,10 @@ class DenseStereo:
         y = ((v - self.P1[1, 2]) / self.P1[1, 1]).astype(np.float32) * z
 
         def block_sum(image: np.ndarray) -> np.ndarray:
-            return image.reshape(h // 2, 2, w // 2, 2).sum(axis=(1, 3), dtype=np.float64).ravel()
+            mean = cv2.resize(image.astype(np.float32), (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+            return 4.0 * mean.astype(np.float64).ravel()
 
-        counts = block_sum(valid)
+        counts = np.rint(block_sum(valid))
         seen = counts > 0
         rect = np.stack([block_sum(c)[seen] for c in (x, y, z)], axis=1) / counts[seen, None]
         return rect @ self.R1  # rectified-left frame to the left optical frame
