@@ -173,7 +173,7 @@ def test_a_face_on_roll_is_not_taken_for_the_larger_disk():
     tree, rng = cKDTree(disk_face.points), np.random.default_rng(0)
     start = coarse_align(roll, estimate_normals(roll, 16), disk_face.points, disk_face.normals, tree, Settings(), rng)
     on_disk = register(roll, disk_face.points, disk_face.normals, start.transform, tree, Settings(), rng)
-    covered = coverage(roll, disk_face.points, np.linalg.inv(on_disk.transform), 0.008)
+    covered = coverage(cKDTree(roll), disk_face.points, np.linalg.inv(on_disk.transform), 0.008)
     assert on_disk.fitness > 0.95 and covered < 0.82 and covered < matches[0].coverage - 0.1
 
 

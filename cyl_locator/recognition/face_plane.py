@@ -89,42 +89,37 @@ def refine_face_plane(rig: StereoRig, left: np.ndarray, right: np.ndarray, pixel
         n = (basis @ rotation_matrix(np.array([x[0], x[1], 0.0])))[:, 2]
         return n, d + x[2]
 
-    steps = (1e-4, 1e-4, 1e-6)  # rad, rad, m
-    last: dict[str, object] = {}
-
     def in_right(x: np.ndarray) -> np.ndarray:
         """Where the left pixels fall in the right image for plane parameters ``x``."""
         n, dist = plane(x)
         t = (dist - origin @ n) / (rays @ n)
         return rig.project("right", origin + t[:, None] * rays)
 
-    gr, right_at = smoothed_window(right, in_right(np.zeros(3)), SMOOTH_PX, RIGHT_MARGIN_PX)
-
-    def right_pixels(x: np.ndarray) -> np.ndarray:
-        return in_right(x) - right_at  # in the smoothed window
-    gu = cv2.Sobel(gr, cv2.CV_32F, 1, 0, ksize=3, scale=1 / 8)
-    gv = cv2.Sobel(gr, cv2.CV_32F, 0, 1, ksize=3, scale=1 / 8)
+    start = in_right(np.zeros(3))
+    gr, right_at = smoothed_window(right, start, SMOOTH_PX, RIGHT_MARGIN_PX)
+    gradient = np.dstack([cv2.Sobel(gr, cv2.CV_32F, 1, 0, ksize=3, scale=1 / 8),
+                          cv2.Sobel(gr, cv2.CV_32F, 0, 1, ksize=3, scale=1 / 8)])
+    # the pixels' motion per unit of each parameter, at the start: within the fit's few degrees and
+    # millimetres it changes by a few per cent, which costs the solver no more iterations than exact columns
+    motion = np.stack([(in_right(np.eye(3)[i] * h) - start) / h for i, h in enumerate((1e-4, 1e-4, 1e-6))], axis=2)
+    last: dict[str, object] = {}
 
     def residuals(x: np.ndarray) -> np.ndarray:
-        uv = right_pixels(x)
+        uv = in_right(x) - right_at  # in the smoothed window
         seen = _bilinear(gr, uv)
-        a = np.column_stack([seen, np.ones_like(seen)])  # gain and offset between the cameras
-        coef, *_ = np.linalg.lstsq(a, values, rcond=None)
-        last.update(x=x.copy(), uv=uv, gain=coef[0])
-        return values - a @ coef
+        centred = seen - seen.mean()  # gain and offset between the cameras, by linear regression
+        gain = float(centred @ (values - values.mean())) / max(float(centred @ centred), 1e-12)
+        last.update(x=x.copy(), uv=uv, gain=gain)
+        return values - values.mean() - gain * centred
 
     def jacobian(x: np.ndarray) -> np.ndarray:
         """The right image's gradient times the pixels' motion; gain and offset held (variable projection)."""
         if "x" not in last or not np.array_equal(last["x"], x):
             residuals(x)
-        uv = last["uv"]
-        grad = np.stack([_bilinear(gu, uv), _bilinear(gv, uv)], axis=1)
-        columns = []
-        for i, h in enumerate(steps):
-            moved = x.copy()
-            moved[i] += h
-            columns.append(-last["gain"] * np.sum(grad * (right_pixels(moved) - uv), axis=1) / h)
-        return np.stack(columns, axis=1)
+        uv = last["uv"].astype(np.float32)
+        grad = cv2.remap(gradient, uv[:, :1], uv[:, 1:], cv2.INTER_LINEAR)  # 1/32 px is ample for a gradient
+        grad = grad.reshape(-1, 2)
+        return -last["gain"] * (grad[:, :1] * motion[:, 0] + grad[:, 1:] * motion[:, 1])
 
     fit = least_squares(residuals, np.zeros(3), jac=jacobian, loss="soft_l1", f_scale=5.0,
                         x_scale=[0.005, 0.005, 0.0005], max_nfev=100, ftol=1e-5, xtol=1e-5)

@@ -211,15 +211,17 @@ def register(cluster_points: np.ndarray, template_points: np.ndarray, template_n
     return IcpResult(np.linalg.inv(fine.transform), fitness, rmse, fine.iterations, fine.converged)
 
 
-def coverage(cluster_points: np.ndarray, template_points: np.ndarray, template_T_cluster: np.ndarray,
+def coverage(cluster_tree: cKDTree, template_points: np.ndarray, template_T_cluster: np.ndarray,
              max_corr: float) -> float:
     """Share of the template's points with a cluster point within ``max_corr`` (the cluster moved onto it).
 
     Fitness alone cannot tell a small part from a larger one it fits on (a face-on roll on a disk's face);
-    the larger template is then only partly covered.
+    the larger template is then only partly covered. The template's points are moved into the cluster's
+    frame instead, so the cluster's KD-tree serves every candidate.
     """
-    moved = cluster_points @ template_T_cluster[:3, :3].T + template_T_cluster[:3, 3]
-    dist, _ = cKDTree(moved).query(template_points, distance_upper_bound=max_corr)
+    cluster_T_template = np.linalg.inv(template_T_cluster)
+    moved = template_points @ cluster_T_template[:3, :3].T + cluster_T_template[:3, 3]
+    dist, _ = cluster_tree.query(moved, distance_upper_bound=max_corr)
     return float(np.isfinite(dist).mean())
 
 
@@ -231,18 +233,20 @@ def recognize(points: np.ndarray, database: TemplateDatabase, settings: Settings
     matches = []
     for cluster in seg.clusters:
         pts = seg.points[cluster.index]
-        normals = estimate_normals(pts, settings.normals_k, viewpoint)
+        cluster_tree = cKDTree(pts)
+        normals = estimate_normals(pts, settings.normals_k, viewpoint, cluster_tree)
         signature = vfh(pts, normals, viewpoint)
         rng = np.random.default_rng(0)
-        best = _best_aligned(pts, normals, _by_signature(signature, database, settings), database, settings, rng)
+        best = _best_aligned(pts, normals, cluster_tree, _by_signature(signature, database, settings), database,
+                             settings, rng)
         if best is None or not (_confident(best.coarse, settings) and best.covered >= SETTLED_COVERAGE):
-            best = _best_aligned(pts, normals, _by_face(pts, signature, database, settings, vp), database, settings,
-                                 rng, best)
+            best = _best_aligned(pts, normals, cluster_tree, _by_face(pts, signature, database, settings, vp),
+                                 database, settings, rng, best)
         if best is None:
             continue  # no template looks like it: clutter
         template = database.templates[best.index]
         result = register(pts, template.points, template.normals, best.coarse.transform, best.tree, settings, rng)
-        covered = coverage(pts, template.points, np.linalg.inv(result.transform), settings.max_corr)
+        covered = coverage(cluster_tree, template.points, np.linalg.inv(result.transform), settings.max_corr)
         if (result.fitness < settings.min_fitness or result.rmse > settings.max_rmse or covered < settings.min_coverage
                 or (best.distance > settings.max_signature_distance and not best.by_face)):
             continue
@@ -269,8 +273,9 @@ class _Aligned:
         return self.coarse.fitness + self.covered, -self.coarse.rmse
 
 
-def _best_aligned(points: np.ndarray, normals: np.ndarray, tries: dict[int, tuple[float, np.ndarray | None]],
-                  database: TemplateDatabase, settings: Settings, rng: np.random.Generator,
+def _best_aligned(points: np.ndarray, normals: np.ndarray, cluster_tree: cKDTree,
+                  tries: dict[int, tuple[float, np.ndarray | None]], database: TemplateDatabase, settings: Settings,
+                  rng: np.random.Generator,
                   best: _Aligned | None = None) -> _Aligned | None:
     """The best of ``best`` and the coarse alignments of the tries (index -> (signature distance, first start))."""
     for index, (distance, first) in tries.items():
@@ -279,8 +284,8 @@ def _best_aligned(points: np.ndarray, normals: np.ndarray, tries: dict[int, tupl
         # a face's start needs no rolls; once a candidate is confident, the others get one start too
         starts = 1 if first is not None or (best is not None and _confident(best.coarse, settings)) else None
         coarse = coarse_align(points, normals, template.points, template.normals, tree, settings, rng, starts, first)
-        aligned = _Aligned(index, coarse, distance, tree,
-                           coverage(points, template.points, coarse.transform, settings.max_corr), first is not None)
+        covered = coverage(cluster_tree, template.points, coarse.transform, settings.max_corr)
+        aligned = _Aligned(index, coarse, distance, tree, covered, first is not None)
         if best is None or aligned.rank > best.rank:
             best = aligned
     return best
