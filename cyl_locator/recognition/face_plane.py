@@ -15,7 +15,7 @@ from scipy.optimize import least_squares
 
 from cyl_locator.calibration import StereoRig
 from cyl_locator.recognition.image_window import smoothed_window
-from cyl_locator.robot.poses import rotation_matrix
+from cyl_locator.robot.poses import axes_about, rotation_matrix
 
 MAX_PIXELS = 3000
 SMOOTH_PX = 1.5
@@ -32,13 +32,6 @@ class FacePlane:
     pixels: int
 
 
-def _basis(normal: np.ndarray) -> np.ndarray:
-    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    ex = helper - normal * (helper @ normal)
-    ex /= np.linalg.norm(ex)
-    return np.stack([ex, np.cross(normal, ex), normal], axis=1)
-
-
 def _outline(rig: StereoRig, centre: np.ndarray, basis: np.ndarray, radius: float) -> np.ndarray:
     ring = np.linspace(0, 2 * np.pi, 90, endpoint=False)
     return rig.project("left", centre + radius * (np.cos(ring)[:, None] * basis[:, 0] +
@@ -48,7 +41,7 @@ def _outline(rig: StereoRig, centre: np.ndarray, basis: np.ndarray, radius: floa
 def face_pixels(rig: StereoRig, centre: np.ndarray, normal: np.ndarray, radius: float, inner: float,
                 rng: np.random.Generator, limit: int = MAX_PIXELS) -> np.ndarray:
     """Left-image pixels (N, 2) whose rays meet the face's annulus ``inner`` < r < ``radius`` (at most ``limit``)."""
-    basis = _basis(normal)
+    basis = axes_about(normal)
     outline = _outline(rig, centre, basis, radius)
     lo = np.maximum(np.floor(outline.min(axis=0)).astype(int), 0)
     hi = np.minimum(np.ceil(outline.max(axis=0)).astype(int), [rig.left.width - 1, rig.left.height - 1])
@@ -83,7 +76,7 @@ def refine_face_plane(rig: StereoRig, left: np.ndarray, right: np.ndarray, pixel
     gl, left_at = smoothed_window(left, pixels, SMOOTH_PX)
     values = gl[pixels[:, 1].astype(int) - left_at[1], pixels[:, 0].astype(int) - left_at[0]].astype(float)
     origin, rays = rig.rays("left", pixels)
-    basis = _basis(normal)
+    basis = axes_about(normal)
 
     def plane(x: np.ndarray) -> tuple[np.ndarray, float]:
         n = (basis @ rotation_matrix(np.array([x[0], x[1], 0.0])))[:, 2]

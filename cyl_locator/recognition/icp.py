@@ -59,11 +59,21 @@ def icp(source: np.ndarray, target: np.ndarray, init: np.ndarray | None = None, 
         iterations: int = 50, method: str = "plane", target_normals: np.ndarray | None = None,
         tolerance: float = 1e-7, tree: cKDTree | None = None) -> IcpResult:
     """Align ``source`` to ``target`` starting from ``init`` (4x4); ``tree`` may reuse the target's KD-tree."""
+    tree = tree if tree is not None else cKDTree(target)
+    current, k, converged = iterate(source, target, init, max_corr, iterations, method, target_normals, tolerance,
+                                    tree)
+    fitness, rmse = evaluate(source, tree, current, max_corr)
+    return IcpResult(current, fitness, rmse, k, converged)
+
+
+def iterate(source: np.ndarray, target: np.ndarray, init: np.ndarray | None, max_corr: float, iterations: int,
+            method: str, target_normals: np.ndarray | None, tolerance: float,
+            tree: cKDTree) -> tuple[np.ndarray, int, bool]:
+    """The ICP iterations alone: (target_T_source, iterations run, converged), for callers that score otherwise."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     if method == "plane" and target_normals is None:
         raise ValueError("point-to-plane ICP needs target normals")
-    tree = tree if tree is not None else cKDTree(target)
     current = np.eye(4) if init is None else np.array(init, dtype=float)
     previous_rmse, converged, k = np.inf, False, 0
     for k in range(1, iterations + 1):  # noqa: B007 (k is reported)
@@ -84,8 +94,7 @@ def icp(source: np.ndarray, target: np.ndarray, init: np.ndarray | None = None, 
             converged = True
             break
         previous_rmse = rmse
-    fitness, rmse = evaluate(source, tree, current, max_corr)
-    return IcpResult(current, fitness, rmse, k, converged)
+    return current, k, converged
 
 
 def evaluate(source: np.ndarray, target_tree: cKDTree, target_T_source: np.ndarray,

@@ -24,10 +24,10 @@ from cyl_locator.recognition.cloud_filters import (
     voxel_downsample,
 )
 from cyl_locator.recognition.clusters import Cluster, euclidean_clusters
-from cyl_locator.recognition.icp import IcpResult, evaluate, icp
+from cyl_locator.recognition.icp import IcpResult, evaluate, iterate
 from cyl_locator.recognition.templates import TemplateDatabase
 from cyl_locator.recognition.vfh import hellinger, vfh
-from cyl_locator.robot.poses import rotation_matrix, transform
+from cyl_locator.robot.poses import axes_about, rotation_matrix, transform
 
 COARSE_REACH = 5.0  # coarse ICP pairs points up to this many max_corr apart (occluded clusters start far off)
 CONFIDENT_FITNESS = 0.97  # a coarse alignment explaining this share of the sample needs no other start
@@ -162,9 +162,7 @@ def face_start(sensor_T_part: np.ndarray, centre: np.ndarray, normal: np.ndarray
 
     The part is symmetric about its axis; only the side a view shows depends on the roll about it.
     """
-    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    ex = _unit(helper - (helper @ normal) * normal)
-    axes = np.stack([ex, np.cross(normal, ex), normal], axis=1)
+    axes = axes_about(normal)
     roll = _azimuth(axes, _unit(viewpoint - centre)) - _azimuth(sensor_T_part[:3, :3], _unit(-sensor_T_part[:3, 3]))
     return transform(axes @ rotation_matrix([0.0, 0.0, roll]), centre) @ np.linalg.inv(sensor_T_part)
 
@@ -189,12 +187,11 @@ def coarse_align(cluster_points: np.ndarray, cluster_normals: np.ndarray, templa
     for start in (guesses + _starts(template_points, template_normals, cluster_points, cluster_normals,
                                     settings.rolls))[:starts]:
         # the cluster moves onto the template: every cluster point should lie on the template's surface
-        result = icp(coarse, template_points, np.linalg.inv(start), COARSE_REACH * settings.max_corr,
-                     settings.coarse_iterations, "point", tolerance=1e-5, tree=tree)
-        fitness, rmse = evaluate(coarse, tree, result.transform, settings.max_corr)
+        aligned, k, converged = iterate(coarse, template_points, np.linalg.inv(start), COARSE_REACH * settings.max_corr,
+                                        settings.coarse_iterations, "point", None, 1e-5, tree)
+        fitness, rmse = evaluate(coarse, tree, aligned, settings.max_corr)
         if (fitness, -rmse) > best_score:
-            best, best_score = IcpResult(result.transform, fitness, rmse, result.iterations, result.converged), \
-                (fitness, -rmse)
+            best, best_score = IcpResult(aligned, fitness, rmse, k, converged), (fitness, -rmse)
         if _confident(best, settings):
             break
     return best
@@ -205,10 +202,10 @@ def register(cluster_points: np.ndarray, template_points: np.ndarray, template_n
              rng: np.random.Generator) -> IcpResult:
     """scene_T_template by point-to-plane ICP from a coarse alignment; fitness and RMSE over every cluster point."""
     sample = rng.choice(len(cluster_points), min(settings.fine_points, len(cluster_points)), replace=False)
-    fine = icp(cluster_points[sample], template_points, template_T_cluster, settings.max_corr, settings.iterations,
-               "plane", template_normals, tolerance=1e-6, tree=tree)
-    fitness, rmse = evaluate(cluster_points, tree, fine.transform, settings.max_corr)
-    return IcpResult(np.linalg.inv(fine.transform), fitness, rmse, fine.iterations, fine.converged)
+    fine, k, converged = iterate(cluster_points[sample], template_points, template_T_cluster, settings.max_corr,
+                                 settings.iterations, "plane", template_normals, 1e-6, tree)
+    fitness, rmse = evaluate(cluster_points, tree, fine, settings.max_corr)
+    return IcpResult(np.linalg.inv(fine), fitness, rmse, k, converged)
 
 
 def coverage(cluster_tree: cKDTree, template_points: np.ndarray, template_T_cluster: np.ndarray,
@@ -245,7 +242,8 @@ def recognize(points: np.ndarray, database: TemplateDatabase, settings: Settings
         if best is None:
             continue  # no template looks like it: clutter
         template = database.templates[best.index]
-        result = register(pts, template.points, template.normals, best.coarse.transform, best.tree, settings, rng)
+        result = register(pts, template.points, template.normals, best.coarse.transform,
+                          database.point_tree(best.index), settings, rng)
         covered = coverage(cluster_tree, template.points, np.linalg.inv(result.transform), settings.max_corr)
         if (result.fitness < settings.min_fitness or result.rmse > settings.max_rmse or covered < settings.min_coverage
                 or (best.distance > settings.max_signature_distance and not best.by_face)):
@@ -263,7 +261,6 @@ class _Aligned:
     index: int
     coarse: IcpResult
     distance: float
-    tree: cKDTree
     covered: float
     by_face: bool
 
@@ -279,13 +276,12 @@ def _best_aligned(points: np.ndarray, normals: np.ndarray, cluster_tree: cKDTree
                   best: _Aligned | None = None) -> _Aligned | None:
     """The best of ``best`` and the coarse alignments of the tries (index -> (signature distance, first start))."""
     for index, (distance, first) in tries.items():
-        template = database.templates[index]
-        tree = cKDTree(template.points)
+        template, tree = database.templates[index], database.point_tree(index)
         # a face's start needs no rolls; once a candidate is confident, the others get one start too
         starts = 1 if first is not None or (best is not None and _confident(best.coarse, settings)) else None
         coarse = coarse_align(points, normals, template.points, template.normals, tree, settings, rng, starts, first)
         covered = coverage(cluster_tree, template.points, coarse.transform, settings.max_corr)
-        aligned = _Aligned(index, coarse, distance, tree, covered, first is not None)
+        aligned = _Aligned(index, coarse, distance, covered, first is not None)
         if best is None or aligned.rank > best.rank:
             best = aligned
     return best

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from cyl_locator.robot.poses import rotation_matrix
+from cyl_locator.robot.poses import axes_about, rotation_matrix
 
 _SAMPLES = 24
 _REFINES = 3
@@ -39,52 +39,67 @@ class FitResult:
     inliers: int
 
 
-def _frame(normal: np.ndarray) -> np.ndarray:
-    """Rows ex, ey, ez with ez = normal (any roll: the part is symmetric about its axis)."""
-    ez = normal / np.linalg.norm(normal)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(ez[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    ex = helper - ez * (helper @ ez)
-    ex /= np.linalg.norm(ex)
-    return np.stack([ex, np.cross(ez, ex), ez])
-
-
 def rounded_cylinder_sdf(local: np.ndarray, shape: Cylinder) -> np.ndarray:
     """Signed distance (m) of part-frame points (..., 3) from the part's surface.
 
     The face z = 0 meets the side through the rounded edge; the body ends sharp-edged at z = -length.
     Exact at the surface, a bound elsewhere.
     """
-    rho = np.hypot(local[..., 0], local[..., 1])
+    return _sdf_rz(np.hypot(local[..., 0], local[..., 1]), local[..., 2], shape)
+
+
+def _sdf_rz(rho: np.ndarray, z: np.ndarray, shape: Cylinder) -> np.ndarray:
+    """The signed distance at distance ``rho`` from the axis and height ``z`` (the part is symmetric about z)."""
     qx = rho - (shape.radius - shape.fillet)
-    qz = local[..., 2] + shape.fillet
+    qz = z + shape.fillet
     top = np.hypot(np.maximum(qx, 0.0), np.maximum(qz, 0.0)) + np.minimum(np.maximum(qx, qz), 0.0) - shape.fillet
-    return np.maximum(top, -(local[..., 2] + shape.length))
+    return np.maximum(top, -(z + shape.length))
 
 
 def _part_frame_rays(origin: np.ndarray, directions: np.ndarray, centre: np.ndarray,
                      normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Ray origin (3,) and directions (N, 3) in the part frame."""
-    frame = _frame(normal)
+    frame = axes_about(normal).T
     return frame @ (origin - centre), directions @ frame.T
 
 
 def closest_approach(origin: np.ndarray, directions: np.ndarray, centre: np.ndarray, normal: np.ndarray,
-                     shape: Cylinder) -> tuple[np.ndarray, np.ndarray]:
-    """(miss, t): each ray's smallest signed distance (m) to the part and the ray parameter where it occurs."""
+                     shape: Cylinder, guess: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(miss, t): each ray's smallest signed distance (m) to the part and the ray parameter where it occurs.
+
+    The ray is sampled over the part's extent about its closest approach to the part's middle, then around
+    the best sample, refined. ``guess`` (ray parameters of a nearby pose, as a fit's previous evaluation
+    gives) skips the first, coarsest round; rays whose minimum then lies outside the window are searched
+    afresh.
+    """
     o, d = _part_frame_rays(origin, directions, centre, normal)
-    # the ray's closest approach to the part's centre, then a window around it, refined
     mid = centre - normal * shape.length / 2
     t0 = (mid - origin) @ directions.T
     reach = shape.length / 2 + shape.radius
-    lo, hi = t0 - reach, t0 + reach
-    for _ in range(_REFINES + 1):
-        t = lo[:, None] + (hi - lo)[:, None] * np.linspace(0, 1, _SAMPLES)[None, :]
-        sdf = rounded_cylinder_sdf(o + t[..., None] * d[:, None, :], shape)
+    if guess is None:
+        lo, hi, rounds = t0 - reach, t0 + reach, _REFINES + 1
+    else:
+        wide = 4 * reach / (_SAMPLES - 1)  # the window the first round leaves
+        lo, hi, rounds = guess - wide, guess + wide, _REFINES
+    # along a ray the squared distance from the axis is quadratic in t and the height linear
+    a = (d[:, 0] ** 2 + d[:, 1] ** 2)[:, None]
+    b = (2 * (o[0] * d[:, 0] + o[1] * d[:, 1]))[:, None]
+    c = o[0] ** 2 + o[1] ** 2
+    fractions = np.linspace(0, 1, _SAMPLES)[None, :]
+    rows, lost = np.arange(len(directions)), None
+    for _ in range(rounds):
+        t = lo[:, None] + (hi - lo)[:, None] * fractions
+        sdf = _sdf_rz(np.sqrt(np.maximum((a * t + b) * t + c, 0.0)), o[2] + t * d[:, 2:], shape)
         k = np.argmin(sdf, axis=1)
+        if lost is None and guess is not None:
+            lost = (k == 0) | (k == _SAMPLES - 1)
         step = (hi - lo) / (_SAMPLES - 1)
-        centre_t = t[np.arange(len(t)), k]
+        centre_t = t[rows, k]
         lo, hi = centre_t - 2 * step, centre_t + 2 * step
-    return sdf[np.arange(len(sdf)), k], centre_t
+    miss = sdf[rows, k]
+    if lost is not None and lost.any():
+        miss[lost], centre_t[lost] = closest_approach(origin, directions[lost], centre, normal, shape)
+    return miss, centre_t
 
 
 def ray_miss(origin: np.ndarray, directions: np.ndarray, centre: np.ndarray, normal: np.ndarray,
@@ -122,7 +137,7 @@ def fit_silhouette(origin: np.ndarray, directions: np.ndarray, shape: Cylinder, 
     if len(directions) > MAX_RAYS:
         keep = np.linspace(0, len(directions) - 1, MAX_RAYS).astype(int)
         directions = directions[keep]
-    base = _frame(normal).T  # columns ex, ey, ez
+    base = axes_about(normal)
     weight = np.ones(len(directions))
     if plane_d is not None:
         centre = centre + (plane_d - normal @ centre) * normal
@@ -136,7 +151,7 @@ def fit_silhouette(origin: np.ndarray, directions: np.ndarray, shape: Cylinder, 
     last: dict[str, np.ndarray] = {}
 
     def residuals(x: np.ndarray) -> np.ndarray:
-        miss, last["t"] = closest_approach(origin, directions, *unpack(x), shape)
+        miss, last["t"] = closest_approach(origin, directions, *unpack(x), shape, last.get("t"))
         last["x"], last["miss"] = x.copy(), miss
         return weight * miss
 

@@ -58,6 +58,13 @@ class TemplateDatabase:
         self.voxel = voxel
         self.names = sorted({t.name for t in templates})
         self._tree = cKDTree(np.sqrt(np.stack([t.signature for t in templates])))
+        self._point_trees: dict[int, cKDTree] = {}
+
+    def point_tree(self, index: int) -> cKDTree:
+        """The KD-tree of a template's points (built on first use, then kept)."""
+        if index not in self._point_trees:
+            self._point_trees[index] = cKDTree(self.templates[index].points)
+        return self._point_trees[index]
 
     def nearest_per_name(self, signature: np.ndarray, per_name: int = 1) -> list[tuple[int, float]]:
         """The ``per_name`` nearest templates of each name: (template index, Hellinger distance), nearest first."""

@@ -103,6 +103,19 @@ def angle_between(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(rotation_vector(ra.T @ rb)))
 
 
+def axes_about(normal: np.ndarray) -> np.ndarray:
+    """Columns ex, ey, ez: a right-handed frame with ez the unit ``normal`` and any roll about it.
+
+    ex is the x axis (the y axis if the normal is within 26° of x) made normal to ez.
+    """
+    ez = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
+    ex = np.array([1.0, 0.0, 0.0]) if abs(ez[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    ex = ex - ez * (ex @ ez)
+    ex /= np.linalg.norm(ex)
+    ey = np.array([ez[1] * ex[2] - ez[2] * ex[1], ez[2] * ex[0] - ez[0] * ex[2], ez[0] * ex[1] - ez[1] * ex[0]])
+    return np.stack([ex, ey, ez], axis=1)
+
+
 def face_transform(position: np.ndarray, normal: np.ndarray) -> np.ndarray:
     """Frame of a measured end face (the locator's ~/pose convention).
 
