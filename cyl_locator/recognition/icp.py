@@ -31,10 +31,13 @@ class IcpResult:
 
 def kabsch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     """The rigid transform (4x4) minimising sum |T source_i - target_i|^2 (paired rows)."""
-    cs, ct = source.mean(axis=0), target.mean(axis=0)
-    u, _, vt = np.linalg.svd((source - cs).T @ (target - ct))
-    s = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))])
-    r = vt.T @ s @ u.T
+    n = len(source)
+    cs, ct = source.sum(axis=0) / n, target.sum(axis=0) / n
+    u, _, vt = np.linalg.svd(source.T @ target - n * np.outer(cs, ct))
+    r = vt.T @ u.T
+    if np.linalg.det(r) < 0:  # a reflection: flip the least significant axis
+        vt[2] *= -1
+        r = vt.T @ u.T
     return transform(r, ct - r @ cs)
 
 
@@ -43,12 +46,17 @@ def _plane_step(source: np.ndarray, target: np.ndarray, normals: np.ndarray) -> 
 
     Solved about the source centroid, so rotation and translation do not trade off over a long lever arm.
     """
-    c = source.mean(axis=0)
+    c = source.sum(axis=0) / len(source)
     s = source - c
-    a = np.hstack([np.cross(s, normals), normals])
-    b = np.einsum("ij,ij->i", target - source, normals)
+    a = np.empty((len(source), 6))
+    a[:, 0] = s[:, 1] * normals[:, 2] - s[:, 2] * normals[:, 1]  # s x n
+    a[:, 1] = s[:, 2] * normals[:, 0] - s[:, 0] * normals[:, 2]
+    a[:, 2] = s[:, 0] * normals[:, 1] - s[:, 1] * normals[:, 0]
+    a[:, 3:] = normals
+    b = ((target - source) * normals).sum(axis=1)
     ata = a.T @ a
-    if np.linalg.cond(ata) > _CONDITION_LIMIT:
+    eigenvalues = np.linalg.eigvalsh(ata)
+    if eigenvalues[0] * _CONDITION_LIMIT < eigenvalues[-1]:
         return None
     x = np.linalg.solve(ata, a.T @ b)
     r = rotation_matrix(x[:3])

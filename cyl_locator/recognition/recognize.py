@@ -32,7 +32,8 @@ from cyl_locator.robot.poses import axes_about, rotation_matrix, transform
 COARSE_REACH = 5.0  # coarse ICP pairs points up to this many max_corr apart (occluded clusters start far off)
 CONFIDENT_FITNESS = 0.97  # a coarse alignment explaining this share of the sample needs no other start
 FACE_ON_SHARE = 0.5  # a cluster this much in one plane is an end face seen nearly head-on (a ball's cap far less)
-SETTLED_COVERAGE = 0.8  # a confident coarse alignment covering this much of its template: no face route needed
+SETTLED_COVERAGE = 0.8
+COVERAGE_POINTS = 1000  # a confident coarse alignment covering this much of its template: no face route needed
 
 
 @dataclass(frozen=True)
@@ -203,7 +204,7 @@ def register(cluster_points: np.ndarray, template_points: np.ndarray, template_n
     """scene_T_template by point-to-plane ICP from a coarse alignment; fitness and RMSE over every cluster point."""
     sample = rng.choice(len(cluster_points), min(settings.fine_points, len(cluster_points)), replace=False)
     fine, k, converged = iterate(cluster_points[sample], template_points, template_T_cluster, settings.max_corr,
-                                 settings.iterations, "plane", template_normals, 1e-6, tree)
+                                 settings.iterations, "plane", template_normals, 1e-5, tree)
     fitness, rmse = evaluate(cluster_points, tree, fine, settings.max_corr)
     return IcpResult(np.linalg.inv(fine), fitness, rmse, k, converged)
 
@@ -217,6 +218,7 @@ def coverage(cluster_tree: cKDTree, template_points: np.ndarray, template_T_clus
     frame instead, so the cluster's KD-tree serves every candidate.
     """
     cluster_T_template = np.linalg.inv(template_T_cluster)
+    template_points = template_points[::max(1, len(template_points) // COVERAGE_POINTS)]
     moved = template_points @ cluster_T_template[:3, :3].T + cluster_T_template[:3, 3]
     dist, _ = cluster_tree.query(moved, distance_upper_bound=max_corr)
     return float(np.isfinite(dist).mean())
