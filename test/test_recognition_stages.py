@@ -194,7 +194,7 @@ def test_a_face_on_part_showing_little_side_is_recognised_from_its_face():
     # the premise: no view is near by signature (measured 1.40 for the nearest, a roll's)
     nearest = database.nearest_per_name(vfh(points, estimate_normals(points, 16)))[0][1]
     assert nearest > Settings().max_signature_distance
-    centre, normal = face_on(points, 0.004, np.zeros(3))
+    centre, normal, _ = face_on(points, 0.004, np.zeros(3))
     assert np.linalg.norm(centre - truth[:3, 3]) < 0.002 and np.degrees(np.arccos(normal @ truth[:3, 2])) < 1.0
     _, matches = recognize(cluster, database, Settings(remove_plane=False))
     assert [m.name for m in matches] == ["bobbin"]

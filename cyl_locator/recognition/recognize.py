@@ -32,8 +32,10 @@ from cyl_locator.robot.poses import axes_about, rotation_matrix, transform
 COARSE_REACH = 5.0  # coarse ICP pairs points up to this many max_corr apart (occluded clusters start far off)
 CONFIDENT_FITNESS = 0.97  # a coarse alignment explaining this share of the sample needs no other start
 FACE_ON_SHARE = 0.5  # a cluster this much in one plane is an end face seen nearly head-on (a ball's cap far less)
-SETTLED_COVERAGE = 0.8
-COVERAGE_POINTS = 1000  # a confident coarse alignment covering this much of its template: no face route needed
+FACE_SIZE_SHARE = 0.5  # a face smaller than this share of a part's radius is not tried as its face
+SETTLED_COVERAGE = 0.8  # a confident coarse alignment covering this much of its template: no face route needed
+COVERAGE_POINTS = 1000  # coverage is counted over at most this many of a template's points (evenly spread)
+PLANE_POINTS = 10000  # the table plane is fitted to this many of the scene's points
 
 
 @dataclass(frozen=True)
@@ -92,13 +94,17 @@ def segment(points: np.ndarray, settings: Settings = Settings(), viewpoint: np.n
 
     Of the points off the table only those on the sensor's side (``viewpoint``, default the origin) are kept.
     """
-    pts = voxel_downsample(points[np.all(np.isfinite(points), axis=1)], settings.voxel)
+    pts = points[np.all(np.isfinite(points), axis=1)]
     plane = None
     if settings.remove_plane and len(pts) >= 3:
-        plane, on_plane = dominant_plane(pts, settings.plane_threshold)
+        sample = pts[np.random.default_rng(0).choice(len(pts), PLANE_POINTS, replace=False)] \
+            if len(pts) > PLANE_POINTS else pts
+        plane, _ = dominant_plane(sample, settings.plane_threshold)
+        offset = plane.distance(pts)
         side = plane.distance(np.zeros(3) if viewpoint is None else np.asarray(viewpoint, dtype=float))
-        keep = ~on_plane if abs(side) < settings.plane_threshold else ~on_plane & (plane.distance(pts) * side > 0)
-        pts = pts[keep]
+        keep = np.abs(offset) >= settings.plane_threshold
+        pts = pts[keep if abs(side) < settings.plane_threshold else keep & (offset * side > 0)]
+    pts = voxel_downsample(pts, settings.voxel)
     if np.isfinite(settings.outlier_std):
         pts = pts[statistical_inliers(pts, settings.outlier_k, settings.outlier_std)]
     clusters = euclidean_clusters(pts, settings.tolerance, settings.min_size, settings.max_size)
@@ -137,18 +143,23 @@ def _starts(template_points: np.ndarray, template_normals: np.ndarray, cluster_p
     return out
 
 
-def face_on(points: np.ndarray, threshold: float, viewpoint: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """(centre, unit normal towards the viewpoint) of a cluster's dominant plane if it holds most of the cluster.
+def face_on(points: np.ndarray, threshold: float,
+            viewpoint: np.ndarray) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """(centre, unit normal towards the viewpoint, radius in m) of a cluster's plane if it holds most of it.
 
     A cylinder seen within some 35° of its axis shows little of its side (and dense stereo matches little of
-    that grazing side): its cluster is mostly the face, whose centroid is the face centre.
+    that grazing side): its cluster is mostly the face, whose centroid is the face centre. The radius is that
+    of a uniform disk with the same spread about it (a little more for a bored face, less for an occluded one).
     """
     plane, inliers = dominant_plane(points, threshold)
     if inliers.mean() < FACE_ON_SHARE:
         return None
     normal = plane.normal if plane.distance(viewpoint) > 0 else -plane.normal
-    centre = points[inliers].mean(axis=0)
-    return centre - plane.distance(centre) * plane.normal, normal
+    face = points[inliers]
+    centre = face.mean(axis=0)
+    offsets = face - centre
+    spread = np.mean(np.sum(offsets**2, axis=1) - (offsets @ normal) ** 2)
+    return centre - plane.distance(centre) * plane.normal, normal, float(np.sqrt(2 * spread))
 
 
 def _azimuth(part_axes: np.ndarray, direction: np.ndarray) -> float:
@@ -308,17 +319,18 @@ def _by_face(points: np.ndarray, signature: np.ndarray, database: TemplateDataba
     """Views by face: index -> (signature distance, start).
 
     For a cluster that is mostly one face (its signature is then unreliable), each part's view at the face's
-    tilt, starting with its face on the cluster's.
+    tilt, starting with its face on the cluster's; not the parts whose radius is more than twice the face's
+    (a ball's nearly flat cap, a small patch).
     """
     face = face_on(points, settings.plane_threshold, viewpoint)
     if face is None:
         return {}
-    centre, normal = face
+    centre, normal, radius = face
     tilt = float(np.arccos(np.clip(normal @ _unit(viewpoint - centre), -1.0, 1.0)))
     tries = {}
     for name in database.names:
         index = database.nearest_tilt(name, tilt)
-        if index is not None:
+        if index is not None and radius >= FACE_SIZE_SHARE * database.radius(name):
             template = database.templates[index]
             tries[index] = (hellinger(signature, template.signature),
                             face_start(template.sensor_T_part, centre, normal, viewpoint))

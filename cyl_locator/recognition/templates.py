@@ -85,6 +85,16 @@ class TemplateDatabase:
                  if t.name == name and (view_tilt := face_tilt(t.sensor_T_part)) is not None]
         return min(tilts)[1] if tilts else None
 
+    def radius(self, name: str) -> float | None:
+        """A part's radius (m) from its views with a part pose: the largest distance of their points from the axis.
+
+        None for a part known only from cloud files (no part pose).
+        """
+        radii = [float(np.percentile(np.hypot(*local[:, :2].T), 99)) for t in self.templates
+                 if t.name == name and face_tilt(t.sensor_T_part) is not None
+                 for local in [(t.points - t.sensor_T_part[:3, 3]) @ t.sensor_T_part[:3, :3]]]
+        return max(radii) if radii else None
+
     def save(self, path: str | Path) -> None:
         """Write the database as one compressed ``.npz`` file."""
         counts = np.array([len(t.points) for t in self.templates])
