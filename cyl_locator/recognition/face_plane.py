@@ -115,6 +115,6 @@ def refine_face_plane(rig: StereoRig, left: np.ndarray, right: np.ndarray, pixel
         return -last["gain"] * (grad[:, :1] * motion[:, 0] + grad[:, 1:] * motion[:, 1])
 
     fit = least_squares(residuals, np.zeros(3), jac=jacobian, loss="soft_l1", f_scale=5.0,
-                        x_scale=[0.005, 0.005, 0.0005], max_nfev=100, ftol=1e-5, xtol=1e-5)
+                        x_scale=[0.005, 0.005, 0.0005], max_nfev=100, ftol=1e-3, xtol=1e-3)
     n, dist = plane(fit.x)
     return FacePlane(n, float(dist), float(np.sqrt(np.mean(fit.fun**2))), len(pixels))

@@ -45,7 +45,7 @@ class Settings:
     voxel: float = 0.003
     remove_plane: bool = True
     plane_threshold: float = 0.004
-    outlier_k: int = 16
+    outlier_k: int = 8
     outlier_std: float = 2.5
     tolerance: float = 0.008
     min_size: int = 100
@@ -53,7 +53,7 @@ class Settings:
     normals_k: int = 16
     candidates_per_name: int = 1
     signature_margin: float = 0.6  # candidates farther than the nearest one by more than this are not tried
-    rolls: int = 8
+    rolls: int = 4
     coarse_points: int = 200
     coarse_iterations: int = 20
     fine_points: int = 1500

@@ -170,9 +170,9 @@ def fit_silhouette(origin: np.ndarray, directions: np.ndarray, shape: Cylinder, 
     x0 = np.zeros(2) if plane_d is not None else np.concatenate([centre, [0.0, 0.0]])
     scale = [0.001] * 2 if plane_d is not None else [0.001] * 3 + [0.01] * 2
     steps = [1e-4 * s for s in scale]  # 0.1 µm, 1 µrad
-    # tolerances: 1e-5 relative is far below the silhouette's noise (and halves the evaluations of 1e-8)
+    # tolerances: 1e-3 relative (steps of a few µm) is far below the silhouette's noise; 1e-5 took twice the evaluations
     fit = least_squares(residuals, x0, jac=jacobian, loss="soft_l1", f_scale=scale_m, x_scale=scale, max_nfev=60,
-                        ftol=1e-5, xtol=1e-5)
+                        ftol=1e-3, xtol=1e-3)
     c, n = unpack(fit.x)
     miss = ray_miss(origin, directions, c, n, shape)
     good = np.abs(miss) < 3 * scale_m
