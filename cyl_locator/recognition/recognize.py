@@ -52,7 +52,7 @@ class Settings:
     max_size: int | None = None
     normals_k: int = 16
     candidates_per_name: int = 1
-    signature_margin: float = 0.6  # candidates farther than the nearest one by more than this are not tried
+    signature_margin: float = 0.3  # farther than the nearest by more is not tried (bench: right part <= 0.14 behind)
     rolls: int = 4
     coarse_points: int = 200
     coarse_iterations: int = 20

@@ -59,6 +59,7 @@ class TemplateDatabase:
         self.names = sorted({t.name for t in templates})
         self._tree = cKDTree(np.sqrt(np.stack([t.signature for t in templates])))
         self._point_trees: dict[int, cKDTree] = {}
+        self._radii: dict[str, float | None] = {}
 
     def point_tree(self, index: int) -> cKDTree:
         """The KD-tree of a template's points (built on first use, then kept)."""
@@ -90,10 +91,12 @@ class TemplateDatabase:
 
         None for a part known only from cloud files (no part pose).
         """
-        radii = [float(np.percentile(np.hypot(*local[:, :2].T), 99)) for t in self.templates
-                 if t.name == name and face_tilt(t.sensor_T_part) is not None
-                 for local in [(t.points - t.sensor_T_part[:3, 3]) @ t.sensor_T_part[:3, :3]]]
-        return max(radii) if radii else None
+        if name not in self._radii:
+            radii = [float(np.percentile(np.hypot(*local[:, :2].T), 99)) for t in self.templates
+                     if t.name == name and face_tilt(t.sensor_T_part) is not None
+                     for local in [(t.points - t.sensor_T_part[:3, 3]) @ t.sensor_T_part[:3, :3]]]
+            self._radii[name] = max(radii) if radii else None
+        return self._radii[name]
 
     def save(self, path: str | Path) -> None:
         """Write the database as one compressed ``.npz`` file."""
