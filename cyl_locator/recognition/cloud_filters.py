@@ -61,7 +61,7 @@ def _plane_through(points: np.ndarray) -> Plane:
     return Plane(normal, float(-normal @ centroid))
 
 
-def dominant_plane(points: np.ndarray, threshold: float, iterations: int = 200, sample: int = 4000,
+def dominant_plane(points: np.ndarray, threshold: float, iterations: int = 200, sample: int = 1000,
                    rng: np.random.Generator | None = None) -> tuple[Plane, np.ndarray]:
     """RANSAC plane with the most points within ``threshold`` (m), refined by least squares; (plane, inliers).
 

@@ -35,7 +35,7 @@ FACE_ON_SHARE = 0.5  # a cluster this much in one plane is an end face seen near
 FACE_SIZE_SHARE = 0.5  # a face smaller than this share of a part's radius is not tried as its face
 SETTLED_COVERAGE = 0.8  # a confident coarse alignment covering this much of its template: no face route needed
 COVERAGE_POINTS = 1000  # coverage is counted over at most this many of a template's points (evenly spread)
-PLANE_POINTS = 10000  # the table plane is fitted to this many of the scene's points
+PLANE_POINTS = 4000  # the table plane is fitted to this many of the scene's points
 
 
 @dataclass(frozen=True)
@@ -54,7 +54,8 @@ class Settings:
     candidates_per_name: int = 1
     signature_margin: float = 0.3  # farther than the nearest by more is not tried (bench: right part <= 0.14 behind)
     rolls: int = 4
-    coarse_points: int = 200
+    coarse_points: int = 200  # the coarse alignments are scored on this sample of a cluster
+    coarse_icp_points: int = 100  # and aligned with this many of it (scoring needs more points than aligning)
     coarse_iterations: int = 20
     fine_points: int = 1500
     max_corr: float = 0.008
@@ -189,8 +190,8 @@ def coarse_align(cluster_points: np.ndarray, cluster_normals: np.ndarray, templa
     """template_T_cluster by point-to-point ICP of a sample of the cluster from the first ``starts`` starts.
 
     ``first`` (template-to-scene) is tried before the rolls. It stops at the first confident start (all are
-    tried by default). Its fitness and RMSE are those of the sample at ``max_corr``, so candidates compare on
-    one scale.
+    tried by default). The ICP aligns ``coarse_icp_points`` of the ``coarse_points`` sample; fitness and RMSE
+    are those of the whole sample at ``max_corr``, so candidates compare on one scale.
     """
     coarse = cluster_points[rng.choice(len(cluster_points), min(settings.coarse_points, len(cluster_points)),
                                        replace=False)]
@@ -199,8 +200,9 @@ def coarse_align(cluster_points: np.ndarray, cluster_normals: np.ndarray, templa
     for start in (guesses + _starts(template_points, template_normals, cluster_points, cluster_normals,
                                     settings.rolls))[:starts]:
         # the cluster moves onto the template: every cluster point should lie on the template's surface
-        aligned, k, converged = iterate(coarse, template_points, np.linalg.inv(start), COARSE_REACH * settings.max_corr,
-                                        settings.coarse_iterations, "point", None, 1e-5, tree)
+        aligned, k, converged = iterate(coarse[:settings.coarse_icp_points], template_points, np.linalg.inv(start),
+                                        COARSE_REACH * settings.max_corr, settings.coarse_iterations, "point", None,
+                                        1e-5, tree)
         fitness, rmse = evaluate(coarse, tree, aligned, settings.max_corr)
         if (fitness, -rmse) > best_score:
             best, best_score = IcpResult(aligned, fitness, rmse, k, converged), (fitness, -rmse)
