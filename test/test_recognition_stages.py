@@ -8,6 +8,7 @@ from cyl_locator.recognition.cloud_filters import (
     CloudError,
     dominant_plane,
     estimate_normals,
+    smallest_eigenvectors,
     statistical_inliers,
     voxel_downsample,
 )
@@ -80,6 +81,20 @@ def test_normals_of_a_sphere_point_out_towards_the_viewpoint():
     # on the silhouette (normal across the line of sight) the orientation is a coin toss; elsewhere it is not
     facing = np.sum(-d * points, axis=1) / np.linalg.norm(points, axis=1) > 0.2
     assert error[facing].max() < 5.0 and facing.mean() > 0.7
+
+
+def test_closed_form_smallest_eigenvectors_match_lapack():
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(3000, 3, 3))
+    cov = a @ a.transpose(0, 2, 1)  # random symmetric positive semi-definite
+    flat = rng.normal(size=(1000, 16, 3)) * [0.003, 0.002, 1e-6] @ np.linalg.qr(rng.normal(size=(1000, 3, 3)))[0]
+    flat -= flat.mean(axis=1, keepdims=True)
+    cov[:1000] = flat.transpose(0, 2, 1) @ flat  # nearly planar neighbourhoods, turned every way
+    cov[1000:1100] = np.diag([1.0, 2.0, 1e-12])
+    found = smallest_eigenvectors(*(cov[:, i, j] for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))))
+    reference = np.linalg.eigh(cov)[1][:, :, 0]
+    assert np.allclose(np.linalg.norm(found, axis=1), 1.0)
+    assert np.degrees(np.arccos(np.clip(np.abs(np.sum(found * reference, axis=1)), 0, 1))).max() < 1e-3
 
 
 def test_clusters_three_cm_apart_are_separated_and_join_when_closer_than_the_tolerance():

@@ -96,30 +96,33 @@ def estimate_normals(points: np.ndarray, k: int = 16, viewpoint: np.ndarray | No
     require(points, 3, "normal estimation")
     k = min(k, len(points))
     _, idx = (tree if tree is not None else cKDTree(points)).query(points, k=k)
-    nbrs = points[idx]
-    nbrs -= nbrs.mean(axis=1, keepdims=True)
-    normals = smallest_eigenvectors(np.matmul(nbrs.transpose(0, 2, 1), nbrs))
+    # the neighbourhoods' covariances, one coordinate at a time (a tenth of the time of batched 3 x 3 products)
+    x, y, z = (c - c.mean(axis=1, keepdims=True) for c in (points[:, i][idx] for i in range(3)))
+    normals = smallest_eigenvectors((x * x).sum(axis=1), (y * y).sum(axis=1), (z * z).sum(axis=1),
+                                    (x * y).sum(axis=1), (x * z).sum(axis=1), (y * z).sum(axis=1))
     vp = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, dtype=float)
     flip = np.einsum("ni,ni->n", normals, vp - points) < 0
     normals[flip] *= -1
     return normals
 
 
-def smallest_eigenvectors(cov: np.ndarray) -> np.ndarray:
-    """Unit eigenvectors (N, 3) of the smallest eigenvalues of symmetric 3 x 3 matrices (N, 3, 3), closed form.
+def smallest_eigenvectors(xx: np.ndarray, yy: np.ndarray, zz: np.ndarray, xy: np.ndarray, xz: np.ndarray,
+                          yz: np.ndarray) -> np.ndarray:
+    """Unit eigenvectors (N, 3) of the smallest eigenvalues of symmetric 3 x 3 matrices given by their entries.
 
     The eigenvalue from the trigonometric solution of the characteristic cubic; the eigenvector as the
-    longest cross product of two rows of cov - lambda I (ten times faster than LAPACK per matrix).
+    longest cross product of two rows of the matrix minus that eigenvalue (far faster than LAPACK per matrix).
     """
-    q = np.trace(cov, axis1=1, axis2=2) / 3
-    shifted = cov - q[:, None, None] * np.eye(3)
-    p = np.sqrt(np.maximum(np.einsum("nij,nij->n", shifted, shifted) / 6, 1e-300))
-    half_det = np.linalg.det(shifted / p[:, None, None]) / 2
-    lam = q + 2 * p * np.cos(np.arccos(np.clip(half_det, -1.0, 1.0)) / 3 + 2 * np.pi / 3)
-    rows = cov - lam[:, None, None] * np.eye(3)
-    crosses = np.stack([np.cross(rows[:, 0], rows[:, 1]), np.cross(rows[:, 0], rows[:, 2]),
-                        np.cross(rows[:, 1], rows[:, 2])], axis=1)
+    q = (xx + yy + zz) / 3
+    a, b, c = xx - q, yy - q, zz - q
+    p = np.sqrt(np.maximum((a * a + b * b + c * c + 2 * (xy * xy + xz * xz + yz * yz)) / 6, 1e-300))
+    det = a * (b * c - yz * yz) - xy * (xy * c - yz * xz) + xz * (xy * yz - b * xz)
+    lam = q + 2 * p * np.cos(np.arccos(np.clip(det / (2 * p**3), -1.0, 1.0)) / 3 + 2 * np.pi / 3)
+    r0 = np.stack([xx - lam, xy, xz], axis=1)
+    r1 = np.stack([xy, yy - lam, yz], axis=1)
+    r2 = np.stack([xz, yz, zz - lam], axis=1)
+    crosses = np.stack([np.cross(r0, r1), np.cross(r0, r2), np.cross(r1, r2)], axis=1)
     lengths = np.linalg.norm(crosses, axis=2)
     best = np.argmax(lengths, axis=1)
-    n = np.arange(len(cov))
+    n = np.arange(len(xx))
     return crosses[n, best] / np.maximum(lengths[n, best], 1e-300)[:, None]

@@ -57,7 +57,7 @@ def _ellipse_from_cv(box: tuple, points: np.ndarray) -> Ellipse:
 
 def silhouettes(gray: np.ndarray, min_area: float = MIN_AREA_PX) -> list[np.ndarray]:
     """Outer contours (N, 2) of the bright objects, largest first."""
-    blurred = cv2.GaussianBlur(gray, (0, 0), 2.0)
+    blurred = cv2.GaussianBlur(gray, (7, 7), 2.0)
     _, mask = cv2.threshold(blurred, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((7, 7), np.uint8))
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)

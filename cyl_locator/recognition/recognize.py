@@ -52,7 +52,7 @@ class Settings:
     max_size: int | None = None
     normals_k: int = 16
     candidates_per_name: int = 1
-    signature_margin: float = 0.3  # farther than the nearest by more is not tried (bench: right part <= 0.14 behind)
+    signature_margin: float = 0.6  # candidates farther than the nearest one by more than this are not tried
     rolls: int = 4
     coarse_points: int = 200  # the coarse alignments are scored on this sample of a cluster
     coarse_icp_points: int = 100  # and aligned with this many of it (scoring needs more points than aligning)
@@ -124,12 +124,15 @@ def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _starts(template_points: np.ndarray, template_normals: np.ndarray, cluster_points: np.ndarray,
-            cluster_normals: np.ndarray, rolls: int) -> list[np.ndarray]:
+            cluster_normals: np.ndarray, rolls: int, count: int) -> list[np.ndarray]:
     """Template-to-scene guesses: the template's view direction turned onto the cluster's, then rolled about it.
 
     The first roll lines up the mean normals as seen along the viewing axis (for a tilted cylinder face that
-    is the tilt direction); the others are spread evenly around it, for when the first is wrong.
+    is the tilt direction); the others are spread evenly around it (``rolls`` in all), for when the first is
+    wrong. The first ``count`` of them.
     """
+    if count <= 0:
+        return []
     tc, cc = template_points.mean(axis=0), cluster_points.mean(axis=0)
     view = _unit(cc)
     turn = _turn(_unit(tc), view)
@@ -138,7 +141,7 @@ def _starts(template_points: np.ndarray, template_normals: np.ndarray, cluster_p
     a, b = a - (a @ view) * view, b - (b @ view) * view
     first = float(np.arctan2(view @ np.cross(a, b), a @ b))
     out = []
-    for k in range(rolls):
+    for k in range(min(count, rolls)):
         r = rotation_matrix(view * (first + 2 * np.pi * k / rolls)) @ turn
         out.append(transform(r, cc - r @ tc))
     return out
@@ -197,8 +200,9 @@ def coarse_align(cluster_points: np.ndarray, cluster_normals: np.ndarray, templa
                                        replace=False)]
     best, best_score = None, (-1.0, 0.0)
     guesses = [] if first is None else [first]
-    for start in (guesses + _starts(template_points, template_normals, cluster_points, cluster_normals,
-                                    settings.rolls))[:starts]:
+    rolls = settings.rolls if starts is None else starts - len(guesses)
+    for start in guesses + _starts(template_points, template_normals, cluster_points, cluster_normals,
+                                   settings.rolls, rolls):
         # the cluster moves onto the template: every cluster point should lie on the template's surface
         aligned, k, converged = iterate(coarse[:settings.coarse_icp_points], template_points, np.linalg.inv(start),
                                         COARSE_REACH * settings.max_corr, settings.coarse_iterations, "point", None,
@@ -217,7 +221,7 @@ def register(cluster_points: np.ndarray, template_points: np.ndarray, template_n
     """scene_T_template by point-to-plane ICP from a coarse alignment; fitness and RMSE over every cluster point."""
     sample = rng.choice(len(cluster_points), min(settings.fine_points, len(cluster_points)), replace=False)
     fine, k, converged = iterate(cluster_points[sample], template_points, template_T_cluster, settings.max_corr,
-                                 settings.iterations, "plane", template_normals, 1e-5, tree)
+                                 settings.iterations, "plane", template_normals, 3e-5, tree)
     fitness, rmse = evaluate(cluster_points, tree, fine, settings.max_corr)
     return IcpResult(np.linalg.inv(fine), fitness, rmse, k, converged)
 
@@ -306,14 +310,12 @@ def _by_signature(signature: np.ndarray, database: TemplateDatabase,
                   settings: Settings) -> dict[int, tuple[float, None]]:
     """Views by signature: index -> (signature distance, no start of its own).
 
-    The nearest view of each part, those within ``signature_margin`` of the nearest, if that is within
-    ``max_signature_distance``.
+    The nearest view of each part, those within ``signature_margin`` of the nearest and within
+    ``max_signature_distance`` (a farther one could not pass the signature gate, only displace one that can).
     """
     candidates = database.nearest_per_name(signature, settings.candidates_per_name)
-    nearest = candidates[0][1]
-    if nearest > settings.max_signature_distance:
-        return {}
-    return {i: (d, None) for i, d in candidates if d <= nearest + settings.signature_margin}
+    limit = min(candidates[0][1] + settings.signature_margin, settings.max_signature_distance)
+    return {i: (d, None) for i, d in candidates if d <= limit}
 
 
 def _by_face(points: np.ndarray, signature: np.ndarray, database: TemplateDatabase, settings: Settings,
