@@ -7,7 +7,7 @@ import pytest
 from cyl_locator.recognition.contours import face_ellipse, outline_points, silhouettes
 from cyl_locator.recognition.face_plane import face_pixels, refine_face_plane
 from cyl_locator.recognition.image_window import smoothed_window
-from cyl_locator.recognition.silhouette_fit import Cylinder, fit_silhouette, ray_miss
+from cyl_locator.recognition.silhouette_fit import Cylinder, closest_approach, fit_silhouette, ray_miss
 from cyl_locator.recognition.stereo_cloud import DenseStereo
 from cyl_locator.robot.poses import rotation_matrix
 from cyl_locator.sim.scene import load_parts
@@ -88,6 +88,21 @@ def test_silhouette_rays_graze_the_true_part_and_locate_it_in_its_plane(sim_conf
         n, c = placed.pose.normal, placed.pose.centre
         fit = fit_silhouette(origin, rays, shape, c + np.cross(n, [1.0, 0.0, 0.0]) * 0.003, n, float(n @ c))
         assert np.linalg.norm(fit.centre - c) < 6e-4  # measured 0.01-0.31 mm from 3 mm off
+
+
+def test_a_warm_started_closest_approach_equals_a_fresh_search():
+    shape = Cylinder(0.055, 0.003, 0.25)
+    centre, normal = np.array([0.02, -0.01, 0.6]), np.array([0.3, -0.2, -1.0]) / np.linalg.norm([0.3, -0.2, -1.0])
+    aims = centre - normal * 0.1 + np.random.default_rng(8).normal(size=(300, 3)) * 0.06  # misses of every size
+    rays = aims / np.linalg.norm(aims, axis=1, keepdims=True)
+    origin = np.zeros(3)
+    _, guess = closest_approach(origin, rays, centre, normal, shape)
+    for shift in (0.002, 0.03):  # a fit's step, and one far enough to lose many rays' minima
+        moved = centre + np.array([shift, 0.0, 0.0])
+        fresh, _ = closest_approach(origin, rays, moved, normal, shape)
+        warm, _ = closest_approach(origin, rays, moved, normal, shape, guess)
+        grazing = np.abs(fresh) < 0.005  # the rays a silhouette fit weighs (its robust scale is 0.5 mm)
+        assert grazing.sum() > 20 and np.abs(warm - fresh)[grazing].max() < 2e-5  # measured <= 10 µm
 
 
 def test_the_face_ellipse_is_found_at_the_face_end(sim_config, scenes):

@@ -1,6 +1,7 @@
 """3-D recognition: segment a scene cloud into objects and match each to the template database.
 
-Stages: voxel grid, dominant plane (the table) removed, statistical outliers removed, Euclidean clusters;
+Stages: dominant plane (the table, fitted to a sample of the cloud) removed, voxel grid, statistical
+outliers removed, Euclidean clusters;
 per cluster normals and a VFH signature, the nearest templates of each part name by signature (and, for
 a cluster mostly in one plane, a face seen nearly along the part's axis, each part's view at that face's
 tilt, started with its face on the cluster's), and a registration of each candidate: coarse point-to-point
@@ -36,6 +37,8 @@ FACE_SIZE_SHARE = 0.5  # a face smaller than this share of a part's radius is no
 SETTLED_COVERAGE = 0.8  # a confident coarse alignment covering this much of its template: no face route needed
 COVERAGE_POINTS = 1000  # coverage is counted over at most this many of a template's points (evenly spread)
 PLANE_POINTS = 4000  # the table plane is fitted to this many of the scene's points
+COARSE_TOLERANCE = 1e-5  # m of RMSE change that ends a coarse (point-to-point) ICP
+FINE_TOLERANCE = 3e-5  # and a fine (point-to-plane) one: about five steps; 1e-6 took twenty for the same accuracy
 
 
 @dataclass(frozen=True)
@@ -98,9 +101,8 @@ def segment(points: np.ndarray, settings: Settings = Settings(), viewpoint: np.n
     pts = points[np.all(np.isfinite(points), axis=1)]
     plane = None
     if settings.remove_plane and len(pts) >= 3:
-        sample = pts[np.random.default_rng(0).choice(len(pts), PLANE_POINTS, replace=False)] \
-            if len(pts) > PLANE_POINTS else pts
-        plane, _ = dominant_plane(sample, settings.plane_threshold)
+        sample = np.random.default_rng(0).choice(len(pts), min(len(pts), PLANE_POINTS), replace=False)
+        plane, _ = dominant_plane(pts[sample], settings.plane_threshold)
         offset = plane.distance(pts)
         side = plane.distance(np.zeros(3) if viewpoint is None else np.asarray(viewpoint, dtype=float))
         keep = np.abs(offset) >= settings.plane_threshold
@@ -206,7 +208,7 @@ def coarse_align(cluster_points: np.ndarray, cluster_normals: np.ndarray, templa
         # the cluster moves onto the template: every cluster point should lie on the template's surface
         aligned, k, converged = iterate(coarse[:settings.coarse_icp_points], template_points, np.linalg.inv(start),
                                         COARSE_REACH * settings.max_corr, settings.coarse_iterations, "point", None,
-                                        1e-5, tree)
+                                        COARSE_TOLERANCE, tree)
         fitness, rmse = evaluate(coarse, tree, aligned, settings.max_corr)
         if (fitness, -rmse) > best_score:
             best, best_score = IcpResult(aligned, fitness, rmse, k, converged), (fitness, -rmse)
@@ -221,7 +223,7 @@ def register(cluster_points: np.ndarray, template_points: np.ndarray, template_n
     """scene_T_template by point-to-plane ICP from a coarse alignment; fitness and RMSE over every cluster point."""
     sample = rng.choice(len(cluster_points), min(settings.fine_points, len(cluster_points)), replace=False)
     fine, k, converged = iterate(cluster_points[sample], template_points, template_T_cluster, settings.max_corr,
-                                 settings.iterations, "plane", template_normals, 3e-5, tree)
+                                 settings.iterations, "plane", template_normals, FINE_TOLERANCE, tree)
     fitness, rmse = evaluate(cluster_points, tree, fine, settings.max_corr)
     return IcpResult(np.linalg.inv(fine), fitness, rmse, k, converged)
 
@@ -291,8 +293,7 @@ class _Aligned:
 
 def _best_aligned(points: np.ndarray, normals: np.ndarray, cluster_tree: cKDTree,
                   tries: dict[int, tuple[float, np.ndarray | None]], database: TemplateDatabase, settings: Settings,
-                  rng: np.random.Generator,
-                  best: _Aligned | None = None) -> _Aligned | None:
+                  rng: np.random.Generator, best: _Aligned | None = None) -> _Aligned | None:
     """The best of ``best`` and the coarse alignments of the tries (index -> (signature distance, first start))."""
     for index, (distance, first) in tries.items():
         template, tree = database.templates[index], database.point_tree(index)
