@@ -16,6 +16,8 @@ from cyl_locator.recognition.clusters import euclidean_clusters
 from cyl_locator.recognition.icp import icp
 from cyl_locator.recognition.recognize import (
     Settings,
+    _by_face,
+    _by_signature,
     coarse_align,
     coverage,
     face_on,
@@ -23,7 +25,7 @@ from cyl_locator.recognition.recognize import (
     recognize,
     register,
 )
-from cyl_locator.recognition.templates import TemplateDatabase, make_template
+from cyl_locator.recognition.templates import Template, TemplateDatabase, make_template
 from cyl_locator.recognition.vfh import SIZE, hellinger, vfh
 from cyl_locator.robot.poses import angle_between, rotation_matrix, transform
 from cyl_locator.sim.scene import Pose, load_parts, unit
@@ -209,8 +211,9 @@ def test_a_face_on_part_showing_little_side_is_recognised_from_its_face():
     # the premise: no view is near by signature (measured 1.40 for the nearest, a roll's)
     nearest = database.nearest_per_name(vfh(points, estimate_normals(points, 16)))[0][1]
     assert nearest > Settings().max_signature_distance
-    centre, normal, _ = face_on(points, 0.004, np.zeros(3))
+    centre, normal, radius = face_on(points, 0.004, np.zeros(3))
     assert np.linalg.norm(centre - truth[:3, 3]) < 0.002 and np.degrees(np.arccos(normal @ truth[:3, 2])) < 1.0
+    assert 0.035 < radius < 0.040  # an annulus of 35 and 11 mm spreads like a 36.7 mm disk
     _, matches = recognize(cluster, database, Settings(remove_plane=False))
     assert [m.name for m in matches] == ["bobbin"]
     assert np.linalg.norm(matches[0].scene_T_part[:3, 3] - truth[:3, 3]) < 0.001  # measured 0.08 mm
@@ -222,6 +225,40 @@ def test_face_on_needs_most_of_the_cluster_in_one_plane():
     assert face_on(voxel_downsample(ball[ball[:, 2] < 0.7], 0.003), 0.004, np.zeros(3)) is None  # the seen cap
     (side_on, _), = part_views(PARTS["bobbin"], CAMERA, [50.0])
     assert face_on(voxel_downsample(side_on, 0.003), 0.004, np.zeros(3)) is None
+
+
+def test_no_part_is_tried_on_a_face_less_than_half_its_radius():
+    directions = np.random.default_rng(0).normal(size=(4000, 3))
+    ball = np.array([0.0, 0.0, 0.7]) + 0.015 * directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    cap = voxel_downsample(ball[ball[:, 2] < 0.7], 0.003)  # a small ball's seen cap is nearly flat
+    face = face_on(cap, 0.004, np.zeros(3))
+    assert face is not None and face[2] < 0.5 * min(p.radius for p in PARTS.values())
+    database = TemplateDatabase([make_template(name, points, 0.003, pose) for name in PARTS
+                                 for points, pose in part_views(PARTS[name], CAMERA, [0.0, 20.0])], 0.003)
+    assert database.radius("bobbin") == pytest.approx(PARTS["bobbin"].radius, abs=0.002)
+    assert _by_face(cap, vfh(cap, estimate_normals(cap, 16)), database, Settings(), np.zeros(3)) == {}
+    cluster, _ = _face_on_bobbin(12.0, 0.3)
+    bobbin = voxel_downsample(cluster, 0.003)
+    tries = _by_face(bobbin, vfh(bobbin, estimate_normals(bobbin, 16)), database, Settings(), np.zeros(3))
+    assert sorted(database.templates[i].name for i in tries) == sorted(PARTS)  # a bobbin's face: the disk's is 2x
+
+
+def test_the_signature_route_tries_no_view_past_the_signature_gate():
+    def signature(distance: float) -> np.ndarray:
+        """A signature at this Hellinger distance from the one with all its weight in bin 0."""
+        w = 1.0 - (1.0 - distance**2 / 2) ** 2
+        out = np.zeros(SIZE)
+        out[:2] = 1.0 - w, w
+        return out
+
+    empty = np.zeros((1, 3))
+    database = TemplateDatabase([Template(name, empty, empty, signature(d), np.eye(4))
+                                 for name, d in (("near", 0.9), ("within", 1.2), ("past", 1.4))], 0.003)
+    settings = Settings()
+    assert settings.max_signature_distance < 1.4 < 0.9 + settings.signature_margin
+    tries = _by_signature(signature(0.0), database, settings)
+    assert sorted(database.templates[i].name for i in tries) == ["near", "within"]
+    assert _by_signature(signature(0.0), TemplateDatabase(database.templates[2:], 0.003), settings) == {}
 
 
 def test_a_face_start_puts_a_view_on_its_own_face_unmoved():
