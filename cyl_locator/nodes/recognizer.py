@@ -43,7 +43,7 @@ def parameter_table() -> tuple[Param, ...]:
     """The recognizer's parameters (defaults as in config/recognizer.yaml)."""
     return (
         *CALIBRATION_PARAMS,
-        Param("mode", "on_demand", "on_demand: recognise only for ~/recognize; continuous: every pair (about 1 s "
+        Param("mode", "on_demand", "on_demand: recognise only for ~/recognize; continuous: every pair (about 0.3 s "
               "each)", choices=MODES),
         Param("recognize_timeout_s", 20.0, "~/recognize gives up after this long without a fresh result (s)",
               low=0.5, high=300.0),
