@@ -1,8 +1,11 @@
-"""Locator benchmark: accuracy and speed on simulated scenes, against two peers. Run by ``make bench``.
+"""Locator benchmark: accuracy and speed on two scene families, against two peers. Run by ``make bench``.
 
-Scenes: 60 inside ±35 mm / ±10° and 30 inside ±50 mm / ±15° (random part, pose, lighting, seed; noise,
-blur, speckle, distortion as rendered), plus every bad case twice. One OpenCV thread. Writes
-bench/results/locator.md, locator.json and PNG plots.
+Default family: 60 scenes inside ±35 mm / ±10° and 30 inside ±50 mm / ±15° of the simulated cell (random
+part from the table, pose, lighting), plus every bad case twice. Randomised family (``cyl-sim --family
+randomized``): 100 in-range scenes, each with its own rig, projector, part (any size, fillet, bore; a share
+are table parts a few per cent off), light, background and sensor, reported per condition. The locator
+gets the rendering rig and the package's part table (config/parts.yaml), nothing else the simulator knows.
+One OpenCV thread. Writes bench/results/locator.md, locator.json and PNG plots.
 """
 
 import json
@@ -21,6 +24,7 @@ import matplotlib.pyplot as plt
 
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.pipeline import locate
+from cyl_locator.sim.family import conditions, randomized_scene
 from cyl_locator.sim.render import Renderer, expose_pair
 from cyl_locator.sim.scenarios import BAD_CASES, bad_scene, random_scene
 from cyl_locator.sim.scene import load_sim_config
@@ -30,8 +34,13 @@ sys.path.insert(0, str(Path(__file__).parent))
 from peers import pointwise, sgbm
 
 RESULTS = Path(__file__).parent / "results"
-SETS = (("in-range ±35 mm / ±10°", 60, 0.035, 10.0), ("wide ±50 mm / ±15°", 30, 0.050, 15.0))
+DEFAULT_SETS = (("in-range ±35 mm / ±10°", 60, 0.035, 10.0), ("wide ±50 mm / ±15°", 30, 0.050, 15.0))
+RANDOMIZED = ("randomised, in range ±35 mm / ±10°", 100)
 METHODS = ("ours", "pointwise", "sgbm")
+LABELS = {"ours": "cyl_locator", "pointwise": "(a) point-wise triangulation, stripe ends (published method)",
+          "sgbm": "(b) SGBM + RANSAC plane, outline circle (rectify + disparity time)"}
+TARGETS = {"success": 0.97, "plane_max": 0.05, "radial_median": 0.15, "radial_p95": 0.4, "radial_max": 0.8,
+           "normal_max": 0.2, "radius_median": 0.2}
 
 
 def errors(position: np.ndarray, normal: np.ndarray, truth: dict) -> dict:
@@ -52,6 +61,32 @@ def stats(values: list[float]) -> str:
     return f"{np.median(v):.3f} / {np.percentile(v, 95):.3f} / {v.max():.3f}"
 
 
+def measure(rig, scene, truth: dict, left: np.ndarray, right: np.ndarray, cfg: LocatorConfig) -> dict:
+    """Ours and both peers on one pair; ours timed on a second run (caches warm)."""
+    locate(rig, left, right, cfg)
+    result = locate(rig, left, right, cfg)
+    ours = {"ok": result.ok, "time_ms": result.time_ms, "error": result.error,
+            "stage_ms": result.debug.get("stage_ms", {})}
+    if result.ok:
+        q = result.quality
+        ours.update(errors(result.position, result.normal, truth))
+        ours.update(radius_mm=1000 * abs(result.radius - truth["radius"]), score=q["score"], flags=q["flags"],
+                    method=q["method"], part=result.part, part_match=q["part_match"],
+                    sigma_mm=1000 * q["centre_sigma_m"], laser_sigma_mm=1000 * q["laser_sigma_m"],
+                    laser=errors(result.debug["laser_position"], result.normal, truth))
+    start = time.perf_counter()
+    pw = pointwise(rig, result, truth["radius"]) if result.debug.get("stripes") else None
+    rec = {"ours": ours, "pointwise": {"ok": pw is not None, "time_ms": 1000 * (time.perf_counter() - start)}}
+    if pw is not None:
+        rec["pointwise"].update(errors(pw[0], pw[1], truth))
+    z, reach = truth["centre"][2], 0.35 * truth["radius"] + 0.01  # the face's depth span, ±10°+
+    sg, sg_ms = sgbm(rig, left, right, (z - reach, z + reach), truth["radius"])
+    rec["sgbm"] = {"ok": sg is not None, "time_ms": sg_ms}
+    if sg is not None:
+        rec["sgbm"].update(errors(sg[0], sg[1], truth))
+    return rec
+
+
 def main() -> int:
     """Render, measure, score and write the results."""
     cv2.setNumThreads(1)
@@ -61,35 +96,28 @@ def main() -> int:
     cfg = LocatorConfig()
     records = []
     rng = np.random.default_rng(20261212)
-    for set_name, count, offset, tilt in SETS:
+    for set_name, count, offset, tilt in DEFAULT_SETS:
         for _ in range(count):
             scene = random_scene(config, rng, seed=len(records) + 1, max_offset=offset, max_tilt_deg=tilt)
             left, right = expose_pair(renderer.render(scene), scene)
             truth = ground_truth(scene, rig)
-            locate(rig, left, right, cfg)  # warm caches, then time
-            result = locate(rig, left, right, cfg)
-            rec = {"set": set_name, "part": scene.part.name, "tilt_deg": truth["tilt_deg"],
-                   "offset_mm": 1000 * float(np.linalg.norm(np.array(truth["centre"]) - config.nominal_pose().centre)),
-                   "ours": {"ok": result.ok, "time_ms": result.time_ms, "error": result.error,
-                            "stage_ms": result.debug.get("stage_ms", {})}}
-            if result.ok:
-                rec["ours"].update(errors(result.position, result.normal, truth))
-                rec["ours"].update(radius_mm=1000 * abs(result.radius - truth["radius"]),
-                                   score=result.quality["score"], flags=result.quality["flags"])
-            start = time.perf_counter()
-            pw = pointwise(rig, result, scene.part.radius) if result.debug.get("stripes") else None
-            rec["pointwise"] = {"ok": pw is not None, "time_ms": 1000 * (time.perf_counter() - start)}
-            if pw is not None:
-                rec["pointwise"].update(errors(pw[0], pw[1], truth))
-            z, reach = truth["centre"][2], 0.35 * scene.part.radius + 0.01  # the face's depth span, ±10°+
-            sg, sg_ms = sgbm(rig, left, right, (z - reach, z + reach), scene.part.radius)
-            rec["sgbm"] = {"ok": sg is not None, "time_ms": sg_ms}
-            if sg is not None:
-                rec["sgbm"].update(errors(sg[0], sg[1], truth))
+            rec = {"family": "default", "set": set_name, "part": scene.part.name, "tilt_deg": truth["tilt_deg"],
+                   "conditions": [], "offset_mm": 1000 * float(np.linalg.norm(np.array(truth["centre"])
+                                                                           - config.nominal_pose().centre)),
+                   **measure(rig, scene, truth, left, right, cfg)}
             records.append(rec)
-            status = f"{rec['ours'].get('radial_mm', float('nan')):.3f} mm" if result.ok else result.error
-            print(f"[{len(records):3d}] {set_name}: {scene.part.name}: ours {status}, {result.time_ms:.1f} ms; "
-                  f"sgbm {sg_ms:.0f} ms", file=sys.stderr)
+            _progress(rec, len(records))
+    rng = np.random.default_rng(20261217)
+    for k in range(RANDOMIZED[1]):
+        drawn = randomized_scene(rng, seed=5000 + k, table=config.parts)
+        scene, scene_rig = drawn.scene, drawn.rig
+        left, right = expose_pair(Renderer(scene_rig, scene.sensor.supersample).render(scene), scene)
+        truth = ground_truth(scene, scene_rig)
+        rec = {"family": "randomized", "set": RANDOMIZED[0], "part": scene.part.name, "tilt_deg": truth["tilt_deg"],
+               "conditions": conditions(drawn), "drawn": drawn.drawn, "radius_mm_true": 1000 * scene.part.radius,
+               **measure(scene_rig, scene, truth, left, right, cfg)}
+        records.append(rec)
+        _progress(rec, len(records))
     bad = []
     for k, case in enumerate(BAD_CASES * 2):
         scene = bad_scene(config, case, rng, seed=1000 + k)
@@ -98,12 +126,94 @@ def main() -> int:
         entry = {"case": case, "ok": result.ok, "error": result.error}
         if result.ok:
             entry.update(errors(result.position, result.normal, ground_truth(scene, rig)))
+            entry["method"] = result.quality["method"]
         bad.append(entry)
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "locator.json").write_text(json.dumps({"scenes": records, "bad": bad}, indent=1) + "\n")
     write_table(records, bad)
     write_plots(records)
     return 0
+
+
+def _progress(rec: dict, n: int) -> None:
+    o = rec["ours"]
+    status = f"{o['method']} {o['radial_mm']:.3f} mm" if o["ok"] else o["error"]
+    print(f"[{n:3d}] {rec['set']}: {rec['part']}: ours {status}, {o['time_ms']:.1f} ms", file=sys.stderr)
+
+
+def _method_table(rows: list[dict]) -> list[str]:
+    lines = ["| method | success | plane (mm) | radial centre (mm) | 3-D centre (mm) | normal (deg) | "
+             "time (ms) median / p95 |", "|---|---|---|---|---|---|---|"]
+    for m in METHODS:
+        ok = [r[m] for r in rows if r[m]["ok"]]
+        times = [r[m]["time_ms"] for r in rows]
+        lines.append(f"| {LABELS[m]} | {len(ok)}/{len(rows)} | {stats([e['plane_mm'] for e in ok])} | "
+                     f"{stats([e['radial_mm'] for e in ok])} | {stats([e['centre_mm'] for e in ok])} | "
+                     f"{stats([e['normal_deg'] for e in ok])} | "
+                     f"{np.median(times):.1f} / {np.percentile(times, 95):.1f} |")
+    ours = [r["ours"] for r in rows if r["ours"]["ok"]]
+    for method in ("laser", "laser+rim"):
+        sub = [o for o in ours if o["method"] == method]
+        lines.append(f"| cyl_locator, `{method}` answers | {len(sub)} | {stats([o['plane_mm'] for o in sub])} | "
+                     f"{stats([o['radial_mm'] for o in sub])} | {stats([o['centre_mm'] for o in sub])} | "
+                     f"{stats([o['normal_deg'] for o in sub])} | |")
+    lines.append(f"| cyl_locator, the laser-only centre of every answer | {len(ours)} | | "
+                 f"{stats([o['laser']['radial_mm'] for o in ours])} | | | |")
+    return lines
+
+
+def _summary(rows: list[dict]) -> list[str]:
+    ours = [r["ours"] for r in rows if r["ours"]["ok"]]
+    low = [o for o in ours if o["score"] < 0.5]
+    far = [o for o in ours if o["radial_mm"] > 1.0]
+    unflagged = [o for o in far if o["score"] >= 0.5 or not o["flags"]]
+    z = [o["radial_mm"] / max(o["sigma_mm"], 1e-6) for o in ours]
+    lines = ["", f"cyl_locator: radius error {stats([o['radius_mm'] for o in ours])} mm; "
+             f"{len(low)} answers scored below 0.5; {len(far)} more than 1 mm off, of which "
+             f"{len(unflagged)} with a score of 0.5 or more or no flag; radial error / centre_sigma "
+             f"median {np.median(z):.2f}, p95 {np.percentile(z, 95):.2f}" if ours else ""]
+    failures = [r["ours"]["error"] for r in rows if not r["ours"]["ok"]]
+    return lines + [f"- refused: {f}" for f in failures] + [""]
+
+
+def _conditions_table(rows: list[dict]) -> list[str]:
+    names = sorted({c for r in rows for c in r["conditions"]} | {"part_not_in_table"})
+    lines = ["| condition | scenes | success | `laser` n: radial med / p95 / max (mm) | `laser+rim` n: radial "
+             "med / p95 / max (mm) | plane max (mm) | normal max (°) | radius med (mm) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name in ["all", *names]:
+        if name == "all":
+            sub = rows
+        elif name == "part_not_in_table":
+            sub = [r for r in rows if "table_part" not in r["conditions"]]
+        else:
+            sub = [r for r in rows if name in r["conditions"]]
+        ok = [r["ours"] for r in sub if r["ours"]["ok"]]
+        cells = []
+        for method in ("laser", "laser+rim"):
+            m = [o["radial_mm"] for o in ok if o["method"] == method]
+            cells.append(f"{len(m)}: {stats(m)}")
+        plane = max((o["plane_mm"] for o in ok), default=float("nan"))
+        normal = max((o["normal_deg"] for o in ok), default=float("nan"))
+        radius = np.median([o["radius_mm"] for o in ok]) if ok else float("nan")
+        lines.append(f"| {name} | {len(sub)} | {len(ok)}/{len(sub)} | {cells[0]} | {cells[1]} | {plane:.3f} | "
+                     f"{normal:.3f} | {radius:.3f} |")
+    return lines
+
+
+def _targets(rows: list[dict]) -> list[str]:
+    ok = [r["ours"] for r in rows if r["ours"]["ok"]]
+    radial = np.array([o["radial_mm"] for o in ok])
+    got = {"success": len(ok) / len(rows), "plane_max": max(o["plane_mm"] for o in ok),
+           "radial_median": float(np.median(radial)), "radial_p95": float(np.percentile(radial, 95)),
+           "radial_max": float(radial.max()), "normal_max": max(o["normal_deg"] for o in ok),
+           "radius_median": float(np.median([o["radius_mm"] for o in ok]))}
+    lines = ["| target | wanted | measured | |", "|---|---|---|---|"]
+    for key, want in TARGETS.items():
+        met = got[key] >= want if key == "success" else got[key] <= want
+        lines.append(f"| {key} | {'≥' if key == 'success' else '≤'} {want} | {got[key]:.3f} | "
+                     f"{'met' if met else '**not met**'} |")
+    return lines
 
 
 def write_table(records: list[dict], bad: list[dict]) -> None:
@@ -113,59 +223,62 @@ def write_table(records: list[dict], bad: list[dict]) -> None:
              f"(cv2.setNumThreads(1)); Python {platform.python_version()}, NumPy {np.__version__}, "
              f"OpenCV {cv2.__version__}, SciPy {scipy.__version__}.", "",
              "Errors against the simulator's ground truth: median / 95th percentile / max. Plane error = distance "
-             "along the true normal, radial = in the face plane, centre = 3-D; times per 1280x960 pair.", ""]
-    for set_name, *_ in SETS:
-        rows = [r for r in records if r["set"] == set_name]
-        lines += [f"## {set_name} ({len(rows)} scenes)", "",
-                  "| method | success | plane (mm) | radial centre (mm) | 3-D centre (mm) | normal (deg) | "
-                  "time (ms) median / p95 |", "|---|---|---|---|---|---|---|"]
-        for m in METHODS:
-            ok = [r[m] for r in rows if r[m]["ok"]]
-            times = [r[m]["time_ms"] for r in rows]
-            label = {"ours": "cyl_locator", "pointwise": "(a) point-wise triangulation",
-                     "sgbm": "(b) SGBM + RANSAC plane (rectify + disparity time)"}[m]
-            lines.append(f"| {label} | {len(ok)}/{len(rows)} | {stats([e['plane_mm'] for e in ok])} | "
-                         f"{stats([e['radial_mm'] for e in ok])} | {stats([e['centre_mm'] for e in ok])} | "
-                         f"{stats([e['normal_deg'] for e in ok])} | "
-                         f"{np.median(times):.1f} / {np.percentile(times, 95):.1f} |")
-        failures = [r["ours"]["error"] for r in rows if not r["ours"]["ok"]]
-        ours = [r["ours"] for r in rows if r["ours"]["ok"]]
-        low = [o for o in ours if o["score"] < 0.5]
-        flags = sorted({f for o in low for f in o["flags"]})
-        low_errors = ", ".join(f"{o['radial_mm']:.3f}" for o in low) or "-"
-        others = max((o["radial_mm"] for o in ours if o["score"] >= 0.5), default=0.0)
-        lines += ["", f"cyl_locator results with a low quality score (< 0.5; flags {flags}): {len(low)}, radial "
-                  f"errors {low_errors} mm; largest radial error of the others: {others:.3f} mm"]
-        lines += [f"- cyl_locator failure: {f}" for f in failures] + [""]
+             "along the true normal, radial = in the face plane, centre = 3-D; times per pair. `laser`: the "
+             "answer from the stripes alone; `laser+rim`: refined on the face outline.", ""]
+    for family in ("default", "randomized"):
+        sets = [s for s, *_ in DEFAULT_SETS] if family == "default" else [RANDOMIZED[0]]
+        for set_name in sets:
+            rows = [r for r in records if r["family"] == family and r["set"] == set_name]
+            lines += [f"## {family} family: {set_name} ({len(rows)} scenes)", "", *_method_table(rows),
+                      *_summary(rows)]
+            if family == "randomized":
+                lines += ["### Targets", "", *_targets(rows), "", "### Per condition", "",
+                          *_conditions_table(rows), ""]
     stage = {k: np.median([r["ours"]["stage_ms"].get(k, 0.0) for r in records]) for k in
              ("checks", "stripes", "plane", "rim", "rim_check")}
     lines += ["Median stage times of cyl_locator (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in stage.items()), "",
-              "## Bad cases", "", "| case | result |", "|---|---|"]
+              "## Bad cases (default family)", "", "| case | result |", "|---|---|"]
     for b in bad:
-        outcome = f"pose, centre error {b['centre_mm']:.3f} mm" if b["ok"] else f"ok=false: {b['error']}"
+        outcome = (f"pose ({b['method']}), centre error {b['centre_mm']:.3f} mm" if b["ok"]
+                   else f"ok=false: {b['error']}")
         lines.append(f"| {b['case']} | {outcome} |")
     (RESULTS / "locator.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
 def write_plots(records: list[dict]) -> None:
-    """Error histograms of all methods; our errors against tilt and offset."""
+    """Radial error histograms per family and method; our errors against pose and against centre_sigma."""
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    for ax, key, unit in zip(axes, ("plane_mm", "radial_mm", "normal_deg"), ("mm", "mm", "deg"), strict=True):
-        for m in METHODS:
-            vals = [r[m][key] for r in records if r[m]["ok"]]
-            if vals:
-                ax.hist(vals, bins=30, alpha=0.5, label=m, log=True)
-        ax.set_xlabel(f"{key.split('_')[0]} error ({unit})")
+    for ax, family in zip(axes[:2], ("default", "randomized"), strict=True):
+        rows = [r for r in records if r["family"] == family]
+        for label, values in (("laser+rim", [r["ours"]["radial_mm"] for r in rows if r["ours"]["ok"]
+                                             and r["ours"]["method"] == "laser+rim"]),
+                              ("laser", [r["ours"]["radial_mm"] for r in rows if r["ours"]["ok"]
+                                         and r["ours"]["method"] == "laser"]),
+                              ("peer (a)", [r["pointwise"]["radial_mm"] for r in rows if r["pointwise"]["ok"]])):
+            if values:
+                ax.hist(np.clip(values, 0, 3), bins=40, range=(0, 3), alpha=0.5, label=label)
+        ax.set_xlabel("radial centre error (mm, clipped at 3)")
+        ax.set_title(f"{family} family")
         ax.legend()
+    ok = [r["ours"] for r in records if r["ours"]["ok"]]
+    axes[2].scatter([o["sigma_mm"] for o in ok], [o["radial_mm"] for o in ok], s=8)
+    top = max([o["sigma_mm"] for o in ok] + [o["radial_mm"] for o in ok] + [0.1])
+    axes[2].plot([0, top], [0, top], "k--", lw=1)
+    axes[2].set_xscale("log")
+    axes[2].set_yscale("log")
+    axes[2].set_xlabel("centre_sigma_m reported (mm)")
+    axes[2].set_ylabel("radial error (mm)")
     fig.tight_layout()
     fig.savefig(RESULTS / "locator_error_histograms.png", dpi=80)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    ok = [r for r in records if r["ours"]["ok"]]
+    default_ok = [r for r in records if r["family"] == "default" and r["ours"]["ok"]]
     for ax, key in zip(axes, ("tilt_deg", "offset_mm"), strict=True):
-        ax.scatter([r[key] for r in ok], [r["ours"]["radial_mm"] for r in ok], s=10, label="radial centre (mm)")
-        ax.scatter([r[key] for r in ok], [r["ours"]["normal_deg"] for r in ok], s=10, label="normal (deg)")
-        ax.set_xlabel(key)
+        ax.scatter([r[key] for r in default_ok], [r["ours"]["radial_mm"] for r in default_ok], s=10,
+                   label="radial centre (mm)")
+        ax.scatter([r[key] for r in default_ok], [r["ours"]["normal_deg"] for r in default_ok], s=10,
+                   label="normal (deg)")
+        ax.set_xlabel(f"{key} (default family)")
         ax.legend()
     fig.tight_layout()
     fig.savefig(RESULTS / "locator_error_vs_pose.png", dpi=80)

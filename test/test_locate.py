@@ -46,9 +46,12 @@ def test_in_range_scenes_are_located_accurately(scenes, sim_config, cfg):
         # bounds from the benchmark's distribution with headroom (bench/results/locator.md); the bobbin's
         # short stripes set the plane and normal bounds
         assert plane < 0.08e-3 and radial < 0.12e-3 and angle < 0.3, (scene.part.name, plane, radial, angle)
-        assert result.part == scene.part.name and result.radius == scene.part.radius
+        # the radius is measured: the outline's fit, or the stripe ends' rounded-edge fit without the rim
+        radius_bound = 0.3e-3 if result.quality["method"] == "laser+rim" else 1.6e-3
+        assert result.part == scene.part.name and abs(result.radius - scene.part.radius) < radius_bound
         assert result.normal @ np.array([0, 0, 1.0]) < 0  # outward: toward the cameras
-        assert len(result.edge_points) == 4
+        # four ends, and two more for each stripe across a bore
+        assert len(result.edge_points) in ((4, 6, 8) if scene.part.bore_radius else (4,))
         assert result.quality["skew_gap_m"] < 1e-4
 
 

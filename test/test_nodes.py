@@ -68,7 +68,7 @@ def test_measure_returns_the_true_pose_from_a_fresh_pair(cell):
     assert np.linalg.norm(np.array(reply["position"]) - centre) < 2e-4
     true_normal = rotation_of(truth.pose.orientation)[:, 2]
     assert np.degrees(np.arccos(min(1.0, np.dot(reply["normal"], true_normal)))) < 0.5
-    assert reply["part"] == "cloth_roll" and abs(reply["radius"] - 0.055) < 1e-9
+    assert reply["part"] == "cloth_roll" and abs(reply["radius"] - 0.055) < 3e-4  # measured, not looked up
 
 
 def test_pose_topic_carries_the_face_frame(cell):
@@ -93,7 +93,7 @@ def test_debug_image_and_markers_show_the_fit(cell):
     overlay = overlays[0]
     assert (overlay.encoding, overlay.width, overlay.height) == ("bgr8", 2 * 1280, 960)
     disk, arrow = markers[-1].markers
-    assert disk.type == Marker.CYLINDER and abs(disk.scale.x - 2 * 0.055) < 1e-9
+    assert disk.type == Marker.CYLINDER and abs(disk.scale.x - 2 * 0.055) < 6e-4
     assert arrow.type == Marker.ARROW and disk.header.frame_id == "left_camera_optical_frame"
 
 

@@ -23,19 +23,21 @@ def build_parser() -> argparse.ArgumentParser:
         "JSON object per pair: position (face circle centre) and normal (unit, outward toward the cameras) in "
         f"the {FRAME_ID} in metres, radius, edge_points, quality and time_ms; or ok=false with the reason.",
     )
-    calib = parser.add_mutually_exclusive_group(required=True)
-    calib.add_argument("--calib", type=Path, help="the project's stereo.yaml")
+    calib = parser.add_mutually_exclusive_group()
+    calib.add_argument("--calib", type=Path, help="the project's stereo.yaml (with --dir: for the scene folders "
+                       "that hold no stereo.yaml of their own)")
     calib.add_argument("--camera-info", type=Path, nargs=2, metavar=("LEFT_YAML", "RIGHT_YAML"),
                        help="a ROS camera_info pair (left.yaml right.yaml) from the stereo calibrator")
     parser.add_argument("--left", type=Path, help="left image (PNG, 8 or 16 bit, mono or colour)")
     parser.add_argument("--right", type=Path, help="right image")
     parser.add_argument("--dir", type=Path,
                         help="process every sub-folder holding left.png and right.png; one JSON line each, "
-                        "with a 'scene' key")
+                        "with a 'scene' key; a folder's own stereo.yaml (a rig per scene) takes precedence")
     parser.add_argument("--debug-image", type=Path,
                         help="write the overlay (stripes, lines, edge points, fitted rim) to this PNG; "
                         "with --dir a folder that gets one <scene>.png per pair")
-    parser.add_argument("--part", help="part-table entry to assume (default: recognised by its radius)")
+    parser.add_argument("--part", help="part-table entry expected (default: the entry nearest the measured radius, "
+                        "or none)")
     parser.add_argument("--parts", type=Path, help="part table (default: the package's config/parts.yaml)")
     return parser
 
@@ -67,10 +69,14 @@ def main(argv: list[str] | None = None) -> int:
         print("cyl-locate: give either --left and --right, or --dir", file=sys.stderr)
         return EXIT_USAGE
     try:
-        rig = load_rig(args.calib) if args.calib else load_rig(*args.camera_info)
+        rig = load_rig(args.calib) if args.calib else load_rig(*args.camera_info) if args.camera_info else None
         cfg = LocatorConfig(parts=load_part_models(args.parts)) if args.parts else LocatorConfig()
     except (CalibrationError, OSError, KeyError, TypeError, ValueError) as err:
         _emit({"ok": False, "error": f"calibration or part table unusable: {err}"})
+        return EXIT_USAGE
+    if rig is None and args.dir is None:
+        parser.print_usage(sys.stderr)
+        print("cyl-locate: give the calibration: --calib or --camera-info", file=sys.stderr)
         return EXIT_USAGE
     if args.part and args.part not in cfg.parts:
         _emit({"ok": False, "error": f"unknown part {args.part!r}; the table has {', '.join(cfg.parts)}"})
@@ -89,7 +95,15 @@ def main(argv: list[str] | None = None) -> int:
     all_ok = True
     for scene in scenes:
         debug = args.debug_image / f"{scene.name}.png" if args.debug_image is not None else None
-        result = _run_pair(rig, cfg, scene / "left.png", scene / "right.png", args.part, debug)
+        try:
+            scene_rig = load_rig(scene / "stereo.yaml") if (scene / "stereo.yaml").is_file() else rig
+        except CalibrationError as err:
+            result, scene_rig = LocateResult(ok=False, error=f"calibration unusable: {err}"), None
+        if scene_rig is None:
+            result = result if (scene / "stereo.yaml").is_file() else LocateResult(
+                ok=False, error="no calibration: the folder holds no stereo.yaml and no --calib was given")
+        else:
+            result = _run_pair(scene_rig, cfg, scene / "left.png", scene / "right.png", args.part, debug)
         _emit({"scene": scene.name, **result.to_json()})
         all_ok &= result.ok
     return EXIT_OK if all_ok else EXIT_FAILED

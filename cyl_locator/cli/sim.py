@@ -9,7 +9,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from cyl_locator.calibration import CalibrationError, load_rig, save_camera_info_pair, save_stereo_yaml
+from cyl_locator.calibration import CalibrationError, StereoRig, load_rig, save_camera_info_pair, save_stereo_yaml
+from cyl_locator.sim.family import conditions, randomized_scene
 from cyl_locator.sim.render import Renderer, expose_pair
 from cyl_locator.sim.scenarios import BAD_CASES, bad_scene, random_scene
 from cyl_locator.sim.scene import load_sim_config
@@ -21,12 +22,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cyl-sim",
         description="Render stereo pairs of cylindrical parts lit by the cross laser, with ground truth. "
-        "Writes DIR/stereo.yaml, DIR/left.yaml, DIR/right.yaml (the rig, both calibration formats) and one "
-        "folder per scene holding left.png, right.png and truth.json (left camera optical frame, metres).",
+        "Writes DIR/stereo.yaml, DIR/left.yaml, DIR/right.yaml (the rig, both calibration formats; with "
+        "--family randomized one rig per scene, in its folder) and one folder per scene holding left.png, "
+        "right.png (8-bit, or 16-bit holding a 12-bit sensor's values) and truth.json (left camera optical "
+        "frame, metres).",
     )
     parser.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
     parser.add_argument("--n", type=int, default=5, help="number of scenes to render (default 5)")
     parser.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives the same files")
+    parser.add_argument("--family", choices=("default", "randomized"), default="default",
+                        help="default: the configured cell with random poses and light; randomized: every scene "
+                        "its own rig, projector, part (radius 25-90 mm, any fillet and bore), light, background and "
+                        "sensor (8 or 12 bit), with that scene's rig in its folder (stereo.yaml, left.yaml, "
+                        "right.yaml) and what was drawn in truth.json")
     parser.add_argument("--bad", action="store_true",
                         help=f"render bad cases instead of nominal scenes, cycling through: {', '.join(BAD_CASES)}")
     parser.add_argument("--part", default=None,
@@ -46,6 +54,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _save_rig(rig: StereoRig, folder: Path) -> None:
+    """The rendering rig in both calibration formats (stereo.yaml, left.yaml + right.yaml)."""
+    save_stereo_yaml(rig, folder / "stereo.yaml", meta={"method": "cyl-sim rig (exact, simulated)"})
+    save_camera_info_pair(rig, folder / "left.yaml", folder / "right.yaml")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``cyl-sim``."""
     args = build_parser().parse_args(argv)
@@ -61,18 +75,31 @@ def main(argv: list[str] | None = None) -> int:
     if args.part and args.part not in config.parts:
         print(f"cyl-sim: unknown part {args.part!r}; the table has {', '.join(config.parts)}", file=sys.stderr)
         return 2
+    randomized = args.family == "randomized"
+    if randomized and (args.bad or args.part or args.calib):
+        print("cyl-sim: --family randomized draws its own rigs and parts: it takes no --bad, --part or --calib",
+              file=sys.stderr)
+        return 2
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    save_stereo_yaml(config.rig, out / "stereo.yaml", meta={"method": "cyl-sim rig (exact, simulated)"})
-    save_camera_info_pair(config.rig, out / "left.yaml", out / "right.yaml")
+    if not randomized:
+        _save_rig(config.rig, out)
     renderer = Renderer(config.rig, args.supersample or config.template.sensor.supersample)
     rng = np.random.default_rng(args.seed)
     written = []
     for i in range(args.n):
         seed = args.seed * 100_003 + i
         start = time.perf_counter()
+        rig, extra = config.rig, {}
         try:
-            if args.bad:
+            if randomized:
+                drawn = randomized_scene(rng, seed, max_offset=args.max_offset, max_tilt_deg=args.max_tilt,
+                                         table=config.parts)
+                scene, rig = drawn.scene, drawn.rig
+                renderer = Renderer(rig, args.supersample or scene.sensor.supersample)
+                extra = {"family": "randomized", "conditions": conditions(drawn), "drawn": drawn.drawn}
+                name = f"scene_{i:03d}"
+            elif args.bad:
                 case = BAD_CASES[i % len(BAD_CASES)]
                 scene = bad_scene(config, case, rng, seed)
                 name = f"scene_{i:03d}_{case}"
@@ -86,9 +113,12 @@ def main(argv: list[str] | None = None) -> int:
         left, right = expose_pair(renderer.render(scene), scene)
         folder = out / name
         folder.mkdir(exist_ok=True)
+        if randomized:
+            _save_rig(rig, folder)
         cv2.imwrite(str(folder / "left.png"), left)
         cv2.imwrite(str(folder / "right.png"), right)
-        (folder / "truth.json").write_text(json.dumps(ground_truth(scene, config.rig), indent=2) + "\n")
+        truth = {**ground_truth(scene, rig), **extra}
+        (folder / "truth.json").write_text(json.dumps(truth, indent=2) + "\n")
         written.append(name)
         part = scene.part.name if scene.part else "no part"
         print(f"cyl-sim: {name} ({part}, {scene.case}) in {time.perf_counter() - start:.1f} s", file=sys.stderr)

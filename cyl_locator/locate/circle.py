@@ -164,3 +164,46 @@ def consensus(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, threshol
     support = np.count_nonzero(np.abs(res) < threshold, axis=1) - outside_weight * np.count_nonzero(
         res > threshold, axis=1)
     return np.abs(res[int(np.argmax(support))]) < threshold
+
+
+def consensus_free_radius(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, threshold: float,
+                          hypotheses: int = 192, seed: int = 0, outside_weight: float = 1.0,
+                          max_offset: float = np.inf) -> np.ndarray:
+    """Like :func:`consensus`, with a radius offset common to all points free (three-point hypotheses).
+
+    Each point is first moved radially (about ``guess``) by its radius' difference from the mean, so the
+    circle through three moved points fixes a centre and the common offset. Scored as :func:`consensus`:
+    a silhouette inside the outline (a shading edge) costs a hypothesis nothing, one outside it costs
+    ``outside_weight``, so the outermost consistent circle wins; offsets beyond ``max_offset`` do not count.
+    """
+    n = len(points)
+    if n < 4:
+        return np.ones(n, dtype=bool)
+    mean_r = float(radii.mean())
+    rel = points - guess
+    dist = np.maximum(np.linalg.norm(rel, axis=1), 1e-12)
+    moved = points - ((radii - mean_r) / dist)[:, None] * rel
+    rng = np.random.default_rng(seed)
+    i, j, k = (rng.integers(0, n, hypotheses) for _ in range(3))
+    a, b, c = moved[i], moved[j], moved[k]
+    ax, ay, bx, by, cx, cy = a[:, 0], a[:, 1], b[:, 0], b[:, 1], c[:, 0], c[:, 1]
+    d = 2 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+    ok = np.abs(d) > 1e-12
+    a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
+        uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
+    centres = np.stack([ux, uy], axis=1)[ok]
+    if not len(centres):
+        return np.ones(n, dtype=bool)
+    offsets = np.linalg.norm(a[ok] - centres, axis=1) - mean_r
+    plausible = np.abs(offsets) <= max_offset
+    if not np.any(plausible):
+        return np.ones(n, dtype=bool)
+    centres, offsets = centres[plausible], offsets[plausible]
+    dx = points[None, :, 0] - centres[:, None, 0]
+    dy = points[None, :, 1] - centres[:, None, 1]
+    res = np.sqrt(dx * dx + dy * dy) - radii[None, :] - offsets[:, None]
+    support = np.count_nonzero(np.abs(res) < threshold, axis=1) - outside_weight * np.count_nonzero(
+        res > threshold, axis=1)
+    return np.abs(res[int(np.argmax(support))]) < threshold

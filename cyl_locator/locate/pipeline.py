@@ -7,6 +7,7 @@ Every failure returns ``ok=False`` with a reason; nothing raises for bad input.
 All results are in the left camera optical frame, metres.
 """
 
+import itertools
 import time
 from dataclasses import dataclass, field
 
@@ -15,30 +16,16 @@ import numpy as np
 
 from cyl_locator.calibration import CalibrationError, StereoRig
 from cyl_locator.calibration.rig import SIDES
-from cyl_locator.locate.circle import geometric_fit, hyper_fit, plane_basis
+from cyl_locator.locate.circle import CircleFit, hyper_fit, plane_basis
 from cyl_locator.locate.config import LocatorConfig
-from cyl_locator.locate.lines import Line2D, face_segments, ransac_line, refine
+from cyl_locator.locate.cross import Stripe, epipolar_angle_deg, find_cross, match_stripes
+from cyl_locator.locate.ends import EdgeFit, EndSpec, Trace, fit_edges, trace_ends
+from cyl_locator.locate.failure import LocateFailure
 from cyl_locator.locate.rim import RimModel, find_rim, fit_rim
-from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
-from cyl_locator.locate.stripes import clip_to_image, coarse_lines, stripe_samples
+from cyl_locator.locate.spatial import FacePlane, Line3D
 
 _STRIPE_REMOVAL = np.ones((7, 7), np.uint8)  # rectangular: separable, fast
 FRAME_ID = "left_camera_optical_frame"
-
-
-class LocateFailure(Exception):  # noqa: N818 (a failure is an outcome, not an error)
-    """A measurement that cannot be trusted; the message says why."""
-
-
-@dataclass
-class Stripe:
-    """One laser stripe in one image: its flat-face samples, line (normalised coords) and end pixels."""
-
-    pixels: np.ndarray
-    line: Line2D
-    ends: np.ndarray
-    rms_px: float
-    saturated_fraction: float
 
 
 @dataclass
@@ -74,130 +61,45 @@ class LocateResult:
         }
 
 
-def gray8(image: np.ndarray, name: str = "the") -> np.ndarray:
-    """An 8-bit grey image of a mono or BGR, 8- or 16-bit image (16-bit: the high byte); LocateFailure if unusable."""
+SENSOR_DEPTHS = (8, 10, 12, 14, 16)
+
+
+def bit_depth(*images: np.ndarray) -> int:
+    """Sensor bit depth of 16-bit images: the smallest of 8, 10, 12, 14, 16 bits holding their largest value.
+
+    Cameras store 10-, 12- and 14-bit pixels in 16-bit words either at the bottom (0-4095 for 12 bits) or
+    shifted to the top (the low bits zero); both come out at the right scale.
+    """
+    top = max((int(im.max()) for im in images if im is not None and im.size and im.dtype == np.uint16), default=0)
+    return next(d for d in SENSOR_DEPTHS if top < 2**d)
+
+
+def gray8(image: np.ndarray, name: str = "the", depth: int | None = None) -> np.ndarray:
+    """An 8-bit grey image of a mono or BGR, 8- or 16-bit image; LocateFailure if unusable.
+
+    16-bit images are scaled from their sensor ``depth`` (bits; default: :func:`bit_depth` of the image)
+    to 8 bits, rounding: a 12-bit image's 4095 is 255.
+    """
     if image is None or image.size == 0:
         raise LocateFailure(f"{name} image is empty or unreadable")
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     if image.dtype == np.uint16:
-        image = (image >> 8).astype(np.uint8)
+        shift = (depth or bit_depth(image)) - 8
+        if shift > 0:
+            image = np.minimum((image.astype(np.uint32) + (1 << (shift - 1))) >> shift, 255)
+        image = image.astype(np.uint8)
     if image.dtype != np.uint8:
         raise LocateFailure(f"{name} image has unsupported type {image.dtype}")
     return image
 
 
-def _extract_stripe(rig: StereoRig, side: str, image: np.ndarray,
-                    coarse: tuple[np.ndarray, np.ndarray], junction: np.ndarray | None,
-                    cfg: LocatorConfig) -> Stripe:
-    """Two passes along one coarse line: pixel-space line, then the fitted line through the distortion."""
-    cam = rig.camera(side)
-    f = float(cam.K[0, 0])
-    point, direction = coarse
-    s0, s1 = clip_to_image(point, direction, cam.width, cam.height, margin=cfg.stripe_half_width_px + 4)
-    if s1 <= s0:
-        raise LocateFailure(f"{side} image: a laser line lies outside the image")
-    s = np.arange(s0, s1, cfg.coarse_step_px)
-    pts = point + s[:, None] * direction
-    normal = np.tile([-direction[1], direction[0]], (len(pts), 1))
-    if junction is not None:
-        far = np.linalg.norm(pts - junction, axis=1) > cfg.junction_exclusion_px
-        pts, normal = pts[far], normal[far]
-    first = stripe_samples(image, pts, normal, cfg.stripe_half_width_px + 4, cfg.min_stripe_height_dn)
-    if len(first.pixels) < cfg.min_stripe_samples * cfg.sample_step_px / cfg.coarse_step_px:
-        raise LocateFailure(f"{side} image: laser line too weak ({len(first.pixels)} stripe samples)")
-    xy = cam.normalised(first.pixels)
-    threshold = cfg.line_threshold_px / f
-    inl = ransac_line(xy, first.strength, threshold)
-    line, inl = refine(xy, first.strength, inl, threshold)
-    coarse_run = face_segments(line.position(xy), inl, cfg.max_gap_px / f,
-                               max(2, round(cfg.min_segment_samples * cfg.sample_step_px / cfg.coarse_step_px)))
-    if not coarse_run.any():
-        raise LocateFailure(f"{side} image: no straight stripe segment on the laser line")
-
-    # second pass: follow the fitted line through the lens distortion, over the face segment found
-    pos = line.position(xy[coarse_run])
-    margin = (cfg.coarse_step_px + cfg.stripe_extent_margin_px) / f
-    u = np.arange(pos.min() - margin, pos.max() + margin, cfg.sample_step_px / f)
-    on_line = line.point + u[:, None] * line.direction
-    px = cam.pixels(on_line)
-    tangent = np.gradient(px, axis=0)  # samples are dense: neighbour differences follow the distortion
-    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
-    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
-    inside = np.all((px >= cfg.stripe_half_width_px + 2) & (px <= [cam.width - cfg.stripe_half_width_px - 3,
-                                                                    cam.height - cfg.stripe_half_width_px - 3]), axis=1)
-    if junction is not None:
-        inside &= np.linalg.norm(px - junction, axis=1) > cfg.junction_exclusion_px
-    fine = stripe_samples(image, px[inside], normal[inside], cfg.stripe_half_width_px, cfg.min_stripe_height_dn)
-    xy = cam.normalised(fine.pixels)
-    line, inl = refine(xy, fine.strength, np.abs(line.distance(xy)) < threshold, threshold)
-    run, core = face_segments(line.position(xy), inl, cfg.max_gap_px / f, cfg.min_segment_samples,
-                              trim=cfg.stripe_end_trim_px / f)
-    if core.sum() < cfg.min_stripe_samples:
-        raise LocateFailure(f"{side} image: no straight flat-face stripe segment ({int(core.sum())} samples)")
-    line, _ = refine(xy[core], fine.strength[core], np.ones(int(core.sum()), bool), threshold, rounds=0)
-    pos = line.position(xy[run])
-    ends_xy = line.point + np.array([pos.min(), pos.max()])[:, None] * line.direction
-    rms = float(np.sqrt(np.mean(line.distance(xy[core]) ** 2)) * f)
-    return Stripe(pixels=fine.pixels[run], line=line, ends=cam.pixels(ends_xy), rms_px=rms,
-                  saturated_fraction=float(fine.saturated[core].mean()))
-
-
-def _crossing(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
-    """Pixel where two coarse lines cross (None when parallel)."""
-    A = np.stack([a[1], -b[1]], axis=1)
-    if abs(np.linalg.det(A)) < 1e-9:
-        return None
-    s = np.linalg.solve(A, b[0] - a[0])
-    return a[0] + s[0] * a[1]
-
-
-def _stripes(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig) -> list[Stripe]:
-    lines = coarse_lines(image)
-    if not lines:
-        raise LocateFailure(f"no laser found in the {side} image")
-    if len(lines) < 2:
-        raise LocateFailure(f"one laser line only in the {side} image: the cross needs both lines")
-    junction = _crossing(lines[0], lines[1])
-    found, reasons = [], []
-    for coarse in lines:
-        try:
-            found.append(_extract_stripe(rig, side, image, coarse, junction, cfg))
-        except LocateFailure as err:
-            reasons.append(str(err))
-    if not found:
-        raise LocateFailure(f"no laser found in the {side} image ({reasons[0]})")
-    if len(found) < 2:
-        raise LocateFailure(f"one laser line only in the {side} image ({reasons[0]})")
-    return found
-
-
-def _match(rig: StereoRig, left: list[Stripe], right: list[Stripe]) -> tuple[list[Line3D], FacePlane, list[int]]:
-    """Pair left and right stripes by their image directions, then make the 3-D lines and the face plane.
-
-    (Both pairings meet at the cross junction, so coplanarity cannot tell them apart; the directions of
-    one stripe in the two images differ by a few degrees, the two stripes by about 90°.)
-    """
-    def alignment(order: list[int]) -> float:
-        return sum(abs(left[i].line.direction @ right[order[i]].line.direction) for i in range(2))
-
-    order = max(([0, 1], [1, 0]), key=alignment)
-    lines3 = [intersect_planes(backprojected_plane(rig, "left", left[i].line.homogeneous),
-                               backprojected_plane(rig, "right", right[order[i]].line.homogeneous))
-              for i in range(2)]
-    if not all(np.all(np.isfinite(x.point)) for x in lines3):
-        raise LocateFailure("degenerate stripe: a stripe's left and right planes coincide (stripe along the "
-                            "epipolar lines); turn the laser cross about 45° to the baseline")
-    return lines3, face_plane(lines3[0], lines3[1]), order
-
-
-def _edge_points(rig: StereoRig, plane: FacePlane, left: list[Stripe], right: list[Stripe],
-                 order: list[int]) -> np.ndarray:
-    """Flat-face end points of each stripe, back-projected onto the plane and fused over both views."""
+def _edge_points(rig: StereoRig, plane: FacePlane, left: list[Stripe], right: list[Stripe]) -> np.ndarray:
+    """The flat runs' outer end points of each stripe, back-projected onto the plane, fused over both views."""
     points = []
     for i in range(2):
         ends = {}
-        for side, stripe in (("left", left[i]), ("right", right[order[i]])):
+        for side, stripe in (("left", left[i]), ("right", right[i])):
             origin, rays = rig.rays(side, stripe.ends)
             ends[side] = plane.intersect_rays(origin, rays)
         a, b = ends["left"], ends["right"]
@@ -222,17 +124,88 @@ def _without_stripes(rig: StereoRig, side: str, image: np.ndarray, plane: FacePl
     return out
 
 
-def _choose_part(cfg: LocatorConfig, part: str | None, laser_radius: float) -> tuple[str | None, RimModel]:
+def _end_specs(stripe: Stripe) -> list[EndSpec]:
+    """Both outer ends of a stripe's flat runs and, across a bore, the inner ends."""
+    spans = stripe.spans
+    specs = [EndSpec(spans[0][0], -1, True), EndSpec(spans[-1][1], 1, True)]
+    for a, b in itertools.pairwise(spans):
+        specs += [EndSpec(a[1], 1, False), EndSpec(b[0], -1, False)]
+    return specs
+
+
+def _run_end_points(rig: StereoRig, plane: FacePlane, basis: np.ndarray, stripes: dict[str, list[Stripe]],
+                    outer: bool) -> np.ndarray:
+    """Plane-frame points (N, 2) of the flat runs' outer (or inner) ends, both images."""
+    points = []
+    for side in SIDES:
+        cam = rig.camera(side)
+        for stripe in stripes[side]:
+            u = [spec.u for spec in _end_specs(stripe) if spec.outer == outer]
+            if u:
+                px = cam.pixels(stripe.line.point + np.array(u)[:, None] * stripe.line.direction)
+                origin, rays = rig.rays(side, px)
+                points.append((plane.intersect_rays(origin, rays) - plane.point) @ basis.T)
+    return np.concatenate(points) if points else np.zeros((0, 2))
+
+
+@dataclass
+class LaserCircle:
+    """The laser-only face circle: centre (plane frame), radius, its edge fit (None: run ends only), σ (m)."""
+
+    centre: np.ndarray
+    radius: float
+    sigma: float
+    end_points: np.ndarray
+    fit: EdgeFit | None
+    traces: list[Trace]
+
+
+def _laser_circle(rig: StereoRig, images: dict[str, np.ndarray], stripes: dict[str, list[Stripe]],
+                  lines3: list[Line3D], plane: FacePlane, basis: np.ndarray, cfg: LocatorConfig) -> LaserCircle:
+    """Centre and radius from the stripe ends alone: traced over the rounded edge, fitted jointly.
+
+    When the ends cannot be traced in both images, the flat runs' ends (fused over both views) give a
+    free-radius circle with an uncertainty of a few pixels per end.
+    """
+    edges = _edge_points(rig, plane, stripes["left"], stripes["right"])
+    edges2 = (edges - plane.point) @ basis.T
+    centre, run_radius = hyper_fit(edges2)
+    inner = _run_end_points(rig, plane, basis, stripes, outer=False)
+    bore = float(np.median(np.linalg.norm(inner - centre, axis=1))) if len(inner) else None
+    traces = []
+    depth = float(plane.point[2])
+    for side in SIDES:
+        f = float(rig.camera(side).K[0, 0])
+        ends, keys = [], []
+        for i in range(2):
+            stripe = stripes[side][i]
+            for spec in _end_specs(stripe):
+                ends.append((stripe.line, spec))
+                keys.append(i)
+        found = trace_ends(images[side], rig, side, ends, cfg.end_reach_m * f / depth, inside_px=cfg.end_inside_px,
+                           min_height_dn=0.5 * cfg.min_stripe_height_dn)
+        traces += [Trace(side, k, spec, px, h) for k, (_, spec), (px, h) in zip(keys, ends, found, strict=True)]
+    fit = fit_edges(rig, plane, basis, traces, lines3, centre, run_radius - cfg.end_start_inset_m, bore,
+                    max_fillet=cfg.max_fillet_m)
+    if fit is not None and np.all(np.isfinite(fit.centre)) and fit.flat_radius > 0:
+        return LaserCircle(fit.centre, fit.radius, fit.sigma, fit.end_points, fit, traces)
+    footprint = depth / float(rig.left.K[0, 0])
+    sigma = cfg.unmodelled_end_px * footprint / np.sqrt(2.0)
+    return LaserCircle(centre, run_radius, sigma, edges, None, traces)
+
+
+def _match_part(cfg: LocatorConfig, part: str | None, radius: float) -> tuple[str | None, str]:
+    """(part name or None, how it was found: "given", "table" or "none") for a measured radius."""
     if part is not None:
         if part not in cfg.parts:
             raise LocateFailure(f"unknown part {part!r}; the table has {', '.join(cfg.parts)}")
-        return part, cfg.parts[part]
-    name, model = min(cfg.parts.items(), key=lambda kv: abs(kv[1].radius - kv[1].fillet / 2 - laser_radius))
-    if abs(model.radius - model.fillet / 2 - laser_radius) > cfg.part_radius_tolerance * model.radius:
-        radii = ", ".join(f"{1000 * m.radius:.0f}" for m in cfg.parts.values())
-        raise LocateFailure(f"no part under the laser: the stripes' extent (radius {1000 * laser_radius:.1f} mm) "
-                            f"matches no part in the table ({radii} mm)")
-    return name, model
+        return part, "given"
+    if not cfg.parts:
+        return None, "none"
+    name, model = min(cfg.parts.items(), key=lambda kv: abs(kv[1].radius - radius))
+    if abs(model.radius - radius) <= cfg.part_radius_tolerance * model.radius:
+        return name, "table"
+    return None, "none"
 
 
 def _left_right_disagreement(rig: StereoRig, samples: list, plane: FacePlane, basis: np.ndarray,
@@ -249,17 +222,104 @@ def _left_right_disagreement(rig: StereoRig, samples: list, plane: FacePlane, ba
     return float(np.linalg.norm(centres[0] - centres[1]))
 
 
-def _flags(quality: dict, stripes: dict[str, list[Stripe]]) -> list[str]:
+@dataclass
+class RimOutcome:
+    """The rim refinement: its fit (or None), samples, 3-D contour points and inliers.
+
+    ``refused`` says why it was not used ("" when it was).
+    """
+
+    fit: CircleFit | None = None
+    samples: list = field(default_factory=list)
+    points: np.ndarray | None = None
+    inliers: np.ndarray | None = None
+    left_right: float | None = None
+    refused: str = ""
+
+
+def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis: np.ndarray, laser: LaserCircle,
+         model: RimModel, table: RimModel | None, cfg: LocatorConfig, quality: dict, stages: dict[str, float],
+         start: float) -> RimOutcome:
+    """Refine the centre on the face outline in both images; the outcome says whether its evidence holds.
+
+    The outline's radius is fitted. Where the part table has the part (``table``) and the fitted radius
+    agrees with its entry to within ``rim_table_tolerance_m``, the centre is refitted with the entry's
+    radius and fillet (a known radius holds a partly seen outline better); a table entry that the part
+    does not match is not used. Its own evidence: enough samples, a small residual, the left-only and
+    right-only centres agreeing, and the rim centre within the laser circle's uncertainty of the laser's.
+    """
+    out = RimOutcome()
+    centre = laser.centre
+    edges2 = (laser.end_points - plane.point) @ basis.T
+    exclude = np.arctan2(edges2[:, 1] - centre[1], edges2[:, 0] - centre[0])
+    opened = {side: _without_stripes(rig, side, images[side], plane, basis, centre, model.radius + 0.01)
+              for side in SIDES}
+    quality["rim_radius_prior"] = "none"
+    for k, (half_width, azimuths) in enumerate(zip(cfg.rim_half_width_px, cfg.rim_azimuths, strict=True)):
+        samples = find_rim(rig, opened, plane, basis, centre, model, half_width, exclude, n_azimuths=azimuths,
+                           min_contrast=cfg.min_rim_contrast_dn, min_gradient=cfg.min_rim_gradient_dn)
+        out.samples = samples
+        count = sum(len(s.pixels) for s in samples)
+        quality["rim_samples"] = int(count)
+        if count < cfg.min_rim_samples:
+            out.refused = f"edge points missing: only {count} rim samples found in both images"
+            return out
+        last = k == len(cfg.rim_azimuths) - 1  # earlier passes bring the centre and the radius closer
+        free = quality["rim_radius_prior"] == "none"
+        fit, points, inliers = fit_rim(rig, samples, plane, basis, centre, model, fit_radius=free,
+                                       outer_iterations=2 if last else 1, max_offset=cfg.max_rim_radius_offset_m)
+        centre = fit.centre
+        model = RimModel(radius=model.radius + (fit.radius if free else 0.0), fillet=model.fillet)
+        if free:
+            quality["rim_radius_m"] = model.radius  # the outline's fitted radius, whatever the table says
+            if table is not None and abs(model.radius - table.radius) <= cfg.rim_table_tolerance_m:
+                model = table  # the part's entry fits the outline: search and fit the rest with it
+                quality["rim_radius_prior"] = "table"
+    out.fit = CircleFit(centre=fit.centre, radius=quality["rim_radius_m"] - laser.radius, residuals=fit.residuals,
+                        weights=fit.weights, covariance=fit.covariance)
+    out.points, out.inliers = points, inliers
+    stages["rim"] = _lap(start, stages)
+    quality.update({
+        "rim_inlier_fraction": float(inliers.mean()),
+        "rim_rms_m": fit.rms,
+        "laser_vs_rim_m": float(np.linalg.norm(laser.centre - fit.centre)),
+        "rim_sigma_m": float(np.sqrt(np.trace(fit.covariance[:2, :2]))),
+    })
+    if fit.rms > cfg.max_rim_rms_m:
+        out.refused = f"rim not found reliably: residual {1000 * fit.rms:.2f} mm RMS"
+        return out
+    out.left_right = _left_right_disagreement(rig, samples, plane, basis, fit.centre, model)
+    quality["rim_left_right_m"] = out.left_right
+    stages["rim_check"] = _lap(start, stages)
+    if out.left_right > cfg.max_rim_left_right_m:
+        out.refused = (f"rim inconsistent between the cameras: their centres differ by {1000 * out.left_right:.2f} mm "
+                       "(part of the face outline is not visible)")
+        return out
+    allowed = cfg.rim_agreement_sigmas * np.hypot(laser.sigma, quality["rim_sigma_m"]) + cfg.rim_agreement_floor_m
+    if quality["laser_vs_rim_m"] > allowed:
+        out.refused = (f"rim and laser disagree: centres {1000 * quality['laser_vs_rim_m']:.2f} mm apart "
+                       f"(allowed {1000 * allowed:.2f} mm)")
+    return out
+
+
+def _flags(quality: dict, stripes: dict[str, list[Stripe]], laser: LaserCircle, cfg: LocatorConfig) -> list[str]:
     """Warnings about a result that is still given: a caller may ask for a second look."""
     flags = []
-    if quality["rim_inlier_fraction"] < 0.4:
+    if quality["method"] == "laser+rim" and quality["rim_inlier_fraction"] < 0.4:
         flags.append("rim_partly_inconsistent")  # a large arc of the outline disagreed with the rest
-    if quality["laser_vs_rim_m"] > 0.0015:
+    if quality["rim_status"].startswith("rim and laser disagree"):
         flags.append("laser_rim_disagree")
+    if laser.fit is None:
+        flags.append("laser_ends_unmodelled")  # the ends could not be traced in both images
+    if quality["method"] == "laser" and laser.sigma > 0.5 * cfg.max_laser_sigma_m:
+        flags.append("laser_centre_uncertain")
     if max(s.saturated_fraction for side in SIDES for s in stripes[side]) > 0.5:
         flags.append("stripe_saturated")
     if quality["skew_gap_m"] > 2e-4:
         flags.append("check_stereo_calibration")  # lines 0.2 mm or more apart: extrinsics may have drifted
+    if quality["part_match"] == "given" and quality.get("part_radius_m") and abs(
+            quality["part_radius_m"] - quality["radius_m"]) > cfg.part_radius_tolerance * quality["part_radius_m"]:
+        flags.append("part_size_mismatch")
     return flags
 
 
@@ -268,9 +328,33 @@ def _lap(start: float, stages: dict[str, float] | None = None) -> float:
     return 1000 * (time.perf_counter() - start) - (sum(stages.values()) if stages else 0.0)
 
 
+def _prepare(rig: StereoRig, left: np.ndarray, right: np.ndarray, cfg: LocatorConfig,
+             quality: dict) -> dict[str, np.ndarray]:
+    """8-bit grey images of the right size, not saturated beyond ``max_saturated_fraction``."""
+    deep = [im for im in (left, right) if im is not None and getattr(im, "dtype", None) == np.uint16]
+    depth = bit_depth(*deep) if deep else 8
+    quality["image_bits"] = depth
+    images = {"left": gray8(left, "left", depth), "right": gray8(right, "right", depth)}
+    for side in SIDES:
+        try:
+            rig.check_image_size(side, images[side].shape, image=f"the {side} image")
+        except CalibrationError as err:
+            raise LocateFailure(f"images not matching the calibration size: {err}") from None
+        saturated = np.count_nonzero(images[side] == 255) / images[side].size
+        quality[f"saturated_fraction_{side}"] = saturated
+        if saturated > cfg.max_saturated_fraction:
+            raise LocateFailure(f"saturated image: {100 * saturated:.0f}% of the {side} image at 255")
+    return images
+
+
 def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorConfig | None = None,
            part: str | None = None) -> LocateResult:
-    """Measure the end face in a stereo pair; ``part`` fixes the part-table entry (else by radius)."""
+    """Measure the end face in a stereo pair; ``part`` names the expected part-table entry.
+
+    Without ``part`` the part is the table entry nearest the measured radius, or none. The laser alone
+    gives the plane, the normal and a face circle; the rim refines the centre only when its own evidence
+    holds (``quality.method``: ``"laser"`` or ``"laser+rim"``).
+    """
     cfg = config or LocatorConfig()
     start = time.perf_counter()
     debug: dict = {}
@@ -278,92 +362,80 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
     stages: dict[str, float] = {}
     debug["stage_ms"] = quality["stage_ms"] = stages
     try:
-        images = {"left": gray8(left, "left"), "right": gray8(right, "right")}
-        for side in SIDES:
-            try:
-                rig.check_image_size(side, images[side].shape, image=f"the {side} image")
-            except CalibrationError as err:
-                raise LocateFailure(f"images not matching the calibration size: {err}") from None
-            saturated = np.count_nonzero(images[side] == 255) / images[side].size
-            quality[f"saturated_fraction_{side}"] = saturated
-            if saturated > cfg.max_saturated_fraction:
-                raise LocateFailure(f"saturated image: {100 * saturated:.0f}% of the {side} image at 255")
+        images = _prepare(rig, left, right, cfg, quality)
         stages["checks"] = _lap(start)
-        stripes = {side: _stripes(rig, side, images[side], cfg) for side in SIDES}
+        stripes = find_cross(rig, images, cfg)
         debug["stripes"] = stripes
         stages["stripes"] = _lap(start, stages)
-        lines3, plane, order = _match(rig, stripes["left"], stripes["right"])
+        lines3, plane = match_stripes(rig, stripes["left"], stripes["right"])
+        debug["lines3"] = lines3
         quality.update({
             "skew_gap_m": plane.skew_gap,
             "plane_angles_deg": [line.plane_angle_deg for line in lines3],
+            "epipolar_angles_deg": [epipolar_angle_deg(rig, s) for s in stripes["left"]],
             "stripe_rms_px": [s.rms_px for side in SIDES for s in stripes[side]],
             "stripe_samples": [len(s.pixels) for side in SIDES for s in stripes[side]],
         })
-        if min(quality["plane_angles_deg"]) < cfg.min_plane_angle_deg:
-            raise LocateFailure(f"degenerate stripe: a stripe lies within {min(quality['plane_angles_deg']):.1f}° "
+        if min(quality["epipolar_angles_deg"]) < cfg.min_epipolar_angle_deg:
+            raise LocateFailure(f"degenerate stripe: a stripe lies within {min(quality['epipolar_angles_deg']):.1f}° "
                                 "of the epipolar direction; turn the laser cross (about 45° to the baseline)")
         if plane.skew_gap > cfg.max_skew_gap_m:
             raise LocateFailure(f"lines not coplanar: the two stripe lines pass {1000 * plane.skew_gap:.2f} mm apart")
         debug["plane"] = plane
         basis = plane_basis(plane.normal)
-        edges = _edge_points(rig, plane, stripes["left"], stripes["right"], order)
-        debug["edge_points"] = edges
-        edges2 = (edges - plane.point) @ basis.T
-        laser_centre, laser_radius = hyper_fit(edges2)
-        name, model = _choose_part(cfg, part, laser_radius)
-        laser_fit = geometric_fit(edges2, laser_centre, model.radius - model.fillet / 2, fit_radius=False,
-                                  huber=np.inf, iterations=5)
-        centre = laser_fit.centre
-        laser_position = plane.point + centre @ basis
+        laser = _laser_circle(rig, images, stripes, lines3, plane, basis, cfg)
+        debug["edge_points"] = laser.end_points
+        debug["traces"] = laser.traces
+        laser_position = plane.point + laser.centre @ basis
+        debug["laser_position"] = laser_position
+        if not cfg.min_radius_m <= laser.radius <= cfg.max_radius_m:
+            raise LocateFailure(f"no part under the laser: the stripes' ends lie on a circle of radius "
+                                f"{1000 * laser.radius:.1f} mm, outside {1000 * cfg.min_radius_m:.0f}-"
+                                f"{1000 * cfg.max_radius_m:.0f} mm")
         if not cfg.min_distance_m <= laser_position[2] <= cfg.max_distance_m:
             raise LocateFailure(f"outside detection range: face at {laser_position[2]:.3f} m, range "
                                 f"{cfg.min_distance_m}-{cfg.max_distance_m} m")
         tilt = float(np.degrees(np.arccos(np.clip(-plane.normal @ rig.viewing_axis(), -1.0, 1.0))))
         if tilt > cfg.max_tilt_deg:
             raise LocateFailure(f"outside detection range: face tilted {tilt:.1f}° (limit {cfg.max_tilt_deg}°)")
-        stages["plane"] = _lap(start, stages)
-        exclude = np.arctan2(edges2[:, 1] - centre[1], edges2[:, 0] - centre[0])
-        reach = model.radius + 0.01
-        opened = {side: _without_stripes(rig, side, images[side], plane, basis, centre, reach) for side in SIDES}
-        fit = None
-        for k, (half_width, azimuths) in enumerate(zip(cfg.rim_half_width_px, cfg.rim_azimuths, strict=True)):
-            samples = find_rim(rig, opened, plane, basis, centre, model, half_width, exclude,
-                               n_azimuths=azimuths, min_contrast=cfg.min_rim_contrast_dn,
-                               min_gradient=cfg.min_rim_gradient_dn)
-            count = sum(len(s.pixels) for s in samples)
-            if count < cfg.min_rim_samples:
-                raise LocateFailure(f"edge points missing: only {count} rim samples found in both images")
-            last = k == len(cfg.rim_azimuths) - 1  # earlier passes only bring the centre closer
-            fit, rim3, rim_inliers = fit_rim(rig, samples, plane, basis, centre, model, fit_radius=False,
-                                             outer_iterations=2 if last else 1)
-            centre = fit.centre
-        debug["rim"] = samples
-        stages["rim"] = _lap(start, stages)
-        debug["rim_points"] = rim3
-        debug["rim_inliers"] = rim_inliers
+        name, match = _match_part(cfg, part, laser.radius)
+        fillet = laser.fit.fillet if laser.fit is not None else 0.0
         quality.update({
-            "rim_samples": int(sum(len(s.pixels) for s in samples)),
-            "rim_inlier_fraction": float(rim_inliers.mean()),
-            "rim_rms_m": fit.rms,
-            "laser_circle_rms_m": laser_fit.rms,
-            "laser_vs_rim_m": float(np.linalg.norm(laser_fit.centre - fit.centre)),
-            "centre_sigma_m": float(np.sqrt(np.trace(fit.covariance[:2, :2]))),
             "tilt_deg": tilt,
+            "laser_sigma_m": laser.sigma,
+            "laser_radius_m": laser.radius,
+            "fillet_m": fillet,
+            "bore_radius_m": laser.fit.bore_radius if laser.fit is not None else None,
+            "edge_fit_points": laser.fit.points if laser.fit is not None else 0,
+            "laser_circle_rms_m": laser.fit.rms if laser.fit is not None else None,
+            "part_match": match,
+            "part_radius_m": cfg.parts[name].radius if name else None,
+            "rim_samples": 0, "rim_inlier_fraction": None, "rim_rms_m": None, "laser_vs_rim_m": None,
+            "rim_sigma_m": None, "rim_left_right_m": None,
         })
-        if fit.rms > cfg.max_rim_rms_m:
-            raise LocateFailure(f"rim not found reliably: residual {1000 * fit.rms:.2f} mm RMS")
-        split = _left_right_disagreement(rig, samples, plane, basis, fit.centre, model)
-        quality["rim_left_right_m"] = split
-        stages["rim_check"] = _lap(start, stages)
-        if split > cfg.max_rim_left_right_m:
-            raise LocateFailure(f"rim inconsistent between the cameras: their centres differ by {1000 * split:.2f} mm "
-                                "(part of the face outline is not visible; light the rim more evenly)")
-        position = plane.point + fit.centre @ basis
-        quality["flags"] = _flags(quality, stripes)
-        quality["score"] = float(np.clip(1.0 - fit.rms / cfg.max_rim_rms_m, 0.0, 1.0)
-                                 * np.clip(1.0 - split / cfg.max_rim_left_right_m, 0.0, 1.0))
-        result = LocateResult(ok=True, position=position, normal=plane.normal, radius=model.radius, part=name,
-                              edge_points=edges, quality=quality, debug=debug)
+        stages["plane"] = _lap(start, stages)
+        rim = _rim(rig, images, plane, basis, laser, RimModel(radius=laser.radius, fillet=fillet),
+                   cfg.parts[name] if name else None, cfg, quality, stages, start)
+        debug["rim"] = rim.samples
+        if rim.fit is not None:
+            debug["rim_points"], debug["rim_inliers"] = rim.points, rim.inliers
+        if rim.refused or rim.fit is None:
+            quality["method"], quality["rim_status"] = "laser", rim.refused
+            centre, radius, sigma = laser.centre, laser.radius, laser.sigma
+            score = float(np.clip(1.0 - laser.sigma / cfg.max_laser_sigma_m, 0.0, 1.0)) * cfg.laser_only_score
+        else:
+            quality["method"], quality["rim_status"] = "laser+rim", "used"
+            centre, sigma = rim.fit.centre, quality["rim_sigma_m"]
+            radius = laser.radius + rim.fit.radius
+            score = float(np.clip(1.0 - rim.fit.rms / cfg.max_rim_rms_m, 0.0, 1.0)
+                          * np.clip(1.0 - rim.left_right / cfg.max_rim_left_right_m, 0.0, 1.0))
+            score = max(score, float(np.clip(1.0 - laser.sigma / cfg.max_laser_sigma_m, 0.0, 1.0))
+                        * cfg.laser_only_score)
+        quality.update({"radius_m": radius, "centre_sigma_m": sigma})
+        quality["flags"] = _flags(quality, stripes, laser, cfg)
+        quality["score"] = score
+        result = LocateResult(ok=True, position=plane.point + centre @ basis, normal=plane.normal, radius=radius,
+                              part=name, edge_points=laser.end_points, quality=quality, debug=debug)
     except LocateFailure as err:
         reason = str(err)
         worst = max(quality.get("saturated_fraction_left", 0.0), quality.get("saturated_fraction_right", 0.0))

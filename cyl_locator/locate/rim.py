@@ -15,7 +15,7 @@ import numpy as np
 
 from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.rig import SIDES
-from cyl_locator.locate.circle import CircleFit, consensus, geometric_fit
+from cyl_locator.locate.circle import CircleFit, consensus, consensus_free_radius, geometric_fit
 from cyl_locator.locate.spatial import FacePlane
 from cyl_locator.locate.stripes import sample_along
 
@@ -131,13 +131,14 @@ def _outermost_edge(profiles: np.ndarray, offsets: np.ndarray, min_gradient: flo
 
 def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: np.ndarray, centre: np.ndarray,
             model: RimModel, fit_radius: bool, outer_iterations: int = 2, consensus_threshold: float = 1e-4,
-            outside_weight: float = 2.0) -> tuple[CircleFit, np.ndarray, np.ndarray]:
+            outside_weight: float = 2.0, max_offset: float = np.inf) -> tuple[CircleFit, np.ndarray, np.ndarray]:
     """Face centre (plane frame) from silhouette rays of both cameras under the rounded-edge contour model.
 
     The samples that agree on one circle (within ``consensus_threshold`` m, samples outside it counting
     ``outside_weight`` against it: a silhouette never lies outside the outline) are found first; then the
-    model is iterated on them. Returns the fit (``radius`` = fitted radius offset when ``fit_radius``),
-    the 3-D contour points and the inlier mask.
+    model is iterated on them; with ``fit_radius`` the radius is fitted too, at most ``max_offset`` from the
+    model's (the consensus would otherwise prefer background texture outside the part). Returns the fit
+    (``radius`` = fitted radius offset when ``fit_radius``), the 3-D contour points and the inlier mask.
     """
     origins = np.concatenate([np.tile(rig.camera_centre(s.side), (len(s.rays), 1)) for s in samples])
     rays = np.concatenate([s.rays for s in samples])
@@ -157,8 +158,12 @@ def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: 
         t = ((plane.point + height[:, None] * plane.normal - origins) @ plane.normal) / (rays @ plane.normal)
         pts3 = origins + t[:, None] * rays
         pts2 = (pts3 - plane.point) @ basis.T
-        if inliers is None:
-            inliers = consensus(pts2, radii, c, consensus_threshold, outside_weight=outside_weight)
+        if inliers is None:  # the model's radius may be off by more than the threshold: fit it in the consensus
+            if fit_radius:
+                inliers = consensus_free_radius(pts2, radii, c, consensus_threshold, outside_weight=outside_weight,
+                                                max_offset=max_offset)
+            else:
+                inliers = consensus(pts2, radii, c, consensus_threshold, outside_weight=outside_weight)
         fit = geometric_fit(pts2[inliers], c, radii[inliers], fit_radius=fit_radius, reject=3.0, min_scale=2e-5)
         c = fit.centre
         offset += fit.radius if fit_radius else 0.0

@@ -23,15 +23,19 @@ class StripeSamples:
     saturated: np.ndarray
 
 
-def coarse_lines(image: np.ndarray, max_lines: int = 2, min_angle_deg: float = 20.0,
-                 min_votes: int = 25, candidates: int = 24) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Up to ``max_lines`` bright straight ridges (point, unit direction) in full-resolution pixels.
+def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, candidates: int = 64,
+                 same_angle_deg: float = 3.0, same_offset_px: float = 12.0,
+                 ) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Up to ``max_lines`` distinct bright straight ridges, strongest first.
+
+    Each is (point, unit direction, score) in full-resolution pixels; the score is the summed ridge response.
 
     The image is reduced 4x (two Gaussian pyramid levels), ridges enhanced by a white top-hat and the
-    brighter ridge pixels voted into a Hough transform. Of the strongest peaks, the line with the largest
-    summed ridge response wins (the lit end face is brighter than the farther background, where a stripe
-    may run longer), refined by a total-least-squares fit of its ridge pixels; then the best line at least
-    ``min_angle_deg`` away in direction from the lines already chosen.
+    ridge pixels above an eighth of the brightest ridges' response voted into a Hough transform. The
+    strongest peaks, ranked by their summed ridge response, are refined by a total-least-squares fit of
+    their ridge pixels; a line within ``same_angle_deg`` and ``same_offset_px`` of a stronger one is the
+    same line. Which of them are the cross on the face is for stereo to decide: a stripe on a dark face
+    may be fainter than its continuation on a bright background.
     """
     small = cv2.pyrDown(cv2.pyrDown(image))  # COARSE_SCALE = 4; small pixel i sits on full pixel 4 i
     ridge = cv2.morphologyEx(small, cv2.MORPH_TOPHAT, _TOPHAT)
@@ -39,7 +43,7 @@ def coarse_lines(image: np.ndarray, max_lines: int = 2, min_angle_deg: float = 2
     level = float(np.searchsorted(counts, 0.999 * counts[-1]))  # 99.9th percentile of the ridge response
     if level < 8:
         return []
-    mask = (ridge > 0.4 * level).astype(np.uint8)
+    mask = (ridge > max(0.12 * level, 4.0)).astype(np.uint8)
     found = cv2.HoughLines(mask, 1, np.pi / 180, min_votes)
     if found is None:
         return []
@@ -48,7 +52,7 @@ def coarse_lines(image: np.ndarray, max_lines: int = 2, min_angle_deg: float = 2
     rho, theta = found[:candidates, 0, 0], found[:candidates, 0, 1]
     near = np.abs(np.outer(np.cos(theta), pts[:, 0]) + np.outer(np.sin(theta), pts[:, 1]) - rho[:, None]) < 1.5
     votes, score = near.sum(axis=1), near @ response
-    chosen: list[tuple[np.ndarray, np.ndarray]] = []
+    chosen: list[tuple[np.ndarray, np.ndarray, float]] = []
     for k in np.argsort(-score):
         if votes[k] < min_votes:
             continue
@@ -56,9 +60,11 @@ def coarse_lines(image: np.ndarray, max_lines: int = 2, min_angle_deg: float = 2
         centre = line_pts.mean(axis=0)
         _, _, vt = np.linalg.svd(line_pts - centre, full_matrices=False)
         direction = vt[0]
-        if any(abs(direction @ d) > np.cos(np.deg2rad(min_angle_deg)) for _, d in chosen):
+        normal = np.array([-direction[1], direction[0]])
+        if any(abs(direction @ d) > np.cos(np.deg2rad(same_angle_deg))
+               and abs((centre * COARSE_SCALE - p) @ normal) < same_offset_px for p, d, _ in chosen):
             continue
-        chosen.append((centre * COARSE_SCALE, direction))
+        chosen.append((centre * COARSE_SCALE, direction, float(score[k])))
         if len(chosen) == max_lines:
             break
     return chosen
@@ -70,18 +76,21 @@ def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: floa
 
     Background is the lower of the two profile ends; the centroid uses the background-subtracted values in
     a window of ±``half_window`` samples with soft (one-sample) edges, re-centred on its own result, so the
-    window is symmetric about the stripe and the truncation bias is small.
+    window is symmetric about the stripe and the truncation bias is small. A saturated core (a plateau of
+    equal maxima) starts the window at its middle, widened by its half length.
     """
     n, k = profiles.shape
     background = 0.5 * np.minimum(profiles[:, 0] + profiles[:, 1], profiles[:, -1] + profiles[:, -2])
     signal = np.clip(profiles - background[:, None], 0.0, None)
     peak = np.argmax(profiles, axis=1)
+    last = k - 1 - np.argmax(profiles[:, ::-1], axis=1)  # a clipped core is a plateau: start at its middle
     rows = np.arange(n)
     height = signal[rows, peak]
     index = np.arange(k, dtype=float)
-    centre = peak.astype(float)
+    centre = 0.5 * (peak + last)
+    half = half_window + 0.5 * (last - peak)
     for _ in range(2):
-        window = np.clip(half_window + 0.5 - np.abs(index[None, :] - centre[:, None]), 0.0, 1.0)
+        window = np.clip(half[:, None] + 0.5 - np.abs(index[None, :] - centre[:, None]), 0.0, 1.0)
         wts = signal * window
         total = wts.sum(axis=1)
         centre = np.where(total > 0, (wts @ index) / np.maximum(total, 1e-12), centre)

@@ -15,8 +15,8 @@ from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.rig import SIDES
 from cyl_locator.sim import laser as laser_model
 from cyl_locator.sim.geometry import BACKGROUND, BORE, FACE, FILLET, SIDE, Hits, cast
-from cyl_locator.sim.scene import Scene
-from cyl_locator.sim.texture import band_limited_rings, fractal_noise
+from cyl_locator.sim.scene import Background, Part, Scene
+from cyl_locator.sim.texture import band_limited_rings, fractal_noise, value_noise
 
 
 @dataclass
@@ -46,20 +46,23 @@ def albedo(scene: Scene, hits: Hits, focal_px: float) -> np.ndarray:
     seed = scene.seed
     bg = s == BACKGROUND
     if np.any(bg):
-        scale = scene.background.texture_scale
-        n = fractal_noise(loc[bg, 0] / scale, loc[bg, 1] / scale, seed + 11, octaves=4)
-        out[bg] = scene.background.albedo * (0.45 + 1.1 * n)
+        out[bg] = _background_albedo(scene.background, loc[bg], hits.t[bg] / focal_px, seed)
     if part is None:
         return out
     face = s == FACE
     if np.any(face):
-        rho = np.hypot(loc[face, 0], loc[face, 1])
+        x, y = loc[face, 0], loc[face, 1]
+        rho = np.hypot(x, y)
         phase = 2 * np.pi * _hash_phase(seed)
         footprint = hits.t[face] / focal_px
         rings = 1 + part.ring_contrast * band_limited_rings(rho, part.ring_period, phase, footprint)
-        fibres = fractal_noise(loc[face, 0] / 0.0006, loc[face, 1] / 0.0006, seed + 23)
-        winding = fractal_noise(loc[face, 0] / 0.002, loc[face, 1] / 0.002, seed + 29)
-        out[face] = part.albedo * rings * (0.88 + 0.24 * fibres) * (0.8 + 0.4 * winding)
+        fibres = fractal_noise(x / 0.0006, y / 0.0006, seed + 23)
+        winding = fractal_noise(x / 0.002, y / 0.002, seed + 29)
+        wound = part.albedo * rings * (0.88 + 0.24 * fibres) * (0.8 + 0.4 * winding)
+        if part.label_radius > 0:
+            on_label = rho < part.label_radius
+            wound[on_label] = _label_albedo(part, x[on_label], y[on_label], fibres[on_label], seed)
+        out[face] = wound
     curved = (s == FILLET) | (s == SIDE) | (s == BORE)
     if np.any(curved):
         arc = np.arctan2(loc[curved, 1], loc[curved, 0]) * part.radius
@@ -68,6 +71,32 @@ def albedo(scene: Scene, hits: Hits, focal_px: float) -> np.ndarray:
         base = np.where(s[curved] == BORE, 0.3, part.side_albedo)
         out[curved] = base * (0.85 + 0.3 * n) * (0.8 + 0.4 * winding)
     return out
+
+
+def _square_wave(u: np.ndarray, size: float, footprint: np.ndarray) -> np.ndarray:
+    """±1 square wave of period 2 ``size`` along u, its edges smoothed over the pixel footprint (m)."""
+    return np.clip(np.sin(np.pi * u / size) * size / (np.pi * np.maximum(footprint, 1e-9)), -1.0, 1.0)
+
+
+def _background_albedo(background: Background, loc: np.ndarray, footprint: np.ndarray, seed: int) -> np.ndarray:
+    """Mottled (or checkered) background albedo at background-plane coordinates (m)."""
+    scale = background.texture_scale
+    n = fractal_noise(loc[:, 0] / scale, loc[:, 1] / scale, seed + 11, octaves=4)
+    if background.tile_size > 0:
+        tiles = _square_wave(loc[:, 0], background.tile_size, footprint) * _square_wave(
+            loc[:, 1], background.tile_size, footprint)
+        return background.albedo * np.clip(1 + 0.5 * background.texture_contrast * tiles + 0.2 * (n - 0.5), 0.02, None)
+    return background.albedo * np.clip(1 + background.texture_contrast * (n - 0.5), 0.0, None)
+
+
+def _label_albedo(part: Part, x: np.ndarray, y: np.ndarray, fibres: np.ndarray, seed: int) -> np.ndarray:
+    """A printed paper label: rows of glyph blocks (about 2 x 2.4 mm) in ink on paper, face coordinates (m)."""
+    pitch, glyph = 0.004, 0.002
+    row = np.floor(y / pitch)
+    in_row = np.abs(y / pitch - row - 0.5) < 0.3
+    ink = np.clip((value_noise(x / glyph, row * 7.31, seed + 53) - 0.5) / 0.04, 0.0, 1.0) * in_row
+    paper = part.label_albedo * (0.96 + 0.08 * fibres)
+    return paper + (part.ink_albedo - paper) * ink
 
 
 def _hash_phase(seed: int) -> float:
@@ -189,13 +218,22 @@ class Renderer:
 
 
 def expose(image: CameraImage, scene: Scene, rng: np.random.Generator) -> np.ndarray:
-    """8-bit image: exposure, shot and read noise (electrons), black level, quantisation, saturation."""
+    """The sensor's image: exposure, shot and read noise (electrons), black level, quantisation, saturation.
+
+    8-bit sensors give uint8; 12-bit sensors uint16 holding 0-4095 (or, ``msb_aligned``, those x16).
+    ``black_level_dn`` is in 8-bit DN whatever the bit depth.
+    """
     sensor = scene.sensor
-    signal_dn = 255.0 * sensor.exposure * image.radiance(scene.laser.on, scene.laser.lines) + sensor.black_level_dn
-    e_per_dn = sensor.full_well_e / 255.0
+    top = float(2**sensor.bits - 1)
+    signal_dn = top * (sensor.exposure * image.radiance(scene.laser.on, scene.laser.lines)
+                       + sensor.black_level_dn / 255.0)
+    e_per_dn = sensor.full_well_e / top
     electrons = signal_dn * e_per_dn
     noise = rng.standard_normal(electrons.shape) * np.sqrt(np.maximum(electrons, 0.0) + sensor.read_noise_e**2)
-    return np.clip(np.rint((electrons + noise) / e_per_dn), 0, 255).astype(np.uint8)
+    codes = np.clip(np.rint((electrons + noise) / e_per_dn), 0, top)
+    if sensor.bits == 8:
+        return codes.astype(np.uint8)
+    return (codes * (2 ** (16 - sensor.bits) if sensor.msb_aligned else 1)).astype(np.uint16)
 
 
 def expose_pair(pair: dict[str, CameraImage], scene: Scene, frame: int = 0) -> tuple[np.ndarray, np.ndarray]:

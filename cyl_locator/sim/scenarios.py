@@ -13,7 +13,7 @@ MIN_CHORD_FRACTION = 0.6  # in-range: each laser line crosses the flat face alon
 _MAX_TRIES = 500
 
 
-def _tilted(normal: np.ndarray, angle: float, azimuth: float) -> np.ndarray:
+def tilted(normal: np.ndarray, angle: float, azimuth: float) -> np.ndarray:
     """``normal`` tilted by ``angle`` about an axis normal to it at ``azimuth`` (radians)."""
     helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = unit(np.cross(normal, helper))
@@ -35,7 +35,7 @@ def random_scene(config: SimConfig, rng: np.random.Generator, seed: int, part: s
     for _ in range(_MAX_TRIES):
         name = part or str(rng.choice(list(config.parts)))
         centre = nominal.centre + rng.uniform(-max_offset, max_offset, 3)
-        normal = _tilted(nominal.normal, np.deg2rad(max_tilt_deg) * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi))
+        normal = tilted(nominal.normal, np.deg2rad(max_tilt_deg) * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi))
         scene = template.with_(
             part=config.parts[name],
             pose=Pose(centre=centre, normal=normal, roll=rng.uniform(0, 2 * np.pi)),
@@ -67,7 +67,7 @@ def bad_scene(config: SimConfig, case: str, rng: np.random.Generator, seed: int)
     if case == "overexposed":
         return scene.with_(sensor=replace(scene.sensor, exposure=scene.sensor.exposure * 5.0))
     if case == "too_tilted":
-        normal = _tilted(config.nominal_pose().normal, np.deg2rad(rng.uniform(25.0, 35.0)), rng.uniform(0, 2 * np.pi))
+        normal = tilted(config.nominal_pose().normal, np.deg2rad(rng.uniform(25.0, 35.0)), rng.uniform(0, 2 * np.pi))
         return scene.with_(pose=replace(scene.pose, normal=normal))
     if case == "outside_laser_cross":  # the part's face beside the cross: one line misses it
         part = scene.part

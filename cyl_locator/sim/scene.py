@@ -33,6 +33,9 @@ class Part:
     side_albedo: float
     ring_period: float
     ring_contrast: float
+    label_radius: float = 0.0  # printed paper label on the face out to this radius (0: none)
+    label_albedo: float = 0.85  # the label's paper; its print (glyph blocks) has ink_albedo
+    ink_albedo: float = 0.08
 
     @property
     def flat_radius(self) -> float:
@@ -118,6 +121,8 @@ class Sensor:
     black_level_dn: float
     blur_sigma_px: float
     supersample: int
+    bits: int = 8                 # 8: uint8 images; 12: uint16 images holding 12-bit values
+    msb_aligned: bool = False     # 12-bit values shifted to the top of the 16-bit word (x16)
 
 
 @dataclass(frozen=True)
@@ -130,6 +135,8 @@ class Background:
     texture_scale: float
     specular: float
     shininess: float
+    texture_contrast: float = 1.1  # peak-to-peak albedo variation of the mottled texture (relative)
+    tile_size: float = 0.0         # > 0: a high-contrast checker of this square size (m) instead
 
     def plane(self) -> tuple[np.ndarray, float]:
         """(n, d) with n·X = d for points on the plane; n is unit and faces the cameras."""

@@ -72,6 +72,7 @@ def ground_truth(scene: Scene, rig: StereoRig) -> dict:
         "exposure": scene.sensor.exposure,
         "ambient": scene.lighting.ambient,
         "background_distance": scene.background.distance,
+        "sensor_bits": scene.sensor.bits,
     }
     if scene.part is None:
         return record

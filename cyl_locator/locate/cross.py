@@ -1,0 +1,318 @@
+"""The laser cross on the face in both images: candidate lines, the stereo choice, the two stripes.
+
+A stripe on a dark face may be fainter than its continuation on a bright background, and the
+continuations run nearly parallel to it, offset by the parallax of the depth step. So every bright
+straight ridge is a candidate: refined at full resolution (up to two collinear-ish lines per coarse
+line), then the cross is chosen by stereo. Pairs of left candidates with the right candidates of similar
+direction give 3-D lines; a face line with a background line meet in no plane, the continuations on the
+background meet in a plane behind the part; the cross on the face is the coplanar pair nearest the
+cameras (of the pairs not much fainter than the strongest). Each chosen stripe is then
+sampled densely along its line through the lens distortion.
+
+Pixel coordinates are distorted image pixels; lines are on undistorted normalised coordinates.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cyl_locator.calibration import StereoRig
+from cyl_locator.calibration.rig import SIDES
+from cyl_locator.locate.config import LocatorConfig
+from cyl_locator.locate.failure import LocateFailure
+from cyl_locator.locate.lines import Line2D, face_segments, ransac_line, refine
+from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
+from cyl_locator.locate.stripes import StripeSamples, clip_to_image, coarse_lines, stripe_samples
+
+
+@dataclass
+class Stripe:
+    """One laser stripe in one image: its flat-face samples, line (normalised coords) and end pixels."""
+
+    pixels: np.ndarray
+    line: Line2D
+    ends: np.ndarray
+    rms_px: float
+    saturated_fraction: float
+    spans: list[tuple[float, float]] = field(default_factory=list)  # flat runs along the line (normalised)
+
+
+@dataclass
+class Candidate:
+    """A refined candidate line of one image: line (normalised), its samples (normalised) and strengths."""
+
+    line: Line2D
+    xy: np.ndarray
+    strength: np.ndarray
+
+    @property
+    def score(self) -> float:
+        """Summed stripe height of the line's samples (DN)."""
+        return float(self.strength.sum())
+
+
+def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig) -> list[Candidate]:
+    """Bright straight stripe segments of one image, each with its samples along the whole image.
+
+    Each coarse line is sampled every few pixels and up to two lines are fitted to its samples in turn (a
+    face stripe and its continuation on the background, nearly collinear in a camera near the laser).
+    """
+    cam = rig.camera(side)
+    f = float(cam.K[0, 0])
+    threshold = cfg.line_threshold_px / f
+    min_samples = max(3, round(cfg.min_stripe_samples * cfg.sample_step_px / cfg.coarse_step_px))
+    out: list[Candidate] = []
+    margin = cfg.stripe_half_width_px + 4
+    for point, direction, _ in coarse_lines(image):
+        s0, s1 = clip_to_image(point, direction, cam.width, cam.height, margin=margin)
+        if s1 <= s0:
+            continue
+        pts = point + np.arange(s0, s1, cfg.coarse_step_px)[:, None] * direction
+        normal = np.tile([-direction[1], direction[0]], (len(pts), 1))
+        found = stripe_samples(image, pts, normal, margin, cfg.min_stripe_height_dn)
+        xy, strength = cam.normalised(found.pixels), found.strength
+        for _ in range(2):
+            if len(xy) < min_samples:
+                break
+            line, inl = refine(xy, strength, ransac_line(xy, strength, threshold), threshold)
+            if inl.sum() < min_samples:
+                break
+            if not any(_same_line(line, c, 1.0 / f) for c in out):
+                # sampled again along the refined line: the whole stripe, wherever the coarse line strayed
+                along = _samples_on_line(image, cam, line, cfg.coarse_step_px, margin, cfg)
+                axy = cam.normalised(along.pixels)
+                keep = np.abs(line.distance(axy)) < cfg.run_threshold_px / f
+                if keep.sum() >= min_samples:
+                    out.append(Candidate(line, axy[keep], along.strength[keep]))
+            rest = np.abs(line.distance(xy)) > cfg.candidate_separation_px / f  # not this stripe's scatter
+            xy, strength = xy[rest], strength[rest]
+    return out
+
+
+def _samples_on_line(image: np.ndarray, cam, line: Line2D, step_px: float, half_width: float,
+                     cfg: LocatorConfig, span: tuple[float, float] | None = None):
+    """Stripe samples every ``step_px`` along a normalised line through the lens distortion.
+
+    Across the whole image, or over ``span`` (normalised positions along the line).
+    """
+    f = float(cam.K[0, 0])
+    if span is None:  # the image's extent along the line, from its corners' normalised coordinates
+        corners = cam.normalised(np.array([[0, 0], [cam.width - 1, 0], [0, cam.height - 1],
+                                           [cam.width - 1, cam.height - 1]], float))
+        reach = float(np.abs(line.position(corners)).max())
+        span = (-reach, reach)
+    u = np.arange(span[0], span[1], step_px / f)
+    px = cam.pixels(line.point + u[:, None] * line.direction)
+    tangent = np.gradient(px, axis=0)  # dense enough: neighbour differences follow the distortion
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+    edge = half_width + 2
+    inside = np.all((px >= edge) & (px <= [cam.width - edge - 1, cam.height - edge - 1]), axis=1)
+    return stripe_samples(image, px[inside], normal[inside], half_width, cfg.min_stripe_height_dn)
+
+
+def _same_line(line: Line2D, other: Candidate, pixel: float) -> bool:
+    """Whether a line is an already found candidate's (within 2° and 3 px at its samples)."""
+    if abs(line.direction @ other.line.direction) < np.cos(np.deg2rad(2.0)):
+        return False
+    return float(np.abs(line.distance(other.xy)).max()) < 3 * pixel
+
+
+def _line3(rig: StereoRig, left: Line2D, right: Line2D) -> Line3D:
+    return intersect_planes(backprojected_plane(rig, "left", left.homogeneous),
+                            backprojected_plane(rig, "right", right.homogeneous))
+
+
+def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
+                 cfg: LocatorConfig) -> dict[str, list[Candidate]] | None:
+    """The two lines of the cross on the face in each image, the right ones paired to the left ones.
+
+    Every left candidate with every right candidate of similar direction gives a 3-D line; of the pairs
+    of such lines from different candidates, crossing at ``min_cross_angle_deg`` or more in the left
+    image and coplanar (gap below ``max_coarse_gap_m``), and whose lines reach the junction in both
+    images: pairs sharing two of their four lines are one surface, the strongest standing for it; the
+    cross on the face is the nearest surface whose lines are at least ``min_cross_strength`` of the
+    strongest's (a chance coplanarity of faint lines does not count). None when no pair is coplanar.
+    """
+    left, right = found["left"], found["right"]
+    rows = []  # (left index, right index, point, direction, score) of every possible 3-D stripe line
+    for i, lc in enumerate(left):
+        for a, rc in enumerate(right):
+            if abs(rc.line.direction @ lc.line.direction) >= 0.9:
+                line = _line3(rig, lc.line, rc.line)
+                if np.all(np.isfinite(line.point)) and _overlap(rig, lc, rc, line) >= cfg.min_stripe_overlap:
+                    rows.append((i, a, line.point, line.direction, lc.score + rc.score))
+    if len(rows) < 2:
+        return None
+    li = np.array([r[0] for r in rows])
+    ri = np.array([r[1] for r in rows])
+    P = np.array([r[2] for r in rows])
+    D = np.array([r[3] for r in rows])
+    score = np.array([r[4] for r in rows])
+    dirs = np.array([c.line.direction for c in left])
+    k, m = np.triu_indices(len(rows), 1)
+    ok = (li[k] != li[m]) & (ri[k] != ri[m])
+    ok &= np.abs(np.einsum("ij,ij->i", dirs[li[k]], dirs[li[m]])) < np.cos(np.deg2rad(cfg.min_cross_angle_deg))
+    k, m = k[ok], m[ok]
+    # common perpendicular of each pair of lines: closest points, their gap and midpoint depth
+    w = P[k] - P[m]
+    b = np.einsum("ij,ij->i", D[k], D[m])
+    d, e = np.einsum("ij,ij->i", D[k], w), np.einsum("ij,ij->i", D[m], w)
+    denom = np.maximum(1.0 - b * b, 1e-12)
+    s1, s2 = (b * e - d) / denom, (e - b * d) / denom
+    c1, c2 = P[k] + s1[:, None] * D[k], P[m] + s2[:, None] * D[m]
+    gap = np.linalg.norm(c1 - c2, axis=1)
+    depth = 0.5 * (c1[:, 2] + c2[:, 2])
+    good = (gap < cfg.max_coarse_gap_m) & (depth > 0)
+    for side, idx in (("left", li), ("right", ri)):  # both stripes reach the junction in both images
+        within = _reaches_junction(found[side], cfg.junction_margin_px / float(rig.camera(side).K[0, 0]))
+        good &= within[idx[k], idx[m]] & within[idx[m], idx[k]]
+    if not np.any(good):
+        return None
+    k, m, depth, strength = k[good], m[good], depth[good], score[k[good]] + score[m[good]]
+    # combinations sharing two of their four lines are variants of one surface: its strongest stands for it
+    groups: list[tuple[int, set]] = []  # (representative combination, its lines)
+    for c in np.argsort(-strength):
+        lines = {("l", li[k[c]]), ("l", li[m[c]]), ("r", ri[k[c]]), ("r", ri[m[c]])}
+        if not any(len(lines & members) >= 2 for _, members in groups):
+            groups.append((int(c), lines))
+    reps = np.array([c for c, _ in groups])
+    strong = reps[strength[reps] >= cfg.min_cross_strength * strength.max()]
+    best = strong[int(np.argmin(depth[strong]))]
+    first, second = k[best], m[best]
+    return {"left": [left[li[first]], left[li[second]]], "right": [right[ri[first]], right[ri[second]]]}
+
+
+def _overlap(rig: StereoRig, left: Candidate, right: Candidate, line: Line3D) -> float:
+    """How much the left and right samples of one 3-D stripe line cover the same stretch of it (IoU).
+
+    Each camera's samples are put on the 3-D line (their rays meet the other camera's back-projected
+    plane); one stripe seen by both cameras covers the same stretch, unrelated lines do not.
+    """
+    spans = []
+    for side, own, other in (("left", left, right), ("right", right, left)):
+        plane = backprojected_plane(rig, "right" if side == "left" else "left", other.line.homogeneous)
+        origin, rays = rig.rays(side, rig.camera(side).pixels(own.xy))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = -(plane[:3] @ origin + plane[3]) / (rays @ plane[:3])
+        pos = ((origin + t[:, None] * rays) - line.point) @ line.direction
+        pos = pos[np.isfinite(pos)]
+        if len(pos) < 2:
+            return 0.0
+        spans.append(np.percentile(pos, [5, 95]))
+    (a0, a1), (b0, b1) = spans
+    inter = max(0.0, min(a1, b1) - max(a0, b0))
+    union = max(a1, b1) - min(a0, b0)
+    return inter / union if union > 0 else 0.0
+
+
+def _reaches_junction(cands: list[Candidate], margin: float) -> np.ndarray:
+    """(n, n): whether candidate i's samples reach (within ``margin``) to where it crosses candidate j."""
+    n = len(cands)
+    out = np.zeros((n, n), dtype=bool)
+    for i, a in enumerate(cands):
+        pos = a.line.position(a.xy)
+        lo, hi = pos.min() - margin, pos.max() + margin
+        for j, b in enumerate(cands):
+            point = _junction(a.line, b.line) if i != j else None
+            if point is not None:
+                out[i, j] = lo <= a.line.position(point[None])[0] <= hi
+    return out
+
+
+def _junction(a: Line2D, b: Line2D) -> np.ndarray | None:
+    """Normalised point where two lines cross (None when parallel)."""
+    A = np.stack([a.direction, -b.direction], axis=1)
+    if abs(np.linalg.det(A)) < 1e-12:
+        return None
+    s = np.linalg.solve(A, b.point - a.point)
+    return a.point + s[0] * a.direction
+
+
+def extract_stripe(rig: StereoRig, side: str, image: np.ndarray, candidate: Candidate,
+                   junction: np.ndarray | None, cfg: LocatorConfig) -> Stripe:
+    """Dense stripe centres along a chosen candidate's line through the lens distortion; its flat runs.
+
+    The candidate's samples in runs (split at gaps wider than ``max_gap_px``) bound the dense pass; the
+    runs of the dense samples within ``run_threshold_px`` of the refitted line are the flat face (two
+    across a bore); the line is fitted to the samples within ``line_threshold_px``, less
+    ``stripe_end_trim_px`` at each run end where the stripe starts to bend.
+    """
+    cam = rig.camera(side)
+    f = float(cam.K[0, 0])
+    threshold = cfg.line_threshold_px / f
+    line = candidate.line
+    coarse_run = face_segments(line.position(candidate.xy), np.ones(len(candidate.xy), bool), cfg.max_gap_px / f, 2)
+    pos = line.position(candidate.xy[coarse_run])
+    margin = (cfg.coarse_step_px + cfg.stripe_extent_margin_px) / f
+    fine = _samples_on_line(image, cam, line, cfg.sample_step_px, cfg.stripe_half_width_px, cfg,
+                            span=(pos.min() - margin, pos.max() + margin))
+    if junction is not None:
+        far = np.linalg.norm(fine.pixels - cam.pixels(junction[None]), axis=1) > cfg.junction_exclusion_px
+        fine = StripeSamples(fine.pixels[far], fine.strength[far], fine.saturated[far])
+    xy = cam.normalised(fine.pixels)
+    line, inl = refine(xy, fine.strength, np.abs(line.distance(xy)) < threshold, threshold)
+    near = np.abs(line.distance(xy)) < cfg.run_threshold_px / f  # runs tolerate a saturated core's scatter
+    run, core = face_segments(line.position(xy), near, cfg.max_gap_px / f, cfg.min_segment_samples,
+                              trim=cfg.stripe_end_trim_px / f)
+    core &= inl
+    if core.sum() < cfg.min_stripe_samples:
+        raise LocateFailure(f"{side} image: no straight flat-face stripe segment ({int(core.sum())} samples)")
+    line, _ = refine(xy[core], fine.strength[core], np.ones(int(core.sum()), bool), threshold, rounds=0)
+    pos = np.sort(line.position(xy[run]))
+    ends_xy = line.point + np.array([pos[0], pos[-1]])[:, None] * line.direction
+    rms = float(np.sqrt(np.mean(line.distance(xy[core]) ** 2)) * f)
+    breaks = np.flatnonzero(np.diff(pos) > cfg.max_gap_px / f)
+    spans = [(float(r[0]), float(r[-1])) for r in np.split(pos, breaks + 1)]
+    return Stripe(pixels=fine.pixels[run], line=line, ends=cam.pixels(ends_xy), rms_px=rms,
+                  saturated_fraction=float(fine.saturated[core].mean()), spans=spans)
+
+
+def find_cross(rig: StereoRig, images: dict[str, np.ndarray], cfg: LocatorConfig) -> dict[str, list[Stripe]]:
+    """The two stripes of the cross on the face in both images (right stripes in the left ones' order)."""
+    found = {}
+    for side in SIDES:
+        found[side] = [c for c in candidates(rig, side, images[side], cfg) if len(c.xy) >= cfg.min_candidate_samples]
+        if not found[side]:
+            raise LocateFailure(f"no laser found in the {side} image")
+        directions = [c.line.direction for c in found[side]]
+        if all(abs(d @ directions[0]) > np.cos(np.deg2rad(cfg.min_cross_angle_deg)) for d in directions):
+            raise LocateFailure(f"one laser line only in the {side} image: the cross needs both lines")
+    chosen = select_cross(rig, found, cfg)
+    if chosen is None:
+        worst = min(_epipolar_angle(rig, c.line) for c in found["left"])
+        if worst < cfg.min_epipolar_angle_deg:
+            raise LocateFailure(f"degenerate stripe: a laser line lies within {worst:.1f}° of the epipolar direction; "
+                                "turn the laser cross (about 45° to the baseline)")
+        raise LocateFailure("lines not coplanar: no two laser lines of the left and right images meet in one plane")
+    stripes = {}
+    for side in SIDES:
+        pair = chosen[side]
+        junction = _junction(pair[0].line, pair[1].line)
+        stripes[side] = [extract_stripe(rig, side, images[side], c, junction, cfg) for c in pair]
+    return stripes
+
+
+def match_stripes(rig: StereoRig, left: list[Stripe], right: list[Stripe]) -> tuple[list[Line3D], FacePlane]:
+    """The stripes' 3-D lines (left and right stripe k are the same laser line) and the face plane."""
+    lines3 = [_line3(rig, a.line, b.line) for a, b in zip(left, right, strict=True)]
+    if not all(np.all(np.isfinite(x.point)) for x in lines3):
+        raise LocateFailure("degenerate stripe: a stripe's left and right planes coincide (stripe along the "
+                            "epipolar lines); turn the laser cross about 45° to the baseline")
+    return lines3, face_plane(lines3[0], lines3[1])
+
+
+def epipolar_angle_deg(rig: StereoRig, stripe: Stripe) -> float:
+    """Angle (degrees) between a left-image stripe and the epipolar line through its centre.
+
+    Near 0 the stripe's left and right back-projected planes coincide and their intersection is undefined.
+    """
+    return _epipolar_angle(rig, stripe.line)
+
+
+def _epipolar_angle(rig: StereoRig, line: Line2D) -> float:
+    centre = rig.camera_centre("right")  # the epipole, homogeneous in left normalised coordinates
+    x, y = line.point
+    epipolar = np.array([centre[0] - x * centre[2], centre[1] - y * centre[2]])
+    cosine = abs(epipolar @ line.direction) / max(float(np.linalg.norm(epipolar)), 1e-15)
+    return float(np.degrees(np.arccos(min(cosine, 1.0))))
