@@ -14,7 +14,7 @@ import numpy as np
 
 from cyl_locator.calibration import StereoRig
 from cyl_locator.locate.circle import geometric_fit, hyper_fit, plane_basis
-from cyl_locator.locate.pipeline import LocateResult
+from cyl_locator.locate.pipeline import LocateResult, bit_depth, gray8
 
 
 def _plane_svd(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -82,6 +82,8 @@ def sgbm(rig: StereoRig, left: np.ndarray, right: np.ndarray, depth_range: tuple
          ) -> tuple[tuple[np.ndarray, np.ndarray] | None, float]:
     """Peer (b): returns the pose (or None) and the rectification + disparity time (ms)."""
     size = (rig.left.width, rig.left.height)
+    depth = bit_depth(left, right) if left.dtype == np.uint16 else 8
+    left, right = gray8(left, "left", depth), gray8(right, "right", depth)  # SGBM takes 8-bit images
     start = time.perf_counter()
     # rectification that may shift the principal points (flags=0): the toed-in rig keeps small disparities
     R1, R2, P1, P2, *_ = cv2.stereoRectify(rig.left.K, rig.left.dist, rig.right.K, rig.right.dist, size, rig.R,

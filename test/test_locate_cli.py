@@ -69,3 +69,28 @@ def test_failures_are_json_with_a_reason_and_no_traceback(data, tmp_path):
         assert "Traceback" not in result.stderr
     usage = run("--calib", data / "stereo.yaml")
     assert usage.returncode == 2
+
+
+def test_randomized_family_scenes_carry_their_own_rig(tmp_path):
+    out = tmp_path / "family"
+    subprocess.run([BIN / "cyl-sim", "--out", out, "--n", "1", "--seed", "4", "--family", "randomized"], check=True,
+                   capture_output=True, timeout=300)
+    scene = out / "scene_000"
+    assert not (out / "stereo.yaml").exists()
+    assert all((scene / name).is_file() for name in ("stereo.yaml", "left.yaml", "right.yaml", "left.png"))
+    truth = json.loads((scene / "truth.json").read_text())
+    assert truth["family"] == "randomized" and isinstance(truth["conditions"], list)
+    assert {"baseline_m", "focal_px", "toe_in_deg", "k1"} <= set(truth["drawn"]["rig"])
+    image = cv2.imread(str(scene / "left.png"), cv2.IMREAD_UNCHANGED)
+    assert image.dtype == (np.uint16 if truth["sensor_bits"] == 12 else np.uint8)
+    result = run("--dir", out)  # no --calib: the scene's own stereo.yaml
+    record = json.loads(result.stdout)
+    assert record["scene"] == "scene_000" and "Traceback" not in result.stderr
+    if record["ok"]:
+        assert np.linalg.norm(np.subtract(record["position"], truth["centre"])) < 1e-3
+    (scene / "stereo.yaml").unlink()
+    result = run("--dir", out)
+    assert result.returncode == 1 and "no stereo.yaml" in json.loads(result.stdout)["error"]
+    usage = subprocess.run([BIN / "cyl-sim", "--out", tmp_path / "x", "--family", "randomized", "--bad"],
+                           capture_output=True, text=True, timeout=60)
+    assert usage.returncode == 2 and "takes no --bad" in usage.stderr

@@ -168,13 +168,14 @@ def consensus(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, threshol
 
 def consensus_free_radius(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, threshold: float,
                           hypotheses: int = 192, seed: int = 0, outside_weight: float = 1.0,
-                          max_offset: float = np.inf) -> np.ndarray:
+                          inside_weight: float = 0.25, max_offset: float = np.inf) -> np.ndarray:
     """Like :func:`consensus`, with a radius offset common to all points free (three-point hypotheses).
 
     Each point is first moved radially (about ``guess``) by its radius' difference from the mean, so the
     circle through three moved points fixes a centre and the common offset. Scored as :func:`consensus`:
-    a silhouette inside the outline (a shading edge) costs a hypothesis nothing, one outside it costs
-    ``outside_weight``, so the outermost consistent circle wins; offsets beyond ``max_offset`` do not count.
+    a silhouette outside the outline costs ``outside_weight``, one inside it (a shading edge) only
+    ``inside_weight``, so the outermost consistent circle wins but a larger one through background texture,
+    with the whole true outline inside it, does not; offsets beyond ``max_offset`` do not count.
     """
     n = len(points)
     if n < 4:
@@ -204,6 +205,7 @@ def consensus_free_radius(points: np.ndarray, radii: np.ndarray, guess: np.ndarr
     dx = points[None, :, 0] - centres[:, None, 0]
     dy = points[None, :, 1] - centres[:, None, 1]
     res = np.sqrt(dx * dx + dy * dy) - radii[None, :] - offsets[:, None]
-    support = np.count_nonzero(np.abs(res) < threshold, axis=1) - outside_weight * np.count_nonzero(
-        res > threshold, axis=1)
+    support = (np.count_nonzero(np.abs(res) < threshold, axis=1)
+               - outside_weight * np.count_nonzero(res > threshold, axis=1)
+               - inside_weight * np.count_nonzero(res < -threshold, axis=1))
     return np.abs(res[int(np.argmax(support))]) < threshold

@@ -35,13 +35,14 @@ class LocatorConfig:
     line_threshold_px: float = 0.7          # inlier distance from a stripe's line (line fits)
     run_threshold_px: float = 1.5           # ... (the flat runs: where the stripe leaves the face)
     junction_exclusion_px: float = 14.0     # ignore stripe samples this close to the cross junction
+    run_overlap_tolerance_m: float = 0.0015  # flat runs are cut to what both cameras see, this much beyond
     max_gap_px: float = 40.0                # longest gap inside one flat-face stripe segment
     min_stripe_samples: int = 30            # samples a flat-face stripe needs in all
     min_segment_samples: int = 8            # samples a run of a stripe needs to count as on the face
     min_cross_angle_deg: float = 20.0       # the cross's two lines differ at least this much in direction
     max_coarse_gap_m: float = 0.003         # candidate 3-D lines of the cross this close count as one face
-    min_candidate_samples: int = 10         # a laser line has at least this many samples coarse_step_px apart
-    candidate_separation_px: float = 4.0    # a second line along a coarse line lies this far from the first
+    min_candidate_samples: int = 16         # a laser line has at least this many samples coarse_step_px apart
+    candidate_separation_px: float = 8.0    # a second line along a coarse line lies this far from the first
     min_stripe_overlap: float = 0.5         # left and right samples of a stripe cover the same stretch (IoU)
     junction_margin_px: float = 20.0        # both stripes of the cross reach (nearly) to where they cross
     min_cross_strength: float = 0.1        # the cross is the nearest coplanar pair this strong (of the strongest)
@@ -61,8 +62,9 @@ class LocatorConfig:
     max_rim_left_right_m: float = 0.0006    # left-only and right-only rim centres farther apart: rim not used
     min_radius_m: float = 0.015             # a face circle outside this range is no part under the laser
     max_radius_m: float = 0.12              # (the cross on the background gives the fan's extent)
-    end_inside_px: float = 30.0             # stripe ends are traced from this far inside the flat run
+    end_inside_px: float = 16.0             # stripe ends are traced from this far inside the flat run
     end_reach_m: float = 0.010              # ... to this far beyond it (on the face)
+    end_step_px: float = 2.0                # spacing of the traced profiles
     end_start_inset_m: float = 0.002        # the flat radius starts this far inside the flat runs' ends
     max_fillet_m: float = 0.008             # largest rounded-edge radius fitted
     unmodelled_end_px: float = 3.0          # end uncertainty (pixels) where the ends cannot be traced
@@ -71,6 +73,8 @@ class LocatorConfig:
     rim_agreement_sigmas: float = 3.0       # the rim is used when its centre is within this many sigmas
     rim_agreement_floor_m: float = 0.0001   # ... plus this of the laser centre
     max_rim_radius_offset_m: float = 0.002  # the outline's radius within this of the laser's
-    rim_table_tolerance_m: float = 0.0003   # a fitted rim radius this close to the table's: refit with the table's
+    rim_table_tolerance_m: float = 0.002    # the table's radius is tried when the rim's fit is this close to it
+    rim_table_agreement_m: float = 0.0003   # ... and used when the fit is this close to it
+    rim_table_support: float = 0.8          # ... or it explains this share of the fit's samples
     part_radius_tolerance: float = 0.06     # relative: a measured radius this close to a table entry is that part
     parts: dict[str, RimModel] = field(default_factory=load_part_models)

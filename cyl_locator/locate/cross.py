@@ -12,17 +12,17 @@ sampled densely along its line through the lens distortion.
 Pixel coordinates are distorted image pixels; lines are on undistorted normalised coordinates.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from cyl_locator.calibration import StereoRig
+from cyl_locator.calibration import CameraModel, StereoRig
 from cyl_locator.calibration.rig import SIDES
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.failure import LocateFailure
-from cyl_locator.locate.lines import Line2D, face_segments, ransac_line, refine
+from cyl_locator.locate.lines import Line2D, face_segments, fit_tls, ransac_line, refine
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
-from cyl_locator.locate.stripes import StripeSamples, clip_to_image, coarse_lines, stripe_samples
+from cyl_locator.locate.stripes import clip_to_image, coarse_lines, stripe_samples
 
 
 @dataclass
@@ -39,11 +39,16 @@ class Stripe:
 
 @dataclass
 class Candidate:
-    """A refined candidate line of one image: line (normalised), its samples (normalised) and strengths."""
+    """A refined candidate line of one image.
+
+    Its line (normalised coordinates), its samples (normalised), their stripe heights (DN) and viewing
+    rays (unit, left optical frame).
+    """
 
     line: Line2D
     xy: np.ndarray
     strength: np.ndarray
+    rays: np.ndarray
 
     @property
     def score(self) -> float:
@@ -55,45 +60,69 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
     """Bright straight stripe segments of one image, each with its samples along the whole image.
 
     Each coarse line is sampled every few pixels and up to two lines are fitted to its samples in turn (a
-    face stripe and its continuation on the background, nearly collinear in a camera near the laser).
+    face stripe and its continuation on the background, nearly collinear in a camera near the laser);
+    each line found is sampled again along its whole length. All lines of a pass are sampled together.
     """
     cam = rig.camera(side)
     f = float(cam.K[0, 0])
     threshold = cfg.line_threshold_px / f
     min_samples = max(3, round(cfg.min_stripe_samples * cfg.sample_step_px / cfg.coarse_step_px))
-    out: list[Candidate] = []
     margin = cfg.stripe_half_width_px + 4
+    points, normals = [], []
     for point, direction, _ in coarse_lines(image):
         s0, s1 = clip_to_image(point, direction, cam.width, cam.height, margin=margin)
-        if s1 <= s0:
-            continue
-        pts = point + np.arange(s0, s1, cfg.coarse_step_px)[:, None] * direction
-        normal = np.tile([-direction[1], direction[0]], (len(pts), 1))
-        found = stripe_samples(image, pts, normal, margin, cfg.min_stripe_height_dn)
-        xy, strength = cam.normalised(found.pixels), found.strength
+        if s1 > s0:
+            points.append(point + np.arange(s0, s1, cfg.coarse_step_px)[:, None] * direction)
+            normals.append(np.tile([-direction[1], direction[0]], (len(points[-1]), 1)))
+    if not points:
+        return []
+    lines: list[Line2D] = []
+    separation = cfg.candidate_separation_px / f
+    for samples in _sample(image, cam, points, normals, margin, cfg):
+        xy, strength = samples
+        for line in lines:  # samples of lines already found (a coarse line is often a stronger one again)
+            rest = np.abs(line.distance(xy)) > separation
+            xy, strength = xy[rest], strength[rest]
         for _ in range(2):
             if len(xy) < min_samples:
                 break
-            line, inl = refine(xy, strength, ransac_line(xy, strength, threshold), threshold)
+            line, inl = refine(xy, strength, ransac_line(xy, strength, threshold, iterations=32), threshold)
             if inl.sum() < min_samples:
                 break
-            if not any(_same_line(line, c, 1.0 / f) for c in out):
-                # sampled again along the refined line: the whole stripe, wherever the coarse line strayed
-                along = _samples_on_line(image, cam, line, cfg.coarse_step_px, margin, cfg)
-                axy = cam.normalised(along.pixels)
-                keep = np.abs(line.distance(axy)) < cfg.run_threshold_px / f
-                if keep.sum() >= min_samples:
-                    out.append(Candidate(line, axy[keep], along.strength[keep]))
-            rest = np.abs(line.distance(xy)) > cfg.candidate_separation_px / f  # not this stripe's scatter
+            if not any(_same_line(line, other, xy[inl], 1.0 / f) for other in lines):
+                lines.append(line)
+            rest = np.abs(line.distance(xy)) > separation  # not this stripe's scatter
             xy, strength = xy[rest], strength[rest]
+    # each line sampled again along its whole length: the whole stripe, wherever the coarse line strayed
+    paths = [_image_path(cam, line, cfg.coarse_step_px, margin) for line in lines]
+    out = []
+    again = _sample(image, cam, [p for p, _ in paths], [n for _, n in paths], margin, cfg)
+    for line, (xy, strength) in zip(lines, again, strict=True):
+        keep = np.abs(line.distance(xy)) < cfg.run_threshold_px / f
+        if keep.sum() >= min_samples:
+            _, rays = rig.rays(side, cam.pixels(xy[keep]))
+            out.append(Candidate(line, xy[keep], strength[keep], rays))
     return out
 
 
-def _samples_on_line(image: np.ndarray, cam, line: Line2D, step_px: float, half_width: float,
-                     cfg: LocatorConfig, span: tuple[float, float] | None = None):
-    """Stripe samples every ``step_px`` along a normalised line through the lens distortion.
+def _sample(image: np.ndarray, cam: CameraModel, points: list[np.ndarray], normals: list[np.ndarray],
+            half_width: float, cfg: LocatorConfig) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Stripe samples (normalised coordinates, heights) along several curves at once, one entry each."""
+    counts = np.cumsum([0] + [len(p) for p in points])
+    if counts[-1] == 0:
+        return [(np.zeros((0, 2)), np.zeros(0)) for _ in points]
+    found = stripe_samples(image, np.concatenate(points), np.concatenate(normals), half_width,
+                           cfg.min_stripe_height_dn)
+    xy = cam.normalised(found.pixels)
+    owner = np.searchsorted(counts, found.index, side="right") - 1
+    return [(xy[owner == k], found.strength[owner == k]) for k in range(len(points))]
 
-    Across the whole image, or over ``span`` (normalised positions along the line).
+
+def _image_path(cam: CameraModel, line: Line2D, step_px: float, half_width: float,
+                span: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel points every ``step_px`` along a normalised line through the lens distortion, and normals.
+
+    Inside the image, across its whole width or over ``span`` (normalised positions along the line).
     """
     f = float(cam.K[0, 0])
     if span is None:  # the image's extent along the line, from its corners' normalised coordinates
@@ -102,20 +131,22 @@ def _samples_on_line(image: np.ndarray, cam, line: Line2D, step_px: float, half_
         reach = float(np.abs(line.position(corners)).max())
         span = (-reach, reach)
     u = np.arange(span[0], span[1], step_px / f)
+    if len(u) < 2:
+        return np.zeros((0, 2)), np.zeros((0, 2))
     px = cam.pixels(line.point + u[:, None] * line.direction)
     tangent = np.gradient(px, axis=0)  # dense enough: neighbour differences follow the distortion
     tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
     normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
     edge = half_width + 2
     inside = np.all((px >= edge) & (px <= [cam.width - edge - 1, cam.height - edge - 1]), axis=1)
-    return stripe_samples(image, px[inside], normal[inside], half_width, cfg.min_stripe_height_dn)
+    return px[inside], normal[inside]
 
 
-def _same_line(line: Line2D, other: Candidate, pixel: float) -> bool:
-    """Whether a line is an already found candidate's (within 2° and 3 px at its samples)."""
-    if abs(line.direction @ other.line.direction) < np.cos(np.deg2rad(2.0)):
+def _same_line(line: Line2D, other: Line2D, samples: np.ndarray, pixel: float) -> bool:
+    """Whether a line with these samples is an already found one (within 2° and 3 px at its samples)."""
+    if abs(line.direction @ other.direction) < np.cos(np.deg2rad(2.0)):
         return False
-    return float(np.abs(line.distance(other.xy)).max()) < 3 * pixel
+    return float(np.abs(other.distance(samples)).max()) < 3 * pixel
 
 
 def _line3(rig: StereoRig, left: Line2D, right: Line2D) -> Line3D:
@@ -192,10 +223,10 @@ def _overlap(rig: StereoRig, left: Candidate, right: Candidate, line: Line3D) ->
     spans = []
     for side, own, other in (("left", left, right), ("right", right, left)):
         plane = backprojected_plane(rig, "right" if side == "left" else "left", other.line.homogeneous)
-        origin, rays = rig.rays(side, rig.camera(side).pixels(own.xy))
+        origin = rig.camera_centre(side)
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = -(plane[:3] @ origin + plane[3]) / (rays @ plane[:3])
-        pos = ((origin + t[:, None] * rays) - line.point) @ line.direction
+            t = -(plane[:3] @ origin + plane[3]) / (own.rays @ plane[:3])
+        pos = (origin - line.point) @ line.direction + t * (own.rays @ line.direction)
         pos = pos[np.isfinite(pos)]
         if len(pos) < 2:
             return 0.0
@@ -209,14 +240,18 @@ def _overlap(rig: StereoRig, left: Candidate, right: Candidate, line: Line3D) ->
 def _reaches_junction(cands: list[Candidate], margin: float) -> np.ndarray:
     """(n, n): whether candidate i's samples reach (within ``margin``) to where it crosses candidate j."""
     n = len(cands)
-    out = np.zeros((n, n), dtype=bool)
-    for i, a in enumerate(cands):
-        pos = a.line.position(a.xy)
-        lo, hi = pos.min() - margin, pos.max() + margin
-        for j, b in enumerate(cands):
-            point = _junction(a.line, b.line) if i != j else None
-            if point is not None:
-                out[i, j] = lo <= a.line.position(point[None])[0] <= hi
+    p = np.array([c.line.point for c in cands])
+    d = np.array([c.line.direction for c in cands])
+    lo = np.array([c.line.position(c.xy).min() for c in cands]) - margin
+    hi = np.array([c.line.position(c.xy).max() for c in cands]) + margin
+    # p_i + s d_i = p_j + t d_j: s = cross(p_j - p_i, d_j) / cross(d_i, d_j)
+    w = p[None, :, :] - p[:, None, :]
+    cross_dd = d[:, None, 0] * d[None, :, 1] - d[:, None, 1] * d[None, :, 0]
+    cross_wd = w[..., 0] * d[None, :, 1] - w[..., 1] * d[None, :, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = cross_wd / cross_dd
+    out = (s >= lo[:, None]) & (s <= hi[:, None]) & (np.abs(cross_dd) > 1e-9)
+    out[np.arange(n), np.arange(n)] = False
     return out
 
 
@@ -245,11 +280,12 @@ def extract_stripe(rig: StereoRig, side: str, image: np.ndarray, candidate: Cand
     coarse_run = face_segments(line.position(candidate.xy), np.ones(len(candidate.xy), bool), cfg.max_gap_px / f, 2)
     pos = line.position(candidate.xy[coarse_run])
     margin = (cfg.coarse_step_px + cfg.stripe_extent_margin_px) / f
-    fine = _samples_on_line(image, cam, line, cfg.sample_step_px, cfg.stripe_half_width_px, cfg,
-                            span=(pos.min() - margin, pos.max() + margin))
+    px, normal = _image_path(cam, line, cfg.sample_step_px, cfg.stripe_half_width_px,
+                             span=(pos.min() - margin, pos.max() + margin))
     if junction is not None:
-        far = np.linalg.norm(fine.pixels - cam.pixels(junction[None]), axis=1) > cfg.junction_exclusion_px
-        fine = StripeSamples(fine.pixels[far], fine.strength[far], fine.saturated[far])
+        far = np.linalg.norm(px - cam.pixels(junction[None]), axis=1) > cfg.junction_exclusion_px
+        px, normal = px[far], normal[far]
+    fine = stripe_samples(image, px, normal, cfg.stripe_half_width_px, cfg.min_stripe_height_dn)
     xy = cam.normalised(fine.pixels)
     line, inl = refine(xy, fine.strength, np.abs(line.distance(xy)) < threshold, threshold)
     near = np.abs(line.distance(xy)) < cfg.run_threshold_px / f  # runs tolerate a saturated core's scatter
@@ -316,3 +352,79 @@ def _epipolar_angle(rig: StereoRig, line: Line2D) -> float:
     epipolar = np.array([centre[0] - x * centre[2], centre[1] - y * centre[2]])
     cosine = abs(epipolar @ line.direction) / max(float(np.linalg.norm(epipolar)), 1e-15)
     return float(np.degrees(np.arccos(min(cosine, 1.0))))
+
+
+def _along(rig: StereoRig, side: str, stripe: Stripe, other: Stripe, line: Line3D, u: np.ndarray) -> np.ndarray:
+    """Positions along the 3-D stripe line (m) of points ``u`` on a stripe's image line (normalised)."""
+    xy = stripe.line.point + np.asarray(u)[:, None] * stripe.line.direction
+    origin, rays = rig.rays(side, rig.camera(side).pixels(xy))
+    plane = backprojected_plane(rig, "right" if side == "left" else "left", other.line.homogeneous)
+    t = -(plane[:3] @ origin + plane[3]) / (rays @ plane[:3])
+    return (origin - line.point) @ line.direction + t * (rays @ line.direction)
+
+
+def _on_image(rig: StereoRig, side: str, stripe: Stripe, line: Line3D, s: np.ndarray) -> np.ndarray:
+    """Positions on a stripe's image line (normalised) of points ``s`` along the 3-D stripe line (m)."""
+    X = line.point + np.asarray(s)[:, None] * line.direction
+    xy = rig.camera(side).normalised(rig.project(side, X))
+    return stripe.line.position(xy)
+
+
+def seen_by_both(rig: StereoRig, stripes: dict[str, list[Stripe]], lines3: list[Line3D],
+                 tolerance: float, trim: float) -> dict[str, list[Stripe]]:
+    """The stripes' flat runs cut to the stretches of their 3-D line that both cameras see (± ``tolerance`` m).
+
+    A stripe's continuation on the background may run on in one camera's image nearly in line with the
+    face's stripe (the camera close to the laser plane sees little parallax); put on the 3-D line, it
+    extends the face's run beyond the edge, where the other camera, seeing it elsewhere, has no run.
+    A stripe cut so is fitted again to what is left (``trim`` (normalised) off each end).
+    """
+    out: dict[str, list[Stripe]] = {side: [] for side in SIDES}
+    for i, line in enumerate(lines3):
+        pair = {"left": stripes["left"][i], "right": stripes["right"][i]}
+        spans = {}
+        for side in SIDES:
+            other = pair["right" if side == "left" else "left"]
+            ends = np.array(pair[side].spans).ravel()
+            s = _along(rig, side, pair[side], other, line, ends).reshape(-1, 2)
+            spans[side] = np.sort(s, axis=1)
+        common = [(max(a0, b0), min(a1, b1)) for a0, a1 in spans["left"] for b0, b1 in spans["right"]
+                  if min(a1, b1) > max(a0, b0)]
+        for side in SIDES:
+            stripe = pair[side]
+            if not common:
+                out[side].append(stripe)
+                continue
+            cut = []
+            for lo, hi in common:
+                u = np.sort(_on_image(rig, side, stripe, line, np.array([lo - tolerance, hi + tolerance])))
+                for a, b in stripe.spans:
+                    if min(b, u[1]) > max(a, u[0]):
+                        cut.append((max(a, u[0]), min(b, u[1])))
+            cut.sort()
+            if not cut:
+                out[side].append(stripe)
+                continue
+            out[side].append(_cut(rig.camera(side), stripe, cut, trim))
+    return out
+
+
+def _cut(cam: CameraModel, stripe: Stripe, spans: list[tuple[float, float]], trim: float) -> Stripe:
+    """The stripe with only its samples in ``spans`` (normalised positions along its line).
+
+    Its line is fitted again to them, less ``trim`` at each span end, where the stripe starts to bend.
+    """
+    xy = cam.normalised(stripe.pixels)
+    pos = stripe.line.position(xy)
+    keep = np.zeros(len(pos), bool)
+    core = np.zeros(len(pos), bool)
+    for a, b in spans:
+        keep |= (pos >= a) & (pos <= b)
+        core |= (pos > a + trim) & (pos < b - trim)
+    line = stripe.line
+    if keep.sum() < len(pos) and core.sum() >= 10:
+        line = fit_tls(xy[core])
+    ends = cam.pixels(line.point + np.array([spans[0][0], spans[-1][1]])[:, None] * line.direction)
+    shift = float((stripe.line.point - line.point) @ line.direction)  # positions along the refitted line
+    spans = [(a + shift, b + shift) for a, b in spans]
+    return replace(stripe, pixels=stripe.pixels[keep], line=line, ends=ends, spans=spans)

@@ -79,7 +79,8 @@ class EdgeFit:
 
 def trace_ends(image: np.ndarray, rig: StereoRig, side: str, ends: list[tuple[Line2D, EndSpec]], reach_px: float,
                inside_px: float = 20.0, half_window_px: float = 16.0, track_px: float = 2.5, max_misses: int = 4,
-               min_height_dn: float = 9.0, min_fraction: float = 0.1) -> list[tuple[np.ndarray, np.ndarray]]:
+               min_height_dn: float = 9.0, min_fraction: float = 0.1, step_px: float = 1.0,
+               ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Follow the stripe from ``inside_px`` inside each end to ``reach_px`` beyond it; (pixels, heights) per end.
 
     ``ends`` pairs each end with its stripe's image line. Profiles across the line (±``half_window_px``)
@@ -90,7 +91,7 @@ def trace_ends(image: np.ndarray, rig: StereoRig, side: str, ends: list[tuple[Li
     """
     cam = rig.camera(side)
     f = float(cam.K[0, 0])
-    steps = np.arange(-inside_px, reach_px + 1e-9)
+    steps = np.arange(-inside_px, reach_px + 1e-9, step_px)
     n_col = len(steps)
     specs = [spec for _, spec in ends]
     pts, nrm = [], []
@@ -108,7 +109,7 @@ def trace_ends(image: np.ndarray, rig: StereoRig, side: str, ends: list[tuple[Li
     k = profiles.shape[2]
     index = np.arange(k, dtype=float)
     centre_index = (k - 1) / 2.0
-    n_in = round(inside_px)
+    n_in = max(1, round(inside_px / step_px))
     run_level = np.median(profiles[:, :n_in].max(axis=2), axis=1)
     threshold = np.maximum(min_height_dn, min_fraction * run_level)
     position = np.full(len(specs), centre_index)  # predicted peak index of each trace
@@ -137,7 +138,7 @@ def trace_ends(image: np.ndarray, rig: StereoRig, side: str, ends: list[tuple[Li
     for e in range(len(specs)):
         cols = np.flatnonzero(np.isfinite(found[e]))
         if len(cols):  # the trace ends at the last column before the misses stopped it
-            gaps = np.flatnonzero(np.diff(cols) > max_misses)
+            gaps = np.flatnonzero(np.diff(cols) > max_misses)  # columns, not pixels
             cols = cols[: gaps[0] + 1] if len(gaps) else cols
         off = offsets[0] + found[e, cols] * step
         out.append((pts[e][cols] + off[:, None] * nrm[e][cols], height[e, cols]))
@@ -201,7 +202,7 @@ class _Points:
 
 def fit_edges(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[Trace],
               lines3: list, centre: np.ndarray, flat_radius: float, bore_radius: float | None,
-              max_fillet: float = 0.008, extent_margin_px: float = 1.0, iterations: int = 20,
+              max_fillet: float = 0.008, extent_margin_px: float = 1.0, iterations: int = 12,
               correlation: float = 3.0, max_shift: float = 0.008) -> EdgeFit | None:
     """Fit centre, flat radius, fillet (and bore) to the traced ends of both images; None if too few points.
 
@@ -258,7 +259,7 @@ def fit_edges(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[
         params[3] = min(max(params[3], 0.0), max_fillet)
         params[5] = min(max(params[5], 0.0), max_fillet)
         residuals = res
-        if np.abs(step).max() < 1e-7:
+        if np.abs(step).max() < 1e-6:  # a micrometre
             break
     assert residuals is not None and weights is not None and jac is not None
     if np.linalg.norm(params[:2] - centre) > max_shift or abs(params[2] - flat_radius) > max_shift:

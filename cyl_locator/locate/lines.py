@@ -37,7 +37,7 @@ class Line2D:
 
 def fit_tls(points: np.ndarray, weights: np.ndarray | None = None) -> Line2D:
     """Weighted total-least-squares line (principal axis of the weighted points)."""
-    w = np.ones(len(points)) if weights is None else weights
+    w = np.ones(len(points)) if weights is None or not weights.sum() > 0 else weights
     centre = (w[:, None] * points).sum(axis=0) / w.sum()
     d = points - centre
     cov = (w[:, None] * d).T @ d

@@ -50,7 +50,9 @@ def draw(rig: StereoRig, left: np.ndarray, right: np.ndarray, result: LocateResu
     out = np.hstack(panels)
     if result.ok:
         x, y, z = 1000 * result.position
-        text = f"{result.part}: centre ({x:.2f}, {y:.2f}, {z:.2f}) mm  {result.time_ms:.1f} ms"
+        name = result.part or f"R {1000 * result.radius:.1f} mm, not in the table"
+        text = (f"{name}: centre ({x:.2f}, {y:.2f}, {z:.2f}) mm  {result.quality.get('method', '')}  "
+                f"{result.time_ms:.1f} ms")
     else:
         text = f"FAILED: {result.error}"
     cv2.putText(out, text, (10, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 0, 0), 4, cv2.LINE_AA)

@@ -18,7 +18,7 @@ from cyl_locator.calibration import CalibrationError, StereoRig
 from cyl_locator.calibration.rig import SIDES
 from cyl_locator.locate.circle import CircleFit, hyper_fit, plane_basis
 from cyl_locator.locate.config import LocatorConfig
-from cyl_locator.locate.cross import Stripe, epipolar_angle_deg, find_cross, match_stripes
+from cyl_locator.locate.cross import Stripe, epipolar_angle_deg, find_cross, match_stripes, seen_by_both
 from cyl_locator.locate.ends import EdgeFit, EndSpec, Trace, fit_edges, trace_ends
 from cyl_locator.locate.failure import LocateFailure
 from cyl_locator.locate.rim import RimModel, find_rim, fit_rim
@@ -183,7 +183,7 @@ def _laser_circle(rig: StereoRig, images: dict[str, np.ndarray], stripes: dict[s
                 ends.append((stripe.line, spec))
                 keys.append(i)
         found = trace_ends(images[side], rig, side, ends, cfg.end_reach_m * f / depth, inside_px=cfg.end_inside_px,
-                           min_height_dn=0.5 * cfg.min_stripe_height_dn)
+                           min_height_dn=0.5 * cfg.min_stripe_height_dn, step_px=cfg.end_step_px)
         traces += [Trace(side, k, spec, px, h) for k, (_, spec), (px, h) in zip(keys, ends, found, strict=True)]
     fit = fit_edges(rig, plane, basis, traces, lines3, centre, run_radius - cfg.end_start_inset_m, bore,
                     max_fillet=cfg.max_fillet_m)
@@ -234,6 +234,7 @@ class RimOutcome:
     points: np.ndarray | None = None
     inliers: np.ndarray | None = None
     left_right: float | None = None
+    allowed: float = 0.0  # how far the rim centre may lie from the laser's (m)
     refused: str = ""
 
 
@@ -242,10 +243,12 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
          start: float) -> RimOutcome:
     """Refine the centre on the face outline in both images; the outcome says whether its evidence holds.
 
-    The outline's radius is fitted. Where the part table has the part (``table``) and the fitted radius
-    agrees with its entry to within ``rim_table_tolerance_m``, the centre is refitted with the entry's
-    radius and fillet (a known radius holds a partly seen outline better); a table entry that the part
-    does not match is not used. Its own evidence: enough samples, a small residual, the left-only and
+    The outline is searched around ``model`` (the table's entry when the part has one, else the laser's
+    circle) and its radius is fitted. Where the part table has the part (``table``) and the fitted radius
+    agrees with the entry's (``rim_table_agreement_m``), or the entry explains nearly as many outline
+    samples (``rim_table_support``), the centre is fitted with the entry's radius and fillet (a known
+    radius holds a partly seen outline better); an entry the part does not match (a real part a few per
+    cent off) is not used. Its own evidence: enough samples, a small residual, the left-only and
     right-only centres agreeing, and the rim centre within the laser circle's uncertainty of the laser's.
     """
     out = RimOutcome()
@@ -273,8 +276,14 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
         if free:
             quality["rim_radius_m"] = model.radius  # the outline's fitted radius, whatever the table says
             if table is not None and abs(model.radius - table.radius) <= cfg.rim_table_tolerance_m:
-                model = table  # the part's entry fits the outline: search and fit the rest with it
-                quality["rim_radius_prior"] = "table"
+                agrees = abs(model.radius - table.radius) <= cfg.rim_table_agreement_m
+                if not agrees:  # the fit may have caught a wrong circle: does the entry explain the outline too?
+                    with_table = fit_rim(rig, samples, plane, basis, centre, table, fit_radius=False,
+                                         outer_iterations=1)
+                    agrees = with_table[2].sum() >= cfg.rim_table_support * inliers.sum()
+                if agrees:
+                    model = table  # search and fit the rest with the entry
+                    quality["rim_radius_prior"] = "table"
     out.fit = CircleFit(centre=fit.centre, radius=quality["rim_radius_m"] - laser.radius, residuals=fit.residuals,
                         weights=fit.weights, covariance=fit.covariance)
     out.points, out.inliers = points, inliers
@@ -296,6 +305,7 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
                        "(part of the face outline is not visible)")
         return out
     allowed = cfg.rim_agreement_sigmas * np.hypot(laser.sigma, quality["rim_sigma_m"]) + cfg.rim_agreement_floor_m
+    out.allowed = float(allowed)
     if quality["laser_vs_rim_m"] > allowed:
         out.refused = (f"rim and laser disagree: centres {1000 * quality['laser_vs_rim_m']:.2f} mm apart "
                        f"(allowed {1000 * allowed:.2f} mm)")
@@ -368,7 +378,10 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
         debug["stripes"] = stripes
         stages["stripes"] = _lap(start, stages)
         lines3, plane = match_stripes(rig, stripes["left"], stripes["right"])
-        debug["lines3"] = lines3
+        stripes = seen_by_both(rig, stripes, lines3, cfg.run_overlap_tolerance_m,
+                               cfg.stripe_end_trim_px / float(rig.left.K[0, 0]))
+        lines3, plane = match_stripes(rig, stripes["left"], stripes["right"])
+        debug["stripes"], debug["lines3"] = stripes, lines3
         quality.update({
             "skew_gap_m": plane.skew_gap,
             "plane_angles_deg": [line.plane_angle_deg for line in lines3],
@@ -414,8 +427,9 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
             "rim_sigma_m": None, "rim_left_right_m": None,
         })
         stages["plane"] = _lap(start, stages)
-        rim = _rim(rig, images, plane, basis, laser, RimModel(radius=laser.radius, fillet=fillet),
-                   cfg.parts[name] if name else None, cfg, quality, stages, start)
+        table = cfg.parts[name] if name else None
+        rim = _rim(rig, images, plane, basis, laser, table or RimModel(radius=laser.radius, fillet=fillet), table,
+                   cfg, quality, stages, start)
         debug["rim"] = rim.samples
         if rim.fit is not None:
             debug["rim_points"], debug["rim_inliers"] = rim.points, rim.inliers
@@ -428,9 +442,8 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
             centre, sigma = rim.fit.centre, quality["rim_sigma_m"]
             radius = laser.radius + rim.fit.radius
             score = float(np.clip(1.0 - rim.fit.rms / cfg.max_rim_rms_m, 0.0, 1.0)
-                          * np.clip(1.0 - rim.left_right / cfg.max_rim_left_right_m, 0.0, 1.0))
-            score = max(score, float(np.clip(1.0 - laser.sigma / cfg.max_laser_sigma_m, 0.0, 1.0))
-                        * cfg.laser_only_score)
+                          * np.clip(1.0 - rim.left_right / cfg.max_rim_left_right_m, 0.0, 1.0)
+                          * np.clip(1.0 - (quality["laser_vs_rim_m"] / rim.allowed) ** 2, 0.0, 1.0))
         quality.update({"radius_m": radius, "centre_sigma_m": sigma})
         quality["flags"] = _flags(quality, stripes, laser, cfg)
         quality["score"] = score

@@ -16,15 +16,24 @@ _TOPHAT = np.ones((5, 5), np.uint8)
 
 @dataclass
 class StripeSamples:
-    """Sub-pixel stripe centres along one line: pixels (N, 2), peak height above background (DN)."""
+    """Sub-pixel stripe centres along a curve.
+
+    Pixels (N, 2), peak height above background (DN), whether saturated, and which of the sampled
+    points each one is (index).
+    """
 
     pixels: np.ndarray
     strength: np.ndarray
     saturated: np.ndarray
+    index: np.ndarray
+
+    def subset(self, keep: np.ndarray) -> "StripeSamples":
+        """The samples where ``keep`` (a mask or indices)."""
+        return StripeSamples(self.pixels[keep], self.strength[keep], self.saturated[keep], self.index[keep])
 
 
-def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, candidates: int = 64,
-                 same_angle_deg: float = 3.0, same_offset_px: float = 12.0,
+def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, candidates: int = 40,
+                 same_angle_deg: float = 3.0, same_offset_px: float = 12.0, max_pixels: int = 5000,
                  ) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """Up to ``max_lines`` distinct bright straight ridges, strongest first.
 
@@ -32,10 +41,11 @@ def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, ca
 
     The image is reduced 4x (two Gaussian pyramid levels), ridges enhanced by a white top-hat and the
     ridge pixels above an eighth of the brightest ridges' response voted into a Hough transform. The
-    strongest peaks, ranked by their summed ridge response, are refined by a total-least-squares fit of
-    their ridge pixels; a line within ``same_angle_deg`` and ``same_offset_px`` of a stronger one is the
-    same line. Which of them are the cross on the face is for stereo to decide: a stripe on a dark face
-    may be fainter than its continuation on a bright background.
+    strongest peaks, ranked by their summed ridge response (over at most ``max_pixels`` of the strongest
+    ridge pixels), are refined by a total-least-squares fit of their ridge pixels; a line within
+    ``same_angle_deg`` and ``same_offset_px`` of a stronger one is the same line. Which of them are the
+    cross on the face is for stereo to decide: a stripe on a dark face may be fainter than its
+    continuation on a bright background.
     """
     small = cv2.pyrDown(cv2.pyrDown(image))  # COARSE_SCALE = 4; small pixel i sits on full pixel 4 i
     ridge = cv2.morphologyEx(small, cv2.MORPH_TOPHAT, _TOPHAT)
@@ -47,8 +57,12 @@ def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, ca
     found = cv2.HoughLines(mask, 1, np.pi / 180, min_votes)
     if found is None:
         return []
-    pts = cv2.findNonZero(mask).reshape(-1, 2).astype(float)
-    response = ridge[pts[:, 1].astype(int), pts[:, 0].astype(int)].astype(float)
+    pts = cv2.findNonZero(mask).reshape(-1, 2)
+    response = ridge[pts[:, 1], pts[:, 0]].astype(float)
+    if len(pts) > max_pixels:  # a textured scene: the strongest ridge pixels carry the lines
+        strongest = np.argpartition(-response, max_pixels)[:max_pixels]
+        pts, response = pts[strongest], response[strongest]
+    pts = pts.astype(float)
     rho, theta = found[:candidates, 0, 0], found[:candidates, 0, 1]
     near = np.abs(np.outer(np.cos(theta), pts[:, 0]) + np.outer(np.sin(theta), pts[:, 1]) - rho[:, None]) < 1.5
     votes, score = near.sum(axis=1), near @ response
@@ -121,7 +135,7 @@ def stripe_samples(image: np.ndarray, points: np.ndarray, normals: np.ndarray, h
     offset, height, saturated = profile_centres(profiles, offsets)
     keep = np.isfinite(offset) & (height >= min_height)
     pixels = points[keep] + offset[keep, None] * normals[keep]
-    return StripeSamples(pixels=pixels, strength=height[keep], saturated=saturated[keep])
+    return StripeSamples(pixels=pixels, strength=height[keep], saturated=saturated[keep], index=np.flatnonzero(keep))
 
 
 def clip_to_image(point: np.ndarray, direction: np.ndarray, width: int, height: int,

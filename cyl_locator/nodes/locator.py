@@ -48,7 +48,7 @@ def parameter_table() -> tuple[Param, ...]:
         Param("measure_timeout_s", 5.0, "~/measure gives up after this long without a fresh result (s)",
               low=0.1, high=120.0),
         *pairing_parameters(),
-        Param("part", "", "part-table entry to assume (empty: recognised by its radius)"),
+        Param("part", "", "part-table entry expected (empty: the entry nearest the measured radius, or none)"),
         Param("parts_file", "", "part table (empty: the package's config/parts.yaml)", read_only=True),
         Param("min_score", 0.0, "results with a lower quality score are reported as failures", low=0.0, high=1.0),
         Param("publish_debug_image", True, "publish ~/debug_image (only drawn while someone subscribes)"),
