@@ -82,7 +82,7 @@ def sgbm(rig: StereoRig, left: np.ndarray, right: np.ndarray, depth_range: tuple
          ) -> tuple[tuple[np.ndarray, np.ndarray] | None, float]:
     """Peer (b): returns the pose (or None) and the rectification + disparity time (ms)."""
     size = (rig.left.width, rig.left.height)
-    depth = bit_depth(left, right) if left.dtype == np.uint16 else 8
+    depth = bit_depth(left, right)
     left, right = gray8(left, "left", depth), gray8(right, "right", depth)  # SGBM takes 8-bit images
     start = time.perf_counter()
     # rectification that may shift the principal points (flags=0): the toed-in rig keeps small disparities

@@ -208,17 +208,15 @@ def fit_edges(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[
 
     ``centre`` (plane frame), ``flat_radius`` and ``bore_radius`` start the fit. Points more than
     ``max_fillet`` + 4 mm below the face are ignored; a fit whose centre or flat radius ends more than
-    ``max_shift`` from its start is None. The last sample of
-    each trace (on the face plane, per camera) bounds the flat radius (the bore radius) from above (below)
-    to within ``extent_margin_px``: the only information on a sharp edge. The centre covariance is the
+    ``max_shift`` from its start is None. The last sample of each trace (on the face plane, per camera)
+    bounds the flat radius (the bore radius) from above (below) to within ``extent_margin_px``: the only
+    information on a sharp edge. The centre covariance is the
     Gauss-Newton one scaled by the residual variance and by ``correlation`` (neighbouring samples share
     speckle, so the independent ones are fewer than the samples).
     """
     uv_all, h_all, outer_all = [], [], []
     extents: list[tuple[np.ndarray, bool, float]] = []
-    by_key: dict[tuple[int, EndSpec], dict[str, Trace]] = {}
     for tr in traces:
-        by_key.setdefault((tr.stripe, tr.spec), {})[tr.side] = tr
         if len(tr.pixels):
             origin, ray = rig.rays(tr.side, tr.pixels[-1:])
             last = plane.intersect_rays(origin, ray)[0]
@@ -244,7 +242,7 @@ def fit_edges(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[
     active = np.array([True, True, True, True, has_bore, has_bore])
     n_par = int(active.sum())
     scale = 1e-4
-    residuals = weights = jac = None
+    weights = None
     for it in range(iterations):
         res, jac = _residuals(params, pts, extents, has_bore)
         n_pts = len(pts.h)
@@ -258,10 +256,9 @@ def fit_edges(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[
         params[active] += np.clip(step, -0.002, 0.002)  # Gauss-Newton steps of at most 2 mm
         params[3] = min(max(params[3], 0.0), max_fillet)
         params[5] = min(max(params[5], 0.0), max_fillet)
-        residuals = res
         if np.abs(step).max() < 1e-6:  # a micrometre
             break
-    assert residuals is not None and weights is not None and jac is not None
+    assert weights is not None
     if np.linalg.norm(params[:2] - centre) > max_shift or abs(params[2] - flat_radius) > max_shift:
         return None  # wandered off its start: the traces do not describe one face edge
     res, jac = _residuals(params, pts, extents, has_bore)

@@ -284,9 +284,7 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
                 if agrees:
                     model = table  # search and fit the rest with the entry
                     quality["rim_radius_prior"] = "table"
-    out.fit = CircleFit(centre=fit.centre, radius=quality["rim_radius_m"] - laser.radius, residuals=fit.residuals,
-                        weights=fit.weights, covariance=fit.covariance)
-    out.points, out.inliers = points, inliers
+    out.fit, out.points, out.inliers = fit, points, inliers
     stages["rim"] = _lap(start, stages)
     quality.update({
         "rim_inlier_fraction": float(inliers.mean()),
@@ -341,8 +339,7 @@ def _lap(start: float, stages: dict[str, float] | None = None) -> float:
 def _prepare(rig: StereoRig, left: np.ndarray, right: np.ndarray, cfg: LocatorConfig,
              quality: dict) -> dict[str, np.ndarray]:
     """8-bit grey images of the right size, not saturated beyond ``max_saturated_fraction``."""
-    deep = [im for im in (left, right) if im is not None and getattr(im, "dtype", None) == np.uint16]
-    depth = bit_depth(*deep) if deep else 8
+    depth = bit_depth(left, right)
     quality["image_bits"] = depth
     images = {"left": gray8(left, "left", depth), "right": gray8(right, "right", depth)}
     for side in SIDES:
@@ -439,8 +436,7 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
             score = float(np.clip(1.0 - laser.sigma / cfg.max_laser_sigma_m, 0.0, 1.0)) * cfg.laser_only_score
         else:
             quality["method"], quality["rim_status"] = "laser+rim", "used"
-            centre, sigma = rim.fit.centre, quality["rim_sigma_m"]
-            radius = laser.radius + rim.fit.radius
+            centre, sigma, radius = rim.fit.centre, quality["rim_sigma_m"], quality["rim_radius_m"]
             score = float(np.clip(1.0 - rim.fit.rms / cfg.max_rim_rms_m, 0.0, 1.0)
                           * np.clip(1.0 - rim.left_right / cfg.max_rim_left_right_m, 0.0, 1.0)
                           * np.clip(1.0 - (quality["laser_vs_rim_m"] / rim.allowed) ** 2, 0.0, 1.0))

@@ -27,10 +27,6 @@ class StripeSamples:
     saturated: np.ndarray
     index: np.ndarray
 
-    def subset(self, keep: np.ndarray) -> "StripeSamples":
-        """The samples where ``keep`` (a mask or indices)."""
-        return StripeSamples(self.pixels[keep], self.strength[keep], self.saturated[keep], self.index[keep])
-
 
 def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, candidates: int = 40,
                  same_angle_deg: float = 3.0, same_offset_px: float = 12.0, max_pixels: int = 5000,
