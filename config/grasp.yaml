@@ -11,6 +11,7 @@
     expected_face_normal: [0.0, 0.0, 1.0]
     max_offset_m: 0.035
     max_tilt_deg: 10.0
+    min_score: 0.5
     approach_m: 0.08
     grasp_depth_m: 0.01
     lift_m: 0.10

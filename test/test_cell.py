@@ -50,6 +50,7 @@ def test_a_full_pick_cycle_grasps_and_places_the_part(cell):
     ("no_part", "measure", "measurement refused"),
     ("laser_no_reply", "laser on", "no answer from the laser"),
     ("outside_workspace", "validate", "grasp: the TCP would leave the workspace box"),
+    ("low_score", "validate", "doubtful measurement: quality score"),
 ])
 def test_doubtful_cycles_stop_safely_with_the_reason(cell, fault, step, words):
     c, client = cell
@@ -62,13 +63,15 @@ def test_doubtful_cycles_stop_safely_with_the_reason(cell, fault, step, words):
         c.laser_fault("no_reply")
     if fault == "outside_workspace":  # a floor above the grasp height
         assert client.set_parameters("/grasp", workspace_min=[-0.8, -0.8, 0.115])[0].successful
+    if fault == "low_score":  # a job that trusts only near-perfect measurements
+        assert client.set_parameters("/grasp", min_score=0.99)[0].successful
     tcp_before = None
     try:
         ok, reply = call(client, "pick")
         tcp_before = c.robot(cmd="state")["tcp_pose"]
     finally:
         c.laser_fault("none")
-        client.set_parameters("/grasp", max_offset_m=0.035, workspace_min=[-0.8, -0.8, 0.02])
+        client.set_parameters("/grasp", max_offset_m=0.035, workspace_min=[-0.8, -0.8, 0.02], min_score=0.5)
     assert not ok and reply["step"] == step and words in reply["error"], reply
     world = c.robot(cmd="state")
     assert not world["gripper_closed"] and world["tcp_pose"] == tcp_before  # nothing moved after the refusal

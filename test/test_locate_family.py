@@ -85,7 +85,8 @@ def test_no_ambient_light_gives_the_laser_only_answer(cell):
     assert "laser_centre_uncertain" not in result.quality["flags"] or result.quality["score"] < 0.5
 
 
-@pytest.mark.xfail(strict=True, reason="issue 15, not met yet: the face's faint cross is not found coplanar")
+@pytest.mark.xfail(strict=True, reason="issue 15, not met yet: the cross is found but the stripe ends on the dark "
+                                       "face are not traced (laser_ends_unmodelled, score 0, 28 mm off)")
 def test_a_face_darker_than_its_background(cell):
     """Dark fabric on a bright fixture, dim room light, the exposure set for the stripe on the face: the
     stripes' continuations on the background are far brighter than the cross on the face."""
@@ -143,7 +144,7 @@ def test_a_12_bit_image_gives_the_8_bit_answer(cell):
         assert np.linalg.norm(result.position - result8.position) < 0.1e-3
 
 
-@pytest.mark.parametrize("seed", [1, 4, 7])
+@pytest.mark.parametrize("seed", [1, 4, 7, 10, 12, 18])
 def test_randomised_scenes(seed):
     """Scenes as the family draws them, everything at once."""
     drawn = randomized_scene(np.random.default_rng(seed), seed=seed, table=load_parts())
@@ -152,8 +153,10 @@ def test_randomised_scenes(seed):
     check(result, ground_truth(drawn.scene, drawn.rig))
 
 
-NOT_YET = {2: "a laser-only answer 11 mm off", 3: "82 % saturated wide stripe, strong speckle: plane 0.2 mm off",
-           5: "a stripe's flat run not found", 8: "the cross on the background chosen (face darker, near it)"}
+NOT_YET = {2: "an outline 7.6 mm off used where the laser centre is 3 mm uncertain (scored 0.40)",
+           3: "saturated wide stripe, strong speckle: plane 0.2 mm off", 5: "a small part's face tilted 5° off",
+           8: "the stripe ends on a dark face with a bore not traced (laser_ends_unmodelled, score 0)",
+           9: "the cross on the background chosen", 15: "an outline 9.8 mm off where the laser is 2.6 mm uncertain"}
 
 
 @pytest.mark.xfail(strict=True, reason="issue 15, not met yet (see NOT_YET)")

@@ -1,9 +1,12 @@
 """Unit tests of the locator's stages on synthetic data with known answers."""
 
+import cv2
 import numpy as np
 import pytest
 
+from cyl_locator.locate import cross
 from cyl_locator.locate.circle import consensus, geometric_fit, hyper_fit, plane_basis
+from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.lines import face_segments, fit_tls, ransac_line
 from cyl_locator.locate.rim import RimModel, contour_points
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
@@ -118,3 +121,47 @@ def test_clip_to_image():
     s0, s1 = clip_to_image(np.array([640.0, 480.0]), np.array([1.0, 0.0]), 1280, 960, margin=0)
     assert (s0, s1) == (-640.0, 639.0)
     assert clip_to_image(np.array([-5.0, 480.0]), np.array([0.0, 1.0]), 1280, 960)[1] < 0
+
+
+def _candidate_of(rig, side: str, points: np.ndarray):
+    """A stereo candidate line through the projections of 3-D points (left optical frame, m)."""
+    cam = rig.camera(side)
+    xy = cam.normalised(rig.project(side, points))
+    return cross._candidate(rig, side, fit_tls(xy), xy, np.full(len(xy), 50.0))
+
+
+def test_stereo_overlap_is_not_spoilt_by_stray_samples_and_tells_unrelated_stretches(sim_config):
+    """One stripe seen by both cameras covers the same stretch of its 3-D line, stray samples or not."""
+    rig = sim_config.rig
+    point, direction = np.array([0.01, -0.005, 0.36]), np.array([0.6, 0.8, 0.0])
+    stretch = point + np.linspace(-0.03, 0.03, 40)[:, None] * direction
+    stray = point + np.array([0.15, 0.2, -0.17])[:, None] * direction  # three specks far along the line
+    left = _candidate_of(rig, "left", np.vstack([stretch, stray]))
+    right = _candidate_of(rig, "right", stretch)
+    line = Line3D(point, direction, 0.0)
+
+    def overlap(lc, rc) -> float:
+        planes = (backprojected_plane(rig, "right", rc.line.homogeneous),
+                  backprojected_plane(rig, "left", lc.line.homogeneous))
+        centres = (rig.camera_centre("left"), rig.camera_centre("right"))
+        return cross._overlap((lc, rc), planes, centres, line, 12.0 / rig.left.K[0, 0])
+
+    assert overlap(left, right) > 0.8
+    elsewhere = _candidate_of(rig, "right", stretch + 0.05 * direction)  # the same line, a stretch further on
+    assert overlap(left, elsewhere) < 0.5
+
+
+def test_each_run_of_a_stripe_in_line_with_its_continuation_is_a_candidate(sim_config):
+    """A face stripe and, past a gap, its continuation on the background nearly in line with it."""
+    rig = sim_config.rig
+    cam = rig.camera("left")
+    image = np.full((cam.height, cam.width), 20, np.uint8)
+    cv2.line(image, (300, 300), (560, 450), 200, 3)   # on the face
+    cv2.line(image, (720, 543), (1100, 762), 200, 3)  # on the background, 1 px off the face's line
+    cv2.line(image, (400, 700), (700, 180), 200, 3)   # the other line of the cross
+    image = cv2.GaussianBlur(image, (0, 0), 1.0)
+    found = cross.candidates(rig, "left", image, LocatorConfig())
+    along = [c for c in found if abs(c.line.direction[1] / c.line.direction[0] - 0.577) < 0.05]
+    extents = [np.ptp(cam.pixels(c.xy)[:, 0]) for c in along]
+    assert any(200 < e < 300 for e in extents), extents  # the face's run alone
+    assert any(e > 700 for e in extents), extents  # both runs together

@@ -42,10 +42,11 @@ class LocatorConfig:
     min_cross_angle_deg: float = 20.0       # the cross's two lines differ at least this much in direction
     max_coarse_gap_m: float = 0.003         # candidate 3-D lines of the cross this close count as one face
     min_candidate_samples: int = 16         # a laser line has at least this many samples coarse_step_px apart
-    candidate_separation_px: float = 8.0    # a second line along a coarse line lies this far from the first
-    min_stripe_overlap: float = 0.5         # left and right samples of a stripe cover the same stretch (IoU)
+    candidate_separation_px: float = 2.0    # a second line along a coarse line lies this far from the first
+    min_stripe_overlap: float = 0.4         # left and right samples of a stripe cover the same stretch (IoU)
     junction_margin_px: float = 20.0        # both stripes of the cross reach (nearly) to where they cross
     min_cross_strength: float = 0.1        # the cross is the nearest coplanar pair this strong (of the strongest)
+    same_surface_depth_m: float = 0.005     # ... of the crosses this much farther, the strongest (one face)
     min_epipolar_angle_deg: float = 8.0     # a stripe this close to the epipolar lines (left image): degenerate
     max_skew_gap_m: float = 0.002           # 3-D stripe lines farther apart than this are not one face
     min_distance_m: float = 0.25            # detection range: face centre depth (left optical z)
@@ -65,9 +66,12 @@ class LocatorConfig:
     end_inside_px: float = 16.0             # stripe ends are traced from this far inside the flat run
     end_reach_m: float = 0.010              # ... to this far beyond it (on the face)
     end_step_px: float = 2.0                # spacing of the traced profiles
+    max_bore_fraction: float = 0.8          # inner run ends farther out (of the flat runs' radius) are no bore
     end_start_inset_m: float = 0.002        # the flat radius starts this far inside the flat runs' ends
     max_fillet_m: float = 0.008             # largest rounded-edge radius fitted
-    unmodelled_end_px: float = 3.0          # end uncertainty (pixels) where the ends cannot be traced
+    unmodelled_sigma_m: float = 0.005       # centre uncertainty where the ends cannot be traced (the runs may
+                                            # stop anywhere: a label, a dark patch; measured 2-26 mm off)
+    unconfirmed_rim_score: float = 0.4      # a rim answer's score at most when the laser's σ is max_laser_sigma_m
     max_laser_sigma_m: float = 0.0008       # laser-only centre uncertainty at which its score reaches 0
     laser_only_score: float = 0.8           # the score of a perfect laser-only result (the rim's: up to 1)
     rim_agreement_sigmas: float = 3.0       # the rim is used when its centre is within this many sigmas

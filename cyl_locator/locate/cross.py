@@ -61,7 +61,9 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
 
     Each coarse line is sampled every few pixels and up to two lines are fitted to its samples in turn (a
     face stripe and its continuation on the background, nearly collinear in a camera near the laser);
-    each line found is sampled again along its whole length. All lines of a pass are sampled together.
+    each line found is sampled again along its whole length, and where its samples fall apart in runs
+    (gaps over twice ``max_gap_px``) each run is a candidate of its own too. All lines of a pass are
+    sampled together.
     """
     cam = rig.camera(side)
     f = float(cam.K[0, 0])
@@ -97,12 +99,29 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
     paths = [_image_path(cam, line, cfg.coarse_step_px, margin) for line in lines]
     out = []
     again = _sample(image, cam, [p for p, _ in paths], [n for _, n in paths], margin, cfg)
-    for line, (xy, strength) in zip(lines, again, strict=True):
-        keep = np.abs(line.distance(xy)) < cfg.run_threshold_px / f
-        if keep.sum() >= min_samples:
-            _, rays = rig.rays(side, cam.pixels(xy[keep]))
-            out.append(Candidate(line, xy[keep], strength[keep], rays))
+    for line, (sampled, heights) in zip(lines, again, strict=True):
+        keep = np.abs(line.distance(sampled)) < cfg.run_threshold_px / f
+        if keep.sum() < min_samples:
+            continue
+        xy, strength = sampled[keep], heights[keep]
+        out.append(_candidate(rig, side, line, xy, strength))
+        # a face stripe nearly in line with its continuation on the background (the camera near the laser
+        # plane) is one line with both: each of its runs is a candidate of its own as well
+        pos = line.position(xy)
+        order = np.argsort(pos)
+        runs = np.split(order, np.flatnonzero(np.diff(pos[order]) > 2 * cfg.max_gap_px / f) + 1)
+        if len(runs) > 1:
+            for run in runs:
+                if len(run) >= min_samples:
+                    run_line, _ = refine(xy[run], strength[run], np.ones(len(run), bool), threshold)
+                    out.append(_candidate(rig, side, run_line, xy[run], strength[run]))
     return out
+
+
+def _candidate(rig: StereoRig, side: str, line: Line2D, xy: np.ndarray, strength: np.ndarray) -> Candidate:
+    rays = np.column_stack([xy, np.ones(len(xy))])
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    return Candidate(line, xy, strength, rays @ rig.rotation_to_left(side).T)
 
 
 def _sample(image: np.ndarray, cam: CameraModel, points: list[np.ndarray], normals: list[np.ndarray],
@@ -163,25 +182,28 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     image and coplanar (gap below ``max_coarse_gap_m``), and whose lines reach the junction in both
     images: pairs sharing two of their four lines are one surface, the strongest standing for it; the
     cross on the face is the nearest surface whose lines are at least ``min_cross_strength`` of the
-    strongest's (a chance coplanarity of faint lines does not count). None when no pair is coplanar.
+    strongest's (a chance coplanarity of faint lines does not count); of the surfaces within
+    ``same_surface_depth_m`` of it (other lines of the same stripes) the one strongest where the cameras
+    agree (strength times the lesser overlap). None when no pair is coplanar.
     """
     left, right = found["left"], found["right"]
-    rows = []  # (left index, right index, point, direction, score) of every possible 3-D stripe line
-    for i, lc in enumerate(left):
-        for a, rc in enumerate(right):
-            if abs(rc.line.direction @ lc.line.direction) >= 0.9:
-                line = _line3(rig, lc.line, rc.line)
-                if np.all(np.isfinite(line.point)) and _overlap(rig, lc, rc, line) >= cfg.min_stripe_overlap:
-                    rows.append((i, a, line.point, line.direction, lc.score + rc.score))
-    if len(rows) < 2:
+    planes = {side: np.array([backprojected_plane(rig, side, c.line.homogeneous) for c in found[side]])
+              for side in SIDES}
+    # every left candidate with every right one of similar direction: a 3-D line (the planes' intersection)
+    li, ri = np.nonzero(np.abs(np.array([c.line.direction for c in left])
+                               @ np.array([c.line.direction for c in right]).T) >= 0.9)
+    n1, n2 = planes["left"][li, :3], planes["right"][ri, :3]
+    D = np.cross(n1, n2)
+    sine = np.linalg.norm(D, axis=1)
+    valid = sine > 1e-12
+    li, ri, n1, n2, D = li[valid], ri[valid], n1[valid], n2[valid], D[valid] / sine[valid, None]
+    if len(li) < 2:
         return None
-    li = np.array([r[0] for r in rows])
-    ri = np.array([r[1] for r in rows])
-    P = np.array([r[2] for r in rows])
-    D = np.array([r[3] for r in rows])
-    score = np.array([r[4] for r in rows])
+    rhs = np.stack([-planes["left"][li, 3], -planes["right"][ri, 3], np.zeros(len(li))], axis=1)
+    P = np.linalg.solve(np.stack([n1, n2, D], axis=1), rhs[..., None])[..., 0]  # nearest the left centre
+    score = np.array([c.score for c in left])[li] + np.array([c.score for c in right])[ri]
     dirs = np.array([c.line.direction for c in left])
-    k, m = np.triu_indices(len(rows), 1)
+    k, m = np.triu_indices(len(li), 1)
     ok = (li[k] != li[m]) & (ri[k] != ri[m])
     ok &= np.abs(np.einsum("ij,ij->i", dirs[li[k]], dirs[li[m]])) < np.cos(np.deg2rad(cfg.min_cross_angle_deg))
     k, m = k[ok], m[ok]
@@ -198,9 +220,18 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     for side, idx in (("left", li), ("right", ri)):  # both stripes reach the junction in both images
         within = _reaches_junction(found[side], cfg.junction_margin_px / float(rig.camera(side).K[0, 0]))
         good &= within[idx[k], idx[m]] & within[idx[m], idx[k]]
+    # the left and right samples of both lines cover the same stretch of them (checked where it matters)
+    origins = (rig.camera_centre("left"), rig.camera_centre("right"))
+    bin_angle = 2.0 * cfg.coarse_step_px / max(float(rig.camera(side).K[0, 0]) for side in SIDES)
+    overlap = np.zeros(len(li))
+    for row in np.unique(np.concatenate([k[good], m[good]])):
+        pair, other = (left[li[row]], right[ri[row]]), (planes["right"][ri[row]], planes["left"][li[row]])
+        overlap[row] = _overlap(pair, other, origins, Line3D(P[row], D[row], 0.0), bin_angle)
+    good &= np.minimum(overlap[k], overlap[m]) >= cfg.min_stripe_overlap
     if not np.any(good):
         return None
     k, m, depth, strength = k[good], m[good], depth[good], score[k[good]] + score[m[good]]
+    agreement = np.minimum(overlap[k], overlap[m])
     # combinations sharing two of their four lines are variants of one surface: its strongest stands for it
     groups: list[tuple[int, set]] = []  # (representative combination, its lines)
     for c in np.argsort(-strength):
@@ -209,32 +240,37 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
             groups.append((int(c), lines))
     reps = np.array([c for c, _ in groups])
     strong = reps[strength[reps] >= cfg.min_cross_strength * strength.max()]
-    best = strong[int(np.argmin(depth[strong]))]
+    # the nearest surface; of its variants (other lines of the same stripes, a few mm at most from it) the
+    # strongest where both cameras agree: a line with samples beyond the face in one image agrees less
+    near = strong[depth[strong] <= depth[strong].min() + cfg.same_surface_depth_m]
+    best = near[int(np.argmax(strength[near] * agreement[near]))]
     first, second = k[best], m[best]
     return {"left": [left[li[first]], left[li[second]]], "right": [right[ri[first]], right[ri[second]]]}
 
 
-def _overlap(rig: StereoRig, left: Candidate, right: Candidate, line: Line3D) -> float:
+def _overlap(pair: tuple[Candidate, Candidate], other_planes: tuple[np.ndarray, np.ndarray],
+             origins: tuple[np.ndarray, np.ndarray], line: Line3D, bin_angle: float) -> float:
     """How much the left and right samples of one 3-D stripe line cover the same stretch of it (IoU).
 
     Each camera's samples are put on the 3-D line (their rays meet the other camera's back-projected
-    plane); one stripe seen by both cameras covers the same stretch, unrelated lines do not.
+    plane, ``other_planes`` in the order of ``pair``) and binned at ``bin_angle`` (radians) times their
+    median depth; one stripe seen by both cameras fills the same bins, unrelated lines do not. A few stray
+    samples far along the line add a bin each, not the stretch up to them.
     """
-    spans = []
-    for side, own, other in (("left", left, right), ("right", right, left)):
-        plane = backprojected_plane(rig, "right" if side == "left" else "left", other.line.homogeneous)
-        origin = rig.camera_centre(side)
+    positions, depths = [], []
+    for own, plane, origin in zip(pair, other_planes, origins, strict=True):
         with np.errstate(divide="ignore", invalid="ignore"):
             t = -(plane[:3] @ origin + plane[3]) / (own.rays @ plane[:3])
         pos = (origin - line.point) @ line.direction + t * (own.rays @ line.direction)
-        pos = pos[np.isfinite(pos)]
-        if len(pos) < 2:
+        ok = np.isfinite(pos) & (t > 0)
+        if ok.sum() < 2:
             return 0.0
-        spans.append(np.percentile(pos, [5, 95]))
-    (a0, a1), (b0, b1) = spans
-    inter = max(0.0, min(a1, b1) - max(a0, b0))
-    union = max(a1, b1) - min(a0, b0)
-    return inter / union if union > 0 else 0.0
+        positions.append(pos[ok])
+        depths.append(origin[2] + t[ok] * own.rays[ok, 2])
+    width = bin_angle * max(float(np.median(np.concatenate(depths))), 1e-3)
+    bins = [np.unique(np.floor(p / width).astype(np.int64)) for p in positions]
+    common = len(np.intersect1d(bins[0], bins[1], assume_unique=True))
+    return common / (len(bins[0]) + len(bins[1]) - common)
 
 
 def _reaches_junction(cands: list[Candidate], margin: float) -> np.ndarray:

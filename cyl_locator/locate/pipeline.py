@@ -124,12 +124,19 @@ def _without_stripes(rig: StereoRig, side: str, image: np.ndarray, plane: FacePl
     return out
 
 
-def _end_specs(stripe: Stripe) -> list[EndSpec]:
-    """Both outer ends of a stripe's flat runs and, across a bore, the inner ends."""
+def _end_specs(stripe: Stripe, bore_symmetry: float = 0.25) -> list[EndSpec]:
+    """Both outer ends of a stripe's flat runs and, across a bore, the inner ends.
+
+    A bore is concentric with the face, so the gap it leaves in a stripe is centred on the stripe's chord
+    (its middle within ``bore_symmetry`` of its length from the chord's middle); another gap (a stripe
+    lost on a label's print, a dark patch) ends no flat run.
+    """
     spans = stripe.spans
     specs = [EndSpec(spans[0][0], -1, True), EndSpec(spans[-1][1], 1, True)]
+    middle = 0.5 * (spans[0][0] + spans[-1][1])
     for a, b in itertools.pairwise(spans):
-        specs += [EndSpec(a[1], 1, False), EndSpec(b[0], -1, False)]
+        if abs(0.5 * (a[1] + b[0]) - middle) <= bore_symmetry * (b[0] - a[1]):
+            specs += [EndSpec(a[1], 1, False), EndSpec(b[0], -1, False)]
     return specs
 
 
@@ -165,13 +172,15 @@ def _laser_circle(rig: StereoRig, images: dict[str, np.ndarray], stripes: dict[s
     """Centre and radius from the stripe ends alone: traced over the rounded edge, fitted jointly.
 
     When the ends cannot be traced in both images, the flat runs' ends (fused over both views) give a
-    free-radius circle with an uncertainty of a few pixels per end.
+    free-radius circle whose uncertainty is ``unmodelled_sigma_m``: nothing says the runs end at the edge.
     """
     edges = _edge_points(rig, plane, stripes["left"], stripes["right"])
     edges2 = (edges - plane.point) @ basis.T
     centre, run_radius = hyper_fit(edges2)
     inner = _run_end_points(rig, plane, basis, stripes, outer=False)
     bore = float(np.median(np.linalg.norm(inner - centre, axis=1))) if len(inner) else None
+    if bore is not None and bore > cfg.max_bore_fraction * run_radius:
+        bore = None  # a gap nearly as wide as the face: the stripe lost on it (a dark centre), not a bore
     traces = []
     depth = float(plane.point[2])
     for side in SIDES:
@@ -180,7 +189,8 @@ def _laser_circle(rig: StereoRig, images: dict[str, np.ndarray], stripes: dict[s
         for i in range(2):
             stripe = stripes[side][i]
             for spec in _end_specs(stripe):
-                ends.append((stripe.line, spec))
+                if spec.outer or bore is not None:
+                    ends.append((stripe.line, spec))
                 keys.append(i)
         found = trace_ends(images[side], rig, side, ends, cfg.end_reach_m * f / depth, inside_px=cfg.end_inside_px,
                            min_height_dn=0.5 * cfg.min_stripe_height_dn, step_px=cfg.end_step_px)
@@ -188,10 +198,9 @@ def _laser_circle(rig: StereoRig, images: dict[str, np.ndarray], stripes: dict[s
     fit = fit_edges(rig, plane, basis, traces, lines3, centre, run_radius - cfg.end_start_inset_m, bore,
                     max_fillet=cfg.max_fillet_m)
     if fit is not None and np.all(np.isfinite(fit.centre)) and fit.flat_radius > 0:
-        return LaserCircle(fit.centre, fit.radius, fit.sigma, fit.end_points, fit, traces)
-    footprint = depth / float(rig.left.K[0, 0])
-    sigma = cfg.unmodelled_end_px * footprint / np.sqrt(2.0)
-    return LaserCircle(centre, run_radius, sigma, edges, None, traces)
+        sigma = min(fit.sigma, fit.radius)  # an ill-conditioned fit: nothing known beyond the face itself
+        return LaserCircle(fit.centre, fit.radius, sigma, fit.end_points, fit, traces)
+    return LaserCircle(centre, run_radius, cfg.unmodelled_sigma_m, edges, None, traces)
 
 
 def _match_part(cfg: LocatorConfig, part: str | None, radius: float) -> tuple[str | None, str]:
@@ -319,8 +328,8 @@ def _flags(quality: dict, stripes: dict[str, list[Stripe]], laser: LaserCircle, 
         flags.append("laser_rim_disagree")
     if laser.fit is None:
         flags.append("laser_ends_unmodelled")  # the ends could not be traced in both images
-    if quality["method"] == "laser" and laser.sigma > 0.5 * cfg.max_laser_sigma_m:
-        flags.append("laser_centre_uncertain")
+    if laser.sigma > (0.5 if quality["method"] == "laser" else 1.0) * cfg.max_laser_sigma_m:
+        flags.append("laser_centre_uncertain")  # under a rim: too uncertain to confirm the outline
     if max(s.saturated_fraction for side in SIDES for s in stripes[side]) > 0.5:
         flags.append("stripe_saturated")
     if quality["skew_gap_m"] > 2e-4:
@@ -440,6 +449,8 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
             score = float(np.clip(1.0 - rim.fit.rms / cfg.max_rim_rms_m, 0.0, 1.0)
                           * np.clip(1.0 - rim.left_right / cfg.max_rim_left_right_m, 0.0, 1.0)
                           * np.clip(1.0 - (quality["laser_vs_rim_m"] / rim.allowed) ** 2, 0.0, 1.0))
+            if laser.sigma >= cfg.max_laser_sigma_m:  # the laser cannot confirm the outline
+                score = min(score, cfg.unconfirmed_rim_score)
         quality.update({"radius_m": radius, "centre_sigma_m": sigma})
         quality["flags"] = _flags(quality, stripes, laser, cfg)
         quality["score"] = score

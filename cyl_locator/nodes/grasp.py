@@ -102,6 +102,8 @@ def parameter_table() -> tuple[Param, ...]:
         Param("max_offset_m", 0.035, "detection range: measured face centre from the expected one (m)",
               low=0.001, high=0.2),
         Param("max_tilt_deg", 10.0, "detection range: measured normal from the expected one (deg)", low=0.1, high=45.0),
+        Param("min_score", 0.5, "a measurement with a lower quality score is not picked (below 0.5 the locator's "
+              "pose may be more than 1 mm off)", low=0.0, high=1.0),
         Param("approach_m", 0.08, "pre-grasp distance above the face along its normal (m)", low=0.01, high=0.3),
         Param("grasp_depth_m", 0.01, "TCP depth below the face at the grasp (m)", low=0.0, high=0.05),
         Param("lift_m", 0.10, "lift along the normal after closing (m)", low=0.0, high=0.3),
@@ -531,6 +533,12 @@ class Grasp(Node):
         self._ready_robot()
         base_T_face, result, view, settings, coarse = self._locate()
         self._step("validate")
+        score = result.get("quality", {}).get("score")
+        if not isinstance(score, (int, float)) or not score >= self.p["min_score"]:
+            flags = ", ".join(result.get("quality", {}).get("flags") or []) or "none"
+            shown = f"{score:.2f}" if isinstance(score, (int, float)) else "missing"
+            raise CycleError("validate", f"doubtful measurement: quality score {shown} below min_score "
+                             f"{self.p['min_score']} (flags: {flags}); not picked")
         try:
             waypoints = plan(base_T_face, view, settings)
         except PickRefused as err:
