@@ -191,7 +191,7 @@ def _laser_circle(rig: StereoRig, images: dict[str, np.ndarray], stripes: dict[s
             for spec in _end_specs(stripe):
                 if spec.outer or bore is not None:
                     ends.append((stripe.line, spec))
-                keys.append(i)
+                    keys.append(i)
         found = trace_ends(images[side], rig, side, ends, cfg.end_reach_m * f / depth, inside_px=cfg.end_inside_px,
                            min_height_dn=0.5 * cfg.min_stripe_height_dn, step_px=cfg.end_step_px)
         traces += [Trace(side, k, spec, px, h) for k, (_, spec), (px, h) in zip(keys, ends, found, strict=True)]
