@@ -144,7 +144,7 @@ def test_a_12_bit_image_gives_the_8_bit_answer(cell):
         assert np.linalg.norm(result.position - result8.position) < 0.1e-3
 
 
-@pytest.mark.parametrize("seed", [1, 4, 7, 10, 12, 18])
+@pytest.mark.parametrize("seed", [1, 4, 7, 8, 10, 12, 18, 20])
 def test_randomised_scenes(seed):
     """Scenes as the family draws them, everything at once."""
     drawn = randomized_scene(np.random.default_rng(seed), seed=seed, table=load_parts())
@@ -153,13 +153,23 @@ def test_randomised_scenes(seed):
     check(result, ground_truth(drawn.scene, drawn.rig))
 
 
-NOT_YET = {2: "an outline 7.6 mm off used where the laser centre is 3 mm uncertain (scored 0.40)",
+NOT_YET = {2: "a laser-only answer 3 mm off (a dim face on texture; its outline only partly consistent)",
            3: "saturated wide stripe, strong speckle: plane 0.2 mm off", 5: "a small part's face tilted 5° off",
-           8: "the stripe ends on a dark face with a bore not traced (laser_ends_unmodelled, score 0)",
-           9: "the cross on the background chosen", 15: "an outline 9.8 mm off where the laser is 2.6 mm uncertain"}
+           9: "the cross on the background chosen", 15: "a laser-only answer 10 mm off (dark face, large fillet)"}
 
 
 @pytest.mark.xfail(strict=True, reason="issue 15, not met yet (see NOT_YET)")
 @pytest.mark.parametrize("seed", sorted(NOT_YET))
 def test_randomised_scenes_not_yet_met(seed):
     test_randomised_scenes(seed)
+
+
+def test_a_sharp_edge_is_found_sharp_by_the_laser_alone(cell):
+    """No fillet and no outline to see: where no stripe falls over an edge, the edge is taken as sharp."""
+    scene = cell[2]
+    sharp = scene.with_(part=replace(scene.part, fillet_radius=0.0),
+                        lighting=replace(scene.lighting, ambient=0.0), laser=replace(scene.laser, peak_irradiance=1.0),
+                        sensor=replace(scene.sensor, exposure=160.0 / (255 * scene.part.albedo)))
+    result, truth, _ = run(cell, sharp)
+    assert check(result, truth, radius_bound=0.5e-3) == "laser"
+    assert result.quality["fillet_m"] < 0.5e-3

@@ -7,7 +7,7 @@ import pytest
 from cyl_locator.locate import cross
 from cyl_locator.locate.circle import consensus, geometric_fit, hyper_fit, plane_basis
 from cyl_locator.locate.config import LocatorConfig
-from cyl_locator.locate.lines import face_segments, fit_tls, ransac_line
+from cyl_locator.locate.lines import Line2D, face_segments, fit_tls, ransac_line
 from cyl_locator.locate.rim import RimModel, contour_points
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
 from cyl_locator.locate.stripes import clip_to_image, profile_centres
@@ -165,3 +165,20 @@ def test_each_run_of_a_stripe_in_line_with_its_continuation_is_a_candidate(sim_c
     extents = [np.ptp(cam.pixels(c.xy)[:, 0]) for c in along]
     assert any(200 < e < 300 for e in extents), extents  # the face's run alone
     assert any(e > 700 for e in extents), extents  # both runs together
+
+
+def test_a_stripe_cut_to_a_stretch_keeps_its_ends_where_the_stretch_ends(sim_config):
+    """Cut and refitted, a stripe's end pixels and spans still name the same points of the image."""
+    cam = sim_config.rig.left
+    direction = np.array([0.8, 0.6])
+    start = np.array([-0.12, -0.05])  # the line's reference point, well off the samples' centre
+    u = np.linspace(0.0, 0.2, 400)
+    xy = start + u[:, None] * direction + 2e-5 * np.sin(40 * u)[:, None] * np.array([-0.6, 0.8])
+    stripe = cross.Stripe(pixels=cam.pixels(xy), line=Line2D(start, direction), ends=cam.pixels(xy[[0, -1]]),
+                          rms_px=0.1, saturated_fraction=0.0, spans=[(0.0, 0.2)])
+    cut = cross._cut(cam, stripe, [(0.05, 0.15)], trim=0.005)
+    assert cut.line.point @ direction != pytest.approx(start @ direction)  # refitted: another reference point
+    expected = cam.pixels(start + np.array([0.05, 0.15])[:, None] * direction)
+    assert np.abs(cut.ends - expected).max() < 0.1  # pixels
+    a, b = cut.spans[0]
+    assert np.abs(cam.pixels(cut.line.point + np.array([a, b])[:, None] * cut.line.direction) - expected).max() < 0.1

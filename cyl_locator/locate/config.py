@@ -71,10 +71,13 @@ class LocatorConfig:
     max_fillet_m: float = 0.008             # largest rounded-edge radius fitted
     unmodelled_sigma_m: float = 0.005       # centre uncertainty where the ends cannot be traced (the runs may
                                             # stop anywhere: a label, a dark patch; measured 2-26 mm off)
+    min_rim_consistent_fraction: float = 0.4  # fewer rim samples agreeing: partly inconsistent (used only
+                                            # when the laser confirms it)
     unconfirmed_rim_score: float = 0.4      # a rim answer's score at most when the laser's σ is max_laser_sigma_m
     max_laser_sigma_m: float = 0.0008       # laser-only centre uncertainty at which its score reaches 0
     laser_only_score: float = 0.8           # the score of a perfect laser-only result (the rim's: up to 1)
     rim_agreement_sigmas: float = 3.0       # the rim is used when its centre is within this many sigmas
+    partial_rim_agreement_sigmas: float = 1.0  # ... this many for a partly inconsistent rim
     rim_agreement_floor_m: float = 0.0001   # ... plus this of the laser centre
     max_rim_radius_offset_m: float = 0.002  # the outline's radius within this of the laser's
     rim_table_tolerance_m: float = 0.002    # the table's radius is tried when the rim's fit is this close to it

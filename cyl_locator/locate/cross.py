@@ -460,7 +460,8 @@ def _cut(cam: CameraModel, stripe: Stripe, spans: list[tuple[float, float]], tri
     line = stripe.line
     if keep.sum() < len(pos) and core.sum() >= 10:
         line = fit_tls(xy[core])
+    # the spans' ends as points of the old line, placed on the refitted one (another point, maybe sense)
+    u = line.position(stripe.line.point + np.ravel(spans)[:, None] * stripe.line.direction).reshape(-1, 2)
+    spans = sorted((float(a), float(b)) for a, b in np.sort(u, axis=1))
     ends = cam.pixels(line.point + np.array([spans[0][0], spans[-1][1]])[:, None] * line.direction)
-    shift = float((stripe.line.point - line.point) @ line.direction)  # positions along the refitted line
-    spans = [(a + shift, b + shift) for a, b in spans]
     return replace(stripe, pixels=stripe.pixels[keep], line=line, ends=ends, spans=spans)

@@ -203,16 +203,18 @@ class _Points:
 def fit_edges(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[Trace],
               lines3: list, centre: np.ndarray, flat_radius: float, bore_radius: float | None,
               max_fillet: float = 0.008, extent_margin_px: float = 1.0, iterations: int = 12,
-              correlation: float = 3.0, max_shift: float = 0.008) -> EdgeFit | None:
+              correlation: float = 3.0, max_shift: float = 0.008, sharp_evidence: float = 2.0) -> EdgeFit | None:
     """Fit centre, flat radius, fillet (and bore) to the traced ends of both images; None if too few points.
 
     ``centre`` (plane frame), ``flat_radius`` and ``bore_radius`` start the fit. Points more than
     ``max_fillet`` + 4 mm below the face are ignored; a fit whose centre or flat radius ends more than
     ``max_shift`` from its start is None. The last sample of each trace (on the face plane, per camera)
     bounds the flat radius (the bore radius) from above (below) to within ``extent_margin_px``: the only
-    information on a sharp edge. The centre covariance is the
-    Gauss-Newton one scaled by the residual variance and by ``correlation`` (neighbouring samples share
-    speckle, so the independent ones are fewer than the samples).
+    information on a sharp edge. A sharp edge (no fillet) is taken when its robust cost exceeds the
+    free fit's by less than ``sharp_evidence`` (in units of the residual variance, times ``correlation``):
+    the fillet is then not observed. The centre covariance is the Gauss-Newton one scaled by the residual
+    variance and by ``correlation`` (neighbouring samples share speckle, so the independent ones are
+    fewer than the samples).
     """
     uv_all, h_all, outer_all = [], [], []
     extents: list[tuple[np.ndarray, bool, float]] = []
@@ -238,27 +240,19 @@ def fit_edges(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[
     pts = _Points(pts.uv[keep], pts.h[keep], pts.outer[keep])
     if np.count_nonzero(pts.outer) < 20:
         return None
-    params = np.array([centre[0], centre[1], flat_radius, 0.001, bore_radius or 0.0, 0.0])
+    start = np.array([centre[0], centre[1], flat_radius, 0.001, bore_radius or 0.0, 0.0])
     active = np.array([True, True, True, True, has_bore, has_bore])
+    params, weights, scale = _solve(start, active, pts, extents, has_bore, max_fillet, iterations)
+    # a sharp edge (no fillet) where it explains the ends as well: where no trace shows the stripe falling
+    # the fillet is not observed and trades freely against the flat radius
+    sharp_active = active & (np.arange(6) != 3)
+    sharp, sharp_weights, _ = _solve(start * (np.arange(6) != 3), sharp_active, pts, extents, has_bore, max_fillet,
+                                     iterations, scale)
+    is_sharp = (_cost(sharp, pts, extents, has_bore, scale) - _cost(params, pts, extents, has_bore, scale)
+                < sharp_evidence * correlation)
+    if is_sharp:
+        params, weights, active = sharp, sharp_weights, sharp_active
     n_par = int(active.sum())
-    scale = 1e-4
-    weights = None
-    for it in range(iterations):
-        res, jac = _residuals(params, pts, extents, has_bore)
-        n_pts = len(pts.h)
-        if it < 3:
-            scale = max(1.4826 * float(np.median(np.abs(res[:n_pts] - np.median(res[:n_pts])))), 2e-5)
-        weights = np.minimum(1.0, 2.5 * scale / np.maximum(np.abs(res), 1e-15))
-        weights[n_pts:] = 10.0 * (np.abs(res[n_pts:]) > 0)  # active extent bounds weigh like ten samples
-        J = jac[:, active]
-        H = J.T @ (weights[:, None] * J) + 1e-9 * np.eye(n_par)
-        step = -np.linalg.solve(H, J.T @ (weights * res))
-        params[active] += np.clip(step, -0.002, 0.002)  # Gauss-Newton steps of at most 2 mm
-        params[3] = min(max(params[3], 0.0), max_fillet)
-        params[5] = min(max(params[5], 0.0), max_fillet)
-        if np.abs(step).max() < 1e-6:  # a micrometre
-            break
-    assert weights is not None
     if np.linalg.norm(params[:2] - centre) > max_shift or abs(params[2] - flat_radius) > max_shift:
         return None  # wandered off its start: the traces do not describe one face edge
     res, jac = _residuals(params, pts, extents, has_bore)
@@ -268,6 +262,13 @@ def fit_edges(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[
     J = jac[:, active]
     H = J.T @ (np.concatenate([w, weights[n_pts:]])[:, None] * J) + 1e-12 * np.eye(n_par)
     cov = np.linalg.inv(H)[:2, :2] * sigma2 * correlation
+    outer_ext = np.array([outer for _, outer, _ in extents], bool)
+    if is_sharp and outer_ext.sum() > 3:  # where the traces end is on the edge too: that information added
+        edge, edge_jac = _residuals(params, pts, extents, has_bore, sharp=True)
+        ext, Je = edge[n_pts:][outer_ext], edge_jac[n_pts:][outer_ext][:, :3]
+        spread = 1.4826 * float(np.median(np.abs(ext)))  # robust: a trace may run on past the edge
+        ends_cov = np.linalg.inv(Je.T @ Je + 1e-12 * np.eye(3))[:2, :2] * spread**2 * len(ext) / (len(ext) - 3)
+        cov = np.linalg.inv(np.linalg.inv(cov) + np.linalg.inv(ends_cov))
     c = params[:2]
     ends = []
     for line in lines3:
@@ -284,9 +285,51 @@ def fit_edges(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[
                    rms=float(np.sqrt(sigma2)), points=n_pts, end_points=end_points)
 
 
+def _solve(params: np.ndarray, active: np.ndarray, pts: _Points, extents: list, has_bore: bool, max_fillet: float,
+           iterations: int, scale: float | None = None, sharp: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
+    """Robust Gauss-Newton of the ``active`` parameters from ``params``: (params, weights, residual scale).
+
+    Huber weights at 2.5 times the scale (from the first iterations' residuals unless given); active
+    extent bounds weigh like ten samples; steps of at most 2 mm, fillets kept within [0, ``max_fillet``].
+    """
+    params = params.copy()
+    n_par = int(active.sum())
+    fixed_scale = scale is not None
+    scale = scale if scale is not None else 1e-4
+    weights = np.zeros(0)
+    for it in range(iterations):
+        res, jac = _residuals(params, pts, extents, has_bore, sharp)
+        n_pts = len(pts.h)
+        if it < 3 and not fixed_scale:
+            scale = max(1.4826 * float(np.median(np.abs(res[:n_pts] - np.median(res[:n_pts])))), 2e-5)
+        weights = np.minimum(1.0, 2.5 * scale / np.maximum(np.abs(res), 1e-15))
+        weights[n_pts:] = 10.0 * (np.abs(res[n_pts:]) > 0)
+        J = jac[:, active]
+        H = J.T @ (weights[:, None] * J) + 1e-9 * np.eye(n_par)
+        step = -np.linalg.solve(H, J.T @ (weights * res))
+        params[active] += np.clip(step, -0.002, 0.002)
+        params[3] = min(max(params[3], 0.0), max_fillet)
+        params[5] = min(max(params[5], 0.0), max_fillet)
+        if np.abs(step).max() < 1e-6:  # a micrometre
+            break
+    return params, weights, scale
+
+
+def _cost(params: np.ndarray, pts: _Points, extents: list, has_bore: bool, scale: float) -> float:
+    """Huber cost (2.5 ``scale``) of the points plus the extent bounds, in units of the residual variance."""
+    res, _ = _residuals(params, pts, extents, has_bore)
+    n_pts = len(pts.h)
+    r = np.abs(res[:n_pts]) / scale
+    huber = np.where(r <= 2.5, r * r, 5.0 * r - 6.25)
+    return float(huber.sum() + 10.0 * ((res[n_pts:] / scale) ** 2).sum())
+
+
 def _residuals(params: np.ndarray, pts: _Points, extents: list[tuple[np.ndarray, bool, float]],
-               has_bore: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Profile distances of the points, then the extent bounds; Jacobian by (cx, cy, a, ρ, b, ρ_b)."""
+               has_bore: bool, sharp: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Profile distances of the points, then the extent bounds; Jacobian by (cx, cy, a, ρ, b, ρ_b).
+
+    ``sharp``: the outer edge has no fillet, so each outer trace's last sample lies on it (an equality).
+    """
     c, a, rho, b, rho_b = params[:2], params[2], params[3], params[4], params[5]
     rel = pts.uv - c
     r = np.maximum(np.linalg.norm(rel, axis=1), 1e-12)
@@ -311,7 +354,10 @@ def _residuals(params: np.ndarray, pts: _Points, extents: list[tuple[np.ndarray,
         r_e = float(np.linalg.norm(rel_e))
         e_e = rel_e / max(r_e, 1e-12)
         row = len(r) + k
-        if is_outer:  # the flat face cannot end beyond the trace's last sample: a <= r_e + margin
+        if is_outer and sharp:  # a sharp edge ends the stripe: the trace's last sample is on it
+            ext[k] = a - r_e
+            jac[row, :2], jac[row, 2] = e_e, 1.0
+        elif is_outer:  # the flat face cannot end beyond the trace's last sample: a <= r_e + margin
             ext[k] = max(0.0, a - r_e - margin)
             if ext[k] > 0:
                 jac[row, :2], jac[row, 2] = e_e, 1.0

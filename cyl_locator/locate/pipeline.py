@@ -311,7 +311,13 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
         out.refused = (f"rim inconsistent between the cameras: their centres differ by {1000 * out.left_right:.2f} mm "
                        "(part of the face outline is not visible)")
         return out
-    allowed = cfg.rim_agreement_sigmas * np.hypot(laser.sigma, quality["rim_sigma_m"]) + cfg.rim_agreement_floor_m
+    if laser.sigma >= cfg.max_laser_sigma_m and quality["rim_inlier_fraction"] < cfg.min_rim_consistent_fraction:
+        out.refused = (f"rim partly inconsistent ({100 * quality['rim_inlier_fraction']:.0f}% of its samples agree) "
+                       "and the laser centre too uncertain to confirm it")
+        return out
+    partial = quality["rim_inlier_fraction"] < cfg.min_rim_consistent_fraction  # it must agree the more closely
+    sigmas = cfg.partial_rim_agreement_sigmas if partial else cfg.rim_agreement_sigmas
+    allowed = sigmas * np.hypot(laser.sigma, quality["rim_sigma_m"]) + cfg.rim_agreement_floor_m
     out.allowed = float(allowed)
     if quality["laser_vs_rim_m"] > allowed:
         out.refused = (f"rim and laser disagree: centres {1000 * quality['laser_vs_rim_m']:.2f} mm apart "
@@ -322,7 +328,7 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
 def _flags(quality: dict, stripes: dict[str, list[Stripe]], laser: LaserCircle, cfg: LocatorConfig) -> list[str]:
     """Warnings about a result that is still given: a caller may ask for a second look."""
     flags = []
-    if quality["method"] == "laser+rim" and quality["rim_inlier_fraction"] < 0.4:
+    if quality["method"] == "laser+rim" and quality["rim_inlier_fraction"] < cfg.min_rim_consistent_fraction:
         flags.append("rim_partly_inconsistent")  # a large arc of the outline disagreed with the rest
     if quality["rim_status"].startswith("rim and laser disagree"):
         flags.append("laser_rim_disagree")
