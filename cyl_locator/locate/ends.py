@@ -286,7 +286,7 @@ def fit_edges(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[
 
 
 def _solve(params: np.ndarray, active: np.ndarray, pts: _Points, extents: list, has_bore: bool, max_fillet: float,
-           iterations: int, scale: float | None = None, sharp: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
+           iterations: int, scale: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:
     """Robust Gauss-Newton of the ``active`` parameters from ``params``: (params, weights, residual scale).
 
     Huber weights at 2.5 times the scale (from the first iterations' residuals unless given); active
@@ -298,7 +298,7 @@ def _solve(params: np.ndarray, active: np.ndarray, pts: _Points, extents: list, 
     scale = scale if scale is not None else 1e-4
     weights = np.zeros(0)
     for it in range(iterations):
-        res, jac = _residuals(params, pts, extents, has_bore, sharp)
+        res, jac = _residuals(params, pts, extents, has_bore)
         n_pts = len(pts.h)
         if it < 3 and not fixed_scale:
             scale = max(1.4826 * float(np.median(np.abs(res[:n_pts] - np.median(res[:n_pts])))), 2e-5)
