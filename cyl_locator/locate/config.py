@@ -77,8 +77,8 @@ class LocatorConfig:
     max_laser_sigma_m: float = 0.0008       # laser-only centre uncertainty at which its score reaches 0
     laser_only_score: float = 0.8           # the score of a perfect laser-only result (the rim's: up to 1)
     rim_agreement_sigmas: float = 3.0       # the rim is used when its centre is within this many sigmas
-    partial_rim_agreement_sigmas: float = 1.0  # ... this many for a partly inconsistent rim
     rim_agreement_floor_m: float = 0.0001   # ... plus this of the laser centre
+    partial_rim_agreement_sigmas: float = 1.0  # a partly inconsistent rim: this many sigmas
     max_rim_radius_offset_m: float = 0.002  # the outline's radius within this of the laser's
     rim_table_tolerance_m: float = 0.002    # the table's radius is tried when the rim's fit is this close to it
     rim_table_agreement_m: float = 0.0003   # ... and used when the fit is this close to it
