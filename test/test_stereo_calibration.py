@@ -134,6 +134,11 @@ def test_cli_writes_both_formats_and_a_consistent_report(tmp_path, views, sim_co
     b = load_rig(tmp_path / "out" / "left.yaml", tmp_path / "out" / "right.yaml")
     assert np.allclose(a.T, b.T, atol=1e-9) and np.allclose(a.left.K, b.left.K)
     assert (tmp_path / "out" / "report.png").stat().st_size > 20_000
+    assert summary["pairs_repeated"] == [] and all("tilt_deg" in v and "area" in v for v in report["per_view"])
+    # the left images given for both cameras: refused with the reason, nothing written
+    code, summary, _ = run_cli("stereo", "--left", str(folder / "left_*.png"), "--right", str(folder / "left_*.png"),
+                               "--pattern", "9x6", "--square-size", "0.025", "--out", str(tmp_path / "same"))
+    assert code == 1 and not summary["ok"] and "same pixels" in summary["error"] and not (tmp_path / "same").exists()
 
 
 def test_cli_charuco_board(tmp_path, charuco_views, sim_config):
@@ -169,3 +174,29 @@ def test_fixed_intrinsics_are_kept_and_the_extrinsics_solved(sim_config, views):
     assert np.array_equal(result.rig.left.K, true_rig.left.K) and np.array_equal(result.rig.right.K, true_rig.right.K)
     assert abs(np.linalg.norm(result.rig.T) - np.linalg.norm(true_rig.T)) < 5e-5
     assert np.degrees(angle_between(transform(result.rig.R, result.rig.T), transform(true_rig.R, true_rig.T))) < 0.03
+
+
+def test_view_sets_that_cannot_calibrate_are_refused_with_the_reason(sim_config, views):
+    """Copies of one view, the same images for both cameras, a board far away, no tilt: refused, each why."""
+    with pytest.raises(StereoCalibrationError, match="only 1 different views: 5 pairs show the board where"):
+        calibrate([views[1]] * 6, BOARD)
+    with pytest.raises(StereoCalibrationError, match="left and right images show the board at the same pixels"):
+        calibrate([(left, left) for left, _ in views], BOARD)
+    rng = np.random.default_rng(4)
+    far = [render_board(sim_config.rig, BOARD, board_pose(2.2, tx, ty, BOARD, (0.05, 0.0)), rng)
+           for tx, ty in [(0, 0), (20, 0), (-20, 5), (5, 25), (-5, -25), (15, 15)]]
+    with pytest.raises(StereoCalibrationError, match="the board is seen too small: at most 1"):
+        calibrate(far, BOARD)
+    flat = [render_board(sim_config.rig, BOARD, board_pose(d, 0, 0, BOARD, off), rng)
+            for d, off in [(0.45, (0.04, 0.0)), (0.5, (0.03, -0.03)), (0.55, (0.06, 0.03)), (0.6, (0.01, -0.05)),
+                           (0.5, (0.08, 0.05)), (0.65, (0.02, 0.06))]]
+    with pytest.raises(StereoCalibrationError, match="too little tilt"):
+        calibrate(flat, BOARD)
+
+
+def test_the_report_covers_each_view(views):
+    result = calibrate(views, BOARD)
+    assert result.repeated == [] and sorted(result.coverage) == result.used
+    tilts = [c["tilt_deg"] for c in result.coverage.values()]
+    assert min(tilts) < 3 and max(tilts) > 25  # the poses' tilts: 0 to about 30° (both axes)
+    assert all(0.05 < c["area"] < 0.6 and all(0 < x < 1 for x in c["centre"]) for c in result.coverage.values())

@@ -258,9 +258,10 @@ def _stereo_report(out: Path, result: StereoCalibration, names: list[str]) -> di
 
     rig = result.rig
     report = {"rms": result.rms, "rms_left": result.rms_left, "rms_right": result.rms_right,
-              "per_view": [{"pair": names[k], "rms_left": a, "rms_right": b}
+              "per_view": [{"pair": names[k], "rms_left": a, "rms_right": b, **result.coverage.get(k, {})}
                            for k, a, b in zip(result.used, result.per_view_left, result.per_view_right, strict=True)],
               "skipped": [names[k] for k in result.skipped], "outliers": [names[k] for k in result.outliers],
+              "repeated": [names[k] for k in result.repeated],
               "epipolar_error_px": {"median": float(np.median(result.epipolar_errors)),
                                     "p95": float(np.percentile(result.epipolar_errors, 95)),
                                     "max": float(result.epipolar_errors.max())},
@@ -322,7 +323,7 @@ def _stereo(args: argparse.Namespace) -> int:
     save_camera_info_pair(result.rig, args.out / "left.yaml", args.out / "right.yaml")
     report = _stereo_report(args.out, result, names)
     _emit({"ok": True, "pairs_used": len(result.used), "pairs_skipped": report["skipped"],
-           "outlier_views": report["outliers"], "rms": result.rms,
+           "pairs_repeated": report["repeated"], "outlier_views": report["outliers"], "rms": result.rms,
            "rms_left": result.rms_left, "rms_right": result.rms_right,
            "epipolar_error": report["epipolar_error_px"]["median"], "baseline": report["baseline_m"],
            "out": str(args.out)})
