@@ -189,9 +189,9 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     left, right = found["left"], found["right"]
     planes = {side: np.array([backprojected_plane(rig, side, c.line.homogeneous) for c in found[side]])
               for side in SIDES}
+    dirs = np.array([c.line.direction for c in left])
     # every left candidate with every right one of similar direction: a 3-D line (the planes' intersection)
-    li, ri = np.nonzero(np.abs(np.array([c.line.direction for c in left])
-                               @ np.array([c.line.direction for c in right]).T) >= 0.9)
+    li, ri = np.nonzero(np.abs(dirs @ np.array([c.line.direction for c in right]).T) >= 0.9)
     n1, n2 = planes["left"][li, :3], planes["right"][ri, :3]
     D = np.cross(n1, n2)
     sine = np.linalg.norm(D, axis=1)
@@ -202,7 +202,6 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     rhs = np.stack([-planes["left"][li, 3], -planes["right"][ri, 3], np.zeros(len(li))], axis=1)
     P = np.linalg.solve(np.stack([n1, n2, D], axis=1), rhs[..., None])[..., 0]  # nearest the left centre
     score = np.array([c.score for c in left])[li] + np.array([c.score for c in right])[ri]
-    dirs = np.array([c.line.direction for c in left])
     k, m = np.triu_indices(len(li), 1)
     ok = (li[k] != li[m]) & (ri[k] != ri[m])
     ok &= np.abs(np.einsum("ij,ij->i", dirs[li[k]], dirs[li[m]])) < np.cos(np.deg2rad(cfg.min_cross_angle_deg))

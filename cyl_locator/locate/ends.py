@@ -245,8 +245,9 @@ def fit_edges(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[
     params, weights, scale = _solve(start, active, pts, extents, has_bore, max_fillet, iterations)
     # a sharp edge (no fillet) where it explains the ends as well: where no trace shows the stripe falling
     # the fillet is not observed and trades freely against the flat radius
-    sharp_active = active & (np.arange(6) != 3)
-    sharp, sharp_weights, _ = _solve(start * (np.arange(6) != 3), sharp_active, pts, extents, has_bore, max_fillet,
+    fillet_free = np.arange(6) != 3
+    sharp_active = active & fillet_free
+    sharp, sharp_weights, _ = _solve(start * fillet_free, sharp_active, pts, extents, has_bore, max_fillet,
                                      iterations, scale)
     is_sharp = (_cost(sharp, pts, extents, has_bore, scale) - _cost(params, pts, extents, has_bore, scale)
                 < sharp_evidence * correlation)

@@ -311,11 +311,11 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
         out.refused = (f"rim inconsistent between the cameras: their centres differ by {1000 * out.left_right:.2f} mm "
                        "(part of the face outline is not visible)")
         return out
-    if laser.sigma >= cfg.max_laser_sigma_m and quality["rim_inlier_fraction"] < cfg.min_rim_consistent_fraction:
+    partial = quality["rim_inlier_fraction"] < cfg.min_rim_consistent_fraction  # it must agree the more closely
+    if partial and not _laser_confirms(laser, cfg):
         out.refused = (f"rim partly inconsistent ({100 * quality['rim_inlier_fraction']:.0f}% of its samples agree) "
                        "and the laser centre too uncertain to confirm it")
         return out
-    partial = quality["rim_inlier_fraction"] < cfg.min_rim_consistent_fraction  # it must agree the more closely
     sigmas = cfg.partial_rim_agreement_sigmas if partial else cfg.rim_agreement_sigmas
     allowed = sigmas * np.hypot(laser.sigma, quality["rim_sigma_m"]) + cfg.rim_agreement_floor_m
     out.allowed = float(allowed)
@@ -323,6 +323,11 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
         out.refused = (f"rim and laser disagree: centres {1000 * quality['laser_vs_rim_m']:.2f} mm apart "
                        f"(allowed {1000 * allowed:.2f} mm)")
     return out
+
+
+def _laser_confirms(laser: LaserCircle, cfg: LocatorConfig) -> bool:
+    """Whether the laser centre is certain enough to confirm an outline (its score above 0)."""
+    return laser.sigma < cfg.max_laser_sigma_m
 
 
 def _flags(quality: dict, stripes: dict[str, list[Stripe]], laser: LaserCircle, cfg: LocatorConfig) -> list[str]:
@@ -334,7 +339,7 @@ def _flags(quality: dict, stripes: dict[str, list[Stripe]], laser: LaserCircle, 
         flags.append("laser_rim_disagree")
     if laser.fit is None:
         flags.append("laser_ends_unmodelled")  # the ends could not be traced in both images
-    if laser.sigma > (0.5 if quality["method"] == "laser" else 1.0) * cfg.max_laser_sigma_m:
+    if (laser.sigma > 0.5 * cfg.max_laser_sigma_m if quality["method"] == "laser" else not _laser_confirms(laser, cfg)):
         flags.append("laser_centre_uncertain")  # under a rim: too uncertain to confirm the outline
     if max(s.saturated_fraction for side in SIDES for s in stripes[side]) > 0.5:
         flags.append("stripe_saturated")
@@ -455,7 +460,7 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
             score = float(np.clip(1.0 - rim.fit.rms / cfg.max_rim_rms_m, 0.0, 1.0)
                           * np.clip(1.0 - rim.left_right / cfg.max_rim_left_right_m, 0.0, 1.0)
                           * np.clip(1.0 - (quality["laser_vs_rim_m"] / rim.allowed) ** 2, 0.0, 1.0))
-            if laser.sigma >= cfg.max_laser_sigma_m:  # the laser cannot confirm the outline
+            if not _laser_confirms(laser, cfg):
                 score = min(score, cfg.unconfirmed_rim_score)
         quality.update({"radius_m": radius, "centre_sigma_m": sigma})
         quality["flags"] = _flags(quality, stripes, laser, cfg)

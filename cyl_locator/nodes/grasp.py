@@ -533,10 +533,12 @@ class Grasp(Node):
         self._ready_robot()
         base_T_face, result, view, settings, coarse = self._locate()
         self._step("validate")
-        score = result.get("quality", {}).get("score")
-        if not isinstance(score, (int, float)) or not score >= self.p["min_score"]:
-            flags = ", ".join(result.get("quality", {}).get("flags") or []) or "none"
-            shown = f"{score:.2f}" if isinstance(score, (int, float)) else "missing"
+        quality = result.get("quality") or {}
+        score = quality.get("score")
+        scored = isinstance(score, (int, float))
+        if not (scored and score >= self.p["min_score"]):
+            flags = ", ".join(quality.get("flags") or []) or "none"
+            shown = f"{score:.2f}" if scored else "missing"
             raise CycleError("validate", f"doubtful measurement: quality score {shown} below min_score "
                              f"{self.p['min_score']} (flags: {flags}); not picked")
         try:
