@@ -8,6 +8,8 @@ import threading
 import time
 from pathlib import Path
 
+from cyl_locator.calibration import CalibrationError
+from cyl_locator.sim.cell_truth import load_truth
 from cyl_locator.sim.ursim.arm_motion import ROBOT_MODE
 from cyl_locator.sim.ursim.controller import Controller
 from cyl_locator.sim.ursim.servers import URSim
@@ -38,6 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tcp", type=float, nargs=6, metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
                         default=[0.0, 0.0, 0.15, 0.0, 0.0, 0.0], help="TCP on the flange (m, rad; default 0.15 m)")
     parser.add_argument("--world-file", type=Path, help="write the world state (part, gripper, arm) here as JSON")
+    parser.add_argument("--cell-truth", type=Path,
+                        help="a simulated cell's truth (cell_truth.json): the arm really moves with its kinematics "
+                        "and repeatability while the controller reports its calibrated ones (default: exact arm)")
     parser.add_argument("--unlock-delay", type=float, default=5.0,
                         help="seconds after a protective stop before it may be unlocked (real robots: 5)")
     parser.add_argument("--max-runtime", type=float, default=1200.0,
@@ -55,8 +60,15 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError:
         print(f"cyl-ursim: --version must be a.b.c.d, got {args.version!r}", file=sys.stderr)
         return 2
+    truth = None
+    if args.cell_truth is not None:
+        try:
+            truth = load_truth(args.cell_truth)
+        except (OSError, ValueError, CalibrationError) as err:
+            print(f"cyl-ursim: --cell-truth: {err}", file=sys.stderr)
+            return 2
     controller = Controller(version=version, robot_mode=args.robot_mode, tcp=args.tcp, world_file=args.world_file,
-                            unlock_delay_s=args.unlock_delay)
+                            unlock_delay_s=args.unlock_delay, truth=truth)
     try:
         sim = URSim(controller, args.host, args.rtde_port, args.dashboard_port, tuple(args.script_ports),
                     args.control_port)

@@ -33,6 +33,7 @@ from cyl_locator.nodes.runner import run
 from cyl_locator.robot.poses import from_pose_vector, inverse
 from cyl_locator.robot.ur_client import URClient, URError
 from cyl_locator.sim.board import render_board
+from cyl_locator.sim.cell_truth import CellTruth, load_truth
 from cyl_locator.sim.laser_controller import read_state_file
 from cyl_locator.sim.scene import load_sim_config
 
@@ -79,6 +80,9 @@ def parameter_table() -> tuple[Param, ...]:
               read_only=True),
         Param("sim.tcp_T_camera", [-0.035, 0.075, -0.09, 0.0, 0.0, 0.0], "sim source, world mode: the TRUE "
               "hand-eye, left optical frame in the TCP frame as a UR pose vector (m, rad)", check=_vector(6)),
+        Param("sim.cell_truth", "", "sim source, world mode: a simulated cell's hidden truth (cell_truth.json): "
+              "the images are rendered with its true rig from its true camera mount on the arm's true pose "
+              "(cyl-ursim --cell-truth); camera_info still comes from the calibration parameters", read_only=True),
         Param("sim.laser_on", True, "sim source: laser state when sim.laser_state_file is empty"),
         Param("sim.laser_state_file", "", "sim source: state file of the simulated laser controller "
               "(cyl-laser-sim --state-file): the stripes follow the real switch; unreadable = laser off"),
@@ -114,8 +118,12 @@ class CameraDriver(Node):
         self._cams: OpenCVStereo | None = None
         self._robot: URClient | None = None
         self._board_frame = 0
+        self._truth: CellTruth | None = None
         if self._source == "sim":
-            self._sim = SimCamera(load_sim_config(self.p["sim.config"] or None, rig=self.rig),
+            if self.p["sim.cell_truth"]:
+                self._truth = load_truth(self.p["sim.cell_truth"])
+            self._render_rig = self._truth.rig if self._truth else self.rig
+            self._sim = SimCamera(load_sim_config(self.p["sim.config"] or None, rig=self._render_rig),
                                   self._sim_settings(self.p))
             if self.p["sim.robot_host"]:
                 if not self.p["sim.world_file"]:
@@ -231,9 +239,17 @@ class CameraDriver(Node):
             return stamp
 
     def _world(self) -> dict:
-        """cyl-ursim's world file, with the camera's pose in base now (TCP over RTDE x true hand-eye)."""
+        """cyl-ursim's world file, with the camera's pose in base now.
+
+        With a cell truth: the arm's true pose where it last came to rest x the true mount; without: the TCP
+        over RTDE x ``sim.tcp_T_camera``.
+        """
         world = json.loads(Path(self.p["sim.world_file"]).read_text(encoding="utf-8"))
-        world["base_T_camera"] = from_pose_vector(self._robot.tcp_pose()) @ from_pose_vector(self.p["sim.tcp_T_camera"])
+        if self._truth is not None:
+            world["base_T_camera"] = from_pose_vector(world["true_tcp_pose"]) @ self._truth.tcp_T_camera
+        else:
+            world["base_T_camera"] = (from_pose_vector(self._robot.tcp_pose())
+                                      @ from_pose_vector(self.p["sim.tcp_T_camera"]))
         return world
 
     def _board_images(self, spec: dict, base_T_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -241,7 +257,7 @@ class CameraDriver(Node):
         board = board_from_spec(spec)
         camera_T_board = inverse(base_T_camera) @ from_pose_vector(spec["pose"])
         self._board_frame += 1
-        return render_board(self.rig, board, camera_T_board, np.random.default_rng([7, self._board_frame]))
+        return render_board(self._render_rig, board, camera_T_board, np.random.default_rng([7, self._board_frame]))
 
     def _world_settings(self, world: dict) -> SimSettings:
         """The scene as the arm's camera sees it now: the part from the world file."""
@@ -250,6 +266,8 @@ class CameraDriver(Node):
         face = from_pose_vector(world["face_pose"]) if world.get("face_pose") else None
         parts = self._sim.config.parts
         length = parts[part].length if part in parts else 0.1
+        if self._truth is not None and part:
+            length += self._truth.part_length_m.get(part, 0.0)
         return settings_in_world(self._sim_settings(self.p), base_T_camera, part, face, length)
 
     def _laser_on(self) -> bool:

@@ -23,11 +23,12 @@ class UnreachableError(ValueError):
 
 @dataclass(frozen=True)
 class Arm:
-    """Kinematic model: DH parameters, joint limits and the TCP on the flange."""
+    """Kinematic model: DH parameters, joint zero offsets ``theta`` (rad), joint limits and the TCP on the flange."""
 
     a: tuple[float, ...] = UR5E_DH["a"]
     d: tuple[float, ...] = UR5E_DH["d"]
     alpha: tuple[float, ...] = UR5E_DH["alpha"]
+    theta: tuple[float, ...] = (0.0,) * 6
     limits: np.ndarray = field(default_factory=UR5E_LIMITS.copy)
     reach: float = UR5E_REACH
     tool0_T_tcp: np.ndarray = field(default_factory=lambda: np.eye(4))
@@ -35,7 +36,8 @@ class Arm:
     def flange(self, q: np.ndarray) -> np.ndarray:
         """base_T_tool0 for joint angles q (6,)."""
         t = np.eye(4)
-        for theta, a, d, alpha in zip(q, self.a, self.d, self.alpha, strict=True):
+        for qi, offset, a, d, alpha in zip(q, self.theta, self.a, self.d, self.alpha, strict=True):
+            theta = qi + offset
             ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
             t = t @ np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st],
                               [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]])

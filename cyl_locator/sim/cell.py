@@ -1,6 +1,9 @@
 """The whole simulated cell as processes: cyl-ursim, cyl-laser-sim, camera_driver (world mode), locator, grasp.
 
 With ``recognizer`` the recognizer runs too and the grasp node searches coarse to fine; without, it does not.
+With ``truth`` (a cell_truth.json) the arm and the cameras are that cell's true ones, and the product's nodes
+get only the given ``stereo`` and ``handeye`` files (default: the package's nominal ones). Without
+``pickers`` only the simulators and the camera driver run (for collecting calibration views).
 
 Every ROS process gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, the given ROS_DOMAIN_ID and the loopback
 Fast DDS profile; the robot listens on its own loopback address. ``close`` stops everything it started.
@@ -24,7 +27,9 @@ class Cell:
     """Start the simulated cell in ``work`` (logs, world and laser files); use as a context manager."""
 
     def __init__(self, work: Path, domain_id: int, robot_host: str = "127.0.0.3", part: str = "bobbin",
-                 grasp_params: tuple[str, ...] = (), max_runtime_s: float = 1800.0, recognizer: bool = False) -> None:
+                 grasp_params: tuple[str, ...] = (), max_runtime_s: float = 1800.0, recognizer: bool = False,
+                 truth: Path | None = None, stereo: Path | None = None, handeye: Path | None = None,
+                 pickers: bool = True) -> None:
         self.work = Path(work)
         self.work.mkdir(parents=True, exist_ok=True)
         self.robot_host = robot_host
@@ -36,25 +41,30 @@ class Cell:
         self.laser_link = self.work / "ttyLASER"
         runtime = str(max_runtime_s)
         try:
+            cell_truth = ["--cell-truth", str(truth)] if truth else []
             ursim = self._start("ursim", ["cyl-ursim", "--host", robot_host, "--world-file", str(self.world_file),
-                                          "--unlock-delay", "1", "--max-runtime", runtime], ready_line=True)
+                                          "--unlock-delay", "1", "--max-runtime", runtime, *cell_truth],
+                                ready_line=True)
             self.robot_ports = json.loads(ursim)
             laser = self._start("laser", ["cyl-laser-sim", "--link", str(self.laser_link), "--state-file",
                                           str(self.work / "laser.json"), "--max-runtime", runtime], ready_line=True)
             self.laser_ports = json.loads(laser)
             self._control = socket.create_connection((robot_host, self.robot_ports["control"]), timeout=10)
             self._control_stream = self._control.makefile("rw")
-            ros = ["--ros-args", "-r", "__ns:=/stereo"]
+            ros = ["--ros-args", "-r", "__ns:=/stereo", *(["-p", f"calibration_file:={stereo}"] if stereo else [])]
             self._start("driver", ["camera_driver", *ros, "-p", "trigger:=on_demand", "-p",
                                    f"sim.robot_host:={robot_host}", "-p", f"sim.world_file:={self.world_file}",
                                    "-p", f"sim.laser_state_file:={self.work / 'laser.json'}",
-                                   "-p", f"sim.part:={part}"])
+                                   "-p", f"sim.part:={part}",
+                                   *(["-p", f"sim.cell_truth:={truth}"] if truth else [])])
+            if not pickers:
+                return
             self._start("locator", ["locator", *ros, "-p", "mode:=on_demand", "-p", "measure_timeout_s:=30.0"])
             if recognizer:
                 self._start("recognizer", ["recognizer", *ros, "-p", "mode:=on_demand"])
             coarse = "stereo/recognizer/recognize" if recognizer else "''"
             grasp = ["grasp", "--ros-args", "-p", f"robot_host:={robot_host}", "-p", f"laser_port:={self.laser_link}",
-                     "-p", f"recognizer_service:={coarse}"]
+                     "-p", f"recognizer_service:={coarse}", *(["-p", f"handeye_file:={handeye}"] if handeye else [])]
             for p in grasp_params:
                 grasp += ["-p", p]
             self._start("grasp", grasp)

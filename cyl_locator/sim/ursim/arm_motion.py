@@ -5,7 +5,7 @@ controller's base frame (metres, radians); joint motions respect the UR5e limits
 """
 
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -90,10 +90,20 @@ class Motion:
 
 
 class SimArm:
-    """Thread-safe arm state; the servers read it and command it, the clock thread advances it."""
+    """Thread-safe arm state; the servers read it and command it, the clock thread advances it.
 
-    def __init__(self, arm: Arm | None = None, q: np.ndarray | None = None) -> None:
+    ``arm`` is the controller's kinematic model: it plans, moves and reports with it. ``physical`` is how
+    the arm really is (the same model unless a cell truth says otherwise); each reached pose is off by an
+    unseen scatter of ``repeatability_sigma_m`` per axis (seeded by ``seed``).
+    """
+
+    def __init__(self, arm: Arm | None = None, q: np.ndarray | None = None, physical: Arm | None = None,
+                 repeatability_sigma_m: float = 0.0, seed: int = 0) -> None:
         self.arm = arm or Arm()
+        self.physical = physical or self.arm
+        self.repeatability_sigma_m = repeatability_sigma_m
+        self._rng = np.random.default_rng(seed)
+        self.deflection = np.eye(4)
         self.lock = threading.RLock()
         self.q = np.array(HOME_Q if q is None else q, dtype=float)
         self.qd = np.zeros(6)
@@ -134,11 +144,23 @@ class SimArm:
             self.motion_t = 0.0
             return ""
 
+    def set_tcp(self, tool0_T_tcp: np.ndarray) -> None:
+        """A new TCP on the flange (setTcp), for the model and the physical arm."""
+        with self.lock:
+            self.arm = replace(self.arm, tool0_T_tcp=tool0_T_tcp)
+            self.physical = replace(self.physical, tool0_T_tcp=tool0_T_tcp)
+
     def stop(self) -> None:
         """Stop the current motion (stopL / stopJ)."""
         with self.lock:
             self.motion = None
             self.qd[:] = 0.0
+            self._settle()
+
+    def _settle(self) -> None:
+        """The arm came to rest: where exactly, the controller does not see (repeatability)."""
+        if self.repeatability_sigma_m > 0:
+            self.deflection = transform(np.eye(3), self._rng.normal(0.0, self.repeatability_sigma_m, 3))
 
     def protective_stop(self) -> None:
         """Safety: halt at once, protective-stop mode."""
@@ -161,9 +183,14 @@ class SimArm:
         return self.motion is not None
 
     def tcp_pose(self) -> np.ndarray:
-        """Actual TCP pose vector [x, y, z, rx, ry, rz] in base."""
+        """Actual TCP pose vector [x, y, z, rx, ry, rz] in base, as the controller reports it."""
         with self.lock:
             return to_pose_vector(self.arm.tcp(self.q))
+
+    def true_tcp(self) -> np.ndarray:
+        """base_T_tcp where the TCP really is (physical kinematics and the scatter of the last stop)."""
+        with self.lock:
+            return self.physical.tcp(self.q) @ self.deflection
 
     def step(self, dt: float) -> None:
         """Advance the motion by dt seconds."""
@@ -184,3 +211,4 @@ class SimArm:
                 self.q = self.motion.target_q.copy() if self.motion.kind == "movej" else self.q
                 self.motion = None
                 self.qd[:] = 0.0
+                self._settle()

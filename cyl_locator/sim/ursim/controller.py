@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from cyl_locator.robot.poses import from_pose_vector, inverse, to_pose_vector
+from cyl_locator.sim.cell_truth import CellTruth
 from cyl_locator.sim.ursim.arm_motion import (
     ROBOT_MODE,
     RUNTIME_PLAYING,
@@ -60,12 +61,14 @@ class Controller:
 
     def __init__(self, version: tuple[int, int, int, int] = (5, 15, 0, 0), robot_mode: str = "power_off",
                  tcp: np.ndarray | None = None, world_file: str | Path | None = None,
-                 unlock_delay_s: float = 5.0) -> None:
+                 unlock_delay_s: float = 5.0, truth: CellTruth | None = None) -> None:
         self.version = version
         self.lock = threading.RLock()
-        self.arm = SimArm()
+        self.arm = SimArm() if truth is None else SimArm(truth.controller_arm, physical=truth.arm,
+                                                         repeatability_sigma_m=truth.repeatability_sigma_m,
+                                                         seed=truth.seed)
         if tcp is not None:
-            self.arm.arm = type(self.arm.arm)(tool0_T_tcp=from_pose_vector(tcp))
+            self.arm.set_tcp(from_pose_vector(tcp))
         self.arm.robot_mode = ROBOT_MODE[robot_mode]
         self.out_int = [0] * REGISTERS
         self.out_double = [0.0] * REGISTERS
@@ -239,7 +242,7 @@ class Controller:
         elif cmd == CMD_PROTECTIVE_STOP:
             self.protective_stop()
         elif cmd == CMD_SET_TCP:
-            self.arm.arm = type(self.arm.arm)(tool0_T_tcp=from_pose_vector(d[:6]))
+            self.arm.set_tcp(from_pose_vector(d[:6]))
             self.out_int[0] = DONE
         else:
             self.out_int[0] = DONE  # accepted, not simulated
@@ -251,6 +254,7 @@ class Controller:
             was_moving = self.arm.moving
             self.arm.step(dt)
             if was_moving and not self.arm.moving:
+                self.write_world()  # where the arm came to rest, for the simulated camera
                 if self.arm.last_error:
                     self.stop_program(self.arm.last_error)
                     self.arm.last_error = ""
@@ -260,7 +264,7 @@ class Controller:
                 elif self.async_running:
                     self._async_finish()
             if self.gripper.holding:
-                self.base_T_face = self.arm.arm.tcp(self.arm.q) @ self.gripper.tcp_T_face
+                self.base_T_face = self.arm.true_tcp() @ self.gripper.tcp_T_face
             if self.runtime_state != RUNTIME_PLAYING or self.sync_motion:
                 return
             cmd = self.in_int[0]
@@ -364,13 +368,15 @@ class Controller:
         if self.base_T_face is None:
             g.last_grasp = {"success": False, "reason": "no part"}
             return
-        tcp_T_face = inverse(self.arm.arm.tcp(self.arm.q)) @ self.base_T_face
+        tcp_T_face = inverse(self.arm.true_tcp()) @ self.base_T_face
         # the face in TCP coordinates: its centre should lie on the TCP z axis, ahead by -depth
         lateral = float(np.linalg.norm(tcp_T_face[:2, 3]))
         depth = float(-tcp_T_face[2, 3])
         angle = float(np.degrees(np.arccos(np.clip(-tcp_T_face[2, 2], -1.0, 1.0))))
         ok = lateral <= g.lateral_tolerance and 0.0 <= depth <= g.max_depth and angle <= g.angle_tolerance_deg
-        g.last_grasp = {"success": ok, "lateral_error_m": lateral, "depth_m": depth, "angle_deg": angle}
+        g.last_grasp = {"success": ok, "lateral_error_m": lateral, "depth_m": depth, "angle_deg": angle,
+                        "tcp_pose": self.arm.tcp_pose().tolist(),
+                        "true_tcp_pose": to_pose_vector(self.arm.true_tcp()).tolist()}
         if ok:
             g.holding, g.tcp_T_face = True, tcp_T_face
         self.write_world()
@@ -387,6 +393,7 @@ class Controller:
                     "face_pose": to_pose_vector(self.base_T_face).tolist() if self.base_T_face is not None else None,
                     "gripper_closed": self.gripper.closed, "holding": self.gripper.holding,
                     "last_grasp": self.gripper.last_grasp, "tcp_pose": self.arm.tcp_pose().tolist(),
+                    "true_tcp_pose": to_pose_vector(self.arm.true_tcp()).tolist(),
                     "q": self.arm.q.tolist(), "robot_mode": self.arm.robot_mode, "safety_mode": self.arm.safety_mode,
                     "runtime_state": self.runtime_state, "time": time.time()}
 
