@@ -38,6 +38,7 @@ bench: venv
 	$(BIN)/python bench/locator.py
 	$(BIN)/python bench/ros_pipeline.py
 	$(BIN)/python bench/recognition.py
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(BIN)/python bench/cell.py
 	$(BIN)/python bench/overview.py
 
 clean:

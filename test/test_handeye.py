@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from cyl_locator.calibration.boards import Charuco, Chessboard
-from cyl_locator.calibration.handeye import HandEyeError, best, consistency, refine, solve
+from cyl_locator.calibration.handeye import HandEyeError, best, consistency, refine, repeated_views, solve
 from cyl_locator.calibration.handeye_file import load_handeye
 from cyl_locator.paths import config_file
 from cyl_locator.robot.poses import angle_between, from_pose_vector, inverse, rotation_matrix, to_pose_vector, transform
@@ -78,6 +78,15 @@ def test_degenerate_inputs_are_refused():
         solve(same, boards)
 
 
+def test_copies_of_one_view_are_one_view():
+    rng = np.random.default_rng(7)
+    robots, boards = views(6, rng)
+    with pytest.raises(HandEyeError, match=r"1 different views \(5 repeat an earlier view's robot and board pose\)"):
+        solve([robots[0]] * 6, [boards[0]] * 6)
+    assert repeated_views([*robots, robots[2]], [*boards, boards[2]]) == [6]
+    assert repeated_views(robots, [boards[0]] * 6) == []  # the same board pose from different robot poses counts
+
+
 def run_cli(*args: str) -> tuple[int, dict]:
     exe = Path(sys.executable).parent / "cyl-calibrate"
     proc = subprocess.run([exe, *args], capture_output=True, text=True, timeout=120)
@@ -105,6 +114,8 @@ def test_cli_writes_the_file_the_grasp_node_loads(tmp_path):
 
 @pytest.mark.parametrize(("body", "code", "words"), [
     ("pairs: []", 1, "at least 3"),
+    ("pairs: [" + ", ".join(["{base_T_tcp: [0.1, 0, 0.3, 3.1, 0, 0], cam_T_target: [0, 0, 0.4, 0, 0, 0]}"] * 6) + "]",
+     1, "1 different views (5 repeat"),
     ("pairs: [{base_T_tcp: [0, 0, 0]}]", 1, "pair 0: needs base_T_tcp and cam_T_target"),
     ("nothing: 1", 1, "'pairs' list"),
 ])
@@ -116,18 +127,12 @@ def test_cli_bad_input_is_a_clear_error(tmp_path, body, code, words):
     assert status == 2 and "missing.yaml" in summary["error"]
 
 
-@pytest.mark.parametrize(("board", "options"), [
-    (Chessboard(cols=9, rows=6, square=0.025), ["--pattern", "9x6"]),
-    (Charuco(cols=11, rows=8, square=0.025, marker=0.018, dictionary="DICT_4X4_50"),
-     ["--board", "charuco", "--pattern", "11x8", "--marker-size", "0.018", "--dictionary", "DICT_4X4_50"]),
-])
-def test_cli_from_rendered_board_images_with_reprojection_refinement(tmp_path, sim_config, board, options):
-    """Board images rendered from robot poses with a known hand-eye, 0.1 mm / 0.05° robot noise."""
-    rng = np.random.default_rng(12)
-    centre = np.array([board.squares[0] * 0.025 / 2, board.squares[1] * 0.025 / 2, 0.0])
+def write_views(folder: Path, rig: object, board: object, count: int, rng: np.random.Generator) -> None:
+    """Left board images rendered from robot poses around the board (known hand-eye, 0.1 mm / 0.05° robot noise)."""
+    centre = np.array([board.squares[0] * board.square / 2, board.squares[1] * board.square / 2, 0.0])
     base_T_board = from_pose_vector([-0.45, -0.25, 0.0, np.pi, 0.0, 0.2])  # face up: board z points down
     poses = []
-    for k in range(12):
+    for k in range(count):
         tilt = np.deg2rad(20) * rng.uniform(0.3, 1.0)
         axis = rng.normal(size=3)
         axis[2] = 0
@@ -137,10 +142,20 @@ def test_cli_from_rendered_board_images_with_reprojection_refinement(tmp_path, s
         r = base_T_board[:3, :3] @ look
         cam = transform(r, centre_base - 0.45 * r[:, 2] - r @ np.array([0.037, 0.0, 0.0]))
         base_T_tcp = cam @ inverse(TRUE_X)
-        left, _ = render_board(sim_config.rig, board, inverse(cam) @ base_T_board, rng)
-        cv2.imwrite(str(tmp_path / f"left_{k:02d}.png"), left)
+        left, _ = render_board(rig, board, inverse(cam) @ base_T_board, rng)
+        cv2.imwrite(str(folder / f"left_{k:02d}.png"), left)
         poses.append(to_pose_vector(noisy(base_T_tcp, rng, 0.1, 0.05)).tolist())
-    (tmp_path / "poses.yaml").write_text(yaml.safe_dump({"poses": poses}))
+    (folder / "poses.yaml").write_text(yaml.safe_dump({"poses": poses}))
+
+
+@pytest.mark.parametrize(("board", "options"), [
+    (Chessboard(cols=9, rows=6, square=0.025), ["--pattern", "9x6"]),
+    (Charuco(cols=11, rows=8, square=0.025, marker=0.018, dictionary="DICT_4X4_50"),
+     ["--board", "charuco", "--pattern", "11x8", "--marker-size", "0.018", "--dictionary", "DICT_4X4_50"]),
+])
+def test_cli_from_rendered_board_images_with_reprojection_refinement(tmp_path, sim_config, board, options):
+    """Board images rendered from robot poses with a known hand-eye, 0.1 mm / 0.05° robot noise."""
+    write_views(tmp_path, sim_config.rig, board, 12, np.random.default_rng(12))
     code, summary = run_cli("handeye", "--images", str(tmp_path), "--robot-poses", str(tmp_path / "poses.yaml"),
                             "--calib", str(config_file("stereo.yaml")), *options, "--square-size", "0.025",
                             "--refine", "--out", str(tmp_path / "out"))
@@ -150,3 +165,12 @@ def test_cli_from_rendered_board_images_with_reprojection_refinement(tmp_path, s
     assert np.linalg.norm(x[:3, 3] - TRUE_X[:3, 3]) < 5e-4
     assert np.degrees(angle_between(x, TRUE_X)) < 0.1
     assert summary["reprojection_rms_px"] is not None and summary["reprojection_rms_px"] < 1.0
+
+
+def test_cli_refuses_a_board_seen_too_small(tmp_path, sim_config):
+    write_views(tmp_path, sim_config.rig, Chessboard(cols=4, rows=3, square=0.006), 4, np.random.default_rng(3))
+    code, summary = run_cli("handeye", "--images", str(tmp_path), "--robot-poses", str(tmp_path / "poses.yaml"),
+                            "--calib", str(config_file("stereo.yaml")), "--pattern", "4x3", "--square-size", "0.006",
+                            "--out", str(tmp_path / "out"))
+    assert code == 1 and "the board is seen too small" in summary["error"], summary
+    assert not (tmp_path / "out").exists()

@@ -19,6 +19,7 @@ METHODS = {"tsai": cv2.CALIB_HAND_EYE_TSAI, "park": cv2.CALIB_HAND_EYE_PARK, "ho
            "andreff": cv2.CALIB_HAND_EYE_ANDREFF, "daniilidis": cv2.CALIB_HAND_EYE_DANIILIDIS}
 MM_PER_DEG = 10.0  # weighting of rotation against translation spread when ranking (0.1° ~ 1 mm)
 MIN_VIEWS = 3
+SAME_POSE = (5e-4, np.deg2rad(0.05))  # m, rad: two views this close in robot and board pose are one view
 
 
 class HandEyeError(ValueError):
@@ -68,12 +69,29 @@ def consistency(base_T_tcp: list[np.ndarray], cam_T_target: list[np.ndarray], tc
                        max(deg), mm, deg, mean)
 
 
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    return bool(np.linalg.norm(a[:3, 3] - b[:3, 3]) < SAME_POSE[0] and angle_between(a, b) < SAME_POSE[1])
+
+
+def repeated_views(base_T_tcp: list[np.ndarray], cam_T_target: list[np.ndarray]) -> list[int]:
+    """Views whose robot pose and board pose both repeat an earlier view's (within SAME_POSE)."""
+    repeated = []
+    for k in range(len(base_T_tcp)):
+        if any(j not in repeated and _same(base_T_tcp[k], base_T_tcp[j]) and _same(cam_T_target[k], cam_T_target[j])
+               for j in range(k)):
+            repeated.append(k)
+    return repeated
+
+
 def check_views(base_T_tcp: list[np.ndarray], cam_T_target: list[np.ndarray]) -> None:
-    """HandEyeError for too few views, mismatched lists, or motions without enough rotation."""
+    """HandEyeError for too few different views, mismatched lists, or motions without enough rotation."""
     if len(base_T_tcp) != len(cam_T_target):
         raise HandEyeError(f"{len(base_T_tcp)} robot poses but {len(cam_T_target)} board poses")
-    if len(base_T_tcp) < MIN_VIEWS:
-        raise HandEyeError(f"{len(base_T_tcp)} views: a hand-eye calibration needs at least {MIN_VIEWS} (10+ advised)")
+    repeated = repeated_views(base_T_tcp, cam_T_target)
+    if len(base_T_tcp) - len(repeated) < MIN_VIEWS:
+        again = f" ({len(repeated)} repeat an earlier view's robot and board pose)" if repeated else ""
+        raise HandEyeError(f"{len(base_T_tcp) - len(repeated)} different views{again}: a hand-eye calibration needs "
+                           f"at least {MIN_VIEWS} (10+ advised)")
     axes = [rotation_vector((inverse(base_T_tcp[0]) @ b)[:3, :3]) for b in base_T_tcp[1:]]
     axes = [a / np.linalg.norm(a) for a in axes if np.linalg.norm(a) > np.deg2rad(2.0)]
     if len(axes) < 2 or np.linalg.matrix_rank(np.array(axes), tol=0.1) < 2:

@@ -96,7 +96,7 @@ def calibrate(pairs: list[tuple[np.ndarray, np.ndarray]], board: Board, model: s
         if _apart(*corners[k][0].common(corners[k][1])) < SAME_IMAGE_PX:
             raise StereoCalibrationError(f"pair {k}: the left and right images show the board at the same pixels; "
                                          "give each camera its own images")
-    areas = {k: _board_area(corners[k][0].points, size) for k in used}
+    areas = {k: board_area(corners[k][0].points, size) for k in used}
     if used and max(areas.values()) < MIN_BOARD_AREA:
         raise StereoCalibrationError(f"the board is seen too small: at most {100 * max(areas.values()):.1f}% of the "
                                      f"image in any view ({100 * MIN_BOARD_AREA:.0f}% needed); bring it closer")
@@ -140,7 +140,7 @@ def _apart(a: Corners, b: Corners) -> float:
     return float(np.sqrt(np.mean(np.sum((a.points - b.points) ** 2, axis=1))))
 
 
-def _board_area(points: np.ndarray, size: tuple[int, int]) -> float:
+def board_area(points: np.ndarray, size: tuple[int, int]) -> float:
     """Share of the image inside the convex hull of the board's detected corners."""
     return float(cv2.contourArea(cv2.convexHull(points.astype(np.float32)))) / (size[0] * size[1])
 

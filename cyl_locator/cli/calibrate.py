@@ -32,12 +32,15 @@ from cyl_locator.calibration.handeye import (
     board_poses,
     refine,
     refine_reprojection,
+    repeated_views,
     solve,
 )
 from cyl_locator.calibration.handeye_file import load_handeye, save_handeye
 from cyl_locator.calibration.stereo_calibration import (
+    MIN_BOARD_AREA,
     StereoCalibration,
     StereoCalibrationError,
+    board_area,
     calibrate,
 )
 from cyl_locator.paths import config_file
@@ -175,7 +178,7 @@ def _load_image_views(args: argparse.Namespace) -> tuple[list[np.ndarray], list[
     if not isinstance(poses, list) or len(poses) != len(files):
         raise HandEyeError(f"{args.robot_poses}: expected 'poses' with one pose per image ({len(files)})")
     cam = load_stereo_yaml(args.calib).left
-    robots, corners, objs, skipped = [], [], [], []
+    robots, corners, objs, skipped, areas = [], [], [], [], []
     for path, pose in zip(files, poses, strict=True):
         image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if image is None:
@@ -187,6 +190,10 @@ def _load_image_views(args: argparse.Namespace) -> tuple[list[np.ndarray], list[
         robots.append(from_pose_vector(pose))
         corners.append(found.points)
         objs.append(board.corners()[found.ids])
+        areas.append(board_area(found.points, (image.shape[1], image.shape[0])))
+    if areas and max(areas) < MIN_BOARD_AREA:
+        raise HandEyeError(f"the board is seen too small: at most {100 * max(areas):.1f}% of the image in any view "
+                           f"({100 * MIN_BOARD_AREA:.0f}% needed); bring the camera closer")
     return robots, corners, {"skipped": skipped, "object_points": objs, "k": cam.K,
                              "d": np.concatenate([cam.dist, np.zeros(max(0, 5 - len(cam.dist)))])}
 
@@ -225,7 +232,7 @@ def _handeye(args: argparse.Namespace) -> int:
     _report(args.out, results, chosen.method)
     x = chosen.tcp_T_camera
     _emit({"ok": True, "method": chosen.method, "pairs_used": len(robots), "methods": methods,
-           "methods_failed": sorted(set(METHODS) - set(results)),
+           "methods_failed": sorted(set(METHODS) - set(results)), "views_repeated": repeated_views(robots, boards),
            "images_skipped": extra.get("skipped", []), "reprojection_rms_px": reprojection_rms,
            "tcp_T_camera": {"translation": x[:3, 3].tolist(), "rotation_vector": rotation_vector(x[:3, :3]).tolist(),
                             "quaternion_xyzw": quaternion_xyzw(x[:3, :3]).tolist()},

@@ -1,0 +1,248 @@
+"""Calibrated-cell benchmark: 5 simulated cells, each calibrated with cyl-calibrate, then 10 picks; and drift.
+
+Each cell (``cyl-demo --cell-seed S``) deviates from the nominal files by its own hidden amount (rig
+intrinsics and extrinsics, camera mount, arm kinematics and repeatability, table and part heights). The
+demo calibrates it (collect over RTDE, stereo, hand-eye) and picks 10 parts with only those files, the last
+3 placed out of the laser's reach and found coarse to fine. Grasp errors are the gripper's: the true TCP
+against the true part axis.
+
+Drift: after calibration the right camera turns by 0.02-0.2° about each of its axes. Pairs rendered with
+the turned rig are measured with the calibration made before; the skew gap is what the locator's
+``/diagnostics`` monitor sees, the lateral error across the part axis is what the grasp error becomes
+(the rest of the chain is unchanged and adds about its calibrated-cell median). One OpenCV thread.
+
+Writes bench/results/cell.md, cell.json and cell_drift.png. ``--cells``/``--picks`` shorten it.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import matplotlib
+import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+from cyl_locator.calibration import load_rig
+from cyl_locator.locate.config import LocatorConfig
+from cyl_locator.locate.pipeline import locate
+from cyl_locator.nodes.locator import parameter_table
+from cyl_locator.robot.poses import rotation_matrix
+from cyl_locator.sim.cell_truth import load_truth
+from cyl_locator.sim.render import Renderer, expose_pair
+from cyl_locator.sim.scenarios import random_scene
+from cyl_locator.sim.scene import load_sim_config
+from cyl_locator.sim.truth import ground_truth
+
+RESULTS = Path(__file__).parent / "results"
+BIN = Path(sys.executable).parent
+TARGETS = {"grasp_median_mm": 0.3, "grasp_max_mm": 1.0, "grasp_max_deg": 0.2, "handeye_mm": 0.5,
+           "handeye_deg": 0.1}
+DRIFT_DEG = (0.0, 0.02, 0.05, 0.1, 0.15, 0.2)
+AXES = {"x (pitch: vertical disparity)": (1.0, 0.0, 0.0), "y (vergence: depth)": (0.0, 1.0, 0.0),
+        "z (roll about the optical axis)": (0.0, 0.0, 1.0)}
+
+
+def run_cell(seed: int, picks: int, far: int, work: Path) -> dict:
+    """One cell through cyl-demo; its report.json (with the demo's exit code)."""
+    out = work / f"cell_{seed}"
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    with (work / f"cell_{seed}.log").open("w") as log:
+        done = subprocess.run([str(BIN / "cyl-demo"), "--cycles", str(picks), "--far", str(far), "--cell-seed",
+                               str(seed), "--seed", str(seed), "--out", str(out), "--domain-id", str(90 + seed),
+                               "--robot-host", f"127.0.0.{40 + seed}"], check=False, env=env, stdout=log,
+                              stderr=subprocess.STDOUT, timeout=3600)
+    report = json.loads((out / "report.json").read_text()) if (out / "report.json").exists() else {}
+    return {"seed": seed, "exit": done.returncode, "out": str(out), **report}
+
+
+def drifted(rig: object, axis: tuple[float, float, float], angle_deg: float) -> object:
+    """The rig with its right camera turned about its own centre by ``angle_deg`` about ``axis`` (right frame)."""
+    turn = rotation_matrix(np.deg2rad(angle_deg) * np.asarray(axis))
+    return replace(rig, R=turn @ rig.R, T=turn @ rig.T)
+
+
+def drift(cell_out: Path, scenes: int) -> list[dict]:
+    """Skew gap and lateral error per drift axis and angle, measured with the cell's own calibration."""
+    truth = load_truth(cell_out / "truth" / "cell_truth.json")
+    calibrated = load_rig(cell_out / "calibration" / "stereo" / "stereo.yaml")
+    config = load_sim_config(rig=truth.rig)
+    rng = np.random.default_rng(16)
+    chosen = [random_scene(config, rng, seed=k, max_offset=0.025, max_tilt_deg=5.0) for k in range(scenes)]
+    cfg = LocatorConfig()
+    rows = []
+    for axis_name, axis in AXES.items():
+        for angle in DRIFT_DEG:
+            if angle == 0.0 and rows:  # no drift: the same for every axis
+                rows.append({**rows[0], "axis": axis_name})
+                continue
+            rig = drifted(truth.rig, axis, angle)
+            renderer = Renderer(rig, config.template.sensor.supersample)
+            gaps, lateral, flagged, failed = [], [], 0, 0
+            for scene in chosen:
+                left, right = expose_pair(renderer.render(scene), scene)
+                t = ground_truth(scene, rig)
+                result = locate(calibrated, left, right, cfg)
+                if not result.ok:
+                    failed += 1
+                    continue
+                e = result.position - np.array(t["centre"])
+                n = np.array(t["normal"])
+                lateral.append(1000 * float(np.linalg.norm(e - (e @ n) * n)))
+                gaps.append(1000 * result.quality["skew_gap_m"])
+                flagged += "check_stereo_calibration" in result.quality["flags"]
+            rows.append({"axis": axis_name, "angle_deg": angle, "skew_gap_mm_median": _median(gaps),
+                         "lateral_mm_median": _median(lateral), "lateral_mm_max": max(lateral, default=float("nan")),
+                         "flagged": flagged, "failed": failed, "scenes": scenes})
+            print(f"drift {axis_name} {angle}°: gap {rows[-1]['skew_gap_mm_median']:.3f} mm, lateral "
+                  f"{rows[-1]['lateral_mm_median']:.3f}/{rows[-1]['lateral_mm_max']:.3f} mm", flush=True)
+    return rows
+
+
+def _median(values: list[float]) -> float:
+    return float(np.median(values)) if values else float("nan")
+
+
+def _first(rows: list[dict], test: object) -> str:
+    hit = [r["angle_deg"] for r in rows if r["angle_deg"] > 0 and test(r)]
+    return f"{min(hit):.2f}°" if hit else "not within 0.2°"
+
+
+def write(cells: list[dict], drift_rows: list[dict], warn_m: float, seconds: float) -> None:
+    """cell.md, cell.json and cell_drift.png."""
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "cell.json").write_text(json.dumps({"cells": cells, "drift": drift_rows}, indent=2))
+    cycles = [c for cell in cells for c in cell.get("cycles", [])]
+    picked = [c for c in cycles if c.get("ok")]
+    grasp = [c["grasp_error_mm"] for c in picked]
+    grasp_deg = [c["grasp_error_deg"] for c in picked]
+    lines = ["# Calibrated cell: calibrate with cyl-calibrate, then pick (bench/cell.py)", "",
+             f"{len(cells)} simulated cells, each deviating from the nominal files by its own hidden amount "
+             "(focal ±1 %, principal point ±10 px, extrinsic rotation ±0.5°, baseline ±1 mm, camera mount ±5 mm / "
+             "±2°, arm DH lengths 0.2 mm and angles 0.01° (1σ) of which the controller's own calibration leaves "
+             "30 %, repeatability 0.01 mm per axis, table ±1.5 mm, part lengths ±0.5 mm). Each is calibrated "
+             "by `cyl-demo` as the README tells an engineer to (`cyl-calibrate collect` over RTDE, 20 board "
+             "views; `stereo`; `handeye --refine`), then picks with only those files; the last 3 picks of each "
+             "are placed 50-80 mm off, out of the laser's reach, and found coarse to fine. Errors are against "
+             "the cell's truth; the grasp error is the true TCP's lateral offset from the true part axis.", "",
+             f"Run: {time.strftime('%Y-%m-%d')}, {seconds / 60:.0f} min, one OpenCV thread.", "",
+             "## Targets", "", "| target | measured | holds |", "|---|---|---|"]
+    he = [c["calibration"]["handeye_error"] for c in cells if "calibration" in c]
+    checks = [
+        ("all picks succeed", f"{len(picked)}/{len(cycles)}", len(picked) == len(cycles) and len(cycles) > 0),
+        ("grasp position error median ≤ 0.3 mm", f"{_median(grasp):.3f} mm",
+         _median(grasp) <= TARGETS["grasp_median_mm"]),
+        ("grasp position error max ≤ 1.0 mm", f"{max(grasp, default=np.nan):.3f} mm",
+         max(grasp, default=np.inf) <= TARGETS["grasp_max_mm"]),
+        ("grasp orientation error max ≤ 0.2°", f"{max(grasp_deg, default=np.nan):.3f}°",
+         max(grasp_deg, default=np.inf) <= TARGETS["grasp_max_deg"]),
+        ("hand-eye within 0.5 mm / 0.1° of the truth (every cell)",
+         f"{max((h['translation_mm'] for h in he), default=np.nan):.3f} mm / "
+         f"{max((h['rotation_deg'] for h in he), default=np.nan):.4f}° (worst cell)",
+         bool(he) and all(h["translation_mm"] <= TARGETS["handeye_mm"] and h["rotation_deg"] <= TARGETS["handeye_deg"]
+                          for h in he)),
+    ]
+    lines += [f"| {name} | {value} | {'yes' if ok else '**no**'} |" for name, value, ok in checks]
+    lines += ["", "## Per cell", "",
+              "| cell | picks | grasp mm median / max | grasp ° max | measurement / calibration / execution mm "
+              "(medians) | stereo: focal % / pp px / baseline mm / rotation ° | hand-eye mm / ° | arm's TCP error "
+              "mm | cycle s |", "|---|---|---|---|---|---|---|---|---|"]
+    for cell in cells:
+        cs = cell.get("cycles", [])
+        ok = [c for c in cs if c.get("ok")]
+        if "calibration" not in cell:
+            lines.append(f"| {cell['seed']} | failed (exit {cell['exit']}, see {cell['out']}) | | | | | | | |")
+            continue
+        s, h = cell["calibration"]["stereo_error"], cell["calibration"]["handeye_error"]
+        budget = " / ".join(f"{_median([c[k] for c in ok if k in c]):.3f}" for k in
+                            ("measurement_error_mm", "calibration_error_mm", "execution_error_mm"))
+        g = [c["grasp_error_mm"] for c in ok]
+        lines.append(f"| {cell['seed']} | {len(ok)}/{len(cs)} | {_median(g):.3f} / {max(g, default=np.nan):.3f} | "
+                     f"{max((c['grasp_error_deg'] for c in ok), default=np.nan):.3f} | {budget} | "
+                     f"{s['focal_pct']:.3f} / {s['principal_point_px']:.2f} / {s['baseline_mm']:.3f} / "
+                     f"{s['rotation_deg']:.4f} | {h['translation_mm']:.3f} / {h['rotation_deg']:.4f} | "
+                     f"{cell['calibration']['robot_error_mm']:.3f} | "
+                     f"{_median([c['cycle_s'] for c in ok]):.1f} |")
+    failures = [f"cell {cell['seed']} cycle {c['cycle']}: {c.get('step')}: {c.get('error')}"
+                for cell in cells for c in cell.get("cycles", []) if not c.get("ok")]
+    lines += ["", "The budget's parts are the lateral vectors of the measurement (the locator with the calibrated "
+              "rig), the calibration (where a perfect measurement would put the face: hand-eye and the arm's "
+              "absolute error at the view) and the execution (the arm's error at the grasp, the normal's tilt over "
+              "the grasp depth); they add as vectors, and the arm's absolute error at the view and at the grasp "
+              "largely cancel (the hand-eye was calibrated from the same arm's reported poses).", ""]
+    if failures:
+        lines += ["Failed picks:", "", *[f"- {f}" for f in failures], ""]
+    if drift_rows:
+        lines += ["## Calibration drift (cell 1, right camera turned after calibration)", "",
+                  f"{drift_rows[0]['scenes']} scenes per angle, measured with the calibration made before the "
+                  "turn. Skew gap: the median the locator's `/diagnostics` monitor reports; lateral: the face "
+                  "centre's error across the part axis, which the grasp error becomes (plus about the calibrated "
+                  "cell's median).", "",
+                  "| axis | drift ° | skew gap mm (median) | lateral mm median / max | flagged | refused |",
+                  "|---|---|---|---|---|---|"]
+        lines += [f"| {r['axis']} | {r['angle_deg']:.2f} | {r['skew_gap_mm_median']:.3f} | "
+                  f"{r['lateral_mm_median']:.3f} / {r['lateral_mm_max']:.3f} | {r['flagged']}/{r['scenes']} | "
+                  f"{r['failed']}/{r['scenes']} |" for r in drift_rows]
+        lines += ["", f"With `skew_gap_warn_m` = {warn_m:g} m (the default):", ""]
+        for axis_name in AXES:
+            rows = [r for r in drift_rows if r["axis"] == axis_name]
+            lines.append(f"- {axis_name}: the monitor warns from "
+                         f"{_first(rows, lambda r: r['skew_gap_mm_median'] > 1000 * warn_m)}; the lateral error "
+                         f"passes 1 mm from {_first(rows, lambda r: r['lateral_mm_max'] > 1.0)}.")
+        _plot_drift(drift_rows, warn_m)
+    (RESULTS / "cell.md").write_text("\n".join(lines) + "\n")
+
+
+def _plot_drift(rows: list[dict], warn_m: float) -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    for axis_name in AXES:
+        sel = [r for r in rows if r["axis"] == axis_name]
+        angles = [r["angle_deg"] for r in sel]
+        axes[0].plot(angles, [r["skew_gap_mm_median"] for r in sel], "o-", label=axis_name)
+        axes[1].plot(angles, [r["lateral_mm_max"] for r in sel], "o-", label=axis_name)
+    axes[0].axhline(1000 * warn_m, color="k", ls="--", label="skew_gap_warn_m")
+    axes[0].set(xlabel="right camera drift (°)", ylabel="mm", title="skew gap (median)")
+    axes[1].axhline(1.0, color="r", ls="--", label="1 mm")
+    axes[1].set(xlabel="right camera drift (°)", ylabel="mm", title="lateral error (max)")
+    for ax in axes:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(RESULTS / "cell_drift.png", dpi=90)
+    plt.close(fig)
+
+
+def main() -> int:
+    """Entry point: ``python bench/cell.py``."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cells", type=int, default=5)
+    parser.add_argument("--picks", type=int, default=10)
+    parser.add_argument("--far", type=int, default=3)
+    parser.add_argument("--drift-scenes", type=int, default=4, help="scenes per drift angle (0: no drift study)")
+    parser.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "cyl_bench_cell")
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    args.work.mkdir(parents=True, exist_ok=True)
+    start = time.monotonic()
+    cells = []
+    for seed in range(1, args.cells + 1):
+        cells.append(run_cell(seed, args.picks, args.far, args.work))
+        print(f"cell {seed}: exit {cells[-1]['exit']}", flush=True)
+    drift_rows = []
+    if args.drift_scenes and "calibration" in cells[0]:
+        drift_rows = drift(Path(cells[0]["out"]), args.drift_scenes)
+    warn_m = next(p.default for p in parameter_table() if p.name == "skew_gap_warn_m")
+    write(cells, drift_rows, warn_m, time.monotonic() - start)
+    print(f"wrote {RESULTS / 'cell.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
