@@ -18,7 +18,7 @@
     place_pose: [-0.25, -0.45, 0.25, 3.141592653589793, 0.0, 0.0]
     speed: 0.25
     acceleration: 1.2
-    workspace_min: [-0.8, -0.8, 0.02]
+    workspace_min: [-0.8, -0.8, 0.01]
     workspace_max: [0.8, 0.8, 0.9]
     gripper_output: 0
     gripper_wait_s: 0.3

@@ -71,7 +71,7 @@ def test_doubtful_cycles_stop_safely_with_the_reason(cell, fault, step, words):
         tcp_before = c.robot(cmd="state")["tcp_pose"]
     finally:
         c.laser_fault("none")
-        client.set_parameters("/grasp", max_offset_m=0.035, workspace_min=[-0.8, -0.8, 0.02], min_score=0.5)
+        client.set_parameters("/grasp", max_offset_m=0.035, workspace_min=[-0.8, -0.8, 0.01], min_score=0.5)
     assert not ok and reply["step"] == step and words in reply["error"], reply
     world = c.robot(cmd="state")
     assert not world["gripper_closed"] and world["tcp_pose"] == tcp_before  # nothing moved after the refusal

@@ -92,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     budget = calibration_budget(truth, calibration)
     print(f"demo: calibrated in {time.monotonic() - start:.0f} s: {_calibration_text(budget)}", flush=True)
     rows = _cycles(args, truth, truth_file, calibration, parts)
-    budget["robot_error_mm"] = _median([r["robot_error_mm"] for r in rows if "robot_error_mm" in r])
+    arm = [r["robot_error_mm"] for r in rows if "robot_error_mm" in r]
+    budget["robot_error_mm"] = _median(arm) if arm else None
     _report(args.out, {"calibration": budget, "cycles": rows})
     good = [r for r in rows if r["ok"]]
     median_err = _median([r["grasp_error_mm"] for r in good])
@@ -211,9 +212,10 @@ def _report(out: Path, report: dict) -> None:
 
     (out / "report.json").write_text(json.dumps(report, indent=2))
     rows = report["cycles"]
+    arm = report["calibration"]["robot_error_mm"]
     lines = ["# Simulated cell: calibrated with cyl-calibrate, then pick cycles", "",
              f"Calibration against the cell's truth: {_calibration_text(report['calibration'])}; the arm's absolute "
-             f"TCP error at the grasps: median {report['calibration']['robot_error_mm']:.3f} mm.", "",
+             f"TCP error at the grasps: median {'–' if arm is None else f'{arm:.3f}'} mm.", "",
              "| cycle | part | true face (mm) | coarse search | measured (mm) | pose error (mm) | normal (°) | "
              "grasp error (mm) | grasp (°) | measurement / calibration / execution (mm) | cycle (s) | result |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]

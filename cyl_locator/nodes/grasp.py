@@ -111,8 +111,8 @@ def parameter_table() -> tuple[Param, ...]:
               check=_vector(6)),
         Param("speed", 0.25, "TCP speed of linear moves (m/s)", low=0.001, high=1.0),
         Param("acceleration", 1.2, "TCP acceleration of linear moves (m/s^2)", low=0.01, high=5.0),
-        Param("workspace_min", [-0.8, -0.8, 0.02], "workspace box the TCP never leaves, lower corner (base, m)",
-              check=_vector(3)),
+        Param("workspace_min", [-0.8, -0.8, 0.01], "workspace box the TCP never leaves, lower corner (base, m; "
+              "the default floor is 10 mm above the table)", check=_vector(3)),
         Param("workspace_max", [0.8, 0.8, 0.9], "workspace box, upper corner (base, m)", check=_vector(3)),
         Param("gripper_output", 0, "standard digital output closing the gripper", low=0, high=7),
         Param("gripper_wait_s", 0.3, "time for the gripper to close or open (s)", low=0.0, high=5.0),

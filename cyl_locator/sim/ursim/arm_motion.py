@@ -153,9 +153,10 @@ class SimArm:
     def stop(self) -> None:
         """Stop the current motion (stopL / stopJ)."""
         with self.lock:
+            if self.motion is not None:
+                self._settle()
             self.motion = None
             self.qd[:] = 0.0
-            self._settle()
 
     def _settle(self) -> None:
         """The arm came to rest: where exactly, the controller does not see (repeatability)."""

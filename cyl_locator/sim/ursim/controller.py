@@ -89,6 +89,7 @@ class Controller:
         self.world_file = Path(world_file) if world_file else None
         self.start_time = time.monotonic()
         self.faults = {"freeze_until": 0.0, "refuse": False}
+        self._at_rest = True
         self.drop_generation = 0  # servers close their connections when this changes
         self._version = 0
         self._outputs: dict | None = None
@@ -253,8 +254,10 @@ class Controller:
             self._version += 1  # registers and modes may change anywhere below: a fresh snapshot next time
             was_moving = self.arm.moving
             self.arm.step(dt)
+            if not self.arm.moving and not self._at_rest:  # came to rest (or was stopped): for the simulated camera
+                self.write_world()
+            self._at_rest = not self.arm.moving
             if was_moving and not self.arm.moving:
-                self.write_world()  # where the arm came to rest, for the simulated camera
                 if self.arm.last_error:
                     self.stop_program(self.arm.last_error)
                     self.arm.last_error = ""
