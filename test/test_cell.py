@@ -50,7 +50,7 @@ def test_a_full_pick_cycle_grasps_and_places_the_part(cell):
     ("no_part", "measure", "measurement refused"),
     ("laser_no_reply", "laser on", "no answer from the laser"),
     ("outside_workspace", "validate", "grasp: the TCP would leave the workspace box"),
-    ("low_score", "validate", "doubtful measurement: quality score"),
+    ("low_score", "validate", "(measured twice); not picked"),
 ])
 def test_doubtful_cycles_stop_safely_with_the_reason(cell, fault, step, words):
     c, client = cell

@@ -420,7 +420,12 @@ class Grasp(Node):
         misses = []
         for k, overview in enumerate(self.overview_poses()):
             name = "overview pose" if k == 0 else f"overview pose {k + 1}"
-            self._check((name, overview))
+            try:
+                self._check((name, overview))
+            except CycleError as err:  # this overview cannot be reached from here: the next one may be
+                misses.append(err.reason)
+                self.get_logger().warning(f"{misses[-1]}")
+                continue
             self._step(f"move to {name}")
             self._move(f"move to {name}", overview)
             self._step("recognize")
@@ -533,14 +538,18 @@ class Grasp(Node):
         self._ready_robot()
         base_T_face, result, view, settings, coarse = self._locate()
         self._step("validate")
-        quality = result.get("quality") or {}
-        score = quality.get("score")
-        scored = isinstance(score, (int, float))
-        if not (scored and score >= self.p["min_score"]):
-            flags = ", ".join(quality.get("flags") or []) or "none"
-            shown = f"{score:.2f}" if scored else "missing"
-            raise CycleError("validate", f"doubtful measurement: quality score {shown} below min_score "
-                             f"{self.p['min_score']} (flags: {flags}); not picked")
+        doubt = self._doubt(result)
+        if doubt:  # once more, centred on what was measured; picked only if that one is trusted
+            try:
+                self._check_search_range(base_T_face)
+            except PickRefused:
+                raise CycleError("validate", f"{doubt}; not picked") from None
+            self.get_logger().warning(f"{doubt}: measuring once more, centred on it")
+            base_T_face, result, view, _ = self._measure_over(base_T_face, settings, "re-measure")
+            self._step("validate")
+            doubt = self._doubt(result)
+            if doubt:
+                raise CycleError("validate", f"{doubt} (measured twice); not picked")
         try:
             waypoints = plan(base_T_face, view, settings)
         except PickRefused as err:
@@ -570,6 +579,17 @@ class Grasp(Node):
                 "commanded": {name: to_pose_vector(t).tolist() for name, t in route},
                 "camera_result": {k: result[k] for k in ("position", "normal", "radius", "stamp") if k in result},
                 "coarse": coarse, "cycle_s": self.last_cycle_s, "dry_run": self.p["dry_run"]}
+
+    def _doubt(self, result: dict) -> str:
+        """Why a measurement is too doubtful to pick ('' when its quality score reaches min_score)."""
+        quality = result.get("quality") or {}
+        score = quality.get("score")
+        scored = isinstance(score, (int, float))
+        if scored and score >= self.p["min_score"]:
+            return ""
+        flags = ", ".join(quality.get("flags") or []) or "none"
+        shown = f"{score:.2f}" if scored else "missing"
+        return f"doubtful measurement: quality score {shown} below min_score {self.p['min_score']} (flags: {flags})"
 
     def recover(self) -> dict:
         """Explicit recovery after a fault: unlock a protective stop and restart the control script."""
