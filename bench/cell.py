@@ -111,15 +111,21 @@ def _median(values: list[float]) -> float:
     return float(np.median(values)) if values else float("nan")
 
 
-def _first(rows: list[dict], test: object) -> str:
+def _first(rows: list[dict], test: object) -> float | None:
+    """The smallest drift angle (deg) whose row passes ``test``."""
     hit = [r["angle_deg"] for r in rows if r["angle_deg"] > 0 and test(r)]
-    return f"{min(hit):.2f}°" if hit else "not within 0.2°"
+    return min(hit) if hit else None
+
+
+def _from(angle: float | None, happens: str, never: str) -> str:
+    return f"{happens} from {angle:.2f}°" if angle is not None else f"{never} up to {DRIFT_DEG[-1]}°"
 
 
 def write(cells: list[dict], drift_rows: list[dict], warn_m: float, seconds: float) -> None:
     """cell.md, cell.json and cell_drift.png."""
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "cell.json").write_text(json.dumps({"cells": cells, "drift": drift_rows}, indent=2))
+    (RESULTS / "cell.json").write_text(json.dumps({"cells": cells, "drift": drift_rows, "seconds": seconds},
+                                                  indent=2))
     cycles = [c for cell in cells for c in cell.get("cycles", [])]
     picked = [c for c in cycles if c.get("ok")]
     grasp = [c["grasp_error_mm"] for c in picked]
@@ -191,12 +197,17 @@ def write(cells: list[dict], drift_rows: list[dict], warn_m: float, seconds: flo
         lines += [f"| {r['axis']} | {r['angle_deg']:.2f} | {r['skew_gap_mm_median']:.3f} | "
                   f"{r['lateral_mm_median']:.3f} / {r['lateral_mm_max']:.3f} | {r['flagged']}/{r['scenes']} | "
                   f"{r['failed']}/{r['scenes']} |" for r in drift_rows]
-        lines += ["", f"With `skew_gap_warn_m` = {warn_m:g} m (the default):", ""]
+        lines += ["", "Refused: the locator refuses the pair (stripe lines more than 2 mm apart cannot be one face), "
+                  "so nothing is picked; flagged: `check_stereo_calibration` (a gap over 0.2 mm) on the result.", "",
+                  f"With `skew_gap_warn_m` = {warn_m:g} m (the default):", ""]
         for axis_name in AXES:
             rows = [r for r in drift_rows if r["axis"] == axis_name]
-            lines.append(f"- {axis_name}: the monitor warns from "
-                         f"{_first(rows, lambda r: r['skew_gap_mm_median'] > 1000 * warn_m)}; the lateral error "
-                         f"passes 1 mm from {_first(rows, lambda r: r['lateral_mm_max'] > 1.0)}.")
+            warns = _first(rows, lambda r: r["skew_gap_mm_median"] > 1000 * warn_m)
+            refused = _first(rows, lambda r: r["failed"] == r["scenes"])
+            over = _first(rows, lambda r: r["lateral_mm_max"] > 1.0)
+            lines.append(f"- {axis_name}: the monitor {_from(warns, 'warns', 'never warns')}; the locator "
+                         f"{_from(refused, 'refuses every pair', 'keeps measuring')}; the lateral error "
+                         f"{_from(over, 'passes 1 mm', 'stays under 1 mm')}.")
         _plot_drift(drift_rows, warn_m)
     (RESULTS / "cell.md").write_text("\n".join(lines) + "\n")
 
@@ -227,7 +238,13 @@ def main() -> int:
     parser.add_argument("--far", type=int, default=3)
     parser.add_argument("--drift-scenes", type=int, default=4, help="scenes per drift angle (0: no drift study)")
     parser.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "cyl_bench_cell")
+    parser.add_argument("--rewrite", action="store_true", help="only rewrite cell.md and the plot from cell.json")
     args = parser.parse_args()
+    warn_m = next(p.default for p in parameter_table() if p.name == "skew_gap_warn_m")
+    if args.rewrite:
+        saved = json.loads((RESULTS / "cell.json").read_text())
+        write(saved["cells"], saved["drift"], warn_m, saved.get("seconds", float("nan")))
+        return 0
     cv2.setNumThreads(1)
     args.work.mkdir(parents=True, exist_ok=True)
     start = time.monotonic()
@@ -238,7 +255,6 @@ def main() -> int:
     drift_rows = []
     if args.drift_scenes and "calibration" in cells[0]:
         drift_rows = drift(Path(cells[0]["out"]), args.drift_scenes)
-    warn_m = next(p.default for p in parameter_table() if p.name == "skew_gap_warn_m")
     write(cells, drift_rows, warn_m, time.monotonic() - start)
     print(f"wrote {RESULTS / 'cell.md'}")
     return 0

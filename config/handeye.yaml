@@ -5,4 +5,4 @@ tcp_T_camera:
   quaternion_xyzw: [0.0, 0.0, 0.0, 1.0]
 calibration:
   date: '2026-12-12'
-  method: simulated cell (the true hand-eye of cyl-ursim + camera_driver world mode)
+  method: drawing values of the camera mount (true only in the exact simulated cell; calibrate a real one)
