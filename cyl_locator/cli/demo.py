@@ -236,8 +236,9 @@ def _report(out: Path, report: dict) -> None:
     good = [r for r in rows if "grasp_error_mm" in r]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     cycles = np.array([r["cycle"] for r in good])
-    bars = [(key, label) for key, label in zip(BUDGET_KEYS, ("measurement", "calibration", "execution"), strict=True)]
-    for k, (key, label) in enumerate([*bars, ("grasp_error_mm", "grasp error (their vector sum)")]):
+    series = [*zip(BUDGET_KEYS, ("measurement", "calibration", "execution"), strict=True),
+              ("grasp_error_mm", "grasp error (their vector sum)")]
+    for k, (key, label) in enumerate(series):
         axes[0].bar(cycles + (k - 1.5) * 0.2, [r.get(key, np.nan) for r in good], 0.2, label=label)
     axes[0].set(xlabel="cycle", ylabel="mm", title="lateral grasp error and its parts")
     axes[0].legend(fontsize=8)
