@@ -23,10 +23,10 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
+from cyl_locator.parts import load_parts
 from cyl_locator.recognition.cloud_filters import estimate_normals
 from cyl_locator.recognition.icp import icp
 from cyl_locator.recognition.recognize import Settings, coarse_align, recognize
-from cyl_locator.sim.scene import load_parts
 from cyl_locator.sim.tabletop import DepthCamera, depth_cloud, random_scene, simulator_templates
 
 RESULTS = Path(__file__).parent / "results"

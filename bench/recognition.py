@@ -26,9 +26,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from cyl_locator.calibration import load_rig
+from cyl_locator.parts import load_parts
 from cyl_locator.paths import config_file
 from cyl_locator.recognition.recognize import recognize
-from cyl_locator.sim.scene import load_parts
 from cyl_locator.sim.tabletop import DepthCamera, depth_cloud, random_scene, simulator_recognizer
 from cyl_locator.sim.tabletop_render import render_tabletop
 

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cyl_locator.parts import load_parts
 from cyl_locator.recognition.cloud_filters import voxel_downsample
 from cyl_locator.recognition.cloud_io import Cloud, write_cloud
 from cyl_locator.robot.poses import angle_between, rotation_matrix, transform
-from cyl_locator.sim.scene import load_parts
 from cyl_locator.sim.tabletop import DepthCamera, depth_cloud, part_views, random_scene
 
 PARTS = load_parts()

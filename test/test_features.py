@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
+from cyl_locator.parts import load_parts
 from cyl_locator.recognition.contours import silhouettes
 from cyl_locator.recognition.features import FeatureTracker
-from cyl_locator.sim.scene import Pose, load_parts
+from cyl_locator.sim.scene import Pose
 from cyl_locator.sim.tabletop import Placed, Sphere, Tabletop, random_scene
 from cyl_locator.sim.tabletop_render import render_tabletop
 

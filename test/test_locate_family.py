@@ -12,9 +12,10 @@ import pytest
 
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.pipeline import locate
+from cyl_locator.parts import load_parts
 from cyl_locator.sim.family import randomized_scene
 from cyl_locator.sim.render import Renderer, expose_pair
-from cyl_locator.sim.scene import Lighting, load_parts
+from cyl_locator.sim.scene import Lighting
 from cyl_locator.sim.truth import ground_truth
 
 LASER_RADIAL = 0.8e-3  # every answer better than the published method's edge error (0.956 mm)

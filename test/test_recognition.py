@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from cyl_locator.parts import load_parts
 from cyl_locator.recognition.recognize import recognize
 from cyl_locator.robot.poses import rotation_matrix
-from cyl_locator.sim.scene import load_parts
 from cyl_locator.sim.tabletop import (
     DepthCamera,
     Placed,

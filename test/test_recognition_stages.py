@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from cyl_locator.parts import load_parts
 from cyl_locator.recognition.cloud_filters import (
     CloudError,
     dominant_plane,
@@ -28,7 +29,7 @@ from cyl_locator.recognition.recognize import (
 from cyl_locator.recognition.templates import Template, TemplateDatabase, make_template
 from cyl_locator.recognition.vfh import SIZE, hellinger, vfh
 from cyl_locator.robot.poses import angle_between, rotation_matrix, transform
-from cyl_locator.sim.scene import Pose, load_parts, unit
+from cyl_locator.sim.scene import Pose, unit
 from cyl_locator.sim.tabletop import TABLE, DepthCamera, Placed, Sphere, Tabletop, depth_cloud, part_views
 
 PARTS = load_parts()

@@ -4,13 +4,13 @@ import cv2
 import numpy as np
 import pytest
 
+from cyl_locator.parts import load_parts
 from cyl_locator.recognition.contours import face_ellipse, outline_points, silhouettes
 from cyl_locator.recognition.face_plane import face_pixels, refine_face_plane
 from cyl_locator.recognition.image_window import smoothed_window
 from cyl_locator.recognition.silhouette_fit import Cylinder, closest_approach, fit_silhouette, ray_miss
 from cyl_locator.recognition.stereo_cloud import DenseStereo
 from cyl_locator.robot.poses import rotation_matrix
-from cyl_locator.sim.scene import load_parts
 from cyl_locator.sim.tabletop import random_scene, simulator_recognizer
 from cyl_locator.sim.tabletop_render import render_tabletop
 

@@ -18,7 +18,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from cyl_locator.nodes.messages import points_message, rotation_of
-from cyl_locator.sim.scene import load_parts
+from cyl_locator.parts import load_parts
 from cyl_locator.sim.tabletop import DepthCamera, depth_cloud, random_scene
 from cyl_locator.sim.tabletop_render import render_tabletop
 

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cyl_locator.parts import PartTableError, load_parts
 from cyl_locator.recognition.cloud_filters import CloudError, estimate_normals
 from cyl_locator.recognition.cloud_io import Cloud, CloudFormatError, read_cloud
 from cyl_locator.recognition.icp import METHODS, icp
@@ -143,13 +144,12 @@ def _recognize(args: argparse.Namespace) -> dict:
 
 
 def _templates(args: argparse.Namespace) -> dict:
-    from cyl_locator.sim.scene import load_parts  # noqa: PLC0415 (the simulator only for this subcommand)
-    from cyl_locator.sim.tabletop import DepthCamera, simulator_templates  # noqa: PLC0415
+    from cyl_locator.sim.tabletop import DepthCamera, simulator_templates  # noqa: PLC0415 (the simulator, here only)
 
     try:
         parts = load_parts(args.parts)
-    except (KeyError, TypeError) as err:
-        raise CloudError(f"{args.parts}: not a part table ({err})") from None
+    except PartTableError as err:
+        raise CloudError(str(err)) from None
     database = simulator_templates(parts, DepthCamera(), args.voxel)
     database.save(args.out)
     return {"templates": len(database.templates), "parts": database.names, "voxel": args.voxel, "out": str(args.out)}

@@ -17,11 +17,11 @@ import numpy as np
 
 from cyl_locator.calibration import load_rig
 from cyl_locator.calibration.handeye_file import load_handeye
+from cyl_locator.parts import load_parts
 from cyl_locator.robot.poses import from_pose_vector, rotation_vector
 from cyl_locator.sim.cell_calibration import CellCalibration, calibrate_cell
 from cyl_locator.sim.cell_truth import CellTruth, draw, handeye_error, save_truth, stereo_error
 from cyl_locator.sim.grasp_budget import split
-from cyl_locator.sim.scene import load_parts
 
 BUDGET_KEYS = ("measurement_error_mm", "calibration_error_mm", "execution_error_mm")
 TABLE_XY = (-0.45, -0.25)  # where parts are expected on the table (base, m); the table's nominal height is 0

@@ -1,25 +1,15 @@
 """Locator settings (pixels, DN, metres, degrees as named) and the part table it matches against."""
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 
-import yaml
-
 from cyl_locator.locate.rim import RimModel
-from cyl_locator.paths import config_file
+from cyl_locator.parts import load_parts
 
 
 def load_part_models(path: str | Path | None = None) -> dict[str, RimModel]:
-    """Rim models (outer radius, fillet radius) of the parts in ``parts.yaml``."""
-    return dict(_part_models(str(path or config_file("parts.yaml"))))
-
-
-@lru_cache(maxsize=8)
-def _part_models(path: str) -> tuple[tuple[str, RimModel], ...]:
-    doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    return tuple((name, RimModel(radius=float(spec["radius"]), fillet=float(spec.get("fillet_radius", 0.0))))
-                 for name, spec in doc["parts"].items())
+    """Rim models (outer radius, fillet radius) of the parts in the part table (``config/parts.yaml``)."""
+    return {name: RimModel(radius=p.radius, fillet=p.fillet_radius) for name, p in load_parts(path).items()}
 
 
 @dataclass

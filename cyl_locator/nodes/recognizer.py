@@ -30,10 +30,10 @@ from cyl_locator.nodes.pair_worker import PairWorker, pairing_parameters
 from cyl_locator.nodes.parameters import Param, declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
+from cyl_locator.parts import load_parts
 from cyl_locator.recognition.pipeline import Estimate, Recognition, from_match
 from cyl_locator.recognition.recognize import Settings, recognize
 from cyl_locator.recognition.templates import TemplateDatabase
-from cyl_locator.sim.scene import load_parts
 from cyl_locator.sim.tabletop import simulator_recognizer
 
 MODES = ("on_demand", "continuous")

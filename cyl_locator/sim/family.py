@@ -15,8 +15,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from cyl_locator.calibration import CameraModel, StereoRig
+from cyl_locator.parts import Part
 from cyl_locator.sim.scenarios import MIN_CHORD_FRACTION, tilted
-from cyl_locator.sim.scene import Background, Laser, Lighting, Part, Pose, Scene, Sensor, nominal_pose, unit
+from cyl_locator.sim.scene import Background, Laser, Lighting, Pose, Scene, Sensor, nominal_pose, unit
 from cyl_locator.sim.truth import in_view, laser_chords
 
 IMAGE_SIZE = (1280, 960)

@@ -8,7 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cyl_locator.sim.scene import Background, Part, Pose
+from cyl_locator.parts import Part
+from cyl_locator.sim.scene import Background, Pose
 
 NONE, BACKGROUND, FACE, FILLET, SIDE, BORE = -1, 0, 1, 2, 3, 4
 SURFACE_NAMES = {NONE: "none", BACKGROUND: "background", FACE: "face", FILLET: "fillet", SIDE: "side",

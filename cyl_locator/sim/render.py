@@ -13,9 +13,10 @@ import numpy as np
 
 from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.rig import SIDES
+from cyl_locator.parts import Part
 from cyl_locator.sim import laser as laser_model
 from cyl_locator.sim.geometry import BACKGROUND, BORE, FACE, FILLET, SIDE, Hits, cast
-from cyl_locator.sim.scene import Background, Part, Scene
+from cyl_locator.sim.scene import Background, Scene
 from cyl_locator.sim.texture import band_limited_rings, fractal_noise, value_noise
 
 

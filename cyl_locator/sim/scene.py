@@ -11,6 +11,7 @@ import numpy as np
 import yaml
 
 from cyl_locator.calibration import StereoRig, load_rig
+from cyl_locator.parts import Part, load_parts
 from cyl_locator.paths import config_file
 
 
@@ -18,29 +19,6 @@ def unit(v: np.ndarray) -> np.ndarray:
     """The vector scaled to length 1."""
     v = np.asarray(v, dtype=float)
     return v / np.linalg.norm(v)
-
-
-@dataclass(frozen=True)
-class Part:
-    """A cylindrical part; its end face is at axial position 0, the body behind it (metres)."""
-
-    name: str
-    radius: float
-    fillet_radius: float
-    bore_radius: float
-    length: float
-    albedo: float
-    side_albedo: float
-    ring_period: float
-    ring_contrast: float
-    label_radius: float = 0.0  # printed paper label on the face out to this radius (0: none)
-    label_albedo: float = 0.85  # the label's paper; its print (glyph blocks) has ink_albedo
-    ink_albedo: float = 0.08
-
-    @property
-    def flat_radius(self) -> float:
-        """Radius where the flat face ends and the rounded edge begins."""
-        return self.radius - self.fillet_radius
 
 
 @dataclass(frozen=True)
@@ -187,12 +165,6 @@ def nominal_pose(rig: StereoRig, distance: float) -> Pose:
     axis = rig.viewing_axis()
     centre = mid + distance * axis
     return Pose(centre=centre, normal=-axis)
-
-
-def load_parts(path: str | Path | None = None) -> dict[str, Part]:
-    """The part table (``config/parts.yaml`` by default)."""
-    doc = yaml.safe_load(Path(path or config_file("parts.yaml")).read_text(encoding="utf-8"))
-    return {name: Part(name=name, **{k: float(v) for k, v in spec.items()}) for name, spec in doc["parts"].items()}
 
 
 def load_sim_config(path: str | Path | None = None, rig: StereoRig | None = None,

@@ -13,13 +13,14 @@ import cv2
 import numpy as np
 
 from cyl_locator.calibration import StereoRig
+from cyl_locator.parts import Part
 from cyl_locator.recognition.pipeline import PartShape, StereoRecognizer
 from cyl_locator.recognition.recognize import Settings
 from cyl_locator.recognition.silhouette_fit import Cylinder
 from cyl_locator.recognition.templates import TemplateDatabase, make_template
 from cyl_locator.robot.poses import rotation_matrix
 from cyl_locator.sim.geometry import FACE, cast_part, part_normals
-from cyl_locator.sim.scene import Part, Pose, unit
+from cyl_locator.sim.scene import Pose, unit
 
 TABLE, CLUTTER, NOTHING = -1, -2, -3
 TEMPLATE_TILTS_DEG = np.arange(0.0, 65.0, 5.0)  # face tilts of the template views (a scene sees up to ~55°)
