@@ -24,8 +24,8 @@ def spawn(executable: str, namespace: str, *params: str, log: Path, params_file:
         args += ["--params-file", str(params_file)]
     for p in params:
         args += ["-p", p]
-    handle = log.open("w")
-    return subprocess.Popen(args, stdout=handle, stderr=subprocess.STDOUT, env=dict(os.environ))
+    with log.open("w") as handle:  # the child keeps its own copy of the descriptor
+        return subprocess.Popen(args, stdout=handle, stderr=subprocess.STDOUT, env=dict(os.environ))
 
 
 def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:

@@ -73,9 +73,9 @@ class Cell:
             raise
 
     def _start(self, name: str, args: list[str], ready_line: bool = False) -> str:
-        log = (self.work / f"{name}.log").open("w")
-        proc = subprocess.Popen([str(BIN / args[0]), *args[1:]], env=self.env, text=True,
-                                stdout=subprocess.PIPE if ready_line else log, stderr=log)
+        with (self.work / f"{name}.log").open("w") as log:  # the child keeps its own copy of the descriptor
+            proc = subprocess.Popen([str(BIN / args[0]), *args[1:]], env=self.env, text=True,
+                                    stdout=subprocess.PIPE if ready_line else log, stderr=log)
         self.procs[name] = proc
         if not ready_line:
             return ""
@@ -117,6 +117,8 @@ class Cell:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait(timeout=5)
+            if proc.stdout is not None:
+                proc.stdout.close()
 
     def __enter__(self) -> "Cell":
         return self
