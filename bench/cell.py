@@ -31,7 +31,7 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from cyl_locator.calibration import load_rig
+from cyl_locator.calibration import StereoRig, load_rig
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.pipeline import locate
 from cyl_locator.nodes.locator import parameter_table
@@ -64,7 +64,7 @@ def run_cell(seed: int, picks: int, far: int, work: Path) -> dict:
     return {"seed": seed, "exit": done.returncode, "out": str(out), **report}
 
 
-def drifted(rig: object, axis: tuple[float, float, float], angle_deg: float) -> object:
+def drifted(rig: StereoRig, axis: tuple[float, float, float], angle_deg: float) -> StereoRig:
     """The rig with its right camera turned about its own centre by ``angle_deg`` about ``axis`` (right frame)."""
     turn = rotation_matrix(np.deg2rad(angle_deg) * np.asarray(axis))
     return replace(rig, R=turn @ rig.R, T=turn @ rig.T)

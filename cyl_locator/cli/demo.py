@@ -130,7 +130,6 @@ def _cycles(args: argparse.Namespace, truth: CellTruth, truth_file: Path, calibr
     from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
     from std_srvs.srv import Trigger  # noqa: PLC0415
 
-    from cyl_locator.nodes.messages import stamp_ns  # noqa: PLC0415
     from cyl_locator.nodes.ros_client import RosClient  # noqa: PLC0415
     from cyl_locator.sim.cell import Cell  # noqa: PLC0415
 
@@ -157,7 +156,7 @@ def _cycles(args: argparse.Namespace, truth: CellTruth, truth_file: Path, calibr
                        "cycle_s": time.monotonic() - start, "error": reply.get("error", ""),
                        "step": reply.get("step", "")}
                 if response.success:
-                    seen = {stamp_ns(m.header.stamp): m.pose.position for m in truths}
+                    seen = {(m.header.stamp.sec, m.header.stamp.nanosec): m.pose.position for m in truths}
                     row.update(_cycle_errors(reply, from_pose_vector(true_face), world["last_grasp"], seen))
                     if not row["grasped"]:
                         row["error"] = "the gripper closed but did not hold the part"
@@ -183,7 +182,7 @@ def _cycle_errors(reply: dict, truth: np.ndarray, grasp: dict, seen: dict) -> di
     if true_tcp is not None and reported_tcp is not None:
         row["robot_error_mm"] = 1000 * float(np.linalg.norm(np.subtract(true_tcp[:3], reported_tcp[:3])))
     stamp = camera.get("stamp") or {}
-    true_position = seen.get(int(stamp.get("sec", 0)) * 1_000_000_000 + int(stamp.get("nanosec", 0)))
+    true_position = seen.get((stamp.get("sec"), stamp.get("nanosec")))
     if true_position is not None and true_tcp is not None:
         row.update(split(truth, from_pose_vector(measured), np.array(camera["position"]), np.array(camera["normal"]),
                          np.array([true_position.x, true_position.y, true_position.z]), from_pose_vector(true_tcp)))

@@ -75,7 +75,8 @@ def parameter_table() -> tuple[Param, ...]:
               low=0.01, high=10.0),
         Param("sim.seed", 0, "sim source: texture and noise seed", low=0, high=2**31 - 1),
         Param("sim.robot_host", "", "sim source, world mode: the simulated robot (cyl-ursim) whose TCP pose, read "
-              "over RTDE at each capture, carries the camera (empty: poses are in the camera frame)", read_only=True),
+              "over RTDE at each capture (with sim.cell_truth: its true pose, from the world file), carries the "
+              "camera (empty: poses are in the camera frame)", read_only=True),
         Param("sim.world_file", "", "sim source, world mode: cyl-ursim's world file (the part's pose in base)",
               read_only=True),
         Param("sim.tcp_T_camera", [-0.035, 0.075, -0.09, 0.0, 0.0, 0.0], "sim source, world mode: the TRUE "
@@ -125,9 +126,9 @@ class CameraDriver(Node):
             self._render_rig = self._truth.rig if self._truth else self.rig
             self._sim = SimCamera(load_sim_config(self.p["sim.config"] or None, rig=self._render_rig),
                                   self._sim_settings(self.p))
-            if self.p["sim.robot_host"]:
-                if not self.p["sim.world_file"]:
-                    raise ValueError("sim.robot_host needs sim.world_file (cyl-ursim --world-file)")
+            if self.p["sim.robot_host"] and not self.p["sim.world_file"]:
+                raise ValueError("sim.robot_host needs sim.world_file (cyl-ursim --world-file)")
+            if self.p["sim.robot_host"] and self._truth is None:  # with a truth the world file has the true pose
                 self._robot = URClient(self.p["sim.robot_host"])
                 try:
                     self._robot.connect(receive_only=True)
@@ -205,7 +206,7 @@ class CameraDriver(Node):
         """Capture and publish one pair; returns its stamp, or None when the files source is exhausted."""
         with self._capture_lock:
             truth = None
-            world = self._world() if self._robot is not None else None
+            world = self._world() if self._sim is not None and self.p["sim.robot_host"] else None
             if world is not None and world.get("board"):  # a calibration board in the simulated cell
                 stamp = self.get_clock().now().to_msg()
                 left, right = self._board_images(world["board"], world["base_T_camera"])
