@@ -14,9 +14,11 @@ def test_exact_pairs_need_identical_stamps():
     p = StereoPairer()
     assert p.add("left", frame(100)) is None
     assert p.add("right", frame(100.5)) is None  # 0.5 ms apart: no exact pair
+    assert p.nearest_waiting_mismatch_ns() == 0.5 * MS
     left, right = p.add("right", frame(100))
     assert (left.data, right.data) == (100, 100) and p.paired == 1
     assert p.last_mismatch_ns == 0.5 * MS
+    assert p.nearest_waiting_mismatch_ns() is None  # the left side has nothing waiting
 
 
 def test_pair_order_does_not_depend_on_arrival():

@@ -66,6 +66,11 @@ class StereoPairer:
             self.dropped["unpaired"] += 1
         return None
 
+    def nearest_waiting_mismatch_ns(self) -> int | None:
+        """The smallest stamp difference between a waiting left and a waiting right frame (None: a side is empty)."""
+        left, right = (self._queues[side] for side in SIDES)
+        return min((abs(a.stamp_ns - b.stamp_ns) for a in left for b in right), default=None)
+
     def waiting(self) -> dict[str, int]:
         """Frames waiting for a partner, per side."""
         return {side: len(q) for side, q in self._queues.items()}

@@ -154,9 +154,12 @@ class PairWorker:
             return f"no images received within {timeout_s} s (is the camera driver running in this namespace?)"
         if self.pairer.dropped["stale"] and not self.pairer.paired:
             return f"only stale images received (older than max_frame_age_s={self.p['max_frame_age_s']} s)"
-        if any(waiting.values()) and self.pairer.last_mismatch_ns is not None:
+        # the closest the waiting frames came; the last mismatch depends on which side arrived last
+        mismatch = self.pairer.nearest_waiting_mismatch_ns()
+        mismatch = self.pairer.last_mismatch_ns if mismatch is None else mismatch
+        if any(waiting.values()) and mismatch is not None:
             return (f"no synchronised pair within {timeout_s} s: left and right stamps differ by "
-                    f"{self.pairer.last_mismatch_ns / 1e6:.1f} ms ({dict(self.pairer.dropped)} dropped)")
+                    f"{mismatch / 1e6:.1f} ms ({dict(self.pairer.dropped)} dropped)")
         return f"no fresh stereo pair processed within {timeout_s} s"
 
     def close(self) -> None:
