@@ -26,8 +26,9 @@ from scipy.spatial import cKDTree
 from cyl_locator.parts import load_parts
 from cyl_locator.recognition.cloud_filters import estimate_normals
 from cyl_locator.recognition.icp import icp
+from cyl_locator.recognition.part_views import DepthCamera, part_templates
 from cyl_locator.recognition.recognize import Settings, coarse_align, recognize
-from cyl_locator.sim.tabletop import DepthCamera, depth_cloud, random_scene, simulator_templates
+from cyl_locator.sim.tabletop import depth_cloud, random_scene
 
 RESULTS = Path(__file__).parent / "results"
 SCENES = 15
@@ -46,7 +47,7 @@ def main() -> int:
     o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
     parts = load_parts()
     camera = DepthCamera()
-    database = simulator_templates(parts, camera, 0.003)
+    database = part_templates(parts, camera, 0.003)
     rng = np.random.default_rng(7)
     rows = {"cyl_locator icp": [], f"Open3D {o3d.__version__} registration_icp": []}
     for _ in range(SCENES):

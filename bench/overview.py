@@ -28,10 +28,10 @@ import matplotlib.pyplot as plt
 from cyl_locator.calibration.handeye_file import load_handeye
 from cyl_locator.capture.sim_camera import SimCamera, SimSettings, settings_in_world
 from cyl_locator.paths import config_file
+from cyl_locator.recognition.part_views import part_recognizer
 from cyl_locator.robot.pick import overview_direction, target_frame, tcp_seeing
 from cyl_locator.robot.poses import from_pose_vector
 from cyl_locator.sim.scene import load_sim_config
-from cyl_locator.sim.tabletop import simulator_recognizer
 
 RESULTS = Path(__file__).parent / "results"
 EXPECTED_XY = np.array([-0.45, -0.25])  # the grasp node's default expected face position (base, m)
@@ -49,7 +49,7 @@ def run() -> list[dict]:
     cv2.setNumThreads(1)
     config = load_sim_config()
     tcp_T_camera, _ = load_handeye(config_file("handeye.yaml"))
-    recognizer = simulator_recognizer(config.rig, config.parts)
+    recognizer = part_recognizer(config.rig, config.parts)
     rows = []
     for name, part in config.parts.items():
         expected = np.array([*EXPECTED_XY, part.length])  # standing on the table at z = 0

@@ -28,8 +28,9 @@ import matplotlib.pyplot as plt
 from cyl_locator.calibration import load_rig
 from cyl_locator.parts import load_parts
 from cyl_locator.paths import config_file
+from cyl_locator.recognition.part_views import DepthCamera, part_recognizer
 from cyl_locator.recognition.recognize import recognize
-from cyl_locator.sim.tabletop import DepthCamera, depth_cloud, random_scene, simulator_recognizer
+from cyl_locator.sim.tabletop import depth_cloud, random_scene
 from cyl_locator.sim.tabletop_render import render_tabletop
 
 RESULTS = Path(__file__).parent / "results"
@@ -71,7 +72,7 @@ def main() -> int:
     cv2.setNumThreads(1)
     rig = load_rig(config_file("stereo.yaml"))
     parts = load_parts()
-    recognizer = simulator_recognizer(rig, parts)
+    recognizer = part_recognizer(rig, parts)
     camera = DepthCamera()
     rng = np.random.default_rng(20261212)
     records = []

@@ -11,8 +11,9 @@ import pytest
 from cyl_locator.parts import load_parts
 from cyl_locator.recognition.cloud_filters import voxel_downsample
 from cyl_locator.recognition.cloud_io import Cloud, write_cloud
+from cyl_locator.recognition.part_views import DepthCamera, part_views
 from cyl_locator.robot.poses import angle_between, rotation_matrix, transform
-from cyl_locator.sim.tabletop import DepthCamera, depth_cloud, part_views, random_scene
+from cyl_locator.sim.tabletop import depth_cloud, random_scene
 
 PARTS = load_parts()
 CAMERA = DepthCamera()

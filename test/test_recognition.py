@@ -4,15 +4,14 @@ import numpy as np
 import pytest
 
 from cyl_locator.parts import load_parts
+from cyl_locator.recognition.part_views import DepthCamera, part_templates
 from cyl_locator.recognition.recognize import recognize
 from cyl_locator.robot.poses import rotation_matrix
 from cyl_locator.sim.tabletop import (
-    DepthCamera,
     Placed,
     Tabletop,
     depth_cloud,
     random_scene,
-    simulator_templates,
     standing_pose,
 )
 
@@ -22,7 +21,7 @@ CAMERA = DepthCamera()
 
 @pytest.fixture(scope="module")
 def database():
-    return simulator_templates(PARTS, CAMERA, 0.003)
+    return part_templates(PARTS, CAMERA, 0.003)
 
 
 def errors(match, placed) -> tuple[float, float]:

@@ -15,6 +15,7 @@ from cyl_locator.recognition.cloud_filters import (
 )
 from cyl_locator.recognition.clusters import euclidean_clusters
 from cyl_locator.recognition.icp import icp
+from cyl_locator.recognition.part_views import DepthCamera, part_views
 from cyl_locator.recognition.recognize import (
     Settings,
     _by_face,
@@ -30,7 +31,7 @@ from cyl_locator.recognition.templates import Template, TemplateDatabase, make_t
 from cyl_locator.recognition.vfh import SIZE, hellinger, vfh
 from cyl_locator.robot.poses import angle_between, rotation_matrix, transform
 from cyl_locator.sim.scene import Pose, unit
-from cyl_locator.sim.tabletop import TABLE, DepthCamera, Placed, Sphere, Tabletop, depth_cloud, part_views
+from cyl_locator.sim.tabletop import TABLE, Placed, Sphere, Tabletop, depth_cloud
 
 PARTS = load_parts()
 CAMERA = DepthCamera()

@@ -8,10 +8,11 @@ from cyl_locator.parts import load_parts
 from cyl_locator.recognition.contours import face_ellipse, outline_points, silhouettes
 from cyl_locator.recognition.face_plane import face_pixels, refine_face_plane
 from cyl_locator.recognition.image_window import smoothed_window
+from cyl_locator.recognition.part_views import part_recognizer
 from cyl_locator.recognition.silhouette_fit import Cylinder, closest_approach, fit_silhouette, ray_miss
 from cyl_locator.recognition.stereo_cloud import DenseStereo
 from cyl_locator.robot.poses import rotation_matrix
-from cyl_locator.sim.tabletop import random_scene, simulator_recognizer
+from cyl_locator.sim.tabletop import random_scene
 from cyl_locator.sim.tabletop_render import render_tabletop
 
 PARTS = load_parts()
@@ -118,7 +119,7 @@ def test_the_face_ellipse_is_found_at_the_face_end(sim_config, scenes):
 
 
 def test_fused_recognition_beats_each_branch(sim_config, scenes):
-    recognizer = simulator_recognizer(sim_config.rig, PARTS)
+    recognizer = part_recognizer(sim_config.rig, PARTS)
     errors = {"fused": [], "3d": []}
     for scene, names, left, right in scenes:
         result = recognizer.recognize(left, right)

@@ -19,7 +19,8 @@ from visualization_msgs.msg import MarkerArray
 
 from cyl_locator.nodes.messages import points_message, rotation_of
 from cyl_locator.parts import load_parts
-from cyl_locator.sim.tabletop import DepthCamera, depth_cloud, random_scene
+from cyl_locator.recognition.part_views import DepthCamera
+from cyl_locator.sim.tabletop import depth_cloud, random_scene
 from cyl_locator.sim.tabletop_render import render_tabletop
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"

@@ -17,6 +17,7 @@ from cyl_locator.parts import PartTableError, load_parts
 from cyl_locator.recognition.cloud_filters import CloudError, estimate_normals
 from cyl_locator.recognition.cloud_io import Cloud, CloudFormatError, read_cloud
 from cyl_locator.recognition.icp import METHODS, icp
+from cyl_locator.recognition.part_views import DepthCamera, part_templates
 from cyl_locator.recognition.recognize import Settings, recognize, segment
 from cyl_locator.recognition.templates import TemplateDatabase, make_template
 
@@ -144,13 +145,11 @@ def _recognize(args: argparse.Namespace) -> dict:
 
 
 def _templates(args: argparse.Namespace) -> dict:
-    from cyl_locator.sim.tabletop import DepthCamera, simulator_templates  # noqa: PLC0415 (the simulator, here only)
-
     try:
         parts = load_parts(args.parts)
     except PartTableError as err:
         raise CloudError(str(err)) from None
-    database = simulator_templates(parts, DepthCamera(), args.voxel)
+    database = part_templates(parts, DepthCamera(), args.voxel)
     database.save(args.out)
     return {"templates": len(database.templates), "parts": database.names, "voxel": args.voxel, "out": str(args.out)}
 

@@ -31,10 +31,10 @@ from cyl_locator.nodes.parameters import Param, declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
 from cyl_locator.parts import load_parts
+from cyl_locator.recognition.part_views import part_recognizer
 from cyl_locator.recognition.pipeline import Estimate, Recognition, from_match
 from cyl_locator.recognition.recognize import Settings, recognize
 from cyl_locator.recognition.templates import TemplateDatabase
-from cyl_locator.sim.tabletop import simulator_recognizer
 
 MODES = ("on_demand", "continuous")
 
@@ -80,7 +80,7 @@ class Recognizer(Node):
         self.rig = load_rig_from(self.p)
         self.parts = load_parts(self.p["parts_file"] or None)
         database = TemplateDatabase.load(self.p["templates_file"]) if self.p["templates_file"] else None
-        self.core = simulator_recognizer(self.rig, self.parts, database, Settings(min_fitness=self.p["min_fitness"]),
+        self.core = part_recognizer(self.rig, self.parts, database, Settings(min_fitness=self.p["min_fitness"]),
                                          (self.p["depth_min"], self.p["depth_max"]))
         self.processed, self.failures, self.last_error, self.last_time_ms = 0, 0, "", 0.0
         self.pose_pub = self.create_publisher(PoseStamped, "~/pose", 10)

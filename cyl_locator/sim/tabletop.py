@@ -9,21 +9,15 @@ point: the part index, or TABLE / CLUTTER. ``random_scene`` places parts at leas
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
-from cyl_locator.calibration import StereoRig
 from cyl_locator.parts import Part
-from cyl_locator.recognition.pipeline import PartShape, StereoRecognizer
-from cyl_locator.recognition.recognize import Settings
-from cyl_locator.recognition.silhouette_fit import Cylinder
-from cyl_locator.recognition.templates import TemplateDatabase, make_template
+from cyl_locator.recognition.part_model import FACE, cast_part, part_normals
+from cyl_locator.recognition.part_views import DepthCamera
 from cyl_locator.robot.poses import rotation_matrix
-from cyl_locator.sim.geometry import FACE, cast_part, part_normals
 from cyl_locator.sim.scene import Pose, unit
 
 TABLE, CLUTTER, NOTHING = -1, -2, -3
-TEMPLATE_TILTS_DEG = np.arange(0.0, 65.0, 5.0)  # face tilts of the template views (a scene sees up to ~55°)
 
 
 @dataclass(frozen=True)
@@ -50,22 +44,6 @@ class Tabletop:
     clutter: list[Sphere] = field(default_factory=list)
     table_normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
     table_d: float = -0.6
-
-
-@dataclass(frozen=True)
-class DepthCamera:
-    """Pinhole depth sensor at the frame origin looking along +z: focal length and size in pixels."""
-
-    focal_px: float = 580.0
-    width: int = 640
-    height: int = 480
-    noise_at_1m: float = 0.0015  # depth sigma (m) at 1 m range; scales with range squared
-
-    def rays(self) -> np.ndarray:
-        """Unit ray directions (height * width, 3), row by row."""
-        u, v = np.meshgrid(np.arange(self.width) - (self.width - 1) / 2, np.arange(self.height) - (self.height - 1) / 2)
-        d = np.stack([u.ravel() / self.focal_px, v.ravel() / self.focal_px, np.ones(u.size)], axis=1)
-        return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
 def cast_scene(scene: Tabletop, directions: np.ndarray,
@@ -172,59 +150,3 @@ def random_scene(parts: dict[str, Part], rng: np.random.Generator, n_parts: int 
         clutter.append(Sphere(foot + radius * table_normal, radius))
         footprints.append((foot, radius))
     return Tabletop(placed, clutter, table_normal, table_d), chosen
-
-
-def part_views(part: Part, camera: DepthCamera, tilts_deg: np.ndarray, distance: float = 0.75,
-               rng: np.random.Generator | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The part alone on the optical axis, its face turned ``tilt`` from the camera: (points, camera_T_part).
-
-    One view per tilt is enough for a cylinder: other azimuths are rolls about the viewing axis, which the
-    VFH ignores and the registration finds. Noise-free unless ``rng`` is given.
-    """
-    views = []
-    for tilt in np.deg2rad(np.asarray(tilts_deg, dtype=float)):
-        normal = np.array([np.sin(tilt), 0.0, -np.cos(tilt)])
-        pose = Pose(centre=np.array([0.0, 0.0, distance]) + normal * part.length / 2, normal=normal)
-        scene = Tabletop([Placed(part, pose)], table_normal=np.array([0.0, 0.0, -1.0]), table_d=-100.0)
-        points, label = depth_cloud(scene, camera if rng is not None else
-                                    DepthCamera(camera.focal_px, camera.width, camera.height, 0.0),
-                                    rng if rng is not None else np.random.default_rng(0))
-        camera_T_part = np.eye(4)
-        camera_T_part[:3, :3], camera_T_part[:3, 3] = pose.frame().T, pose.centre
-        views.append((points[label == 0], camera_T_part))
-    return views
-
-
-def simulator_templates(parts: dict[str, Part], camera: DepthCamera, voxel: float,
-                        tilts_deg: np.ndarray = TEMPLATE_TILTS_DEG) -> TemplateDatabase:
-    """A template database of every part, one view per tilt, seen by ``camera`` and down-sampled by ``voxel``."""
-    return TemplateDatabase([make_template(name, points, voxel, camera_T_part)
-                             for name, part in parts.items()
-                             for points, camera_T_part in part_views(part, camera, tilts_deg)], voxel)
-
-
-def part_silhouettes(part: Part, camera: DepthCamera, tilts_deg: np.ndarray = TEMPLATE_TILTS_DEG,
-                     distance: float = 0.75) -> list[np.ndarray]:
-    """The part's outline (N, 2 pixels) seen by ``camera`` at each face tilt, for 2-D shape matching."""
-    outlines = []
-    for tilt in np.deg2rad(np.asarray(tilts_deg, dtype=float)):
-        normal = np.array([np.sin(tilt), 0.0, -np.cos(tilt)])
-        pose = Pose(centre=np.array([0.0, 0.0, distance]) + normal * part.length / 2, normal=normal)
-        scene = Tabletop([Placed(part, pose)], table_normal=np.array([0.0, 0.0, -1.0]), table_d=-100.0)
-        _, label, _, _ = cast_scene(scene, camera.rays())
-        mask = (label == 0).reshape(camera.height, camera.width).astype(np.uint8)
-        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-        outlines.append(max(contours, key=len).reshape(-1, 2))
-    return outlines
-
-
-def simulator_recognizer(rig: StereoRig, parts: dict[str, Part], database: TemplateDatabase | None = None,
-                         settings: Settings | None = None,
-                         depth_range: tuple[float, float] = (0.45, 1.1)) -> StereoRecognizer:
-    """The stereo recogniser with the part table's shapes and outlines, and its templates (built if not given)."""
-    camera = DepthCamera()
-    shapes = {name: PartShape(Cylinder(p.radius, p.fillet_radius, p.length), p.bore_radius)
-              for name, p in parts.items()}
-    outlines = {name: part_silhouettes(p, camera) for name, p in parts.items()}
-    database = database if database is not None else simulator_templates(parts, camera, 0.003)
-    return StereoRecognizer(rig, database, shapes, outlines, settings, depth_range)
