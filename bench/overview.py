@@ -26,11 +26,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from cyl_locator.calibration.handeye_file import load_handeye
-from cyl_locator.capture.sim_camera import SimCamera, SimSettings, settings_in_world
 from cyl_locator.paths import config_file
 from cyl_locator.recognition.part_views import part_recognizer
 from cyl_locator.robot.pick import overview_direction, target_frame, tcp_seeing
 from cyl_locator.robot.poses import from_pose_vector
+from cyl_locator.sim.camera import SimCamera, SimSettings, settings_in_world
 from cyl_locator.sim.scene import load_sim_config
 
 RESULTS = Path(__file__).parent / "results"

@@ -6,7 +6,7 @@ import pytest
 
 from cyl_locator.capture.files import FileReplay, pair_folders
 from cyl_locator.capture.opencv_camera import DeviceError, DeviceSettings, OpenCVStereo
-from cyl_locator.capture.sim_camera import SimCamera, SimSettings
+from cyl_locator.sim.camera import SimCamera, SimSettings
 
 
 @pytest.fixture(scope="module")

@@ -4,10 +4,20 @@
 ``DIR/left.png`` + ``right.png`` for a single pair. Images are read unchanged (8 or 16 bit, mono or colour).
 """
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
+
+from cyl_locator.capture.pair_source import Shot
+from cyl_locator.parameter_spec import Param
+
+FILES_PARAMS = (
+    Param("files_dir", "", "files source: folder of pairs (<dir>/<scene>/left.png, right.png)", read_only=True),
+    Param("files_loop", True, "files source: start again after the last pair"),
+)
 
 
 def pair_folders(root: str | Path) -> list[Path]:
@@ -45,3 +55,27 @@ class FileReplay:
                 raise OSError(f"{folder / f'{side}.png'}: unreadable image")
             images.append(image)
         return images[0], images[1], folder.name
+
+
+class FilesSource:
+    """The camera driver's ``files`` source: ``files_dir`` replayed in order, looping with ``files_loop``."""
+
+    has_ground_truth = False
+
+    def __init__(self, values: dict[str, Any]) -> None:
+        if not values["files_dir"]:
+            raise ValueError("source 'files' needs files_dir")
+        self._replay = FileReplay(values["files_dir"], loop=values["files_loop"])
+
+    def capture(self, now: Callable[[], Any]) -> Shot | None:
+        """The next pair, stamped once read; None when all were played (without loop)."""
+        pair = self._replay.next_pair()
+        return None if pair is None else Shot(pair[0], pair[1], now())
+
+    def configure(self, values: dict[str, Any], changed: set[str]) -> str | None:
+        """Follow ``files_loop``."""
+        self._replay.loop = values["files_loop"]
+        return None
+
+    def close(self) -> None:
+        """Nothing to release."""

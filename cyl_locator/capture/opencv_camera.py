@@ -4,10 +4,29 @@ A device is an index (``0`` for /dev/video0) or a path or URL OpenCV can open. B
 grabbed first and decoded after, so the two exposures are as close in time as the hardware allows.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
+
+from cyl_locator.capture.pair_source import Shot
+from cyl_locator.parameter_spec import Param
+
+OPENCV_PARAMS = (
+    Param("opencv.left_device", "0", "opencv source: left device index or path", read_only=True),
+    Param("opencv.right_device", "1", "opencv source: right device index or path", read_only=True),
+    Param("opencv.side_by_side", False, "opencv source: one device delivering left|right halves", read_only=True),
+    Param("opencv.width", 0, "opencv source: frame width (px, 0 = device default)", low=0, high=8192,
+          read_only=True),
+    Param("opencv.height", 0, "opencv source: frame height (px, 0 = device default)", low=0, high=8192,
+          read_only=True),
+    Param("opencv.exposure", -1.0, "opencv source: CAP_PROP_EXPOSURE (device units, < 0 = default)",
+          low=-1.0, high=1e6, read_only=True),
+    Param("opencv.gain", -1.0, "opencv source: CAP_PROP_GAIN (device units, < 0 = default)", low=-1.0,
+          high=1e6, read_only=True),
+)
 
 
 class DeviceError(OSError):
@@ -78,3 +97,28 @@ class OpenCVStereo:
         for cap in self._caps:
             cap.release()
         self._caps = []
+
+
+class OpenCVSource:
+    """The camera driver's ``opencv`` source: the ``opencv.*`` devices, each pair stamped once grabbed."""
+
+    has_ground_truth = False
+
+    def __init__(self, values: dict[str, Any]) -> None:
+        self._cams = OpenCVStereo(DeviceSettings(
+            left=values["opencv.left_device"], right=values["opencv.right_device"],
+            side_by_side=values["opencv.side_by_side"], width=values["opencv.width"],
+            height=values["opencv.height"], exposure=values["opencv.exposure"], gain=values["opencv.gain"]))
+
+    def capture(self, now: Callable[[], Any]) -> Shot:
+        """One pair (DeviceError when a device fails)."""
+        left, right = self._cams.grab()
+        return Shot(left, right, now())
+
+    def configure(self, values: dict[str, Any], changed: set[str]) -> str | None:
+        """Nothing changes at run time (the device parameters are read-only)."""
+        return None
+
+    def close(self) -> None:
+        """Release the devices."""
+        self._cams.close()

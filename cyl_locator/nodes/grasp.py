@@ -22,15 +22,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from cyl_locator.calibration.handeye_file import load_handeye
 from cyl_locator.nodes.messages import face_pose
-from cyl_locator.nodes.parameters import Param, declare, log_parameters
+from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
+from cyl_locator.parameter_spec import Param, Unset, finite_vector
 from cyl_locator.paths import config_file
 from cyl_locator.robot.laser import LaserError, LaserProtocol, LaserSwitch, SerialSettings
 from cyl_locator.robot.pick import (
@@ -71,14 +71,6 @@ class CoarseMiss(CycleError):  # noqa: N818 (an outcome)
     """The recognizer found no part in the search range from one overview pose: another one may."""
 
 
-def _vector(n: int):
-    def check(value: object) -> str | None:
-        if value is None:
-            return None
-        v = list(value)
-        return None if len(v) == n and all(math.isfinite(x) for x in v) else f"needs {n} finite numbers, got {v}"
-    return check
-
 
 def _angles(value: object) -> str | None:
     v = list(value)
@@ -93,12 +85,12 @@ def parameter_table() -> tuple[Param, ...]:
         *CALIBRATION_PARAMS,
         Param("working_distance", 0.35, "face distance from the rig at the view pose (m)", low=0.2, high=0.6),
         Param("tcp", [0.0, 0.0, 0.15, 0.0, 0.0, 0.0], "TCP on the flange (pose vector, m/rad); set on the robot",
-              check=_vector(6), read_only=True),
-        Param("view_pose", Parameter.Type.DOUBLE_ARRAY, "TCP pose to measure from (base); unset: derived from the "
-              "expected face pose so that the face is at the rig's working point", check=_vector(6)),
+              check=finite_vector(6), read_only=True),
+        Param("view_pose", Unset.DOUBLE_ARRAY, "TCP pose to measure from (base); unset: derived from the "
+              "expected face pose so that the face is at the rig's working point", check=finite_vector(6)),
         Param("expected_face_position", [-0.45, -0.25, 0.12], "where the part's end-face centre should be (base, m)",
-              check=_vector(3)),
-        Param("expected_face_normal", [0.0, 0.0, 1.0], "its outward normal (base)", check=_vector(3)),
+              check=finite_vector(3)),
+        Param("expected_face_normal", [0.0, 0.0, 1.0], "its outward normal (base)", check=finite_vector(3)),
         Param("max_offset_m", 0.035, "detection range: measured face centre from the expected one (m)",
               low=0.001, high=0.2),
         Param("max_tilt_deg", 10.0, "detection range: measured normal from the expected one (deg)", low=0.1, high=45.0),
@@ -108,12 +100,12 @@ def parameter_table() -> tuple[Param, ...]:
         Param("grasp_depth_m", 0.01, "TCP depth below the face at the grasp (m)", low=0.0, high=0.05),
         Param("lift_m", 0.10, "lift along the normal after closing (m)", low=0.0, high=0.3),
         Param("place_pose", [-0.25, -0.45, 0.25, math.pi, 0.0, 0.0], "TCP pose where the part is released (base)",
-              check=_vector(6)),
+              check=finite_vector(6)),
         Param("speed", 0.25, "TCP speed of linear moves (m/s)", low=0.001, high=1.0),
         Param("acceleration", 1.2, "TCP acceleration of linear moves (m/s^2)", low=0.01, high=5.0),
         Param("workspace_min", [-0.8, -0.8, 0.01], "workspace box the TCP never leaves, lower corner (base, m; "
-              "the default floor is 10 mm above the table)", check=_vector(3)),
-        Param("workspace_max", [0.8, 0.8, 0.9], "workspace box, upper corner (base, m)", check=_vector(3)),
+              "the default floor is 10 mm above the table)", check=finite_vector(3)),
+        Param("workspace_max", [0.8, 0.8, 0.9], "workspace box, upper corner (base, m)", check=finite_vector(3)),
         Param("gripper_output", 0, "standard digital output closing the gripper", low=0, high=7),
         Param("gripper_wait_s", 0.3, "time for the gripper to close or open (s)", low=0.0, high=5.0),
         Param("settle_s", 0.3, "wait after the arm stopped before measuring (s)", low=0.0, high=5.0),
@@ -136,9 +128,9 @@ def parameter_table() -> tuple[Param, ...]:
               "part cannot be measured at the view pose (not found, or out of the detection range); empty: no "
               "coarse search", read_only=True),
         Param("recognize_timeout_s", 30.0, "how long a coarse recognition may take (s)", low=1.0, high=300.0),
-        Param("overview_pose", Parameter.Type.DOUBLE_ARRAY, "TCP pose of the coarse search (base); unset: the "
+        Param("overview_pose", Unset.DOUBLE_ARRAY, "TCP pose of the coarse search (base); unset: the "
               "expected face seen from overview_distance, tilted by overview_tilt_deg toward the robot",
-              check=_vector(6)),
+              check=finite_vector(6)),
         Param("overview_distance", 0.5, "face distance from the rig at the derived overview pose (m)",
               low=0.3, high=1.0),
         Param("overview_tilt_deg", 35.0, "tilt of the derived overview from the expected normal: the recognizer "

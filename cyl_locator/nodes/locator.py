@@ -31,9 +31,10 @@ from cyl_locator.locate.pipeline import LocateResult, locate
 from cyl_locator.nodes.image_encoding import EncodingError, array_to_image, to_bgr_or_mono
 from cyl_locator.nodes.messages import face_markers, face_pose
 from cyl_locator.nodes.pair_worker import PairWorker, pairing_parameters
-from cyl_locator.nodes.parameters import Param, declare, log_parameters
+from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
+from cyl_locator.parameter_spec import Param
 
 MODES = ("continuous", "on_demand")
 HISTORY = 50  # measurements the diagnostics statistics run over

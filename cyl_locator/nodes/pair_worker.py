@@ -21,7 +21,7 @@ from std_srvs.srv import Trigger
 
 from cyl_locator.capture.stereo_sync import Frame, StereoPairer
 from cyl_locator.nodes.messages import stamp_ns
-from cyl_locator.nodes.parameters import Param
+from cyl_locator.parameter_spec import Param
 
 PENDING_PAIRS = 2  # pairs waiting for the worker; older ones are dropped (and counted) when it lags
 CAPTURE_RETRY_S = 2.0  # on demand: capture again when the requested pair was not processed within this time

@@ -6,44 +6,27 @@ command line) and on every change, so a bad value is refused with a clear reason
 """
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from cyl_locator.parameter_spec import Param, Unset
 
-@dataclass(frozen=True)
-class Param:
-    """One parameter: name, default, description (with the unit), optional range, choices and check."""
+ROS_TYPES = {Unset.DOUBLE_ARRAY: Parameter.Type.DOUBLE_ARRAY}
 
-    name: str
-    default: Any
-    description: str
-    low: float | None = None
-    high: float | None = None
-    choices: Sequence[str] = ()
-    check: Callable[[Any], str | None] | None = None  # returns the problem, or None when fine
-    read_only: bool = False
 
-    def descriptor(self) -> ParameterDescriptor:
-        """The ROS descriptor of this parameter."""
-        text = self.description + (f" (one of: {', '.join(self.choices)})" if self.choices else "")
-        desc = ParameterDescriptor(description=text, read_only=self.read_only)
-        if self.low is not None and not isinstance(self.default, Parameter.Type):
-            if isinstance(self.default, int) and not isinstance(self.default, bool):
-                desc.integer_range = [IntegerRange(from_value=int(self.low), to_value=int(self.high), step=0)]
-            else:
-                desc.floating_point_range = [FloatingPointRange(from_value=float(self.low),
-                                                                to_value=float(self.high), step=0.0)]
-        return desc
-
-    def problem(self, value: Any) -> str | None:
-        """Why ``value`` is refused, or None."""
-        if self.choices and value not in self.choices:
-            return f"{self.name} must be one of {', '.join(self.choices)}, got {value!r}"
-        return self.check(value) if self.check else None
+def descriptor(p: Param) -> ParameterDescriptor:
+    """The ROS descriptor of a parameter."""
+    desc = ParameterDescriptor(description=p.text(), read_only=p.read_only)
+    if p.low is not None and not isinstance(p.default, Unset):
+        if isinstance(p.default, int) and not isinstance(p.default, bool):
+            desc.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high), step=0)]
+        else:
+            desc.floating_point_range = [FloatingPointRange(from_value=float(p.low), to_value=float(p.high),
+                                                            step=0.0)]
+    return desc
 
 
 class ParameterError(ValueError):
@@ -61,7 +44,8 @@ def declare(node: Node, table: Sequence[Param], on_change: Callable[[dict[str, A
     by_name = {p.name: p for p in table}
     values = {}
     for p in table:
-        values[p.name] = node.declare_parameter(p.name, p.default, p.descriptor()).value
+        default = ROS_TYPES[p.default] if isinstance(p.default, Unset) else p.default
+        values[p.name] = node.declare_parameter(p.name, default, descriptor(p)).value
         problem = p.problem(values[p.name])
         if problem:
             raise ParameterError(problem)

@@ -27,9 +27,10 @@ from cyl_locator.capture.stereo_sync import Frame
 from cyl_locator.nodes.image_encoding import EncodingError, to_bgr_or_mono
 from cyl_locator.nodes.messages import cloud_points, face_pose, stamp_ns
 from cyl_locator.nodes.pair_worker import PairWorker, pairing_parameters
-from cyl_locator.nodes.parameters import Param, declare, log_parameters
+from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
+from cyl_locator.parameter_spec import Param
 from cyl_locator.parts import load_parts
 from cyl_locator.recognition.part_views import part_recognizer
 from cyl_locator.recognition.pipeline import Estimate, Recognition, from_match

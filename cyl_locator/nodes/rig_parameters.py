@@ -3,7 +3,7 @@
 from typing import Any
 
 from cyl_locator.calibration import StereoRig, load_rig
-from cyl_locator.nodes.parameters import Param
+from cyl_locator.parameter_spec import Param
 from cyl_locator.paths import config_file
 
 CALIBRATION_PARAMS = (

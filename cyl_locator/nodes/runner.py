@@ -17,7 +17,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from cyl_locator.calibration import CalibrationError
-from cyl_locator.nodes.parameters import Param, ParameterError
+from cyl_locator.nodes.parameters import ParameterError
+from cyl_locator.parameter_spec import Param, Unset
 from cyl_locator.paths import config_file
 
 STARTUP_ERRORS = (CalibrationError, ParameterError, OSError, ValueError)
@@ -28,9 +29,9 @@ def usage(executable: str, doc: str, table: Sequence[Param]) -> str:
     lines = [f"usage: ros2 run cyl_locator {executable} [--ros-args -r __ns:=/NS -p NAME:=VALUE "
              "--params-file FILE ...]", "", doc.strip(), "", "parameters:"]
     for p in table:
-        default = "(unset)" if isinstance(p.default, rclpy.Parameter.Type) else repr(p.default)
+        default = "(unset)" if isinstance(p.default, Unset) else repr(p.default)
         lines.append(f"  {p.name} = {default}{'  [read-only]' if p.read_only else ''}")
-        lines.append(f"      {p.descriptor().description}")
+        lines.append(f"      {p.text()}")
     return "\n".join(lines)
 
 

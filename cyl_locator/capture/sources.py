@@ -1,0 +1,43 @@
+"""The camera driver's sources of stereo pairs: replayed files, OpenCV devices, the simulator.
+
+Each source brings its own parameters (``files_*``, ``opencv.*``, ``sim.*``), all declared by the driver
+whatever the source. The simulated cell's source lives in the simulator (``cyl_locator.sim.camera_source``);
+this is the one place of the product that names it.
+"""
+
+from collections.abc import Callable
+from typing import Any
+
+from cyl_locator.calibration import StereoRig
+from cyl_locator.capture.files import FILES_PARAMS, FilesSource
+from cyl_locator.capture.opencv_camera import OPENCV_PARAMS, OpenCVSource
+from cyl_locator.capture.pair_source import PairSource
+from cyl_locator.parameter_spec import Param
+
+SOURCES = ("sim", "files", "opencv")
+
+
+def _sim() -> Any:
+    """The simulator's source module, imported only when asked for (a cell PC never runs the simulator)."""
+    from cyl_locator.sim import camera_source  # noqa: PLC0415, TID251 (the sim source's registration)
+    return camera_source
+
+
+def source_parameters() -> tuple[Param, ...]:
+    """The parameters of every source."""
+    return (*FILES_PARAMS, *_sim().PARAMETERS, *OPENCV_PARAMS)
+
+
+def open_source(name: str, values: dict[str, Any], rig: StereoRig, warn: Callable[[str], None]) -> PairSource:
+    """The source ``name`` set up from the driver's parameter ``values`` (read live: later changes apply).
+
+    ``rig`` is the calibration the driver publishes; ``warn`` logs a recoverable problem. ValueError or
+    OSError when the source cannot start.
+    """
+    if name == "files":
+        return FilesSource(values)
+    if name == "opencv":
+        return OpenCVSource(values)
+    if name == "sim":
+        return _sim().SimSource(values, rig, warn)
+    raise ValueError(f"unknown source {name!r}; one of {', '.join(SOURCES)}")
