@@ -1,0 +1,175 @@
+"""The UR arm as the pick cycle drives it: made ready, moved and watched, the gripper confirmed, stopped safely.
+
+Every call reads the robot's own state back: a linear move is watched until it finished (protective or
+emergency stop, a stopped program or a missed deadline end it with a reason) and the TCP is checked to
+have arrived within 1 mm; a gripper output must be reported changed. Poses are base_T_tcp transforms
+(base frame, metres). Any doubt is a :class:`CycleError` naming the step.
+"""
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from cyl_locator.robot.pick import PickRefused, PickSettings, check_motion
+from cyl_locator.robot.poses import from_pose_vector, to_pose_vector
+from cyl_locator.robot.ur_client import RobotState, URClient, URError
+from cyl_locator.robot.ur_kinematics import Arm
+
+ROBOT_RUNNING = 7
+POLL_S = 0.02
+GRIPPER_CONFIRM_S = 2.0  # the robot must report the changed output within this time
+ARRIVAL_TOLERANCE_M = 0.001
+RUNNING_WITHIN_S = 15.0  # after power on and brake release
+
+
+class CycleError(RuntimeError):
+    """A pick cycle step that failed; ``step`` names it."""
+
+    def __init__(self, step: str, reason: str) -> None:
+        super().__init__(f"{step}: {reason}")
+        self.step, self.reason = step, reason
+
+
+@dataclass(frozen=True)
+class Motion:
+    """How linear moves are made: TCP speed (m/s), acceleration (m/s²), extra time before a move is stopped (s)."""
+
+    speed: float
+    acceleration: float
+    timeout_margin_s: float
+    dry_run: bool = False  # validate and report, never move
+
+
+class ArmSupervisor:
+    """Drives one robot link (a URClient, or anything with its calls; URError on failure).
+
+    ``sleep`` and ``clock`` are injectable so that tests run the cycle without waiting.
+    """
+
+    def __init__(self, robot: URClient, arm: Arm, sleep: Callable[[float], None] = time.sleep,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.robot, self.arm = robot, arm
+        self._sleep, self._clock = sleep, clock
+
+    def ready(self, tcp: list[float]) -> None:
+        """Connect (rebuilding after faults), power on, release brakes, start control and set the TCP."""
+        step = "robot"
+        try:
+            if self.robot.connected and not self.robot.state().link_ok:
+                self.robot.kill()  # a link ur_rtde is reconnecting by itself: rebuild instead
+            if not self.robot.connected:
+                self.robot.connect(control=False)
+            state = self.robot.state()
+            if state.emergency_stopped:
+                raise CycleError(step, "emergency stop: release it on the robot, then power on")
+            if state.protective_stopped:
+                raise CycleError(step, "protective stop: inspect the cell, then call ~/recover")
+            if state.robot_mode != ROBOT_RUNNING:
+                self.robot.dashboard("closeSafetyPopup")
+                self.robot.dashboard("powerOn")
+                self.robot.dashboard("brakeRelease")
+                deadline = self._clock() + RUNNING_WITHIN_S
+                while self.robot.state().robot_mode != ROBOT_RUNNING:
+                    if self._clock() > deadline:
+                        raise CycleError(step, f"robot did not reach RUNNING within {RUNNING_WITHIN_S:.0f} s "
+                                         "after power on")
+                    self._sleep(0.1)
+            if not self.robot.state().program_running:
+                self.robot.start_control()
+                self.robot.control("setTcp", list(tcp))
+        except URError as err:
+            self.robot.kill()
+            raise CycleError(step, str(err)) from None
+
+    def recover(self, tcp: list[float]) -> None:
+        """After a fault: unlock a protective stop, rebuild the link, make the arm ready again."""
+        try:
+            if not self.robot.connected:
+                self.robot.connect(control=False)
+            if self.robot.state().protective_stopped:
+                self.robot.dashboard("unlockProtectiveStop")
+                self.robot.dashboard("closeSafetyPopup")
+            self.robot.kill()  # a fresh link: ur_rtde's own reconnect is not trusted after faults
+        except URError as err:
+            raise CycleError("recover", str(err)) from None
+        self.ready(tcp)
+
+    def state(self, step: str) -> RobotState:
+        """The robot's state now (CycleError naming ``step`` when the link fails)."""
+        try:
+            return self.robot.state()
+        except URError as err:
+            raise CycleError(step, str(err)) from None
+
+    def pose(self, step: str) -> np.ndarray:
+        """base_T_tcp now."""
+        return from_pose_vector(self.state(step).tcp_pose)
+
+    def move(self, step: str, target: np.ndarray, motion: Motion) -> None:
+        """A linear move to base_T_tcp ``target``, watched until it finished and arrived."""
+        if motion.dry_run:
+            return
+        try:
+            start = np.array(self.robot.state().tcp_pose)
+            goal = to_pose_vector(target)
+            if not self.robot.control("moveL", goal.tolist(), motion.speed, motion.acceleration, True):
+                raise CycleError(step, "the robot refused the move (program stopped or protective stop)")
+            length = float(np.linalg.norm(goal[:3] - start[:3]))
+            deadline = self._clock() + length / motion.speed + 1.0 + motion.timeout_margin_s
+            self._sleep(POLL_S)
+            while True:
+                state = self.robot.state()
+                if state.protective_stopped or state.emergency_stopped:
+                    raise CycleError(step, "protective or emergency stop during the move")
+                if not state.program_running:
+                    raise CycleError(step, "the robot program stopped during the move")
+                if self.robot.control("getAsyncOperationProgress") < 0:
+                    break
+                if self._clock() > deadline:
+                    raise CycleError(step, "the move did not finish in time")
+                self._sleep(POLL_S)
+            miss = float(np.linalg.norm(from_pose_vector(self.robot.state().tcp_pose)[:3, 3] - target[:3, 3]))
+            if miss > ARRIVAL_TOLERANCE_M:
+                raise CycleError(step, f"the arm stopped {1000 * miss:.1f} mm from the target")
+        except URError as err:
+            raise CycleError(step, str(err)) from None
+
+    def gripper(self, close: bool, output: int, wait_s: float, dry_run: bool = False) -> None:
+        """Set the gripper's digital output, wait for the jaws, confirm the robot reports it changed."""
+        step = "close gripper" if close else "open gripper"
+        if dry_run:
+            return
+        try:
+            self.robot.io("setStandardDigitalOut", output, close)
+            self._sleep(wait_s)  # the jaws' travel
+            deadline = self._clock() + GRIPPER_CONFIRM_S
+            while self.robot.state().digital_out[output] != close:
+                if self._clock() > deadline:
+                    raise CycleError(step, f"the gripper output did not change within {GRIPPER_CONFIRM_S} s")
+                self._sleep(POLL_S)
+        except URError as err:
+            raise CycleError(step, str(err)) from None
+
+    def check(self, route: list[tuple[str, np.ndarray]], settings: PickSettings) -> None:
+        """Every straight segment of ``route`` (named TCP poses, from the current pose) inside the limits."""
+        try:
+            check_motion(self.arm, route, np.array(self.robot.state().q), settings)
+        except (PickRefused, URError) as err:
+            raise CycleError("validate", str(err)) from None
+
+    def stop(self) -> list[str]:
+        """After a fault: stopL if a program runs, then drop the link (the next request rebuilds it).
+
+        Returns what could not be done, for the log.
+        """
+        problems = []
+        if self.robot.connected:
+            try:
+                if self.robot.state().program_running:
+                    self.robot.control("stopL", 2.0)
+            except URError as err:
+                problems.append(f"stopL after the fault failed: {err}")
+        self.robot.kill()
+        return problems

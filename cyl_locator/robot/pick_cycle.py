@@ -1,0 +1,400 @@
+"""The pick cycle without ROS: measure, validate, approach, grasp, lift, place, with a coarse-to-fine search.
+
+Collaborators are injected: the arm (:class:`ArmSupervisor`), the laser switch (or None), and the
+measurement and recognition services as calls that take a timeout (s) and return their JSON answer (the
+locator's ``~/measure`` and the recognizer's ``~/recognize`` replies; ``ok`` false when refused) or raise
+:class:`ServiceError`. Coarse to fine: when the locator finds no part at the view pose, or one outside the
+detection range, the recognizer looks from the overview poses and the rig moves over what it found.
+Frames: ``base`` -> TCP -> left camera optical frame (``tcp_T_camera``); poses are base_T_* transforms
+(metres); results carry UR pose vectors [x, y, z, rx, ry, rz].
+"""
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from cyl_locator.calibration import StereoRig
+from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError, Motion
+from cyl_locator.robot.laser import LaserError, LaserSwitch
+from cyl_locator.robot.pick import (
+    PickRefused,
+    PickSettings,
+    check_detection_range,
+    check_range,
+    face_in_base,
+    overview_direction,
+    plan,
+    target_frame,
+    tcp_seeing,
+)
+from cyl_locator.robot.poses import face_transform, from_pose_vector, to_pose_vector
+
+Service = Callable[[float], dict]
+
+
+class ServiceError(RuntimeError):
+    """A service that is missing or did not answer in time; the message says which."""
+
+
+class MeasurementRefused(CycleError):  # noqa: N818 (an outcome, like PickRefused)
+    """The locator answered but found no measurable part: a coarse search may still find it."""
+
+
+class CoarseMiss(CycleError):  # noqa: N818 (an outcome)
+    """The recognizer found no part in the search range from one overview pose: another one may."""
+
+
+@dataclass(frozen=True)
+class CycleSettings:
+    """The grasp node's parameters the cycle uses, by the same names (base frame, metres, degrees, seconds)."""
+
+    tcp: list[float]
+    working_distance: float
+    view_pose: list[float] | None
+    expected_face_position: list[float]
+    expected_face_normal: list[float]
+    max_offset_m: float
+    max_tilt_deg: float
+    min_score: float
+    approach_m: float
+    grasp_depth_m: float
+    lift_m: float
+    place_pose: list[float]
+    speed: float
+    acceleration: float
+    workspace_min: list[float]
+    workspace_max: list[float]
+    gripper_output: int
+    gripper_wait_s: float
+    settle_s: float
+    measure_timeout_s: float
+    recognize_timeout_s: float
+    overview_pose: list[float] | None
+    overview_distance: float
+    overview_tilt_deg: float
+    overview_azimuths_deg: list[float]
+    search_radius_m: float
+    search_tilt_deg: float
+    move_timeout_margin_s: float
+    dry_run: bool
+
+    @classmethod
+    def from_values(cls, values: dict[str, Any]) -> "CycleSettings":
+        """The settings from a dict holding (at least) every field by name."""
+        return cls(**{f.name: values[f.name] for f in fields(cls)})
+
+    def pick(self) -> PickSettings:
+        """The detection range, approach and workspace of the planner."""
+        return PickSettings(expected_position=np.array(self.expected_face_position),
+                            expected_normal=np.array(self.expected_face_normal), max_offset=self.max_offset_m,
+                            max_tilt_deg=self.max_tilt_deg, approach=self.approach_m, grasp_depth=self.grasp_depth_m,
+                            lift=self.lift_m, workspace_min=tuple(self.workspace_min),
+                            workspace_max=tuple(self.workspace_max))
+
+    def motion(self) -> Motion:
+        """How the arm moves."""
+        return Motion(self.speed, self.acceleration, self.move_timeout_margin_s, self.dry_run)
+
+
+def _ignore(_: object) -> None:
+    return None
+
+
+@dataclass(frozen=True)
+class CycleEvents:
+    """Where the cycle reports: each step as it starts, warnings, errors, and every face measured in base."""
+
+    step: Callable[[str], None] = _ignore
+    warning: Callable[[str], None] = _ignore
+    error: Callable[[str], None] = _ignore
+    face: Callable[[np.ndarray], None] = _ignore
+
+
+@dataclass
+class _Located:
+    """A face measured in base, the locator's answer, the view it was measured from, the range it is checked in."""
+
+    base_T_face: np.ndarray
+    result: dict
+    view: np.ndarray
+    settings: PickSettings
+    coarse: dict | None = field(default=None)
+
+
+class PickCycle:
+    """One robot cell's cycle; one action at a time (the caller serialises them)."""
+
+    def __init__(self, supervisor: ArmSupervisor, rig: StereoRig, tcp_T_camera: np.ndarray,
+                 laser: LaserSwitch | None, measure: Service, recognize: Service | None,
+                 events: CycleEvents = CycleEvents(), sleep: Callable[[float], None] = time.sleep,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.arm, self.rig, self.tcp_T_camera, self.laser = supervisor, rig, tcp_T_camera, laser
+        self._measure_service, self._recognize_service = measure, recognize
+        self.events = events
+        self._sleep, self._clock = sleep, clock
+
+    # ---- actions ----------------------------------------------------------------------------------------
+    def pick(self, s: CycleSettings) -> dict:
+        """One full cycle: view, measure, validate, pre-grasp, grasp, close, lift, place, release, back."""
+        start = self._clock()
+        self.arm.ready(s.tcp)
+        found = self._locate(s)
+        self.events.step("validate")
+        doubt = self._doubt(found.result, s)
+        if doubt:  # once more, centred on what was measured; picked only if that one is trusted
+            try:
+                self._check_search_range(found.base_T_face, s)
+            except PickRefused:
+                raise CycleError("validate", f"{doubt}; not picked") from None
+            self.events.warning(f"{doubt}: measuring once more, centred on it")
+            again = self._measure_over(found.base_T_face, found.settings, "re-measure", s)
+            found = dataclasses.replace(again, settings=found.settings, coarse=found.coarse)  # planned as before
+            self.events.step("validate")
+            doubt = self._doubt(found.result, s)
+            if doubt:
+                raise CycleError("validate", f"{doubt} (measured twice); not picked")
+        try:
+            waypoints = plan(found.base_T_face, found.view, found.settings)
+        except PickRefused as err:
+            raise CycleError("validate", str(err)) from None
+        place = from_pose_vector(s.place_pose)
+        above = place.copy()
+        above[:3, 3] += np.array([0.0, 0.0, s.lift_m])
+        route = [("pre_grasp", waypoints["pre_grasp"]), ("grasp", waypoints["grasp"]), ("lift", waypoints["lift"]),
+                 ("above place", above), ("place", place), ("leave place", above), ("back to view", found.view)]
+        self.arm.check(route, s.pick())
+        self._go(route[:2], s)
+        self.events.step("close gripper")
+        self.arm.gripper(True, s.gripper_output, s.gripper_wait_s, s.dry_run)
+        self._go(route[2:5], s)
+        self.events.step("open gripper")
+        self.arm.gripper(False, s.gripper_output, s.gripper_wait_s, s.dry_run)
+        self._go(route[5:], s)
+        cycle_s = self._clock() - start
+        self.events.step("idle")
+        result = found.result
+        return {"ok": True, "part": result.get("part"), "face_pose_base": to_pose_vector(found.base_T_face).tolist(),
+                "commanded": {name: to_pose_vector(t).tolist() for name, t in route},
+                "camera_result": {k: result[k] for k in ("position", "normal", "radius", "stamp") if k in result},
+                "coarse": found.coarse, "cycle_s": cycle_s, "dry_run": s.dry_run}
+
+    def measure_in_base(self, s: CycleSettings) -> dict:
+        """Move to the view pose, measure with the laser on, report the face pose in base."""
+        start = self._clock()
+        self.arm.ready(s.tcp)
+        found = self._locate(s)
+        self.events.step("idle")
+        return {"ok": True, "face_pose_base": to_pose_vector(found.base_T_face).tolist(),
+                "camera_result": found.result, "coarse": found.coarse, "time_s": self._clock() - start}
+
+    def recover(self, s: CycleSettings) -> dict:
+        """Explicit recovery after a fault: unlock a protective stop and restart the control script."""
+        self.arm.recover(s.tcp)
+        self.events.step("idle")
+        return {"ok": True, "state": self.arm.state("recover").__dict__}
+
+    def abort(self, err: CycleError) -> None:
+        """Stop safely after a failed step: stopL, laser off, gripper left as it is; the next move needs a request."""
+        self.events.error(f"cycle aborted at {err}")
+        for problem in self.arm.stop():
+            self.events.error(problem)
+        if self.laser is not None:
+            try:
+                self.laser.set(False)
+            except LaserError as laser_err:
+                self.events.error(f"laser could not be switched off: {laser_err}")
+        self.events.step(f"fault at {err.step}: {err.reason}")
+
+    # ---- poses ------------------------------------------------------------------------------------------
+    def view_pose(self, s: CycleSettings) -> np.ndarray:
+        """base_T_tcp to measure from: the parameter, or the expected face at the rig's working point."""
+        if s.view_pose is not None:
+            return from_pose_vector(s.view_pose)
+        target = target_frame(s.expected_face_position, s.expected_face_normal)
+        return tcp_seeing(self.rig, self.tcp_T_camera, target, s.working_distance)
+
+    def overview_poses(self, s: CycleSettings) -> list[np.ndarray]:
+        """base_T_tcp of the coarse search, tried in turn.
+
+        The parameter, or the expected face seen from above and aside: tilted toward the robot, turned by
+        each of ``overview_azimuths_deg``.
+        """
+        if s.overview_pose is not None:
+            return [from_pose_vector(s.overview_pose)]
+        position, normal = s.expected_face_position, s.expected_face_normal
+        return [tcp_seeing(self.rig, self.tcp_T_camera,
+                           target_frame(position, overview_direction(position, normal, s.overview_tilt_deg, azimuth)),
+                           s.overview_distance)
+                for azimuth in s.overview_azimuths_deg]
+
+    # ---- steps ------------------------------------------------------------------------------------------
+    def _go(self, route: list[tuple[str, np.ndarray]], s: CycleSettings) -> None:
+        for name, target in route:
+            self.events.step(name)
+            self.arm.move(name, target, s.motion())
+
+    def _call(self, service: Service, step: str, timeout: float) -> tuple[dict, np.ndarray]:
+        """A service call made while the arm stands still: (answer JSON, base_T_tcp at the call).
+
+        CycleError when the service is missing, slow or the arm moved; the answer may still say ``ok: false``.
+        """
+        before = self.arm.pose(step)
+        try:
+            result = service(timeout)
+        except ServiceError as err:
+            raise CycleError(step, str(err)) from None
+        after = self.arm.pose(step)
+        if np.linalg.norm(after[:3, 3] - before[:3, 3]) > 2e-4:
+            raise CycleError(step, f"the arm moved during the {step}")
+        return result, before
+
+    def _laser(self, on: bool) -> None:
+        if self.laser is None:
+            return
+        try:
+            self.laser.set(on)
+        except LaserError as err:
+            raise CycleError("laser on" if on else "laser off", str(err)) from None
+
+    def _laser_measure(self, s: CycleSettings) -> tuple[np.ndarray, dict]:
+        """base_T_face from a fresh measurement at the current (still) TCP pose, the laser on meanwhile."""
+        self.events.step("laser on")
+        self._laser(True)
+        try:
+            self._sleep(s.settle_s)
+            self.events.step("measure")
+            result, base_T_tcp = self._call(self._measure_service, "measure", s.measure_timeout_s)
+        finally:
+            self._laser(False)
+        if not result.get("ok"):
+            raise MeasurementRefused("measure", f"measurement refused: {result.get('error', 'no reason given')}")
+        camera_T_face = face_transform(np.array(result["position"]), np.array(result["normal"]))
+        base_T_face = face_in_base(base_T_tcp, self.tcp_T_camera, camera_T_face)
+        self.events.face(base_T_face)
+        return base_T_face, result
+
+    def _locate(self, s: CycleSettings) -> _Located:
+        """Measure at the view pose; when the part is not measurable there, coarse to fine.
+
+        Coarse to fine: recognise from the overview poses, move the rig over the recognised part, measure
+        again (and once more centred on that measurement when it lies outside the detection range around
+        the coarse pose); the measurement must lie in the detection range around the pose it was measured
+        over and in the search range around the expected one.
+        """
+        settings = s.pick()
+        view = self.view_pose(s)
+        self.arm.check([("view pose", view)], settings)
+        self._go([("move to view pose", view)], s)
+        try:
+            base_T_face, result = self._laser_measure(s)
+        except MeasurementRefused as err:
+            if self._recognize_service is None:
+                raise
+            why = err.reason
+        else:
+            try:
+                check_detection_range(base_T_face, settings)
+                return _Located(base_T_face, result, view, settings)
+            except PickRefused as err:
+                if self._recognize_service is None:  # reported as measured; a pick refuses it when planning
+                    return _Located(base_T_face, result, view, settings)
+                why = str(err)
+        self.events.warning(f"{why}: coarse search from the overview pose")
+        coarse, coarse_info = self._coarse_search(why, s)
+        found = self._measure_over(coarse, settings, "move over the part", s)
+        try:
+            check_detection_range(found.base_T_face, found.settings)
+        except PickRefused as err:  # a coarse pose off by more than the range: centre on the measurement, once
+            self.events.warning(f"{err}: measuring again centred on the measured part")
+            found = self._measure_over(found.base_T_face, found.settings, "re-centre", s)
+        return dataclasses.replace(found, coarse=coarse_info)
+
+    def _measure_over(self, guess: np.ndarray, settings: PickSettings, step: str, s: CycleSettings) -> _Located:
+        """Move the rig over a face guess (base_T_face) and measure there, checked in the range around the guess.
+
+        The guess and the measurement must lie in the search range.
+        """
+        try:
+            self._check_search_range(guess, s)
+        except PickRefused as err:
+            raise CycleError("validate", str(err)) from None
+        view = tcp_seeing(self.rig, self.tcp_T_camera, target_frame(guess[:3, 3], guess[:3, 2]), s.working_distance)
+        self.arm.check([(step, view)], s.pick())
+        self._go([(step, view)], s)
+        base_T_face, result = self._laser_measure(s)
+        try:
+            self._check_search_range(base_T_face, s)
+        except PickRefused as err:
+            raise CycleError("validate", str(err)) from None
+        return _Located(base_T_face, result, view,
+                        dataclasses.replace(settings, expected_position=guess[:3, 3], expected_normal=guess[:3, 2]))
+
+    def _coarse_search(self, why: str, s: CycleSettings) -> tuple[np.ndarray, dict]:
+        """Recognise from each overview pose in turn until a part in the search range is found."""
+        misses = []
+        for k, overview in enumerate(self.overview_poses(s)):
+            name = "overview pose" if k == 0 else f"overview pose {k + 1}"
+            try:
+                self.arm.check([(name, overview)], s.pick())
+            except CycleError as err:  # this overview cannot be reached from here: the next one may be
+                misses.append(err.reason)
+                self.events.warning(misses[-1])
+                continue
+            self._go([(f"move to {name}", overview)], s)
+            self.events.step("recognize")
+            try:
+                return self._recognize(why, s)
+            except CoarseMiss as miss:
+                misses.append(f"{name}: {miss.reason}")
+                self.events.warning(misses[-1])
+        raise CycleError("recognize", f"{why}; " + "; ".join(misses))
+
+    def _recognize(self, why: str, s: CycleSettings) -> tuple[np.ndarray, dict]:
+        """base_T_face of the recognised part nearest the expected position, inside the search range.
+
+        CoarseMiss when nothing usable was recognised (another overview may find it); CycleError on faults.
+        """
+        step = "recognize"
+        try:
+            result, base_T_tcp = self._call(self._recognize_service, step, s.recognize_timeout_s)
+        except CycleError as err:
+            raise CycleError(step, f"{why}; coarse search failed: {err.reason}") from None
+        if not result.get("ok"):
+            raise CoarseMiss(step, f"coarse search found nothing: {result.get('error', 'no reason given')}")
+        found = []
+        for obj in result.get("objects", []):
+            position, normal = np.array(obj["position"], dtype=float), np.array(obj["normal"], dtype=float)
+            if np.all(np.isfinite(position)) and np.all(np.isfinite(normal)) and np.linalg.norm(normal) > 0.5:
+                found.append((face_in_base(base_T_tcp, self.tcp_T_camera, face_transform(position, normal)), obj))
+        if not found:
+            raise CoarseMiss(step, "coarse search: no usable pose in the recognizer's answer")
+        expected = np.array(s.expected_face_position)
+        base_T_face, obj = min(found, key=lambda f: float(np.linalg.norm(f[0][:3, 3] - expected)))
+        try:
+            self._check_search_range(base_T_face, s)
+        except PickRefused as err:
+            raise CoarseMiss(step, f"the nearest recognised {obj.get('part', 'part')} is {err}") from None
+        return base_T_face, {"part": obj.get("part"), "face_pose_base": to_pose_vector(base_T_face).tolist(),
+                             "fitness": obj.get("fitness")}
+
+    @staticmethod
+    def _check_search_range(base_T_face: np.ndarray, s: CycleSettings) -> None:
+        """PickRefused when a face is farther from the expected pose than the coarse search may look."""
+        check_range(base_T_face, np.array(s.expected_face_position), np.array(s.expected_face_normal),
+                    s.search_radius_m, s.search_tilt_deg, "search range")
+
+    @staticmethod
+    def _doubt(result: dict, s: CycleSettings) -> str:
+        """Why a measurement is too doubtful to pick ('' when its quality score reaches min_score)."""
+        quality = result.get("quality") or {}
+        score = quality.get("score")
+        scored = isinstance(score, (int, float))
+        if scored and score >= s.min_score:
+            return ""
+        flags = ", ".join(quality.get("flags") or []) or "none"
+        shown = f"{score:.2f}" if scored else "missing"
+        return f"doubtful measurement: quality score {shown} below min_score {s.min_score} (flags: {flags})"

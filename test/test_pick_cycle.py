@@ -1,0 +1,255 @@
+"""The pick cycle alone, with in-process stand-ins for the arm, the laser and the two services (milliseconds).
+
+The stand-in arm moves at once along the same kinematic model the cycle plans with; the stand-in locator
+sees a face the test placed in base, through the hand-eye, only when it lies near the rig's working point
+(the laser's reach), and the stand-in recognizer sees it from anywhere, a few millimetres off. The real
+ur_rtde client, DDS and the rendered cell are in test_cell.py and test_cell_coarse.py.
+"""
+
+import numpy as np
+import pytest
+import yaml
+
+from cyl_locator.calibration import load_rig
+from cyl_locator.calibration.handeye_file import load_handeye
+from cyl_locator.paths import config_file
+from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError
+from cyl_locator.robot.laser import LaserError
+from cyl_locator.robot.pick_cycle import CycleEvents, CycleSettings, PickCycle, ServiceError
+from cyl_locator.robot.poses import face_transform, from_pose_vector, inverse, to_pose_vector
+from cyl_locator.robot.ur_client import RobotState, URError
+from cyl_locator.robot.ur_kinematics import Arm
+
+RIG = load_rig(config_file("stereo.yaml"))
+TCP_T_CAMERA, _ = load_handeye(config_file("handeye.yaml"))
+HOME = np.radians([0.0, -90.0, 90.0, -90.0, -90.0, 0.0])
+LASER_REACH_M = 0.03  # the stand-in locator measures a face this close to the rig's working point
+
+
+def defaults(**changes) -> CycleSettings:
+    values = yaml.safe_load(config_file("grasp.yaml").read_text())["/**"]["ros__parameters"]
+    values.update(view_pose=None, overview_pose=None, gripper_wait_s=0.0, settle_s=0.0, **changes)
+    return CycleSettings.from_values(values)
+
+
+class StandInRobot:
+    """A UR link whose moves end at once (on the same kinematics), with faults on request."""
+
+    def __init__(self, arm: Arm) -> None:
+        self.arm, self.q = arm, HOME.copy()
+        self.connected = False
+        self.program_running = False
+        self.protective_stop_at: str | None = None  # a move to this pose (by order) stops the arm
+        self.protective_stopped = False
+        self.drift_during_call = False
+        self.digital_out = [False] * 8
+        self.moves: list[np.ndarray] = []
+        self.calls: list[str] = []
+
+    def connect(self, control: bool = True, receive_only: bool = False) -> None:
+        self.connected = True
+
+    def start_control(self) -> None:
+        self.program_running = True
+
+    def kill(self) -> None:
+        self.calls.append("kill")
+        self.connected, self.program_running = False, False
+
+    def state(self) -> RobotState:
+        if not self.connected:
+            raise URError("state: not connected")
+        return RobotState(tcp_pose=to_pose_vector(self.arm.tcp(self.q)).tolist(), q=self.q.tolist(), robot_mode=7,
+                          safety_mode=3 if self.protective_stopped else 1, protective_stopped=self.protective_stopped,
+                          emergency_stopped=False, runtime_state=2, digital_out=list(self.digital_out),
+                          program_running=self.program_running, steady=True, link_ok=True)
+
+    def dashboard(self, method: str, *args) -> str:
+        self.calls.append(method)
+        if method == "unlockProtectiveStop":
+            self.protective_stopped = False
+        return "ok"
+
+    def io(self, method: str, output: int, value: bool) -> bool:
+        self.digital_out[output] = value
+        self.calls.append(f"{method}({output}, {value})")
+        return True
+
+    def control(self, method: str, *args):
+        self.calls.append(method)
+        if method == "moveL":
+            target = from_pose_vector(args[0])
+            if self.protective_stop_at is not None and len(self.moves) == int(self.protective_stop_at):
+                self.protective_stopped = True
+                return True
+            self.q = self.arm.solve(target, self.q)
+            self.moves.append(target)
+            return True
+        if method == "getAsyncOperationProgress":
+            return -1
+        return True
+
+
+class StandInLaser:
+    def __init__(self, fail: bool = False) -> None:
+        self.state, self.fail, self.switched = None, fail, []
+
+    def set(self, on: bool) -> None:
+        if self.fail and on:
+            raise LaserError("no answer from the laser within 0.5 s")
+        self.state = on
+        self.switched.append(on)
+
+
+class Scene:
+    """The part's face in base and what the two services answer about it."""
+
+    def __init__(self, robot: StandInRobot, laser: StandInLaser, base_T_face: np.ndarray) -> None:
+        self.robot, self.laser, self.base_T_face = robot, laser, base_T_face
+        self.scores = [0.9]  # the quality score of each measurement in turn (the last one repeats)
+        self.measured = 0
+        self.recognizer_offset = np.array([0.006, -0.004, 0.0])  # the coarse pose is this far off (base, m)
+        self.recognized = 0
+        self.service_missing = False
+
+    def camera_T_face(self, base_T_face: np.ndarray) -> np.ndarray:
+        base_T_tcp = from_pose_vector(self.robot.state().tcp_pose)
+        return inverse(base_T_tcp @ TCP_T_CAMERA) @ base_T_face
+
+    def measure(self, timeout: float) -> dict:
+        if self.service_missing:
+            raise ServiceError("service /stereo/locator/measure not available")
+        if self.robot.drift_during_call:
+            self.robot.q = self.robot.q + 0.001
+        if not self.laser.state:
+            return {"ok": False, "error": "no laser stripes found"}
+        face = self.camera_T_face(self.base_T_face)
+        working_point = 0.5 * (RIG.camera_centre("left") + RIG.camera_centre("right")) + 0.35 * RIG.viewing_axis()
+        if np.linalg.norm(face[:3, 3] - working_point) > LASER_REACH_M:
+            return {"ok": False, "error": "no cross found: the stripes miss the part"}
+        score = self.scores[min(self.measured, len(self.scores) - 1)]
+        self.measured += 1
+        return {"ok": True, "position": face[:3, 3].tolist(), "normal": face[:3, 2].tolist(), "radius": 0.03,
+                "quality": {"score": score, "flags": [] if score >= 0.5 else ["few_edge_points"]}}
+
+    def recognize(self, timeout: float) -> dict:
+        self.recognized += 1
+        seen = self.base_T_face.copy()
+        seen[:3, 3] += self.recognizer_offset
+        face = self.camera_T_face(seen)
+        return {"ok": True, "objects": [{"part": "bobbin", "position": face[:3, 3].tolist(),
+                                         "normal": face[:3, 2].tolist(), "fitness": 0.95}]}
+
+
+@pytest.fixture
+def cell():
+    arm = Arm(tool0_T_tcp=from_pose_vector(defaults().tcp))
+    robot, laser = StandInRobot(arm), StandInLaser()
+    scene = Scene(robot, laser, face_transform([-0.447, -0.252, 0.12], [0.0, 0.0, 1.0]))
+    steps, warnings = [], []
+    cycle = PickCycle(ArmSupervisor(robot, arm, sleep=lambda s: None), RIG, TCP_T_CAMERA, laser, scene.measure,
+                      scene.recognize, CycleEvents(step=steps.append, warning=warnings.append), sleep=lambda s: None)
+    return cycle, robot, laser, scene, steps, warnings
+
+
+def grasp_error(robot: StandInRobot, scene: Scene, reply: dict) -> float:
+    grasp = from_pose_vector(reply["commanded"]["grasp"])
+    depth = defaults().grasp_depth_m
+    return float(np.linalg.norm(grasp[:3, 3] - (scene.base_T_face[:3, 3] - depth * scene.base_T_face[:3, 2])))
+
+
+def test_a_pick_grasps_the_measured_face_and_places_it(cell):
+    cycle, robot, laser, scene, steps, _ = cell
+    reply = cycle.pick(defaults())
+    assert reply["ok"] and reply["coarse"] is None
+    assert np.allclose(reply["face_pose_base"][:3], scene.base_T_face[:3, 3], atol=1e-9)
+    assert grasp_error(robot, scene, reply) < 1e-9
+    assert steps == ["move to view pose", "laser on", "measure", "validate", "pre_grasp", "grasp", "close gripper",
+                     "lift", "above place", "place", "open gripper", "leave place", "back to view", "idle"]
+    assert len(robot.moves) == 8 and np.allclose(robot.moves[-1], robot.moves[0])  # back where it measured
+    assert robot.calls.index("setStandardDigitalOut(0, True)") < robot.calls.index("setStandardDigitalOut(0, False)")
+    assert laser.switched == [True, False]
+
+
+def test_a_part_out_of_the_lasers_reach_is_found_coarse_then_measured(cell):
+    cycle, robot, _, scene, steps, warnings = cell
+    scene.base_T_face = face_transform([-0.50, -0.21, 0.12], [0.0, 0.0, 1.0])  # 64 mm off the expected position
+    reply = cycle.pick(defaults())
+    assert reply["ok"] and reply["coarse"]["part"] == "bobbin" and scene.recognized == 1
+    assert np.allclose(reply["face_pose_base"][:3], scene.base_T_face[:3, 3], atol=1e-9)
+    assert grasp_error(robot, scene, reply) < 1e-9
+    assert steps[:7] == ["move to view pose", "laser on", "measure", "move to overview pose", "recognize",
+                         "move over the part", "laser on"]
+    assert "no cross found" in warnings[0]
+
+
+def test_an_unreachable_overview_is_skipped_for_the_next(cell):
+    cycle, _, _, scene, steps, warnings = cell
+    scene.base_T_face = face_transform([-0.50, -0.21, 0.12], [0.0, 0.0, 1.0])
+    box = {"workspace_max": [-0.3, 0.8, 0.9], "place_pose": [-0.4, -0.45, 0.25, np.pi, 0.0, 0.0]}  # the first: x -0.26
+    reply = cycle.pick(defaults(**box))
+    assert reply["ok"]
+    assert "move to overview pose 2" in steps and "move to overview pose" not in steps
+    assert any(w.startswith("overview pose: the TCP would leave the workspace box") for w in warnings)
+
+
+def test_no_part_in_the_search_range_stops_before_moving_toward_it(cell):
+    cycle, robot, _, scene, _, _ = cell
+    scene.base_T_face = face_transform([-0.30, -0.25, 0.12], [0.0, 0.0, 1.0])  # 150 mm off
+    with pytest.raises(CycleError) as err:
+        cycle.pick(defaults(search_radius_m=0.1))
+    assert err.value.step == "recognize" and "outside the search range" in err.value.reason
+    assert len(robot.moves) == 3  # view pose and the two overviews, never over the part
+
+
+@pytest.mark.parametrize(("scores", "picked"), [([0.4, 0.9], True), ([0.4, 0.3], False)])
+def test_a_doubtful_measurement_is_measured_once_more_and_picked_only_if_trusted(cell, scores, picked):
+    cycle, robot, _, scene, steps, _ = cell
+    scene.scores = scores
+    if picked:
+        assert cycle.pick(defaults())["ok"] and steps.count("measure") == 2 and "re-measure" in steps
+    else:
+        with pytest.raises(CycleError, match=r"quality score 0.30 below min_score 0.5 .*\(measured twice\)"):
+            cycle.pick(defaults())
+        assert "setStandardDigitalOut(0, True)" not in robot.calls
+
+
+def test_a_protective_stop_mid_move_aborts_safely_then_recover_and_pick(cell):
+    cycle, robot, laser, _, steps, _ = cell
+    robot.protective_stop_at = "2"  # the third move: the grasp
+    with pytest.raises(CycleError) as err:
+        cycle.pick(defaults())
+    assert (err.value.step, err.value.reason) == ("grasp", "protective or emergency stop during the move")
+    cycle.abort(err.value)
+    assert robot.calls[-2:] == ["stopL", "kill"] and laser.state is False
+    assert steps[-1] == "fault at grasp: protective or emergency stop during the move"
+    robot.protective_stop_at = None
+    with pytest.raises(CycleError, match="protective stop: inspect the cell, then call ~/recover"):
+        cycle.pick(defaults())
+    assert cycle.recover(defaults())["ok"] and "unlockProtectiveStop" in robot.calls
+    assert cycle.pick(defaults())["ok"]
+
+
+@pytest.mark.parametrize(("fault", "step", "words"), [
+    ("drift", "measure", "the arm moved during the measure"),
+    ("service", "measure", "service /stereo/locator/measure not available"),
+    ("laser", "laser on", "no answer from the laser"),
+])
+def test_faults_around_a_measurement_name_the_step(cell, fault, step, words):
+    cycle, robot, laser, scene, _, _ = cell
+    robot.drift_during_call = fault == "drift"
+    scene.service_missing = fault == "service"
+    laser.fail = fault == "laser"
+    with pytest.raises(CycleError) as err:
+        cycle.measure_in_base(defaults())
+    assert err.value.step == step and words in err.value.reason
+    assert len(robot.moves) == 1  # only to the view pose
+
+
+def test_a_dry_run_validates_and_reports_without_moving(cell):
+    cycle, robot, _, scene, _, _ = cell
+    robot.connect()
+    robot.q = robot.arm.solve(cycle.view_pose(defaults()), HOME)  # a dry run measures from where the arm is
+    reply = cycle.pick(defaults(dry_run=True))
+    assert reply["ok"] and reply["dry_run"] and robot.moves == [] and "moveL" not in robot.calls
+    assert grasp_error(robot, scene, reply) < 1e-9
