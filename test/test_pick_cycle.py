@@ -112,7 +112,7 @@ class Scene:
         self.recognized = 0
         self.service_missing = False
 
-    def camera_T_face(self, base_T_face: np.ndarray) -> np.ndarray:
+    def in_camera(self, base_T_face: np.ndarray) -> np.ndarray:
         base_T_tcp = from_pose_vector(self.robot.state().tcp_pose)
         return inverse(base_T_tcp @ TCP_T_CAMERA) @ base_T_face
 
@@ -123,7 +123,7 @@ class Scene:
             self.robot.q = self.robot.q + 0.001
         if not self.laser.state:
             return {"ok": False, "error": "no laser stripes found"}
-        face = self.camera_T_face(self.base_T_face)
+        face = self.in_camera(self.base_T_face)
         working_point = 0.5 * (RIG.camera_centre("left") + RIG.camera_centre("right")) + 0.35 * RIG.viewing_axis()
         if np.linalg.norm(face[:3, 3] - working_point) > LASER_REACH_M:
             return {"ok": False, "error": "no cross found: the stripes miss the part"}
@@ -136,7 +136,7 @@ class Scene:
         self.recognized += 1
         seen = self.base_T_face.copy()
         seen[:3, 3] += self.recognizer_offset
-        face = self.camera_T_face(seen)
+        face = self.in_camera(seen)
         return {"ok": True, "objects": [{"part": "bobbin", "position": face[:3, 3].tolist(),
                                          "normal": face[:3, 2].tolist(), "fitness": 0.95}]}
 

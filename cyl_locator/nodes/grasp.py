@@ -16,7 +16,7 @@ import math
 import threading
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.client import Client
@@ -25,6 +25,7 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from cyl_locator.calibration.handeye_file import load_handeye
+from cyl_locator.nodes.measuring_node import publish_status
 from cyl_locator.nodes.messages import face_pose
 from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
@@ -188,8 +189,6 @@ class Grasp(Node):
                                         Header(stamp=self.get_clock().now().to_msg(), frame_id="base")))
 
     def _diagnostics(self) -> None:
-        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: pick cell",
-                                  hardware_id=self.p["robot_host"])
         values = {"state": self.state_text, "last_cycle_s": f"{self.last_cycle_s:.2f}", "last_error": self.last_error,
                   "robot_link": "up" if self.robot.connected else "down",
                   "laser": "none" if self.laser is None else LASER_STATES[self.laser.state]}
@@ -200,10 +199,8 @@ class Grasp(Node):
                               program_running=state.program_running)
             except URError as err:
                 values["robot_link"] = f"error: {err}"
-        status.level = DiagnosticStatus.WARN if self.state_text.startswith("fault") else DiagnosticStatus.OK
-        status.message = self.state_text
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        self.diag_pub.publish(DiagnosticArray(header=Header(stamp=self.get_clock().now().to_msg()), status=[status]))
+        level = DiagnosticStatus.WARN if self.state_text.startswith("fault") else DiagnosticStatus.OK
+        publish_status(self, self.diag_pub, "pick cell", self.p["robot_host"], level, self.state_text, values)
 
     def close(self) -> None:
         """Laser off, robot link closed."""

@@ -46,11 +46,45 @@ def pairing_parameters(capture_default: str = "camera_driver/capture") -> tuple[
 
 @dataclass
 class Waiter:
-    """A request waiting for a result on a pair stamped at or after ``after_ns``."""
+    """A request waiting for a result on data stamped at or after ``after_ns``."""
 
     after_ns: int
     done: threading.Event = field(default_factory=threading.Event)
     reply: dict | None = None
+
+
+class Waiters:
+    """Requests waiting for the result of data (a pair, a cloud) stamped after they came (ns, wall clock)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._waiting: list[Waiter] = []
+
+    def add(self) -> Waiter:
+        """A waiter for data stamped from now on."""
+        waiter = Waiter(after_ns=time.time_ns())
+        with self._lock:
+            self._waiting.append(waiter)
+        return waiter
+
+    def wanted(self, stamp_ns: int) -> bool:
+        """Whether a request waits for data with this stamp."""
+        with self._lock:
+            return any(w.after_ns <= stamp_ns for w in self._waiting)
+
+    def deliver(self, stamp_ns: int, reply: dict) -> None:
+        """Hand ``reply`` to every request that waits for data with this stamp."""
+        with self._lock:
+            for waiter in [w for w in self._waiting if w.after_ns <= stamp_ns]:
+                waiter.reply = reply
+                waiter.done.set()
+                self._waiting.remove(waiter)
+
+    def remove(self, waiter: Waiter) -> None:
+        """Forget a request that gave up."""
+        with self._lock:
+            if waiter in self._waiting:
+                self._waiting.remove(waiter)
 
 
 class PairWorker:
@@ -68,7 +102,7 @@ class PairWorker:
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._pending: deque[tuple[Frame, Frame]] = deque()
-        self._waiters: list[Waiter] = []
+        self.waiters = Waiters()
         self._running = True
         qos = qos_profile_sensor_data if p["image_qos"] == "sensor_data" else QoSProfile(depth=5)
         events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
@@ -93,7 +127,7 @@ class PairWorker:
         if pair is None:
             return
         with self._lock:
-            if not self._continuous() and not any(w.after_ns <= pair[0].stamp_ns for w in self._waiters):
+            if not self._continuous() and not self.waiters.wanted(pair[0].stamp_ns):
                 return
             if len(self._pending) == PENDING_PAIRS:
                 self._pending.popleft()
@@ -109,18 +143,11 @@ class PairWorker:
                 if not self._running:
                     return
                 left, right = self._pending.popleft()
-            reply = self._process(left, right)
-            with self._lock:
-                for waiter in [w for w in self._waiters if w.after_ns <= left.stamp_ns]:
-                    waiter.reply = reply
-                    waiter.done.set()
-                    self._waiters.remove(waiter)
+            self.waiters.deliver(left.stamp_ns, self._process(left, right))
 
     def wait_for_result(self, timeout_s: float, on_demand: bool) -> tuple[dict | None, str]:
         """(reply, '') for a pair stamped after this call, or (None, why not) within ``timeout_s``."""
-        waiter = Waiter(after_ns=time.time_ns())
-        with self._lock:
-            self._waiters.append(waiter)
+        waiter = self.waiters.add()
         deadline = time.monotonic() + timeout_s
         reason = ""
         if on_demand and self.capture_client is not None:
@@ -131,9 +158,7 @@ class PairWorker:
                     waiter.done.wait(timeout=max(0.0, min(CAPTURE_RETRY_S, deadline - time.monotonic())))
         if not reason and not waiter.done.wait(timeout=max(0.0, deadline - time.monotonic())):
             reason = self._no_result_reason(timeout_s)
-        with self._lock:
-            if waiter in self._waiters:
-                self._waiters.remove(waiter)
+        self.waiters.remove(waiter)
         return (None, reason) if reason else (waiter.reply, "")
 
     def _request_capture(self, deadline: float) -> str:

@@ -10,25 +10,23 @@ recognised part: origin at its face centre, z along the outward face normal), ``
 """
 
 import json
-import threading
 import time
+from typing import ClassVar
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point, PoseStamped, Vector3
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.node import Node
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import ColorRGBA, Header, String
-from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from cyl_locator.capture.stereo_sync import Frame
-from cyl_locator.nodes.image_encoding import EncodingError, to_bgr_or_mono
+from cyl_locator.locate.failure import LocateFailure
+from cyl_locator.locate.pipeline import gray8
+from cyl_locator.nodes.measuring_node import MeasuringNode, mode_parameter, stamped
 from cyl_locator.nodes.messages import cloud_points, face_pose, stamp_ns
-from cyl_locator.nodes.pair_worker import PairWorker, pairing_parameters
-from cyl_locator.nodes.parameters import declare, log_parameters
-from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
+from cyl_locator.nodes.pair_worker import Waiters, pairing_parameters
+from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS
 from cyl_locator.nodes.runner import run
 from cyl_locator.parameter_spec import Param
 from cyl_locator.parts import load_parts
@@ -37,15 +35,12 @@ from cyl_locator.recognition.pipeline import Estimate, Recognition, from_match
 from cyl_locator.recognition.recognize import Settings, recognize
 from cyl_locator.recognition.templates import TemplateDatabase
 
-MODES = ("on_demand", "continuous")
-
 
 def parameter_table() -> tuple[Param, ...]:
     """The recognizer's parameters (defaults as in config/recognizer.yaml)."""
     return (
         *CALIBRATION_PARAMS,
-        Param("mode", "on_demand", "on_demand: recognise only for ~/recognize; continuous: every pair (about 0.3 s "
-              "each)", choices=MODES),
+        mode_parameter("on_demand", "every pair (about 0.3 s each)", "recognise only for ~/recognize"),
         Param("recognize_timeout_s", 20.0, "~/recognize gives up after this long without a fresh result (s)",
               low=0.5, high=300.0),
         *pairing_parameters(),
@@ -69,59 +64,56 @@ def _vector(e: Estimate) -> dict:
     return {"position": [float(v) for v in e.centre], "normal": [float(v) for v in e.normal]}
 
 
-class Recognizer(Node):
+class Recognizer(MeasuringNode):
     """The recognizer node; ``close`` stops the worker thread."""
 
+    WHAT = "coarse recognizer"
+    EMPTY: ClassVar[dict] = {"objects": []}
+
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("recognizer", **kwargs)
-        self.p = declare(self, parameter_table())
-        log_parameters(self, self.p)
+        super().__init__("recognizer", parameter_table(), "~/recognize", "recognize_timeout_s", **kwargs)
         if self.p["depth_min"] >= self.p["depth_max"]:
             raise ValueError("depth_min must be smaller than depth_max")
-        self.rig = load_rig_from(self.p)
         self.parts = load_parts(self.p["parts_file"] or None)
         database = TemplateDatabase.load(self.p["templates_file"]) if self.p["templates_file"] else None
         self.core = part_recognizer(self.rig, self.parts, database, Settings(min_fitness=self.p["min_fitness"]),
-                                         (self.p["depth_min"], self.p["depth_max"]))
-        self.processed, self.failures, self.last_error, self.last_time_ms = 0, 0, "", 0.0
+                                    (self.p["depth_min"], self.p["depth_max"]))
+        self.last_time_ms = 0.0
         self.pose_pub = self.create_publisher(PoseStamped, "~/pose", 10)
         self.detections_pub = self.create_publisher(String, "~/detections", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "~/markers", 2)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_service(Trigger, "~/recognize", self._on_recognize, callback_group=ReentrantCallbackGroup())
-        self.create_timer(self.p["diagnostics_period_s"], self._publish_diagnostics,
-                          callback_group=MutuallyExclusiveCallbackGroup())
-        self._cloud_lock = threading.Lock()
-        self._cloud_waiters: list[tuple[int, threading.Event, list]] = []
+        self._cloud_waiters = Waiters()
         if self.p["use_point_cloud"]:
             self.create_subscription(PointCloud2, "points", self._on_cloud, 2,
                                      callback_group=MutuallyExclusiveCallbackGroup())
-            self.pairs = None
         else:
-            self.pairs = PairWorker(self, self.p, self._process_pair, lambda: self.p["mode"] == "continuous",
-                                    "recognizer")
+            self.start_pairs()
         self.get_logger().info(f"recognizer ready: {len(self.core.database.templates)} templates of "
                                f"{', '.join(self.core.database.names)}, mode={self.p['mode']}")
 
-    # ---- recognition -------------------------------------------------------------------------------------
-    def _process_pair(self, left: Frame, right: Frame) -> dict:
-        header = Header(stamp=left.data.header.stamp, frame_id=left.data.header.frame_id)
+    def process(self, header: Header, images: list[np.ndarray] | None, error: str) -> dict:
+        """Recognise on one pair (both branches, fused) and publish; the detections JSON."""
+        if images is None:
+            return self._publish(header, None, error)
         try:
-            images = [to_bgr_or_mono(f.data) for f in (left, right)]
-        except EncodingError as err:
-            return self._publish(header, None, f"image not decodable: {err}")
-        gray = [i if i.ndim == 2 else i.mean(axis=2).astype(np.uint8) for i in images]
-        try:
-            result = self.core.recognize(gray[0], gray[1])
-        except (ValueError, np.linalg.LinAlgError) as err:
+            result = self.core.recognize(gray8(images[0], "left"), gray8(images[1], "right"))
+        except (LocateFailure, ValueError, np.linalg.LinAlgError) as err:
             return self._publish(header, None, f"recognition failed: {err}")
         return self._publish(header, result, "")
 
+    def wait_for_reply(self, timeout_s: float) -> tuple[dict | None, str]:
+        """The result of a pair, or with ``use_point_cloud`` of a cloud, captured after this call."""
+        if self.pairs is not None:
+            return super().wait_for_reply(timeout_s)
+        waiter = self._cloud_waiters.add()
+        if waiter.done.wait(timeout_s):
+            return waiter.reply, ""
+        self._cloud_waiters.remove(waiter)
+        return None, f"no point cloud on {self.resolve_topic_name('points')} within {timeout_s} s"
+
     def _on_cloud(self, msg: PointCloud2) -> None:
-        with self._cloud_lock:
-            wanted = self.p["mode"] == "continuous" or any(t <= stamp_ns(msg.header.stamp)
-                                                           for t, _, _ in self._cloud_waiters)
-        if not wanted:
+        stamp = stamp_ns(msg.header.stamp)
+        if self.p["mode"] != "continuous" and not self._cloud_waiters.wanted(stamp):
             return
         header = Header(stamp=msg.header.stamp, frame_id=msg.header.frame_id)
         start = time.perf_counter()
@@ -134,17 +126,11 @@ class Recognizer(Node):
             objects = [from_match(m) for m in matches]
             reply = self._publish(header, Recognition(objects, len(seg.clusters), len(points),
                                                       {"3d": 1000 * (time.perf_counter() - start)}), "")
-        with self._cloud_lock:
-            for waiter in [w for w in self._cloud_waiters if w[0] <= stamp_ns(msg.header.stamp)]:
-                waiter[2].append(reply)
-                waiter[1].set()
-                self._cloud_waiters.remove(waiter)
+        self._cloud_waiters.deliver(stamp, reply)
 
     def _publish(self, header: Header, result: Recognition | None, error: str) -> dict:
         """Publish one recognition (or its failure) and return its JSON."""
-        self.processed += 1
-        reply = {"ok": False, "error": error, "frame_id": header.frame_id,
-                 "stamp": {"sec": header.stamp.sec, "nanosec": header.stamp.nanosec}, "objects": []}
+        reply = {"ok": False, "error": error, **stamped(header), "objects": []}
         if result is not None:
             objects = sorted(result.objects, key=lambda o: float(np.linalg.norm(o.fused.centre)))
             reply.update(ok=bool(objects), error="" if objects else "no part recognised "
@@ -161,9 +147,7 @@ class Recognizer(Node):
                 self.pose_pub.publish(face_pose(objects[0].fused.centre, objects[0].fused.normal, header))
                 self.marker_pub.publish(self._markers(objects, header))
             self.last_time_ms = sum(result.timings_ms.values())
-        if not reply["ok"]:
-            self.failures += 1
-            self.last_error = reply["error"]
+        self.record(reply)
         self.detections_pub.publish(String(data=json.dumps(reply)))
         return reply
 
@@ -185,37 +169,13 @@ class Recognizer(Node):
             markers += [body, label]
         return MarkerArray(markers=[Marker(header=header, action=Marker.DELETEALL), *markers])
 
-    def _on_recognize(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        timeout = self.p["recognize_timeout_s"]
-        if self.pairs is not None:
-            reply, reason = self.pairs.wait_for_result(timeout, self.p["mode"] == "on_demand")
-        else:
-            done, box = threading.Event(), []
-            with self._cloud_lock:
-                self._cloud_waiters.append((time.time_ns(), done, box))
-            reply, reason = (box[0], "") if done.wait(timeout) else \
-                (None, f"no point cloud on {self.resolve_topic_name('points')} within {timeout} s")
-        if reason:
-            response.success, response.message = False, json.dumps({"ok": False, "error": reason, "objects": []})
-        else:
-            response.success, response.message = bool(reply["ok"]), json.dumps(reply)
-        return response
-
-    def _publish_diagnostics(self) -> None:
-        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: coarse recognizer",
-                                  hardware_id=self.rig.source)
+    def status(self) -> tuple[int, str, dict]:
+        """Counts, the last recognition's time and error; a warning while every recognition failed."""
         values = {"processed": self.processed, "failures": self.failures, "last_time_ms": round(self.last_time_ms),
                   "templates": len(self.core.database.templates), "last_error": self.last_error}
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        status.level = DiagnosticStatus.WARN if self.processed and self.failures == self.processed else \
-            DiagnosticStatus.OK
-        status.message = f"no recognition succeeded: {self.last_error}" if status.level else "ok"
-        self.diag_pub.publish(DiagnosticArray(header=Header(stamp=self.get_clock().now().to_msg()), status=[status]))
-
-    def close(self) -> None:
-        """Stop the worker thread."""
-        if self.pairs is not None:
-            self.pairs.close()
+        if self.processed and self.failures == self.processed:
+            return DiagnosticStatus.WARN, f"no recognition succeeded: {self.last_error}", values
+        return DiagnosticStatus.OK, "ok", values
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,0 +1,117 @@
+"""What the locator and the recognizer share: a node that measures on stereo pairs, on request or continuously.
+
+The base declares the node's parameters, loads the rig and, once the subclass is set up
+(:meth:`MeasuringNode.start_pairs`), pairs the images and runs ``process`` on each pair on a worker thread
+with the images decoded. Its Trigger service answers with the result of a pair captured after the request
+(the JSON in ``message``, ``success`` = the result's ``ok``). It counts results and publishes /diagnostics
+with the subclass's ``status``. :func:`publish_status` is the diagnostics skeleton every node uses.
+"""
+
+import json
+from typing import Any, ClassVar
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from std_msgs.msg import Header
+from std_srvs.srv import Trigger
+
+from cyl_locator.capture.stereo_sync import Frame
+from cyl_locator.nodes.image_encoding import EncodingError, to_bgr_or_mono
+from cyl_locator.nodes.pair_worker import PairWorker
+from cyl_locator.nodes.parameters import declare, log_parameters
+from cyl_locator.nodes.rig_parameters import load_rig_from
+from cyl_locator.parameter_spec import Param
+
+MODES = ("continuous", "on_demand")
+
+
+def mode_parameter(default: str, continuous: str, on_demand: str) -> Param:
+    """The ``mode`` parameter: what each mode does in this node."""
+    return Param("mode", default, f"continuous: {continuous}; on_demand: {on_demand}", choices=MODES)
+
+
+def stamped(header: Header) -> dict:
+    """The frame and stamp of a result, as its JSON carries them."""
+    return {"frame_id": header.frame_id, "stamp": {"sec": header.stamp.sec, "nanosec": header.stamp.nanosec}}
+
+
+def publish_status(node: Node, publisher: Publisher, what: str, hardware_id: str, level: int, message: str,
+                   values: dict[str, Any]) -> None:
+    """One DiagnosticStatus named ``<node's full name>: <what>``, stamped now."""
+    status = DiagnosticStatus(name=f"{node.get_fully_qualified_name()}: {what}", hardware_id=hardware_id,
+                              level=level, message=message,
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+    publisher.publish(DiagnosticArray(header=Header(stamp=node.get_clock().now().to_msg()), status=[status]))
+
+
+class MeasuringNode(Node):
+    """Subclasses set WHAT (the diagnostics name), ``process``, ``status`` and, for failures, EMPTY."""
+
+    WHAT = ""
+    EMPTY: ClassVar[dict[str, Any]] = {}  # keys of a reply that found nothing (e.g. an empty object list)
+
+    def __init__(self, name: str, table: tuple[Param, ...], service: str, timeout_parameter: str,
+                 **kwargs: object) -> None:
+        super().__init__(name, **kwargs)
+        self.p = declare(self, table)
+        log_parameters(self, self.p)
+        self.rig = load_rig_from(self.p)
+        self.processed, self.failures, self.undecodable, self.last_error = 0, 0, 0, ""
+        self.pairs: PairWorker | None = None
+        self._timeout_parameter = timeout_parameter
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_service(Trigger, service, self._on_request, callback_group=ReentrantCallbackGroup())
+        self.create_timer(self.p["diagnostics_period_s"], self._publish_diagnostics,
+                          callback_group=MutuallyExclusiveCallbackGroup())
+
+    def start_pairs(self) -> None:
+        """Subscribe to the images and start the worker (call once the node can process)."""
+        self.pairs = PairWorker(self, self.p, self._on_pair, lambda: self.p["mode"] == "continuous", self.get_name())
+
+    def process(self, header: Header, images: list[np.ndarray] | None, error: str) -> dict:
+        """Measure on one pair (left, right; None with the decoding ``error``) and publish; the reply JSON."""
+        raise NotImplementedError
+
+    def status(self) -> tuple[int, str, dict[str, Any]]:
+        """The diagnostics level, message and values now."""
+        raise NotImplementedError
+
+    def wait_for_reply(self, timeout_s: float) -> tuple[dict | None, str]:
+        """(reply, '') of a pair captured after this call, or (None, why not)."""
+        return self.pairs.wait_for_result(timeout_s, self.p["mode"] == "on_demand")
+
+    def record(self, reply: dict) -> None:
+        """Count a reply (failures with their reason)."""
+        self.processed += 1
+        if not reply["ok"]:
+            self.failures += 1
+            self.last_error = reply["error"]
+
+    def _on_pair(self, left: Frame, right: Frame) -> dict:
+        header = Header(stamp=left.data.header.stamp, frame_id=left.data.header.frame_id)
+        try:
+            images, error = [to_bgr_or_mono(f.data) for f in (left, right)], ""
+        except EncodingError as err:
+            self.undecodable += 1
+            images, error = None, f"image not decodable: {err}"
+        return self.process(header, images, error)
+
+    def _on_request(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        reply, reason = self.wait_for_reply(self.p[self._timeout_parameter])
+        if reason:
+            response.success, response.message = False, json.dumps({"ok": False, "error": reason, **self.EMPTY})
+        else:
+            response.success, response.message = bool(reply["ok"]), json.dumps(reply)
+        return response
+
+    def _publish_diagnostics(self) -> None:
+        level, message, values = self.status()
+        publish_status(self, self.diag_pub, self.WHAT, self.rig.source, level, message, values)
+
+    def close(self) -> None:
+        """Stop the worker thread."""
+        if self.pairs is not None:
+            self.pairs.close()
