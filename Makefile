@@ -10,11 +10,22 @@ DEMO_OUT ?= demo_output
 
 venv: $(STAMP)
 
-# Re-installs only when the pinned requirements or the package metadata change.
-$(STAMP): requirements.txt setup.py setup.cfg package.xml
+INTERFACES := $(wildcard cyl_locator_interfaces/*.txt cyl_locator_interfaces/*.xml cyl_locator_interfaces/msg/*.msg \
+	cyl_locator_interfaces/srv/*.srv)
+# The venv is an install prefix like the ROS wheels in it: the typed interfaces are built and installed into it.
+ROS_ENV := AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) CMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) PATH=$(CURDIR)/$(BIN):$$PATH
+
+# Re-installs only when the pinned requirements, the package metadata or the interfaces change.
+$(STAMP): requirements.txt setup.py setup.cfg package.xml $(INTERFACES)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --use-pep517 -e .
+	mkdir -p build
+	$(ROS_ENV) $(BIN)/cmake -S cyl_locator_interfaces -B build/interfaces -DCMAKE_INSTALL_PREFIX=$(CURDIR)/$(VENV) \
+		-DPython3_EXECUTABLE=$(CURDIR)/$(BIN)/python -DBUILD_TESTING=OFF > build/interfaces.log 2>&1 \
+		|| (cat build/interfaces.log; exit 1)
+	$(ROS_ENV) $(BIN)/cmake --build build/interfaces -j2 >> build/interfaces.log 2>&1 || (cat build/interfaces.log; exit 1)
+	$(BIN)/cmake --install build/interfaces >> build/interfaces.log 2>&1 || (cat build/interfaces.log; exit 1)
 	touch $(STAMP)
 
 lint: venv

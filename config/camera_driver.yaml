@@ -21,6 +21,10 @@
       seed: 0
       laser_on: true            # laser state when laser_state_file is empty
       laser_state_file: ""      # state file of cyl-laser-sim (--state-file): stripes follow the serial switch
+      robot_host: ""            # world mode: the arm simulator (cyl-ursim) carrying the camera; empty: off
+      world_file: ""            # world mode: cyl-ursim's world file (the part's pose in base)
+      tcp_T_camera: [-0.035, 0.075, -0.09, 0.0, 0.0, 0.0]   # world mode: the TRUE hand-eye (UR pose vector)
+      cell_truth: ""            # world mode: a simulated cell's hidden truth (cyl-ursim --cell-truth)
     opencv:
       left_device: "0"          # index (/dev/videoN) or path
       right_device: "1"

@@ -4,6 +4,8 @@
     robot_host: 127.0.0.1
     handeye_file: ""                   # empty: config/handeye.yaml (tcp_T_camera)
     calibration_file: ""               # the stereo rig (for the working point); empty: config/stereo.yaml
+    camera_info_left: ""               # or a ROS camera_info pair instead of calibration_file
+    camera_info_right: ""
     working_distance: 0.35             # face distance from the rig at the view pose
     tcp: [0.0, 0.0, 0.15, 0.0, 0.0, 0.0]          # TCP on the flange, set on the robot
     # view_pose: [x, y, z, rx, ry, rz]            # unset: derived from the expected face pose

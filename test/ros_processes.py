@@ -10,16 +10,21 @@ import subprocess
 import sys
 from pathlib import Path
 
-from cyl_locator.nodes.ros_client import RosClient as Client  # noqa: F401 (the tests' client)
+from rcl_interfaces.srv import GetParameters
+from rclpy.parameter import parameter_value_to_python
+
+from cyl_locator.nodes.ros_client import RosClient as Client
+from cyl_locator.parameter_spec import Unset
 
 BIN = Path(sys.executable).parent
 
 
-def spawn(executable: str, namespace: str, *params: str, log: Path, params_file: Path | None = None
-          ) -> subprocess.Popen:
-    """Start a console script with ``--ros-args -r __ns:=<namespace> [--params-file F] -p <param> ...``."""
+def spawn(executable: str, namespace: str, *params: str, log: Path, params_file: Path | None = None,
+          name: str | None = None) -> subprocess.Popen:
+    """Start a console script with ``--ros-args [-r __node:=<name>] -r __ns:=<namespace> [--params-file F] -p ...``."""
     assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-    args = [str(BIN / executable), "--ros-args", "-r", f"__ns:={namespace}"]
+    args = [str(BIN / executable), "--ros-args", *(["-r", f"__node:={name}"] if name else []),
+            "-r", f"__ns:={namespace}"]
     if params_file is not None:
         args += ["--params-file", str(params_file)]
     for p in params:
@@ -38,3 +43,20 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
             proc.kill()
             proc.wait(timeout=timeout)
     return proc.returncode
+
+
+def run_time_parameters(client: Client, node: str, table: tuple) -> dict:
+    """The values of ``node``'s parameters that may change at run time (not read-only), by name.
+
+    Parameters declared unset are left out: asking for one makes rclpy answer with no values at all.
+    """
+    names = [p.name for p in table if not p.read_only and not isinstance(p.default, Unset)]
+    reply = client.call(GetParameters, f"{node}/get_parameters", GetParameters.Request(names=names))
+    values = {name: parameter_value_to_python(v) for name, v in zip(names, reply.values, strict=True)}
+    return values
+
+
+def restore_parameters(client: Client, node: str, values: dict) -> None:
+    """Set ``node``'s parameters back to ``values`` (from :func:`run_time_parameters`)."""
+    results = client.set_parameters(node, **{k.replace(".", "__"): v for k, v in values.items()})
+    assert all(r.successful for r in results), [r.reason for r in results if not r.successful]

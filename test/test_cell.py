@@ -10,9 +10,11 @@ import time
 
 import numpy as np
 import pytest
-from ros_processes import Client
+from cyl_locator_interfaces.srv import Pick
+from ros_processes import Client, restore_parameters, run_time_parameters
 from std_srvs.srv import Trigger
 
+from cyl_locator.nodes.grasp import parameter_table
 from cyl_locator.sim.cell import Cell
 
 TRUE_FACE = [-0.447, -0.252, 0.12, 0.0, 0.0, 0.4]  # a bobbin standing on the table, 3 mm / 2 mm off nominal
@@ -32,6 +34,17 @@ def cell(tmp_path_factory):
     c.close()
 
 
+@pytest.fixture(autouse=True)
+def fresh_cell(cell):
+    """Each test starts from the cell as it came up: no faults, the grasp node's parameters as started."""
+    c, client = cell
+    started = run_time_parameters(client, "/grasp", parameter_table())
+    yield
+    c.robot(cmd="clear")
+    c.laser_fault("none")
+    restore_parameters(client, "/grasp", started)
+
+
 def test_a_full_pick_cycle_grasps_and_places_the_part(cell):
     c, client = cell
     assert c.robot(cmd="set_part", name="bobbin", face_pose=TRUE_FACE)["ok"]
@@ -43,6 +56,17 @@ def test_a_full_pick_cycle_grasps_and_places_the_part(cell):
     assert world["last_grasp"]["success"] and world["last_grasp"]["lateral_error_m"] < 5e-4
     assert not world["holding"] and abs(world["face_pose"][0] - (-0.25)) < 0.002  # released at the place pose
     assert all(c.alive().values())
+
+
+def test_the_typed_pick_service_runs_the_same_cycle(cell):
+    c, client = cell
+    assert c.robot(cmd="set_part", name="bobbin", face_pose=TRUE_FACE)["ok"]
+    response = client.call(Pick, "/grasp/pick_part", Pick.Request(), timeout=120.0)
+    assert response.success and (response.step, response.reason) == ("", ""), response.reason
+    face = response.face_pose.position
+    assert np.linalg.norm(np.array([face.x, face.y, face.z]) - TRUE_FACE[:3]) < 2e-4
+    assert response.part == "bobbin" and not response.coarse and not response.dry_run and response.cycle_time > 1.0
+    assert c.robot(cmd="state")["last_grasp"]["success"]
 
 
 @pytest.mark.parametrize(("fault", "step", "words"), [
@@ -65,13 +89,8 @@ def test_doubtful_cycles_stop_safely_with_the_reason(cell, fault, step, words):
         assert client.set_parameters("/grasp", workspace_min=[-0.8, -0.8, 0.115])[0].successful
     if fault == "low_score":  # a job that trusts only near-perfect measurements
         assert client.set_parameters("/grasp", min_score=0.99)[0].successful
-    tcp_before = None
-    try:
-        ok, reply = call(client, "pick")
-        tcp_before = c.robot(cmd="state")["tcp_pose"]
-    finally:
-        c.laser_fault("none")
-        client.set_parameters("/grasp", max_offset_m=0.035, workspace_min=[-0.8, -0.8, 0.01], min_score=0.5)
+    ok, reply = call(client, "pick")
+    tcp_before = c.robot(cmd="state")["tcp_pose"]
     assert not ok and reply["step"] == step and words in reply["error"], reply
     world = c.robot(cmd="state")
     assert not world["gripper_closed"] and world["tcp_pose"] == tcp_before  # nothing moved after the refusal

@@ -7,9 +7,10 @@ import os
 
 import numpy as np
 import pytest
-from ros_processes import Client
+from ros_processes import Client, restore_parameters, run_time_parameters
 from std_srvs.srv import Trigger
 
+from cyl_locator.nodes.grasp import parameter_table
 from cyl_locator.robot.poses import from_pose_vector
 from cyl_locator.sim.cell import Cell
 
@@ -34,6 +35,17 @@ def cell(tmp_path_factory):
     yield c, client
     client.close()
     c.close()
+
+
+@pytest.fixture(autouse=True)
+def fresh_cell(cell):
+    """Each test starts from the cell as it came up: no faults, the grasp node's parameters as started."""
+    c, client = cell
+    started = run_time_parameters(client, "/grasp", parameter_table())
+    yield
+    c.robot(cmd="clear")
+    c.laser_fault("none")
+    restore_parameters(client, "/grasp", started)
 
 
 def test_a_part_out_of_the_lasers_reach_is_found_coarse_then_measured_and_picked(cell):
@@ -62,10 +74,7 @@ def test_no_part_in_the_search_range_stops_before_any_move_toward_it(cell, offse
     face = None if offset is None else face_at(*offset)
     c.robot(cmd="set_part", name="bobbin", face_pose=face)
     assert client.set_parameters("/grasp", search_radius_m=search_radius)[0].successful
-    try:
-        ok, reply = call(client, "pick")
-    finally:
-        client.set_parameters("/grasp", search_radius_m=0.15)
+    ok, reply = call(client, "pick")
     assert not ok and reply["step"] == "recognize" and "measurement refused" in reply["error"], reply
     assert words in reply["error"], reply
     world = c.robot(cmd="state")

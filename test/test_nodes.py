@@ -7,6 +7,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from cyl_locator_interfaces.msg import FaceMeasurement
+from cyl_locator_interfaces.srv import Measure
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.duration import Duration
@@ -69,6 +71,22 @@ def test_measure_returns_the_true_pose_from_a_fresh_pair(cell):
     true_normal = rotation_of(truth.pose.orientation)[:, 2]
     assert np.degrees(np.arccos(min(1.0, np.dot(reply["normal"], true_normal)))) < 0.5
     assert reply["part"] == "cloth_roll" and abs(reply["radius"] - 0.055) < 3e-4  # measured, not looked up
+
+
+def test_the_typed_measurement_carries_what_the_json_does(cell):
+    client = cell["client"]
+    measurements = client.subscribe(FaceMeasurement, "/t1/locator/measurement")
+    response = client.call(Measure, "/t1/locator/measure_face", Measure.Request(), timeout=30.0)
+    assert response.success and response.reason == "", response.reason
+    m = response.measurement
+    truth = truth_at(cell, {"sec": m.header.stamp.sec, "nanosec": m.header.stamp.nanosec})
+    centre = np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z])
+    assert np.linalg.norm(centre - [truth.pose.position.x, truth.pose.position.y, truth.pose.position.z]) < 2e-4
+    assert np.allclose(rotation_of(m.pose.orientation)[:, 2], [m.normal.x, m.normal.y, m.normal.z], atol=1e-9)
+    assert m.ok and m.part == "cloth_roll" and abs(m.radius - 0.055) < 3e-4 and m.method.startswith("laser")
+    assert 0.5 <= m.score <= 1.0 and 0 < m.skew_gap < 1e-4 and m.header.frame_id == "left_camera_optical_frame"
+    client.spin_until(lambda: any(x.header.stamp == m.header.stamp for x in measurements), 10.0,
+                      "the same measurement on ~/measurement")
 
 
 def test_pose_topic_carries_the_face_frame(cell):

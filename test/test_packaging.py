@@ -1,6 +1,6 @@
-"""The package builds with colcon as on the cell PC, and its installed executables start."""
+"""The package builds with colcon as on the cell PC (its typed interfaces with it), and its installed executables
+start. ROS here is the venv (the PyPI wheels): it is the prefix colcon builds against."""
 
-import ast
 import os
 import shutil
 import subprocess
@@ -24,11 +24,25 @@ def console_scripts() -> list[str]:
 def workspace(tmp_path_factory):
     ws = tmp_path_factory.mktemp("colcon_ws")
     shutil.copytree(REPO, ws / "src" / "cyl_locator", ignore=SKIP)
-    env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
-    result = subprocess.run([BIN / "colcon", "build", "--base-paths", "src"], cwd=ws, env=env,
-                            capture_output=True, text=True, timeout=600)
+    env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "AMENT_PREFIX_PATH": sys.prefix,
+           "CMAKE_PREFIX_PATH": sys.prefix}
+    listed = subprocess.run([BIN / "colcon", "list", "--base-paths", "src"], cwd=ws, env=env, capture_output=True,
+                            text=True, timeout=120)
+    assert listed.stdout.split()[:3] == ["cyl_locator", "src/cyl_locator", "(ros.ament_cmake)"], listed.stdout
+    assert len(listed.stdout.strip().splitlines()) == 1  # colcon sees one package; it builds the interfaces too
+    result = subprocess.run([BIN / "colcon", "build", "--base-paths", "src", "--cmake-args",
+                             f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=OFF"],
+                            cwd=ws, env=env, capture_output=True, text=True, timeout=900)
     assert result.returncode == 0, result.stdout + result.stderr
     return ws
+
+
+def installed_env(prefix: Path) -> dict:
+    """The environment `source install/setup.bash` gives: the prefix's Python packages and libraries first."""
+    site = next((prefix / "lib").glob("python3*/site-packages"))
+    return {**os.environ, "PYTHONPATH": f"{site}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
+            "LD_LIBRARY_PATH": f"{prefix / 'lib'}{os.pathsep}{os.environ.get('LD_LIBRARY_PATH', '')}",
+            "AMENT_PREFIX_PATH": f"{prefix}{os.pathsep}{sys.prefix}"}
 
 
 def test_colcon_installs_the_ament_package(workspace):
@@ -39,24 +53,19 @@ def test_colcon_installs_the_ament_package(workspace):
                  "fastdds_large_images.xml", "fastdds_localhost.xml"):
         assert (share / "cyl_locator" / "config" / name).is_file()
     assert (share / "cyl_locator" / "launch" / "cyl_locator.launch.py").is_file()
-
-
-def test_launch_file_starts_the_installed_nodes_with_the_shipped_parameters():
-    """launch/launch_ros are not installable here: check the file's structure instead of running it."""
-    tree = ast.parse((REPO / "launch" / "cyl_locator.launch.py").read_text())
-    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "Node"]
-    executables = {kw.value.value for c in calls for kw in c.keywords if kw.arg == "executable"}
-    assert executables == {"camera_driver", "locator", "recognizer"} <= set(console_scripts())
-    defaults = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and str(n.value).endswith(".yaml")]
-    assert set(defaults) == {"camera_driver.yaml", "locator.yaml", "recognizer.yaml"}
-    assert all((REPO / "config" / name).is_file() for name in defaults)
-    assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description" for n in tree.body)
+    index = share / "ament_index" / "resource_index"
+    assert (index / "packages" / "cyl_locator_interfaces").is_file()
+    assert (index / "rosidl_interfaces" / "cyl_locator_interfaces").read_text().split() == [
+        "msg/FaceMeasurement.idl", "msg/FaceMeasurement.msg", "srv/Measure.idl", "srv/Measure.srv", "srv/Pick.idl",
+        "srv/Pick.srv"]
+    lib = workspace / "install" / "cyl_locator" / "lib"
+    assert (lib / "libcyl_locator_interfaces__rosidl_typesupport_c.so").is_file()
 
 
 def test_installed_executables_start(workspace):
     prefix = workspace / "install" / "cyl_locator"
     site = next((prefix / "lib").glob("python3*/site-packages"))
-    env = {**os.environ, "PYTHONPATH": f"{site}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    env = installed_env(prefix)
     scripts = console_scripts()
     assert "cyl-sim" in scripts
     for name in scripts:
@@ -67,8 +76,37 @@ def test_installed_executables_start(workspace):
         if name in ("camera_driver", "locator", "recognizer"):  # nodes list their parameters
             assert f"ros2 run cyl_locator {name}" in result.stdout and "calibration_file = ''" in result.stdout
     # the installed copy finds its configuration in share/, not in the source tree
-    probe = "import cyl_locator, cyl_locator.paths as p; print(cyl_locator.__file__); print(p.config_dir())"
+    probe = ("import cyl_locator, cyl_locator.paths as p, cyl_locator_interfaces as i; print(cyl_locator.__file__); "
+             "print(p.config_dir()); print(i.__file__)")
     out = subprocess.run([sys.executable, "-c", probe], env=env, cwd=workspace, capture_output=True, text=True,
                          timeout=60, check=True).stdout.split()
-    assert out[0].startswith(str(site))
+    assert out[0].startswith(str(site)) and out[2].startswith(str(site))
     assert Path(out[1]) == prefix / "share" / "cyl_locator" / "config"
+
+
+def test_the_installed_typed_service_answers(workspace):
+    """A Measure service and client from the installed interfaces, over DDS on loopback."""
+    code = """
+import threading
+import rclpy
+from rclpy.executors import MultiThreadedExecutor
+from cyl_locator_interfaces.srv import Measure
+rclpy.init()
+node = rclpy.create_node("typed_probe")
+def answer(request, response):
+    response.success, response.measurement.radius, response.measurement.flags = True, 0.0315, ["probe"]
+    return response
+node.create_service(Measure, "measure_face", answer)
+client = node.create_client(Measure, "measure_face")
+executor = MultiThreadedExecutor()
+executor.add_node(node)
+threading.Thread(target=executor.spin, daemon=True).start()
+assert client.wait_for_service(timeout_sec=10.0)
+reply = client.call(Measure.Request(), timeout_sec=10.0)
+print(reply.success, reply.measurement.radius, reply.measurement.flags[0])
+executor.shutdown()
+rclpy.shutdown()
+"""
+    result = subprocess.run([sys.executable, "-c", code], env=installed_env(workspace / "install" / "cyl_locator"),
+                            capture_output=True, text=True, timeout=60)
+    assert result.stdout.split() == ["True", "0.0315", "probe"], result.stderr

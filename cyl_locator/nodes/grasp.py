@@ -1,7 +1,8 @@
 """grasp: measures the part with the locator and picks it with a UR arm (ur_rtde), the laser on a serial line.
 
-Services: ``~/pick`` (std_srvs/Trigger, one full cycle), ``~/measure_in_base`` (measure only),
-``~/recover`` (after a fault: unlock the protective stop, restart the control script; an explicit step).
+Services: ``~/pick`` (std_srvs/Trigger, one full cycle; the JSON result in ``message``), ``~/pick_part``
+(cyl_locator_interfaces/Pick, the same cycle, typed), ``~/measure_in_base`` (measure only), ``~/recover``
+(after a fault: unlock the protective stop, restart the control script; an explicit step).
 Coarse to fine: when the locator finds no part at the view pose, or one outside the detection range, the
 recognizer (``recognizer_service``) looks from the overview pose and the rig moves over what it found.
 Topics: ``~/object_pose`` (geometry_msgs/PoseStamped, frame ``base``: the UR controller's base),
@@ -16,6 +17,7 @@ import math
 import threading
 
 import numpy as np
+from cyl_locator_interfaces.srv import Pick
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -30,6 +32,7 @@ from cyl_locator.nodes.messages import face_pose
 from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
+from cyl_locator.nodes.typed import pick_response
 from cyl_locator.parameter_spec import Param, Unset, finite_vector
 from cyl_locator.paths import config_file
 from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError
@@ -153,6 +156,8 @@ class Grasp(Node):
                              ("~/recover", self.cycle.recover)):
             self.create_service(Trigger, name, lambda rq, rs, action=action: self._serve(rs, action),
                                 callback_group=group)
+        self.create_service(Pick, "~/pick_part", lambda rq, rs: pick_response(self._run(self.cycle.pick), rs),
+                            callback_group=group)
         self.create_timer(1.0, self._diagnostics, callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(f"grasp ready: robot {self.p['robot_host']}, hand-eye {handeye_meta or 'file'}, "
                                f"laser {self.p['laser_port'] or 'none'}, dry_run={self.p['dry_run']}")
@@ -162,21 +167,24 @@ class Grasp(Node):
         client = self.create_client(Trigger, name, callback_group=MutuallyExclusiveCallbackGroup())
         return lambda timeout: _call(client, timeout)
 
-    def _serve(self, response: Trigger.Response, action) -> Trigger.Response:
+    def _run(self, action) -> dict:
+        """One action with the cell to itself: its result, or the failed step and why (after a safe stop)."""
         if not self._busy.acquire(blocking=False):
-            response.success, response.message = False, json.dumps({"ok": False, "error": "a cycle is running"})
-            return response
+            return {"ok": False, "error": "a cycle is running"}
         try:
             result = action(CycleSettings.from_values(self.p))
             self.last_cycle_s = result.get("cycle_s", self.last_cycle_s)
-            response.success, response.message = True, json.dumps(result)
+            return result
         except CycleError as err:
             self.last_error = str(err)
             self.cycle.abort(err)
-            response.success = False
-            response.message = json.dumps({"ok": False, "step": err.step, "error": err.reason})
+            return {"ok": False, "step": err.step, "error": err.reason}
         finally:
             self._busy.release()
+
+    def _serve(self, response: Trigger.Response, action) -> Trigger.Response:
+        result = self._run(action)
+        response.success, response.message = bool(result["ok"]), json.dumps(result)
         return response
 
     def _step(self, text: str) -> None:

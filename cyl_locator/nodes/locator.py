@@ -3,8 +3,10 @@
 Subscribes ``left/image_raw`` and ``right/image_raw`` (sensor-data QoS by default); publishes ``~/pose``
 (geometry_msgs/PoseStamped in the left optical frame: origin at the face centre, z along the outward
 normal, x = the camera x axis projected onto the face), ``~/result`` (std_msgs/String, the JSON of every
-measurement, failures included), ``~/debug_image`` (overlay, when subscribed), ``~/markers`` (RViz) and
-``/diagnostics``. Service ``~/measure`` (std_srvs/Trigger) measures on a pair captured after the request.
+measurement, failures included) and the same typed as ``~/measurement`` (cyl_locator_interfaces/
+FaceMeasurement), ``~/debug_image`` (overlay, when subscribed), ``~/markers`` (RViz) and ``/diagnostics``.
+Service ``~/measure`` (std_srvs/Trigger, the JSON in ``message``) measures on a pair captured after the
+request; ``~/measure_face`` (cyl_locator_interfaces/Measure) does the same, typed.
 The pipeline runs on a worker thread, so services and subscriptions stay responsive.
 """
 
@@ -16,8 +18,12 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from builtin_interfaces.msg import Time
+from cyl_locator_interfaces.msg import FaceMeasurement
+from cyl_locator_interfaces.srv import Measure
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import ReentrantCallbackGroup
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header, String
 from visualization_msgs.msg import MarkerArray
@@ -31,6 +37,7 @@ from cyl_locator.nodes.messages import face_markers, face_pose, stamp_ns
 from cyl_locator.nodes.pair_worker import pairing_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS
 from cyl_locator.nodes.runner import run
+from cyl_locator.nodes.typed import face_measurement
 from cyl_locator.parameter_spec import Param
 
 HISTORY = 50  # measurements the diagnostics statistics run over
@@ -80,6 +87,8 @@ class Locator(MeasuringNode):
         self.result_pub = self.create_publisher(String, "~/result", 10)
         self.debug_pub = self.create_publisher(Image, "~/debug_image", 2)
         self.marker_pub = self.create_publisher(MarkerArray, "~/markers", 2)
+        self.measurement_pub = self.create_publisher(FaceMeasurement, "~/measurement", 10)
+        self.create_service(Measure, "~/measure_face", self._on_measure_face, callback_group=ReentrantCallbackGroup())
         self.start_pairs()
         self.get_logger().info(f"locator ready: mode={self.p['mode']}, rig {self.rig.source}")
 
@@ -100,9 +109,21 @@ class Locator(MeasuringNode):
             self.pose_pub.publish(face_pose(result.position, result.normal, header))
             self.marker_pub.publish(face_markers(result.position, result.normal, result.radius, header))
         self.result_pub.publish(String(data=json.dumps(reply)))
+        self.measurement_pub.publish(face_measurement(reply, header))
         if images is not None and self.p["publish_debug_image"] and self.debug_pub.get_subscription_count():
             self.debug_pub.publish(array_to_image(draw(self.rig, images[0], images[1], result), header=header))
         return reply
+
+    def _on_measure_face(self, request: Measure.Request, response: Measure.Response) -> Measure.Response:
+        """~/measure as a typed service: the measurement of a pair captured after the request."""
+        reply, reason = self.wait_for_reply(self.p["measure_timeout_s"])
+        if reason:
+            response.success, response.reason = False, reason
+            return response
+        header = Header(stamp=Time(**reply["stamp"]), frame_id=reply["frame_id"])
+        response.success, response.reason = bool(reply["ok"]), reply.get("error", "")
+        response.measurement = face_measurement(reply, header)
+        return response
 
     def _doubt(self, result: LocateResult) -> str:
         """Why a pipeline result is not trusted after all (non-finite numbers, low score), or ''."""

@@ -1,0 +1,32 @@
+# cyl_locator for colcon (the cell PC): the typed interfaces, the Python package, its executables, config and
+# launch files. colcon finds only this top-level package in the repository, so this package builds the
+# interface package cyl_locator_interfaces (a CMake project and ament package of its own) beside itself;
+# both install into this package's prefix. setup.py is kept for the pip-installed development venv.
+cmake_minimum_required(VERSION 3.16)
+project(cyl_locator)
+
+find_package(ament_cmake REQUIRED)
+find_package(ament_cmake_python REQUIRED)
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+
+add_subdirectory(cyl_locator_interfaces)
+
+ament_python_install_package(${PROJECT_NAME})
+
+# the console scripts of setup.py, as executables under lib/cyl_locator (where `ros2 run` looks)
+execute_process(
+  COMMAND "${Python3_EXECUTABLE}" -c
+    "import ast, sys; t = ast.parse(open(sys.argv[1]).read()); print(';'.join(next(ast.literal_eval(k.value) for c in ast.walk(t) if isinstance(c, ast.Call) for k in c.keywords if k.arg == 'entry_points')['console_scripts']).replace(' ', ''))"
+    "${CMAKE_CURRENT_SOURCE_DIR}/setup.py"
+  OUTPUT_VARIABLE _scripts OUTPUT_STRIP_TRAILING_WHITESPACE COMMAND_ERROR_IS_FATAL ANY)
+foreach(_entry IN LISTS _scripts)
+  string(REGEX MATCH "^([^=]+)=([^:]+):(.+)$" _ "${_entry}")
+  set(_script "${CMAKE_CURRENT_BINARY_DIR}/scripts/${CMAKE_MATCH_1}")
+  file(WRITE "${_script}" "#!${Python3_EXECUTABLE}\nimport sys\n\nfrom ${CMAKE_MATCH_2} import ${CMAKE_MATCH_3}\n\nsys.exit(${CMAKE_MATCH_3}())\n")
+  install(PROGRAMS "${_script}" DESTINATION lib/${PROJECT_NAME})
+endforeach()
+
+install(DIRECTORY config launch DESTINATION share/${PROJECT_NAME} FILES_MATCHING PATTERN "*.yaml" PATTERN "*.xml"
+        PATTERN "*.launch.py")
+
+ament_package()

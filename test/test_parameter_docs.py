@@ -1,0 +1,47 @@
+"""One source for every parameter: each node's table in the code, its config/*.yaml and doc/nodes.md agree."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from cyl_locator.parameter_spec import Unset
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tools"))
+import parameter_docs  # noqa: E402
+
+
+def flat(tree: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+@pytest.mark.parametrize("node", parameter_docs.NODES)
+def test_the_shipped_yaml_sets_every_parameter_to_its_default(node):
+    shipped = flat(yaml.safe_load((REPO / "config" / f"{node}.yaml").read_text())["/**"]["ros__parameters"])
+    defaults = {p.name: p.default for p in parameter_docs.table(node) if not isinstance(p.default, Unset)}
+    assert shipped == defaults
+
+
+def test_doc_nodes_holds_the_generated_tables():
+    result = subprocess.run([sys.executable, str(REPO / "tools" / "parameter_docs.py"), "--check"],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    text = parameter_docs.DOC.read_text()
+    assert all(f"<!-- parameters: {node} -->" in text for node in parameter_docs.NODES)
+
+
+def test_a_changed_description_makes_the_doc_stale(monkeypatch):
+    text = parameter_docs.DOC.read_text()
+    original = parameter_docs.table
+    monkeypatch.setattr(parameter_docs, "table", lambda node: tuple(
+        p if p.name != "rate_hz" else type(p)(p.name, p.default, "changed", p.low, p.high) for p in original(node)))
+    assert parameter_docs.render(text) != text
