@@ -29,4 +29,9 @@ endforeach()
 install(DIRECTORY config launch DESTINATION share/${PROJECT_NAME} FILES_MATCHING PATTERN "*.yaml" PATTERN "*.xml"
         PATTERN "*.launch.py")
 
+if(BUILD_TESTING)  # colcon test: the pytest suite (lint included, test/test_lint.py)
+  find_package(ament_cmake_pytest REQUIRED)
+  ament_add_pytest_test(pytest test TIMEOUT 3600 WORKING_DIRECTORY "${CMAKE_CURRENT_SOURCE_DIR}")
+endif()
+
 ament_package()

@@ -1,4 +1,7 @@
-"""ament_python build of cyl_locator (colcon on the cell PC, editable pip install in .venv)."""
+"""The pip build of cyl_locator (the editable install in .venv); colcon on the cell PC builds CMakeLists.txt.
+
+Its console scripts are also the executables CMakeLists.txt installs under lib/cyl_locator.
+"""
 
 from glob import glob
 

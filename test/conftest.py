@@ -26,6 +26,23 @@ def pytest_report_header(config: pytest.Config) -> str:
             f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}")
 
 
+@pytest.fixture
+def fresh_cell(cell):
+    """A simulated-cell test starts from the cell as it came up: no faults, the grasp parameters as started.
+
+    For modules whose ``cell`` fixture is (Cell, client), marked ``usefixtures("fresh_cell")``.
+    """
+    from ros_processes import restore_parameters, run_time_parameters  # noqa: PLC0415 (ROS only where needed)
+
+    from cyl_locator.nodes.grasp import parameter_table  # noqa: PLC0415
+    c, client = cell
+    started = run_time_parameters(client, "/grasp", parameter_table())
+    yield
+    c.robot(cmd="clear")
+    c.laser_fault("none")
+    restore_parameters(client, "/grasp", started)
+
+
 @pytest.fixture(scope="session")
 def sim_config():
     """The simulator's default configuration and rig (1280 x 960)."""

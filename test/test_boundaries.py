@@ -1,9 +1,11 @@
-"""The product never enters the simulator: the lint rule that says so, and the imports a cell PC makes."""
+"""The product never enters the simulator: the lint rule that says so, and what a cell PC's nodes and tools load."""
 
 import subprocess
 import sys
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -30,13 +32,25 @@ def test_lint_lets_the_simulator_its_tools_and_the_tests_use_it(path):
     assert _lint(path, "from cyl_locator.sim.scene import Pose\n").returncode == 0
 
 
-def test_the_cell_pc_nodes_and_tools_load_no_simulator_module():
+def test_the_cell_pc_nodes_and_tools_load_no_simulator_module(tmp_path):
+    """Importing every node and tool, building every node's parameters and opening a files source loads the
+    simulated source's parameter description, nothing of the simulator itself."""
+    pair = tmp_path / "pair"
+    pair.mkdir()
+    for side in ("left", "right"):
+        cv2.imwrite(str(pair / f"{side}.png"), np.zeros((1, 1), np.uint8))
     code = ("import sys\n"
             "import cyl_locator.nodes.locator, cyl_locator.nodes.recognizer, cyl_locator.nodes.grasp\n"
             "import cyl_locator.nodes.camera_driver, cyl_locator.cli.locate, cyl_locator.cli.cloud\n"
             "import cyl_locator.cli.calibrate\n"
             "from cyl_locator.capture.sources import open_source\n"
+            "for node in (cyl_locator.nodes.locator, cyl_locator.nodes.recognizer, cyl_locator.nodes.grasp,\n"
+            "             cyl_locator.nodes.camera_driver):\n"
+            "    values = {p.name: p.default for p in node.parameter_table()}\n"
+            f"values.update(files_dir={str(tmp_path)!r})\n"
+            "source = open_source('files', values, None, print)\n"
+            "assert source.capture(lambda: 0).left.shape == (1, 1)\n"
             "print(sorted(m for m in sys.modules if m.startswith('cyl_locator.sim')))\n")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
-    assert result.stdout.strip() == "[]"
+    assert result.stdout.strip() == "['cyl_locator.sim', 'cyl_locator.sim.camera_parameters']"

@@ -11,13 +11,14 @@ import time
 import numpy as np
 import pytest
 from cyl_locator_interfaces.srv import Pick
-from ros_processes import Client, restore_parameters, run_time_parameters
+from ros_processes import Client
 from std_srvs.srv import Trigger
 
-from cyl_locator.nodes.grasp import parameter_table
 from cyl_locator.sim.cell import Cell
 
 TRUE_FACE = [-0.447, -0.252, 0.12, 0.0, 0.0, 0.4]  # a bobbin standing on the table, 3 mm / 2 mm off nominal
+
+pytestmark = pytest.mark.usefixtures("fresh_cell")  # conftest: each test from the cell as it came up
 
 
 def call(client: Client, service: str, timeout: float = 120.0) -> tuple[bool, dict]:
@@ -33,16 +34,6 @@ def cell(tmp_path_factory):
     client.close()
     c.close()
 
-
-@pytest.fixture(autouse=True)
-def fresh_cell(cell):
-    """Each test starts from the cell as it came up: no faults, the grasp node's parameters as started."""
-    c, client = cell
-    started = run_time_parameters(client, "/grasp", parameter_table())
-    yield
-    c.robot(cmd="clear")
-    c.laser_fault("none")
-    restore_parameters(client, "/grasp", started)
 
 
 def test_a_full_pick_cycle_grasps_and_places_the_part(cell):

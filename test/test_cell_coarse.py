@@ -7,14 +7,15 @@ import os
 
 import numpy as np
 import pytest
-from ros_processes import Client, restore_parameters, run_time_parameters
+from ros_processes import Client
 from std_srvs.srv import Trigger
 
-from cyl_locator.nodes.grasp import parameter_table
 from cyl_locator.robot.poses import from_pose_vector
 from cyl_locator.sim.cell import Cell
 
 NOMINAL = np.array([-0.45, -0.25, 0.12])
+
+pytestmark = pytest.mark.usefixtures("fresh_cell")  # conftest: each test from the cell as it came up
 
 
 def face_at(dx: float, dy: float) -> list[float]:
@@ -36,16 +37,6 @@ def cell(tmp_path_factory):
     client.close()
     c.close()
 
-
-@pytest.fixture(autouse=True)
-def fresh_cell(cell):
-    """Each test starts from the cell as it came up: no faults, the grasp node's parameters as started."""
-    c, client = cell
-    started = run_time_parameters(client, "/grasp", parameter_table())
-    yield
-    c.robot(cmd="clear")
-    c.laser_fault("none")
-    restore_parameters(client, "/grasp", started)
 
 
 def test_a_part_out_of_the_lasers_reach_is_found_coarse_then_measured_and_picked(cell):

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
 from ros_processes import Client, spawn, stop
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from cyl_locator.nodes.messages import stamp_ns
@@ -111,6 +112,9 @@ def launched(tmp_path_factory):
 def test_the_launched_nodes_measure_the_part_and_the_recognizer_answers(launched):
     client, procs, logs = launched
     truth = client.subscribe(PoseStamped, "/stereo/camera_driver/ground_truth")
+    results = client.subscribe(String, "/stereo/locator/result")
+    # the driver renders its first scene (seconds) and the locator starts: wait until pairs flow
+    client.spin_until(lambda: results, 120.0, "a first result on /stereo/locator/result")
     response = client.call(Trigger, "/stereo/locator/measure", Trigger.Request(), timeout=60.0)
     reply = json.loads(response.message)
     assert response.success and reply["ok"], reply

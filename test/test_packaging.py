@@ -31,18 +31,16 @@ def workspace(tmp_path_factory):
     assert listed.stdout.split()[:3] == ["cyl_locator", "src/cyl_locator", "(ros.ament_cmake)"], listed.stdout
     assert len(listed.stdout.strip().splitlines()) == 1  # colcon sees one package; it builds the interfaces too
     result = subprocess.run([BIN / "colcon", "build", "--base-paths", "src", "--cmake-args",
-                             f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=OFF"],
+                             f"-DPython3_EXECUTABLE={sys.executable}"],
                             cwd=ws, env=env, capture_output=True, text=True, timeout=900)
     assert result.returncode == 0, result.stdout + result.stderr
     return ws
 
 
-def installed_env(prefix: Path) -> dict:
-    """The environment `source install/setup.bash` gives: the prefix's Python packages and libraries first."""
-    site = next((prefix / "lib").glob("python3*/site-packages"))
-    return {**os.environ, "PYTHONPATH": f"{site}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
-            "LD_LIBRARY_PATH": f"{prefix / 'lib'}{os.pathsep}{os.environ.get('LD_LIBRARY_PATH', '')}",
-            "AMENT_PREFIX_PATH": f"{prefix}{os.pathsep}{sys.prefix}"}
+def sourced(workspace: Path, *command: object, **kw: object) -> subprocess.CompletedProcess:
+    """Run ``command`` after ``source install/setup.bash``, as on the cell PC."""
+    return subprocess.run(["bash", "-c", 'source install/setup.bash && exec "$@"', "sourced", *map(str, command)],
+                          cwd=workspace, capture_output=True, text=True, **kw)
 
 
 def test_colcon_installs_the_ament_package(workspace):
@@ -65,27 +63,31 @@ def test_colcon_installs_the_ament_package(workspace):
 def test_installed_executables_start(workspace):
     prefix = workspace / "install" / "cyl_locator"
     site = next((prefix / "lib").glob("python3*/site-packages"))
-    env = installed_env(prefix)
     scripts = console_scripts()
     assert "cyl-sim" in scripts
     for name in scripts:
         exe = prefix / "lib" / "cyl_locator" / name
         assert exe.is_file(), f"{name} not installed under lib/cyl_locator"
-        result = subprocess.run([exe, "--help"], env=env, cwd=workspace, capture_output=True, text=True, timeout=120)
+        result = sourced(workspace, exe, "--help", timeout=120)
         assert result.returncode == 0 and "usage" in result.stdout.lower(), result.stderr
         if name in ("camera_driver", "locator", "recognizer"):  # nodes list their parameters
             assert f"ros2 run cyl_locator {name}" in result.stdout and "calibration_file = ''" in result.stdout
     # the installed copy finds its configuration in share/, not in the source tree
     probe = ("import cyl_locator, cyl_locator.paths as p, cyl_locator_interfaces as i; print(cyl_locator.__file__); "
              "print(p.config_dir()); print(i.__file__)")
-    out = subprocess.run([sys.executable, "-c", probe], env=env, cwd=workspace, capture_output=True, text=True,
-                         timeout=60, check=True).stdout.split()
+    out = sourced(workspace, sys.executable, "-c", probe, timeout=60, check=True).stdout.split()
     assert out[0].startswith(str(site)) and out[2].startswith(str(site))
     assert Path(out[1]) == prefix / "share" / "cyl_locator" / "config"
 
 
+def test_colcon_test_runs_the_suite(workspace):
+    ctest = subprocess.run([BIN / "ctest", "-N"], cwd=workspace / "build" / "cyl_locator", capture_output=True,
+                           text=True, timeout=60)
+    assert "Test #1: pytest" in ctest.stdout and "Total Tests: 1" in ctest.stdout, ctest.stdout
+
+
 def test_the_installed_typed_service_answers(workspace):
-    """A Measure service and client from the installed interfaces, over DDS on loopback."""
+    """A Measure service and client from the installed interfaces (sourced), over DDS on loopback."""
     code = """
 import threading
 import rclpy
@@ -107,6 +109,5 @@ print(reply.success, reply.measurement.radius, reply.measurement.flags[0])
 executor.shutdown()
 rclpy.shutdown()
 """
-    result = subprocess.run([sys.executable, "-c", code], env=installed_env(workspace / "install" / "cyl_locator"),
-                            capture_output=True, text=True, timeout=60)
+    result = sourced(workspace, sys.executable, "-c", code, timeout=60)
     assert result.stdout.split() == ["True", "0.0315", "probe"], result.stderr

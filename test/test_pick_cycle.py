@@ -117,8 +117,6 @@ class Scene:
         return inverse(base_T_tcp @ TCP_T_CAMERA) @ base_T_face
 
     def measure(self, timeout: float) -> dict:
-        if self.service_missing:
-            raise ServiceError("service /stereo/locator/measure not available")
         if self.robot.drift_during_call:
             self.robot.q = self.robot.q + 0.001
         if not self.laser.state:
@@ -141,14 +139,25 @@ class Scene:
                                          "normal": face[:3, 2].tolist(), "fitness": 0.95}]}
 
 
+class StandInService:
+    def __init__(self, answer, scene: Scene, name: str) -> None:
+        self.call, self.scene, self.name = answer, scene, name
+
+    def wait(self) -> None:
+        if self.scene.service_missing:
+            raise ServiceError(f"service {self.name} not available")
+
+
 @pytest.fixture
 def cell():
     arm = Arm(tool0_T_tcp=from_pose_vector(defaults().tcp))
     robot, laser = StandInRobot(arm), StandInLaser()
     scene = Scene(robot, laser, face_transform([-0.447, -0.252, 0.12], [0.0, 0.0, 1.0]))
     steps, warnings = [], []
-    cycle = PickCycle(ArmSupervisor(robot, arm, sleep=lambda s: None), RIG, TCP_T_CAMERA, laser, scene.measure,
-                      scene.recognize, CycleEvents(step=steps.append, warning=warnings.append), sleep=lambda s: None)
+    measure = StandInService(scene.measure, scene, "/stereo/locator/measure")
+    recognize = StandInService(scene.recognize, scene, "/stereo/recognizer/recognize")
+    cycle = PickCycle(ArmSupervisor(robot, arm, sleep=lambda s: None), RIG, TCP_T_CAMERA, laser, measure, recognize,
+                      CycleEvents(step=steps.append, warning=warnings.append), sleep=lambda s: None)
     return cycle, robot, laser, scene, steps, warnings
 
 

@@ -1,8 +1,8 @@
 """The camera driver's sources of stereo pairs: replayed files, OpenCV devices, the simulator.
 
 Each source brings its own parameters (``files_*``, ``opencv.*``, ``sim.*``), all declared by the driver
-whatever the source. The simulated cell's source lives in the simulator (``cyl_locator.sim.camera_source``);
-this is the one place of the product that names it.
+whatever the source. The simulated cell's source lives in the simulator (``cyl_locator.sim.camera_source``,
+its parameters in ``cyl_locator.sim.camera_parameters``); this is the one place of the product that names it.
 """
 
 from collections.abc import Callable
@@ -17,15 +17,10 @@ from cyl_locator.parameter_spec import Param
 SOURCES = ("sim", "files", "opencv")
 
 
-def _sim() -> Any:
-    """The simulator's source module, imported only when asked for (a cell PC never runs the simulator)."""
-    from cyl_locator.sim import camera_source  # noqa: PLC0415, TID251 (the sim source's registration)
-    return camera_source
-
-
 def source_parameters() -> tuple[Param, ...]:
-    """The parameters of every source."""
-    return (*FILES_PARAMS, *_sim().PARAMETERS, *OPENCV_PARAMS)
+    """The parameters of every source (the simulated source's from their description, not the simulator)."""
+    from cyl_locator.sim.camera_parameters import PARAMETERS  # noqa: PLC0415, TID251 (the sim source's registration)
+    return (*FILES_PARAMS, *PARAMETERS, *OPENCV_PARAMS)
 
 
 def open_source(name: str, values: dict[str, Any], rig: StereoRig, warn: Callable[[str], None]) -> PairSource:
@@ -38,6 +33,7 @@ def open_source(name: str, values: dict[str, Any], rig: StereoRig, warn: Callabl
         return FilesSource(values)
     if name == "opencv":
         return OpenCVSource(values)
-    if name == "sim":
-        return _sim().SimSource(values, rig, warn)
+    if name == "sim":  # the simulator, imported only for this source
+        from cyl_locator.sim.camera_source import SimSource  # noqa: PLC0415, TID251 (the sim source's registration)
+        return SimSource(values, rig, warn)
     raise ValueError(f"unknown source {name!r}; one of {', '.join(SOURCES)}")

@@ -37,7 +37,7 @@ from cyl_locator.parameter_spec import Param, Unset, finite_vector
 from cyl_locator.paths import config_file
 from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError
 from cyl_locator.robot.laser import LaserError, LaserProtocol, LaserSwitch, SerialSettings
-from cyl_locator.robot.pick_cycle import CycleEvents, CycleSettings, PickCycle, Service, ServiceError
+from cyl_locator.robot.pick_cycle import CycleEvents, CycleSettings, PickCycle, ServiceError
 from cyl_locator.robot.poses import from_pose_vector
 from cyl_locator.robot.ur_client import URClient, URError
 from cyl_locator.robot.ur_kinematics import Arm
@@ -162,10 +162,9 @@ class Grasp(Node):
         self.get_logger().info(f"grasp ready: robot {self.p['robot_host']}, hand-eye {handeye_meta or 'file'}, "
                                f"laser {self.p['laser_port'] or 'none'}, dry_run={self.p['dry_run']}")
 
-    def _service(self, name: str) -> Service:
-        """A Trigger service as the cycle calls it: timeout (s) -> the reply's JSON (``ok`` false if refused)."""
-        client = self.create_client(Trigger, name, callback_group=MutuallyExclusiveCallbackGroup())
-        return lambda timeout: _call(client, timeout)
+    def _service(self, name: str) -> "TriggerService":
+        """A Trigger service as the cycle calls it."""
+        return TriggerService(self.create_client(Trigger, name, callback_group=MutuallyExclusiveCallbackGroup()))
 
     def _run(self, action) -> dict:
         """One action with the cell to itself: its result, or the failed step and why (after a safe stop)."""
@@ -219,24 +218,33 @@ class Grasp(Node):
         self.robot.close()
 
 
-def _call(client: Client, timeout: float) -> dict:
-    """One Trigger call: its JSON message (or the message as ``error``), ``ok`` false unless it succeeded."""
-    if not client.wait_for_service(timeout_sec=SERVICE_WAIT_S):
-        raise ServiceError(f"service {client.srv_name} not available")
-    done = threading.Event()
-    future = client.call_async(Trigger.Request())
-    future.add_done_callback(lambda _: done.set())
-    if not done.wait(timeout):
-        raise ServiceError(f"no answer from {client.srv_name} within {timeout} s")
-    answer = future.result()
-    try:
-        result = json.loads(answer.message)
-    except ValueError:
-        result = None
-    result = result if isinstance(result, dict) else {"error": answer.message}
-    if not answer.success:
-        result["ok"] = False
-    return result
+class TriggerService:
+    """A Trigger service answering JSON in ``message``, as the pick cycle calls it (see pick_cycle.Service)."""
+
+    def __init__(self, client: Client) -> None:
+        self.client = client
+
+    def wait(self) -> None:
+        """ServiceError unless the service appears within SERVICE_WAIT_S."""
+        if not self.client.wait_for_service(timeout_sec=SERVICE_WAIT_S):
+            raise ServiceError(f"service {self.client.srv_name} not available")
+
+    def call(self, timeout: float) -> dict:
+        """Its JSON message (or the message as ``error``), ``ok`` false unless it succeeded."""
+        done = threading.Event()
+        future = self.client.call_async(Trigger.Request())
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout):
+            raise ServiceError(f"no answer from {self.client.srv_name} within {timeout} s")
+        answer = future.result()
+        try:
+            result = json.loads(answer.message)
+        except ValueError:
+            result = None
+        result = result if isinstance(result, dict) else {"error": answer.message}
+        if not answer.success:
+            result["ok"] = False
+        return result
 
 
 def main(args: list[str] | None = None) -> int:

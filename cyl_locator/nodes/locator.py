@@ -23,7 +23,6 @@ from cyl_locator_interfaces.msg import FaceMeasurement
 from cyl_locator_interfaces.srv import Measure
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
-from rclpy.callback_groups import ReentrantCallbackGroup
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header, String
 from visualization_msgs.msg import MarkerArray
@@ -77,7 +76,7 @@ class Locator(MeasuringNode):
     WHAT = "cross-laser locator"
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("locator", parameter_table(), "~/measure", "measure_timeout_s", **kwargs)
+        super().__init__("locator", parameter_table(), "measure_timeout_s", **kwargs)
         parts = load_part_models(self.p["parts_file"] or None)
         self.cfg = LocatorConfig(parts=parts)
         if self.p["part"] and self.p["part"] not in parts:
@@ -88,8 +87,8 @@ class Locator(MeasuringNode):
         self.debug_pub = self.create_publisher(Image, "~/debug_image", 2)
         self.marker_pub = self.create_publisher(MarkerArray, "~/markers", 2)
         self.measurement_pub = self.create_publisher(FaceMeasurement, "~/measurement", 10)
-        self.create_service(Measure, "~/measure_face", self._on_measure_face, callback_group=ReentrantCallbackGroup())
-        self.start_pairs()
+        self.serve(Measure, "~/measure_face", self._measure_reply)
+        self.start("~/measure")
         self.get_logger().info(f"locator ready: mode={self.p['mode']}, rig {self.rig.source}")
 
     def process(self, header: Header, images: list[np.ndarray] | None, error: str) -> dict:
@@ -114,16 +113,15 @@ class Locator(MeasuringNode):
             self.debug_pub.publish(array_to_image(draw(self.rig, images[0], images[1], result), header=header))
         return reply
 
-    def _on_measure_face(self, request: Measure.Request, response: Measure.Response) -> Measure.Response:
-        """~/measure as a typed service: the measurement of a pair captured after the request."""
-        reply, reason = self.wait_for_reply(self.p["measure_timeout_s"])
-        if reason:
+    @staticmethod
+    def _measure_reply(response: Measure.Response, reply: dict | None, reason: str) -> None:
+        """~/measure_face: the measurement typed."""
+        if reply is None:
             response.success, response.reason = False, reason
-            return response
-        header = Header(stamp=Time(**reply["stamp"]), frame_id=reply["frame_id"])
+            return
         response.success, response.reason = bool(reply["ok"]), reply.get("error", "")
-        response.measurement = face_measurement(reply, header)
-        return response
+        response.measurement = face_measurement(reply, Header(stamp=Time(**reply["stamp"]),
+                                                              frame_id=reply["frame_id"]))
 
     def _doubt(self, result: LocateResult) -> str:
         """Why a pipeline result is not trusted after all (non-finite numbers, low score), or ''."""

@@ -1,13 +1,15 @@
 """What the locator and the recognizer share: a node that measures on stereo pairs, on request or continuously.
 
-The base declares the node's parameters, loads the rig and, once the subclass is set up
-(:meth:`MeasuringNode.start_pairs`), pairs the images and runs ``process`` on each pair on a worker thread
-with the images decoded. Its Trigger service answers with the result of a pair captured after the request
-(the JSON in ``message``, ``success`` = the result's ``ok``). It counts results and publishes /diagnostics
-with the subclass's ``status``. :func:`publish_status` is the diagnostics skeleton every node uses.
+The base declares the node's parameters and loads the rig; once the subclass is set up
+(:meth:`MeasuringNode.start`) it offers the Trigger service, starts /diagnostics (the subclass's
+``status``) and pairs the images, running ``process`` on each pair on a worker thread with the images
+decoded. The service answers with the result of a pair captured after the request (the JSON in
+``message``, ``success`` = the result's ``ok``); :meth:`MeasuringNode.serve` offers other service types
+on the same results. :func:`publish_status` is the diagnostics skeleton every node uses.
 """
 
 import json
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import numpy as np
@@ -29,8 +31,10 @@ MODES = ("continuous", "on_demand")
 
 
 def mode_parameter(default: str, continuous: str, on_demand: str) -> Param:
-    """The ``mode`` parameter: what each mode does in this node."""
-    return Param("mode", default, f"continuous: {continuous}; on_demand: {on_demand}", choices=MODES)
+    """The ``mode`` parameter: what each mode does in this node, the default first."""
+    does = {"continuous": continuous, "on_demand": on_demand}
+    order = sorted(MODES, key=lambda m: m != default)
+    return Param("mode", default, "; ".join(f"{m}: {does[m]}" for m in order), choices=tuple(order))
 
 
 def stamped(header: Header) -> dict:
@@ -53,8 +57,7 @@ class MeasuringNode(Node):
     WHAT = ""
     EMPTY: ClassVar[dict[str, Any]] = {}  # keys of a reply that found nothing (e.g. an empty object list)
 
-    def __init__(self, name: str, table: tuple[Param, ...], service: str, timeout_parameter: str,
-                 **kwargs: object) -> None:
+    def __init__(self, name: str, table: tuple[Param, ...], timeout_parameter: str, **kwargs: object) -> None:
         super().__init__(name, **kwargs)
         self.p = declare(self, table)
         log_parameters(self, self.p)
@@ -63,13 +66,29 @@ class MeasuringNode(Node):
         self.pairs: PairWorker | None = None
         self._timeout_parameter = timeout_parameter
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_service(Trigger, service, self._on_request, callback_group=ReentrantCallbackGroup())
+
+    def start(self, service: str, pairs: bool = True) -> None:
+        """Offer the Trigger ``service``, start /diagnostics and, with ``pairs``, the image pairing.
+
+        Called once the node can answer, so that a discovered service is a ready one.
+        """
+        self.serve(Trigger, service, self._trigger_reply)
         self.create_timer(self.p["diagnostics_period_s"], self._publish_diagnostics,
                           callback_group=MutuallyExclusiveCallbackGroup())
+        if pairs:
+            self.pairs = PairWorker(self, self.p, self._on_pair, lambda: self.p["mode"] == "continuous",
+                                    self.get_name())
 
-    def start_pairs(self) -> None:
-        """Subscribe to the images and start the worker (call once the node can process)."""
-        self.pairs = PairWorker(self, self.p, self._on_pair, lambda: self.p["mode"] == "continuous", self.get_name())
+    def serve(self, srv_type: type, name: str, fill: Callable[[Any, dict | None, str], None]) -> None:
+        """A service answering with the result of data captured after the request.
+
+        ``fill(response, reply, reason)`` writes the reply (or, when None, why there is none) into the response.
+        """
+        def on_request(request: Any, response: Any) -> Any:
+            reply, reason = self.wait_for_reply(self.p[self._timeout_parameter])
+            fill(response, reply, reason)
+            return response
+        self.create_service(srv_type, name, on_request, callback_group=ReentrantCallbackGroup())
 
     def process(self, header: Header, images: list[np.ndarray] | None, error: str) -> dict:
         """Measure on one pair (left, right; None with the decoding ``error``) and publish; the reply JSON."""
@@ -99,13 +118,11 @@ class MeasuringNode(Node):
             images, error = None, f"image not decodable: {err}"
         return self.process(header, images, error)
 
-    def _on_request(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        reply, reason = self.wait_for_reply(self.p[self._timeout_parameter])
-        if reason:
+    def _trigger_reply(self, response: Trigger.Response, reply: dict | None, reason: str) -> None:
+        if reply is None:
             response.success, response.message = False, json.dumps({"ok": False, "error": reason, **self.EMPTY})
         else:
             response.success, response.message = bool(reply["ok"]), json.dumps(reply)
-        return response
 
     def _publish_diagnostics(self) -> None:
         level, message, values = self.status()

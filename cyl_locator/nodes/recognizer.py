@@ -71,7 +71,7 @@ class Recognizer(MeasuringNode):
     EMPTY: ClassVar[dict] = {"objects": []}
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("recognizer", parameter_table(), "~/recognize", "recognize_timeout_s", **kwargs)
+        super().__init__("recognizer", parameter_table(), "recognize_timeout_s", **kwargs)
         if self.p["depth_min"] >= self.p["depth_max"]:
             raise ValueError("depth_min must be smaller than depth_max")
         self.parts = load_parts(self.p["parts_file"] or None)
@@ -86,8 +86,7 @@ class Recognizer(MeasuringNode):
         if self.p["use_point_cloud"]:
             self.create_subscription(PointCloud2, "points", self._on_cloud, 2,
                                      callback_group=MutuallyExclusiveCallbackGroup())
-        else:
-            self.start_pairs()
+        self.start("~/recognize", pairs=not self.p["use_point_cloud"])
         self.get_logger().info(f"recognizer ready: {len(self.core.database.templates)} templates of "
                                f"{', '.join(self.core.database.names)}, mode={self.p['mode']}")
 
@@ -172,7 +171,8 @@ class Recognizer(MeasuringNode):
     def status(self) -> tuple[int, str, dict]:
         """Counts, the last recognition's time and error; a warning while every recognition failed."""
         values = {"processed": self.processed, "failures": self.failures, "last_time_ms": round(self.last_time_ms),
-                  "templates": len(self.core.database.templates), "last_error": self.last_error}
+                  "templates": len(self.core.database.templates), "undecodable": self.undecodable,
+                  "last_error": self.last_error}
         if self.processed and self.failures == self.processed:
             return DiagnosticStatus.WARN, f"no recognition succeeded: {self.last_error}", values
         return DiagnosticStatus.OK, "ok", values

@@ -39,7 +39,6 @@ class Motion:
     speed: float
     acceleration: float
     timeout_margin_s: float
-    dry_run: bool = False  # validate and report, never move
 
 
 class ArmSupervisor:
@@ -109,8 +108,6 @@ class ArmSupervisor:
 
     def move(self, step: str, target: np.ndarray, motion: Motion) -> None:
         """A linear move to base_T_tcp ``target``, watched until it finished and arrived."""
-        if motion.dry_run:
-            return
         try:
             start = np.array(self.robot.state().tcp_pose)
             goal = to_pose_vector(target)
@@ -136,11 +133,9 @@ class ArmSupervisor:
         except URError as err:
             raise CycleError(step, str(err)) from None
 
-    def gripper(self, close: bool, output: int, wait_s: float, dry_run: bool = False) -> None:
+    def gripper(self, close: bool, output: int, wait_s: float) -> None:
         """Set the gripper's digital output, wait for the jaws, confirm the robot reports it changed."""
         step = "close gripper" if close else "open gripper"
-        if dry_run:
-            return
         try:
             self.robot.io("setStandardDigitalOut", output, close)
             self._sleep(wait_s)  # the jaws' travel

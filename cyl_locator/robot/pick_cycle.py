@@ -1,10 +1,10 @@
 """The pick cycle without ROS: measure, validate, approach, grasp, lift, place, with a coarse-to-fine search.
 
 Collaborators are injected: the arm (:class:`ArmSupervisor`), the laser switch (or None), and the
-measurement and recognition services as calls that take a timeout (s) and return their JSON answer (the
-locator's ``~/measure`` and the recognizer's ``~/recognize`` replies; ``ok`` false when refused) or raise
-:class:`ServiceError`. Coarse to fine: when the locator finds no part at the view pose, or one outside the
-detection range, the recognizer looks from the overview poses and the rig moves over what it found.
+measurement and recognition services (:class:`Service`), whose answers are the locator's ``~/measure``
+and the recognizer's ``~/recognize`` JSON (``ok`` false when refused). Coarse to fine: when the locator
+finds no part at the view pose, or one outside the detection range, the recognizer looks from the
+overview poses and the rig moves over what it found.
 Frames: ``base`` -> TCP -> left camera optical frame (``tcp_T_camera``); poses are base_T_* transforms
 (metres); results carry UR pose vectors [x, y, z, rx, ry, rz].
 """
@@ -12,8 +12,8 @@ Frames: ``base`` -> TCP -> left camera optical frame (``tcp_T_camera``); poses a
 import dataclasses
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
-from typing import Any
+from dataclasses import dataclass, fields
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -33,11 +33,19 @@ from cyl_locator.robot.pick import (
 )
 from cyl_locator.robot.poses import face_transform, from_pose_vector, to_pose_vector
 
-Service = Callable[[float], dict]
-
 
 class ServiceError(RuntimeError):
     """A service that is missing or did not answer in time; the message says which."""
+
+
+class Service(Protocol):
+    """A measuring service as the cycle calls it (ServiceError when missing or silent)."""
+
+    def wait(self) -> None:
+        """Return once the service is there."""
+
+    def call(self, timeout: float) -> dict:
+        """Its JSON answer within ``timeout`` (s); ``ok`` false when it refused."""
 
 
 class MeasurementRefused(CycleError):  # noqa: N818 (an outcome, like PickRefused)
@@ -97,7 +105,7 @@ class CycleSettings:
 
     def motion(self) -> Motion:
         """How the arm moves."""
-        return Motion(self.speed, self.acceleration, self.move_timeout_margin_s, self.dry_run)
+        return Motion(self.speed, self.acceleration, self.move_timeout_margin_s)
 
 
 def _ignore(_: object) -> None:
@@ -122,7 +130,7 @@ class _Located:
     result: dict
     view: np.ndarray
     settings: PickSettings
-    coarse: dict | None = field(default=None)
+    coarse: dict | None = None
 
 
 class PickCycle:
@@ -168,11 +176,9 @@ class PickCycle:
                  ("above place", above), ("place", place), ("leave place", above), ("back to view", found.view)]
         self.arm.check(route, s.pick())
         self._go(route[:2], s)
-        self.events.step("close gripper")
-        self.arm.gripper(True, s.gripper_output, s.gripper_wait_s, s.dry_run)
+        self._grip(True, s)
         self._go(route[2:5], s)
-        self.events.step("open gripper")
-        self.arm.gripper(False, s.gripper_output, s.gripper_wait_s, s.dry_run)
+        self._grip(False, s)
         self._go(route[5:], s)
         cycle_s = self._clock() - start
         self.events.step("idle")
@@ -233,18 +239,26 @@ class PickCycle:
 
     # ---- steps ------------------------------------------------------------------------------------------
     def _go(self, route: list[tuple[str, np.ndarray]], s: CycleSettings) -> None:
+        """Each named linear move in turn (a dry run only reports the steps)."""
         for name, target in route:
             self.events.step(name)
-            self.arm.move(name, target, s.motion())
+            if not s.dry_run:
+                self.arm.move(name, target, s.motion())
+
+    def _grip(self, close: bool, s: CycleSettings) -> None:
+        self.events.step("close gripper" if close else "open gripper")
+        if not s.dry_run:
+            self.arm.gripper(close, s.gripper_output, s.gripper_wait_s)
 
     def _call(self, service: Service, step: str, timeout: float) -> tuple[dict, np.ndarray]:
         """A service call made while the arm stands still: (answer JSON, base_T_tcp at the call).
 
         CycleError when the service is missing, slow or the arm moved; the answer may still say ``ok: false``.
         """
-        before = self.arm.pose(step)
         try:
-            result = service(timeout)
+            service.wait()
+            before = self.arm.pose(step)
+            result = service.call(timeout)
         except ServiceError as err:
             raise CycleError(step, str(err)) from None
         after = self.arm.pose(step)
@@ -268,14 +282,14 @@ class PickCycle:
             self._sleep(s.settle_s)
             self.events.step("measure")
             result, base_T_tcp = self._call(self._measure_service, "measure", s.measure_timeout_s)
+            if not result.get("ok"):
+                raise MeasurementRefused("measure", f"measurement refused: {result.get('error', 'no reason given')}")
+            camera_T_face = face_transform(np.array(result["position"]), np.array(result["normal"]))
+            base_T_face = face_in_base(base_T_tcp, self.tcp_T_camera, camera_T_face)
+            self.events.face(base_T_face)
+            return base_T_face, result
         finally:
             self._laser(False)
-        if not result.get("ok"):
-            raise MeasurementRefused("measure", f"measurement refused: {result.get('error', 'no reason given')}")
-        camera_T_face = face_transform(np.array(result["position"]), np.array(result["normal"]))
-        base_T_face = face_in_base(base_T_tcp, self.tcp_T_camera, camera_T_face)
-        self.events.face(base_T_face)
-        return base_T_face, result
 
     def _locate(self, s: CycleSettings) -> _Located:
         """Measure at the view pose; when the part is not measurable there, coarse to fine.

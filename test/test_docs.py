@@ -1,5 +1,7 @@
-"""One source for every parameter: each node's table in the code, its config/*.yaml and doc/nodes.md agree."""
+"""The documentation stays true: one source for every parameter (the code's table, config/*.yaml and doc/nodes.md
+agree), the README short, every relative link resolving."""
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -45,3 +47,27 @@ def test_a_changed_description_makes_the_doc_stale(monkeypatch):
     monkeypatch.setattr(parameter_docs, "table", lambda node: tuple(
         p if p.name != "rate_hz" else type(p)(p.name, p.default, "changed", p.low, p.high) for p in original(node)))
     assert parameter_docs.render(text) != text
+
+
+def test_the_readme_is_short():
+    assert len((REPO / "README.md").read_text().splitlines()) <= 200
+
+
+@pytest.mark.parametrize("page", ["README.md", *sorted(p.name for p in (REPO / "doc").glob("*.md"))])
+def test_every_relative_link_resolves(page):
+    path = REPO / page if page == "README.md" else REPO / "doc" / page
+    text = path.read_text()
+    missing = []
+    for target in re.findall(r"\]\(([^)\s]+)\)", text):
+        if re.match(r"[a-z]+:", target) or target.startswith("#"):
+            continue
+        file, _, anchor = target.partition("#")
+        linked = (path.parent / file).resolve()
+        if not linked.exists():
+            missing.append(target)
+        elif anchor and linked.suffix == ".md":
+            headings = {re.sub(r"[^\w\- ]", "", h).strip().lower().replace(" ", "-")
+                        for h in re.findall(r"^#+ (.+)$", linked.read_text(), re.M)}
+            if anchor not in headings:
+                missing.append(target)
+    assert not missing, missing
