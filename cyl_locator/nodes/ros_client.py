@@ -11,6 +11,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+DISCOVERY_SETTLE_S = 0.5  # after a new client first sees its service
+
 
 class RosClient:
     """A node of its own context for calling services and collecting messages, spun only while waiting."""
@@ -22,6 +24,7 @@ class RosClient:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.received: dict[str, list] = {}
+        self._clients: dict[tuple[type, str], object] = {}
 
     def subscribe(self, msg_type: type, topic: str, qos: object = 10) -> list:
         """Collect every message of ``topic`` into the returned list."""
@@ -39,11 +42,18 @@ class RosClient:
 
     def call(self, srv_type: type, name: str, request: object, timeout: float = 30.0) -> object:
         """Call a service (waiting for it first); the response."""
-        client = self.node.create_client(srv_type, name)
+        client = self._clients.get((srv_type, name))
+        if client is None:
+            client = self.node.create_client(srv_type, name)
+            self.spin_until(client.service_is_ready, timeout, f"service {name}")
+            # "ready" is this side's view; the server drops a response to a client it has not discovered yet
+            # (Fast DDS waits 100 ms, then "failed to send response (timeout)"), so give discovery time
+            settle = time.monotonic() + DISCOVERY_SETTLE_S
+            self.spin_until(lambda: time.monotonic() > settle, DISCOVERY_SETTLE_S + 1.0, "discovery")
+            self._clients[(srv_type, name)] = client
         self.spin_until(client.service_is_ready, timeout, f"service {name}")
         future = client.call_async(request)
         self.spin_until(future.done, timeout, f"the response of {name}")
-        self.node.destroy_client(client)
         return future.result()
 
     def set_parameters(self, node_name: str, **values: object) -> list:
