@@ -8,9 +8,8 @@ from dataclasses import dataclass, fields
 from functools import lru_cache
 from pathlib import Path
 
-import yaml
-
 from cyl_locator.paths import config_file
+from cyl_locator.yaml_io import YamlError, read_yaml
 
 REQUIRED = ("radius",)
 
@@ -71,9 +70,9 @@ def _part(source: str, name: object, spec: object) -> Part:
 @lru_cache(maxsize=8)
 def _load(path: str, stamp: tuple[int, int]) -> tuple[Part, ...]:
     try:
-        doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except yaml.YAMLError as err:
-        raise PartTableError(f"{path}: not YAML: {err}") from None
+        doc = read_yaml(path)
+    except YamlError as err:
+        raise PartTableError(str(err)) from None
     table = doc.get("parts") if isinstance(doc, dict) else None
     if not isinstance(table, dict) or not table:
         raise PartTableError(f"{path}: expected 'parts:' with one mapping per part (name: {{radius: ..}})")

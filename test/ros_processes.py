@@ -48,7 +48,7 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
 def run_time_parameters(client: Client, node: str, table: tuple) -> dict:
     """The values of ``node``'s parameters that may change at run time (not read-only), by name.
 
-    Parameters declared unset are left out: asking for one makes rclpy answer with no values at all.
+    Optional ones (declared unset) are left out: their empty array would be set back as a byte array.
     """
     names = [p.name for p in table if not p.read_only and not isinstance(p.default, Unset)]
     reply = client.call(GetParameters, f"{node}/get_parameters", GetParameters.Request(names=names))

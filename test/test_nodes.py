@@ -11,6 +11,8 @@ from cyl_locator_interfaces.msg import FaceMeasurement
 from cyl_locator_interfaces.srv import Measure
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.duration import Duration
 from rclpy.qos import qos_profile_sensor_data
 from ros_processes import Client, spawn, stop
@@ -150,6 +152,16 @@ def test_no_part_under_the_laser_is_a_failure_with_the_reason(cell):
         client.set_parameters("/t1/camera_driver", sim__position=[0.055, 0.0, 0.35])
     assert not ok
     assert "no part under the laser" in reply["error"] or "no laser found" in reply["error"], reply["error"]
+
+
+def test_every_parameter_answers_get_even_the_unset_ones(cell):
+    """ros2 param dump asks for all at once: one unset parameter used to make the whole answer empty."""
+    client = cell["client"]
+    names = client.call(ListParameters, "/t1/camera_driver/list_parameters", ListParameters.Request()).result.names
+    values = client.call(GetParameters, "/t1/camera_driver/get_parameters", GetParameters.Request(names=names)).values
+    assert len(values) == len(names) and {"sim.position", "sim.normal"} <= set(names)
+    normal = values[names.index("sim.normal")]  # unset in this cell: an empty double array
+    assert normal.type == ParameterType.PARAMETER_DOUBLE_ARRAY and list(normal.double_array_value) == []
 
 
 def test_a_bad_runtime_parameter_is_refused_with_the_reason(cell):

@@ -31,7 +31,7 @@ def test_a_changed_file_is_read_again(tmp_path):
 
 
 @pytest.mark.parametrize(("text", "words"), [
-    ("parts: {a: {radius: [0.05", "not YAML"),
+    ("parts: {a: {radius: [0.05", "not valid YAML"),
     ("parts: [bobbin, roll]", "expected 'parts:'"),
     ("parts: {}", "expected 'parts:'"),
     ("- 1", "expected 'parts:'"),

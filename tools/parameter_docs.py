@@ -25,7 +25,7 @@ def table(node: str) -> tuple[Param, ...]:
 
 def _default(p: Param) -> str:
     if isinstance(p.default, Unset):
-        return "unset"
+        return "unset (`[]`)"
     if isinstance(p.default, str):
         return f'`"{p.default}"`' if p.default == "" else f"`{p.default}`"
     return f"`{str(p.default).lower() if isinstance(p.default, bool) else p.default}`"

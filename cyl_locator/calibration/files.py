@@ -25,6 +25,7 @@ import yaml
 from cyl_locator.calibration.distortion import DISTORTION_SIZES
 from cyl_locator.calibration.errors import CalibrationError
 from cyl_locator.calibration.rig import CameraModel, StereoRig
+from cyl_locator.yaml_io import YamlError, read_yaml
 
 MIN_BASELINE_M = 1e-4
 
@@ -107,12 +108,11 @@ class _Fields:
 def _read_yaml(path: str | Path) -> tuple[str, object]:
     source = str(path)
     try:
-        with open(path, encoding="utf-8") as stream:
-            return source, yaml.safe_load(stream)
+        return source, read_yaml(path)
     except OSError as err:
         raise CalibrationError(source, "<file>", f"cannot read: {err.strerror or err}") from None
-    except yaml.YAMLError as err:
-        raise CalibrationError(source, "<file>", f"not valid YAML: {err}") from None
+    except YamlError as err:
+        raise CalibrationError(source, "<file>", str(err).removeprefix(f"{source}: ")) from None
 
 
 def _camera(f: _Fields, key_k: str, key_model: str, key_d: str, width: int, height: int) -> CameraModel:

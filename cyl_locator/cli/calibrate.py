@@ -43,8 +43,10 @@ from cyl_locator.calibration.stereo_calibration import (
     board_area,
     calibrate,
 )
+from cyl_locator.cli.arguments import JsonArgumentParser, number
 from cyl_locator.paths import config_file
 from cyl_locator.robot.poses import from_pose_vector, quaternion_xyzw, rotation_vector, to_pose_vector
+from cyl_locator.yaml_io import YamlError, read_yaml
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -53,8 +55,9 @@ def _board_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--board", choices=("chessboard", "charuco"), default="chessboard", help="target type")
     parser.add_argument("--pattern", default="9x6",
                         help="COLSxROWS: inner corners of a chessboard, squares of a ChArUco board (default 9x6)")
-    parser.add_argument("--square-size", type=float, default=0.030, help="square size in metres (default 0.030)")
-    parser.add_argument("--marker-size", type=float,
+    parser.add_argument("--square-size", type=number(above=0.0), default=0.030,
+                        help="square size in metres (default 0.030)")
+    parser.add_argument("--marker-size", type=number(above=0.0),
                         help="ChArUco marker size in metres (default 0.75 x the square size)")
     parser.add_argument("--dictionary", default="DICT_5X5_100", help="ChArUco marker dictionary (OpenCV name)")
 
@@ -65,7 +68,7 @@ def _board(args: argparse.Namespace) -> Board:
 
 def build_parser() -> argparse.ArgumentParser:
     """Options of ``cyl-calibrate``."""
-    parser = argparse.ArgumentParser(prog="cyl-calibrate", description="Calibration tools of the cell.")
+    parser = JsonArgumentParser(prog="cyl-calibrate", description="Calibration tools of the cell.")
     sub = parser.add_subparsers(dest="command", required=True)
     st = sub.add_parser("stereo", help="stereo calibration from board views of both cameras",
                         description="Zhang's method through OpenCV: sub-pixel corners, per-camera intrinsics, then the "
@@ -107,12 +110,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the board centre's pose in base (UR pose vector, z into the board)")
     co.add_argument("--handeye-guess", type=Path, help="rough hand-eye to aim the camera (default config/handeye.yaml)")
     co.add_argument("--tcp", type=float, nargs=6, default=[0.0, 0.0, 0.15, 0.0, 0.0, 0.0], help="TCP on the flange")
-    co.add_argument("--views", type=int, default=15, help="number of views (default 15)")
-    co.add_argument("--distance", type=float, default=0.45, help="camera to board centre (m)")
-    co.add_argument("--max-tilt", type=float, default=20.0, help="largest view tilt (deg)")
-    co.add_argument("--speed", type=float, default=0.25, help="TCP speed (m/s)")
+    co.add_argument("--views", type=number(int, at_least=1, at_most=1000), default=15,
+                    help="number of views (default 15)")
+    co.add_argument("--distance", type=number(above=0.0), default=0.45, help="camera to board centre (m)")
+    co.add_argument("--max-tilt", type=number(at_least=0.0, at_most=80.0), default=20.0, help="largest view tilt (deg)")
+    co.add_argument("--speed", type=number(above=0.0, at_most=1.0), default=0.25, help="TCP speed (m/s)")
     co.add_argument("--namespace", default="/stereo", help="namespace of the camera driver")
-    co.add_argument("--settle", type=float, default=0.3, help="wait after each move (s)")
+    co.add_argument("--settle", type=number(at_least=0.0, at_most=60.0), default=0.3, help="wait after each move (s)")
     co.add_argument("--out", type=Path, required=True, help="output folder")
     he.add_argument("--refine", action="store_true",
                     help="refine the best method's X by least squares on the views' pose residuals")
@@ -120,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Draws the board the other subcommands detect, at true size for --dpi: print it "
                         "at 100 %% scale and measure a square to check the printer.")
     _board_options(bo)
-    bo.add_argument("--dpi", type=int, default=300, help="print resolution (default 300)")
+    bo.add_argument("--dpi", type=number(int, at_least=50, at_most=2400), default=300,
+                    help="print resolution (default 300)")
     bo.add_argument("--out", type=Path, required=True, help="PNG file to write")
     return parser
 
@@ -130,7 +135,7 @@ def _emit(record: dict) -> None:
 
 
 def _load_pairs(path: Path) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    doc = read_yaml(path)
     if not isinstance(doc, dict) or not isinstance(doc.get("pairs"), list):
         raise HandEyeError(f"{path}: expected a mapping with a 'pairs' list")
     robots, boards = [], []
@@ -171,7 +176,7 @@ def _load_image_views(args: argparse.Namespace) -> tuple[list[np.ndarray], list[
         raise HandEyeError("--images needs --robot-poses and --calib")
     board = _board(args)
     files = sorted(args.images.glob("left*.png")) or sorted(args.images.glob("*.png"))
-    doc = yaml.safe_load(args.robot_poses.read_text(encoding="utf-8"))
+    doc = read_yaml(args.robot_poses)
     poses = doc.get("poses") if isinstance(doc, dict) else None
     if not files:
         raise HandEyeError(f"{args.images}: no images")
@@ -207,9 +212,9 @@ def _handeye(args: argparse.Namespace) -> int:
             robots, corners, extra = _load_image_views(args)
             boards = board_poses(corners, extra["object_points"], extra["k"], extra["d"])
         results = solve(robots, boards)
-    except (OSError, yaml.YAMLError, HandEyeError, CalibrationError, BoardError, ValueError) as err:
+    except (OSError, YamlError, HandEyeError, CalibrationError, BoardError, ValueError) as err:
         _emit({"ok": False, "error": str(err)})
-        return EXIT_USAGE if isinstance(err, OSError | yaml.YAMLError) else EXIT_FAILED
+        return EXIT_USAGE if isinstance(err, OSError | YamlError) else EXIT_FAILED
     chosen = best(results)
     reprojection_rms = None
     if args.refine:

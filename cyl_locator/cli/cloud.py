@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cyl_locator.cli.arguments import JsonArgumentParser, number
 from cyl_locator.parts import PartTableError, load_parts
 from cyl_locator.recognition.cloud_filters import CloudError, estimate_normals
 from cyl_locator.recognition.cloud_io import Cloud, CloudFormatError, read_cloud
@@ -27,7 +28,7 @@ DEFAULTS = Settings()
 
 def build_parser() -> argparse.ArgumentParser:
     """Options of ``cyl-cloud``."""
-    parser = argparse.ArgumentParser(prog="cyl-cloud", description="Point-cloud tools (PCD ascii/binary/"
+    parser = JsonArgumentParser(prog="cyl-cloud", description="Point-cloud tools (PCD ascii/binary/"
                                      "binary_compressed and PLY; metres). Each prints one JSON object on stdout; "
                                      "on bad input {\"ok\": false, \"error\": ...} and a non-zero exit.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -36,12 +37,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "extraction on a KD-tree. Prints {\"clusters\": [{\"size\", \"centroid\", \"bbox_min\", "
                         "\"bbox_max\"}, ...]}, largest first.")
     cl.add_argument("--cloud", type=Path, required=True, help="PCD or PLY file")
-    cl.add_argument("--voxel", type=float, default=0.0, help="voxel grid size in m (default 0: none)")
-    cl.add_argument("--tolerance", type=float, default=0.01, help="cluster distance tolerance in m (default 0.01)")
-    cl.add_argument("--min-size", type=int, default=50, help="smallest cluster in points (default 50)")
-    cl.add_argument("--max-size", type=int, help="largest cluster in points (default: no limit)")
+    cl.add_argument("--voxel", type=number(at_least=0.0), default=0.0, help="voxel grid size in m (default 0: none)")
+    cl.add_argument("--tolerance", type=number(above=0.0), default=0.01,
+                    help="cluster distance tolerance in m (default 0.01)")
+    cl.add_argument("--min-size", type=number(int, at_least=1), default=50,
+                    help="smallest cluster in points (default 50)")
+    cl.add_argument("--max-size", type=number(int, at_least=1), help="largest cluster in points (default: no limit)")
     cl.add_argument("--remove-plane", action="store_true", help="remove the dominant plane (a table) first")
-    cl.add_argument("--plane-threshold", type=float, default=DEFAULTS.plane_threshold,
+    cl.add_argument("--plane-threshold", type=number(above=0.0), default=DEFAULTS.plane_threshold,
                     help=f"plane inlier distance in m (default {DEFAULTS.plane_threshold})")
     rg = sub.add_parser("register", help="ICP of a source cloud onto a target cloud",
                         description="Point-to-plane (target normals from the file or estimated) or point-to-point "
@@ -49,8 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "\"iterations\"}: fitness is the share of source points within --max-corr of the target.")
     rg.add_argument("--source", type=Path, required=True, help="PCD or PLY file moved onto the target")
     rg.add_argument("--target", type=Path, required=True, help="PCD or PLY file")
-    rg.add_argument("--max-corr", type=float, default=0.01, help="correspondence distance in m (default 0.01)")
-    rg.add_argument("--iters", type=int, default=50, help="maximum iterations (default 50)")
+    rg.add_argument("--max-corr", type=number(above=0.0), default=0.01,
+                    help="correspondence distance in m (default 0.01)")
+    rg.add_argument("--iters", type=number(int, at_least=1, at_most=10_000), default=50,
+                    help="maximum iterations (default 50)")
     rg.add_argument("--method", choices=METHODS, default="plane", help="error metric (default plane)")
     rc = sub.add_parser("recognize", help="find the templates in a scene cloud",
                         description="Segments the scene (voxel grid, table plane, outliers, Euclidean clusters), "
@@ -61,14 +66,14 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--scene", type=Path, required=True, help="PCD or PLY file (sensor frame)")
     rc.add_argument("--template", type=Path, action="append", default=[], help="template PCD or PLY (repeatable)")
     rc.add_argument("--database", type=Path, help="template database (.npz) instead of / besides --template")
-    rc.add_argument("--voxel", type=float,
+    rc.add_argument("--voxel", type=number(above=0.0),
                     help=f"voxel size in m (default: the database's, else {DEFAULTS.voxel})")
-    rc.add_argument("--tolerance", type=float, default=DEFAULTS.tolerance,
+    rc.add_argument("--tolerance", type=number(above=0.0), default=DEFAULTS.tolerance,
                     help=f"cluster tolerance in m (default {DEFAULTS.tolerance})")
-    rc.add_argument("--min-size", type=int, default=DEFAULTS.min_size,
+    rc.add_argument("--min-size", type=number(int, at_least=1), default=DEFAULTS.min_size,
                     help=f"smallest cluster after the voxel grid (default {DEFAULTS.min_size})")
     rc.add_argument("--keep-plane", action="store_true", help="do not remove the dominant plane")
-    rc.add_argument("--min-fitness", type=float, default=DEFAULTS.min_fitness,
+    rc.add_argument("--min-fitness", type=number(at_least=0.0, at_most=1.0), default=DEFAULTS.min_fitness,
                     help=f"smallest ICP fitness of a recognised object (default {DEFAULTS.min_fitness})")
     tp = sub.add_parser("templates", help="build the template database of the part table (simulated views)",
                         description="Renders every part of the part table alone from the depth camera, one view per "
@@ -76,7 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "for `recognize --database` and the recognizer node's templates_file.")
     tp.add_argument("--out", type=Path, required=True, help=".npz file to write")
     tp.add_argument("--parts", type=Path, help="part table (default: the package's config/parts.yaml)")
-    tp.add_argument("--voxel", type=float, default=DEFAULTS.voxel, help=f"voxel size in m (default {DEFAULTS.voxel})")
+    tp.add_argument("--voxel", type=number(above=0.0), default=DEFAULTS.voxel,
+                    help=f"voxel size in m (default {DEFAULTS.voxel})")
     return parser
 
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from cyl_locator.calibration import load_rig
 from cyl_locator.calibration.handeye_file import load_handeye
+from cyl_locator.cli.arguments import JsonArgumentParser
 from cyl_locator.parts import load_parts
 from cyl_locator.robot.poses import from_pose_vector, rotation_vector
 from cyl_locator.sim.cell_calibration import CellCalibration, calibrate_cell
@@ -29,7 +30,7 @@ TABLE_XY = (-0.45, -0.25)  # where parts are expected on the table (base, m); th
 
 def build_parser() -> argparse.ArgumentParser:
     """Options of ``cyl-demo``."""
-    parser = argparse.ArgumentParser(
+    parser = JsonArgumentParser(
         prog="cyl-demo",
         description="Start a simulated cell whose rig, camera mount and arm differ from the nominal files, "
         "calibrate it with cyl-calibrate (collect, stereo, handeye), pick parts placed at random inside the "

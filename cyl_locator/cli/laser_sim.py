@@ -9,12 +9,13 @@ import threading
 import time
 from pathlib import Path
 
+from cyl_locator.cli.arguments import JsonArgumentParser
 from cyl_locator.sim.laser_controller import FAULTS, LaserControllerSim
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Options of ``cyl-laser-sim``."""
-    parser = argparse.ArgumentParser(
+    parser = JsonArgumentParser(
         prog="cyl-laser-sim",
         description="Simulated cross-laser controller on a pseudo-terminal speaking the default ASCII protocol "
         "(LASER ON / LASER OFF -> OK, LASER? -> ON|OFF, CR LF). Prints one JSON line: the port to open, the "

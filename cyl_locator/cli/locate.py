@@ -8,6 +8,7 @@ from pathlib import Path
 import cv2
 
 from cyl_locator.calibration import CalibrationError, StereoRig, load_rig
+from cyl_locator.cli.arguments import JsonArgumentParser
 from cyl_locator.locate.config import LocatorConfig, load_part_models
 from cyl_locator.locate.overlay import draw
 from cyl_locator.locate.pipeline import FRAME_ID, LocateResult, locate
@@ -17,7 +18,7 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 def build_parser() -> argparse.ArgumentParser:
     """Options of ``cyl-locate``."""
-    parser = argparse.ArgumentParser(
+    parser = JsonArgumentParser(
         prog="cyl-locate",
         description="Locate a cylindrical part's end face from a stereo pair lit by the cross laser. Prints one "
         "JSON object per pair: position (face circle centre) and normal (unit, outward toward the cameras) in "

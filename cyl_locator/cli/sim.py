@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 
 from cyl_locator.calibration import CalibrationError, StereoRig, load_rig, save_camera_info_pair, save_stereo_yaml
+from cyl_locator.cli.arguments import JsonArgumentParser, number
 from cyl_locator.sim.family import conditions, randomized_scene
 from cyl_locator.sim.render import Renderer, expose_pair
 from cyl_locator.sim.scenarios import BAD_CASES, bad_scene, random_scene
@@ -19,7 +20,7 @@ from cyl_locator.sim.truth import ground_truth
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (kept separate so the options are documented in one place)."""
-    parser = argparse.ArgumentParser(
+    parser = JsonArgumentParser(
         prog="cyl-sim",
         description="Render stereo pairs of cylindrical parts lit by the cross laser, with ground truth. "
         "Writes DIR/stereo.yaml, DIR/left.yaml, DIR/right.yaml (the rig, both calibration formats; with "
@@ -28,7 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
         "frame, metres).",
     )
     parser.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
-    parser.add_argument("--n", type=int, default=5, help="number of scenes to render (default 5)")
+    parser.add_argument("--n", type=number(int, at_least=1, at_most=100_000), default=5,
+                        help="number of scenes to render (default 5)")
     parser.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives the same files")
     parser.add_argument("--family", choices=("default", "randomized"), default="default",
                         help="default: the configured cell with random poses and light; randomized: every scene "
@@ -39,9 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"render bad cases instead of nominal scenes, cycling through: {', '.join(BAD_CASES)}")
     parser.add_argument("--part", default=None,
                         help="part name from the part table (default: a random part per scene)")
-    parser.add_argument("--max-offset", type=float, default=0.035,
+    parser.add_argument("--max-offset", type=number(at_least=0.0), default=0.035,
                         help="largest face-centre offset from the nominal pose per axis, metres (default 0.035)")
-    parser.add_argument("--max-tilt", type=float, default=10.0,
+    parser.add_argument("--max-tilt", type=number(at_least=0.0, at_most=80.0), default=10.0,
                         help="largest tilt of the face normal from the nominal viewing axis, degrees (default 10)")
     parser.add_argument("--calib", type=Path, default=None,
                         help="render with this stereo.yaml rig instead of the simulator's default rig")
@@ -49,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="simulator configuration (default: the package's config/sim.yaml)")
     parser.add_argument("--parts", type=Path, default=None,
                         help="part table (default: parts.yaml next to the simulator configuration)")
-    parser.add_argument("--supersample", type=int, default=None,
+    parser.add_argument("--supersample", type=number(int, at_least=1, at_most=8), default=None,
                         help="anti-aliasing samples per pixel side at surface edges (default from the config)")
     return parser
 

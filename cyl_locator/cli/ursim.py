@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from cyl_locator.calibration import CalibrationError
+from cyl_locator.cli.arguments import JsonArgumentParser
 from cyl_locator.sim.cell_truth import load_truth
 from cyl_locator.sim.ursim.arm_motion import ROBOT_MODE
 from cyl_locator.sim.ursim.controller import Controller
@@ -17,7 +18,7 @@ from cyl_locator.sim.ursim.servers import URSim
 
 def build_parser() -> argparse.ArgumentParser:
     """Options of ``cyl-ursim``."""
-    parser = argparse.ArgumentParser(
+    parser = JsonArgumentParser(
         prog="cyl-ursim",
         description="Simulated UR5e controller: RTDE (30004), dashboard (29999) and script ports (30001-30003) as "
         "the ur_rtde client expects them, a UR5e moving at the commanded speeds, a gripper on digital output 0 "

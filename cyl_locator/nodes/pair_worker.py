@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import QoSPolicyKind, QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
@@ -42,6 +42,14 @@ def pairing_parameters(capture_default: str = "camera_driver/capture") -> tuple[
               "driver and node must agree)", low=0.01, high=3600.0),
         Param("image_qos", "sensor_data", "QoS of the image subscriptions", choices=QOS_CHOICES, read_only=True),
     )
+
+
+def _policy_name(kind: object) -> str:
+    """The name of a QoS policy kind (RELIABILITY, DURABILITY, ...), or what was given if unknown."""
+    try:
+        return QoSPolicyKind(int(kind)).name
+    except (TypeError, ValueError):
+        return f"policy {kind}"
 
 
 @dataclass
@@ -117,8 +125,10 @@ class PairWorker:
         self._worker.start()
 
     def _on_incompatible_qos(self, event: object) -> None:
-        self.node.get_logger().warning(f"image subscription has QoS incompatible with the publisher ({event}); "
-                                       "set image_qos to match the camera driver")
+        policy = _policy_name(getattr(event, "last_policy_kind", None))
+        self.node.get_logger().warning(
+            f"image subscription ({self.p['image_qos']}) is incompatible with a publisher's QoS: {policy} differs "
+            f"({event.total_count} so far); set image_qos to match the camera driver (sensor_data = best effort)")
 
     def _on_image(self, side: str, msg: Image) -> None:
         self.received[side] += 1

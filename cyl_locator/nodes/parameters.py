@@ -9,6 +9,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -33,11 +34,19 @@ class ParameterError(ValueError):
     """A parameter value refused at start-up."""
 
 
+def _unset_as_none(p: Param, value: Any) -> Any:
+    """An optional parameter's empty value (ROS: an empty array of its type) is None (unset) for the code."""
+    return None if isinstance(p.default, Unset) and value is not None and len(value) == 0 else value
+
+
 def declare(node: Node, table: Sequence[Param], on_change: Callable[[dict[str, Any]], str | None] | None = None
             ) -> dict[str, Any]:
     """Declare every parameter of ``table`` and return the effective values (ParameterError when refused).
 
-    The returned dict follows every accepted change. ``on_change`` gets the changed values of a later
+    Optional parameters (default :class:`Unset`) hold an empty array of their type in ROS while unset, so
+    ``ros2 param get/dump`` answer; in the returned dict they are None.
+
+    The dict follows every accepted change. ``on_change`` gets the changed values of a later
     set-parameters request after they passed their own checks, before they are applied; it may refuse
     them by returning a reason.
     """
@@ -45,7 +54,18 @@ def declare(node: Node, table: Sequence[Param], on_change: Callable[[dict[str, A
     values = {}
     for p in table:
         default = ROS_TYPES[p.default] if isinstance(p.default, Unset) else p.default
-        values[p.name] = node.declare_parameter(p.name, default, descriptor(p)).value
+        try:
+            values[p.name] = node.declare_parameter(p.name, default, descriptor(p)).value
+        except InvalidParameterTypeException as err:  # e.g. rate_hz:=10 for a double
+            text = str(err).removesuffix(f": {p.name}")
+            hint = " (a double needs a decimal point: 10.0, not 10)" if "'INTEGER'" in text and "DOUBLE" in text else ""
+            raise ParameterError(f"{p.name}: {text}{hint}") from None
+        except InvalidParameterValueException as err:  # outside the descriptor's range
+            raise ParameterError(f"{p.name}: {str(err).removesuffix(f': {p.name}')}") from None
+        if isinstance(p.default, Unset):
+            if values[p.name] is None:  # unset: an empty array of its type, so that get/dump answer
+                node.set_parameters([Parameter(p.name, ROS_TYPES[p.default], [])])
+            values[p.name] = _unset_as_none(p, values[p.name])
         problem = p.problem(values[p.name])
         if problem:
             raise ParameterError(problem)
@@ -56,10 +76,11 @@ def declare(node: Node, table: Sequence[Param], on_change: Callable[[dict[str, A
             spec = by_name.get(param.name)
             if spec is None:
                 continue
-            problem = spec.problem(param.value)
+            value = _unset_as_none(spec, param.value)
+            problem = spec.problem(value)
             if problem:
                 return SetParametersResult(successful=False, reason=problem)
-            changed[param.name] = param.value
+            changed[param.name] = value
         if changed and on_change is not None:
             reason = on_change(changed)
             if reason:

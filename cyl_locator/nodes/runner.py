@@ -9,10 +9,12 @@ import os
 import signal
 import sys
 import threading
+import warnings
 from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -21,6 +23,7 @@ from cyl_locator.nodes.parameters import ParameterError
 from cyl_locator.parameter_spec import Param, Unset
 from cyl_locator.paths import config_file
 
+RCLError = rclpy_implementation.RCLError
 STARTUP_ERRORS = (CalibrationError, ParameterError, OSError, ValueError)
 
 
@@ -33,6 +36,16 @@ def usage(executable: str, doc: str, table: Sequence[Param]) -> str:
         lines.append(f"  {p.name} = {default}{'  [read-only]' if p.read_only else ''}")
         lines.append(f"      {p.text()}")
     return "\n".join(lines)
+
+
+def _warnings_to_debug_log(node: Node) -> None:
+    """Send Python warnings to the node's debug log with their place, not to the console.
+
+    numpy warns on degenerate inputs (a pair without the laser) that the pipeline reports as failures anyway.
+    """
+    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int, *_: object) -> None:
+        node.get_logger().debug(f"{category.__name__} at {filename}:{lineno}: {message}")
+    warnings.showwarning = show
 
 
 def run(factory: Callable[[], Node], executable: str, doc: str, table: Sequence[Param],
@@ -52,7 +65,11 @@ def run(factory: Callable[[], Node], executable: str, doc: str, table: Sequence[
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as err:  # e.g. a --params-file that is missing or not a parameter file
+        print(f"[FATAL] cannot start: {str(err).split(', at ')[0]}", file=sys.stderr, flush=True)
+        return 2
     node = None
     try:
         try:
@@ -60,6 +77,7 @@ def run(factory: Callable[[], Node], executable: str, doc: str, table: Sequence[
         except STARTUP_ERRORS as err:
             print(f"[FATAL] cannot start: {err}", file=sys.stderr, flush=True)
             return 2
+        _warnings_to_debug_log(node)
         executor = MultiThreadedExecutor(num_threads=threads)
         executor.add_node(node)
         gc.freeze()  # start-up objects (imports, rclpy, OpenCV) leave the collector's work: shorter pauses

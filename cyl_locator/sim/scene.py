@@ -8,11 +8,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from cyl_locator.calibration import StereoRig, load_rig
 from cyl_locator.parts import Part, load_parts
 from cyl_locator.paths import config_file
+from cyl_locator.yaml_io import read_yaml
 
 
 def unit(v: np.ndarray) -> np.ndarray:
@@ -171,7 +171,7 @@ def load_sim_config(path: str | Path | None = None, rig: StereoRig | None = None
                     parts: str | Path | None = None) -> SimConfig:
     """Load ``config/sim.yaml`` (or ``path``); ``rig`` overrides the rig file it names."""
     path = Path(path or config_file("sim.yaml"))
-    doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    doc = read_yaml(path)
     rig = rig or load_rig(path.parent / doc["rig_calibration"])
     table = load_parts(parts or path.parent / "parts.yaml")
     distance = float(doc["working_distance"])
