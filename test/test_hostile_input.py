@@ -78,3 +78,10 @@ def test_a_bad_start_up_parameter_is_one_line_and_exit_2(args, words):
     fatal = [line for line in result.stderr.splitlines() if line.startswith("[FATAL]")]
     assert len(fatal) == 1 and words in fatal[0], result.stderr
     assert "Traceback" not in result.stderr + result.stdout
+
+
+@pytest.mark.parametrize("command", [["board", "--out", "/proc/no/such/board.png"],
+                                     ["stereo", "--left", "/tmp", "--right", "/tmp", "--out", "/proc/no/such"]])
+def test_an_unwritable_calibration_output_is_refused_before_any_work(command):
+    result = run("cyl-calibrate", *command)
+    assert result.returncode == 2 and "cannot write there" in json.loads(result.stdout)["error"]

@@ -1,6 +1,7 @@
 """The cyl-locate command-line contract."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -69,6 +70,21 @@ def test_failures_are_json_with_a_reason_and_no_traceback(data, tmp_path):
         assert "Traceback" not in result.stderr
     usage = run("--calib", data / "stereo.yaml")
     assert usage.returncode == 2
+
+
+def test_an_overlay_that_cannot_be_written_never_costs_the_measurement(data, tmp_path):
+    pair = ("--left", data / "scene_000" / "left.png", "--right", data / "scene_000" / "right.png")
+    for overlay, words in ((tmp_path / "overlay.xyz", "OpenCV refused it"),
+                           (tmp_path / "missing" / "overlay.png", "could not write it")):
+        result = run("--calib", data / "stereo.yaml", *pair, "--debug-image", overlay)
+        out = json.loads(result.stdout)
+        assert result.returncode == 0 and out["ok"] and words in out["debug_image_error"], result.stdout
+    fifo = tmp_path / "left.png"
+    os.mkfifo(fifo)  # cv2.imread would block on it for ever
+    out = json.loads(run("--calib", data / "stereo.yaml", "--left", fifo, "--right", pair[3]).stdout)
+    assert not out["ok"] and "not a regular file" in out["error"]
+    batch = run("--calib", data / "stereo.yaml", "--dir", data, "--debug-image", "/proc/no/such/folder")
+    assert batch.returncode == 2 and "cannot create the folder" in json.loads(batch.stdout)["error"]
 
 
 def test_randomized_family_scenes_carry_their_own_rig(tmp_path):

@@ -271,3 +271,14 @@ def test_a_face_start_puts_a_view_on_its_own_face_unmoved():
     turn = transform(rotation_matrix(unit(camera_T_part[:3, 3]) * 0.7), np.zeros(3))
     moved = turn @ camera_T_part
     np.testing.assert_allclose(face_start(camera_T_part, moved[:3, 3], moved[:3, 2], np.zeros(3)), turn, atol=1e-9)
+
+
+def test_repeated_points_cluster_as_one_without_quadratic_memory():
+    """A depth camera writes (0, 0, 0) for every invalid pixel: 20 000 repeats used to need ~10 GB of pairs."""
+    rng = np.random.default_rng(5)
+    blobs = [rng.normal(size=(1500, 3)) * 0.004 + centre for centre in ([0.1, 0, 0.6], [-0.1, 0, 0.6])]
+    plain = euclidean_clusters(np.vstack(blobs), 0.01, 10)
+    with_zeros = euclidean_clusters(np.vstack([blobs[0], np.zeros((20_000, 3)), blobs[1]]), 0.01, 10)
+    assert [c.size for c in with_zeros] == [20_000, *[c.size for c in plain]]
+    assert np.all(with_zeros[0].index == np.arange(1500, 21_500)) and np.allclose(with_zeros[0].centroid, 0.0)
+    assert all(np.allclose(a.centroid, b.centroid) for a, b in zip(with_zeros[1:], plain, strict=True))

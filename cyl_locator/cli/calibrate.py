@@ -5,10 +5,12 @@ poses; ``collect``: hand-eye views over RTDE; ``board``: a printable calibration
 """
 
 import argparse
+import contextlib
 import glob
 import json
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -414,9 +416,30 @@ def _print_board(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _unwritable(out: Path, folder: bool) -> str:
+    """Why ``out`` (a folder to fill, or a file to write) cannot be written, or ''; checked before any work."""
+    where = out if folder else out.parent
+    created = [d for d in (where, *where.parents) if not d.exists()]  # made for the probe, removed after it
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=where):
+            pass
+    except OSError as err:
+        return f"--out {out}: cannot write there ({err.strerror or err})"
+    finally:
+        for d in created:
+            with contextlib.suppress(OSError):
+                d.rmdir()
+    return ""
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``cyl-calibrate``."""
     args = build_parser().parse_args(argv)
+    problem = _unwritable(args.out, folder=args.command != "board")
+    if problem:
+        _emit({"ok": False, "error": problem})
+        return EXIT_USAGE
     return {"stereo": _stereo, "handeye": _handeye, "collect": _collect, "board": _print_board}[args.command](args)
 
 

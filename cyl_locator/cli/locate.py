@@ -3,9 +3,11 @@
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 from cyl_locator.calibration import CalibrationError, StereoRig, load_rig
 from cyl_locator.cli.arguments import JsonArgumentParser
@@ -48,17 +50,35 @@ def _emit(record: dict) -> None:
 
 
 def _run_pair(rig: StereoRig, cfg: LocatorConfig, left: Path, right: Path, part: str | None,
-              debug: Path | None) -> LocateResult:
+              debug: Path | None) -> dict:
+    """The JSON of one pair; an overlay that cannot be written is reported beside the measurement, never instead."""
     images = []
     for path in (left, right):
+        if not path.is_file():  # a FIFO or a device would block or never end
+            return LocateResult(ok=False, error=f"cannot read image {path}: not a regular file").to_json()
         image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if image is None:
-            return LocateResult(ok=False, error=f"cannot read image {path}")
+            return LocateResult(ok=False, error=f"cannot read image {path}").to_json()
         images.append(image)
     result = locate(rig, images[0], images[1], cfg, part=part)
+    reply = result.to_json()
     if debug is not None:
-        cv2.imwrite(str(debug), draw(rig, images[0], images[1], result))
-    return result
+        try:
+            written = cv2.imwrite(str(debug), draw(rig, images[0], images[1], result))
+            problem = "" if written else "OpenCV could not write it (folder missing or not writable?)"
+        except cv2.error as err:  # e.g. an extension OpenCV has no writer for
+            problem = f"OpenCV refused it ({str(err).strip().splitlines()[-1]})"
+        if problem:
+            reply["debug_image_error"] = f"{debug}: {problem}"
+    return reply
+
+
+def _safely(run: Callable[[], dict]) -> dict:
+    """One pair's JSON, whatever went wrong inside (a batch never stops at one bad scene)."""
+    try:
+        return run()
+    except (cv2.error, ValueError, MemoryError, np.linalg.LinAlgError) as err:
+        return {"ok": False, "error": f"cannot locate: {type(err).__name__}: {err}"}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,16 +103,20 @@ def main(argv: list[str] | None = None) -> int:
         _emit({"ok": False, "error": f"unknown part {args.part!r}; the table has {', '.join(cfg.parts)}"})
         return EXIT_USAGE
     if args.dir is None:
-        result = _run_pair(rig, cfg, args.left, args.right, args.part, args.debug_image)
-        _emit(result.to_json())
-        return EXIT_OK if result.ok else EXIT_FAILED
+        reply = _safely(lambda: _run_pair(rig, cfg, args.left, args.right, args.part, args.debug_image))
+        _emit(reply)
+        return EXIT_OK if reply["ok"] else EXIT_FAILED
     scenes = sorted(p for p in args.dir.iterdir() if (p / "left.png").is_file() and (p / "right.png").is_file()) \
         if args.dir.is_dir() else []
     if not scenes:
         _emit({"ok": False, "error": f"no sub-folder of {args.dir} holds left.png and right.png"})
         return EXIT_USAGE
     if args.debug_image is not None:
-        args.debug_image.mkdir(parents=True, exist_ok=True)
+        try:
+            args.debug_image.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            _emit({"ok": False, "error": f"--debug-image {args.debug_image}: cannot create the folder: {err.strerror}"})
+            return EXIT_USAGE
     all_ok = True
     for scene in scenes:
         debug = args.debug_image / f"{scene.name}.png" if args.debug_image is not None else None
@@ -101,12 +125,13 @@ def main(argv: list[str] | None = None) -> int:
         except CalibrationError as err:
             result, scene_rig = LocateResult(ok=False, error=f"calibration unusable: {err}"), None
         if scene_rig is None:
-            result = result if (scene / "stereo.yaml").is_file() else LocateResult(
-                ok=False, error="no calibration: the folder holds no stereo.yaml and no --calib was given")
+            reply = (result if (scene / "stereo.yaml").is_file() else LocateResult(
+                ok=False, error="no calibration: the folder holds no stereo.yaml and no --calib was given")).to_json()
         else:
-            result = _run_pair(scene_rig, cfg, scene / "left.png", scene / "right.png", args.part, debug)
-        _emit({"scene": scene.name, **result.to_json()})
-        all_ok &= result.ok
+            reply = _safely(lambda s=scene, r=scene_rig, d=debug: _run_pair(r, cfg, s / "left.png", s / "right.png",
+                                                                            args.part, d))
+        _emit({"scene": scene.name, **reply})
+        all_ok &= reply["ok"]
     return EXIT_OK if all_ok else EXIT_FAILED
 
 

@@ -28,13 +28,17 @@ def euclidean_clusters(points: np.ndarray, tolerance: float, min_size: int = 1,
     """Clusters of points linked by neighbours closer than ``tolerance``, largest first.
 
     Clusters with fewer than ``min_size`` or more than ``max_size`` points are left out (PCL's rule).
+    Repeated points (a depth camera's (0, 0, 0) for every invalid pixel) are linked once, as one point:
+    memory grows with the distinct points' neighbours, not with the square of the repeats.
     """
     if len(points) == 0:
         return []
-    pairs = cKDTree(points).query_pairs(tolerance, output_type="ndarray")
-    n = len(points)
+    distinct, inverse = np.unique(points, axis=0, return_inverse=True)
+    pairs = cKDTree(distinct).query_pairs(tolerance, output_type="ndarray")
+    n = len(distinct)
     graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    _, labels = connected_components(graph, directed=False)
+    _, distinct_labels = connected_components(graph, directed=False)
+    labels = distinct_labels[inverse.ravel()]
     order = np.argsort(labels, kind="stable")
     groups = np.split(order, np.flatnonzero(np.diff(labels[order])) + 1)
     clusters = []
@@ -43,4 +47,4 @@ def euclidean_clusters(points: np.ndarray, tolerance: float, min_size: int = 1,
             continue
         p = points[index]
         clusters.append(Cluster(index, p.mean(axis=0), p.min(axis=0), p.max(axis=0)))
-    return sorted(clusters, key=lambda c: -c.size)
+    return sorted(clusters, key=lambda c: (-c.size, c.index[0]))  # ties: the first point's cluster first
