@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEMO_OUT ?= demo_output
 
-.PHONY: venv test lint demo bench clean
+.PHONY: venv test lint demo bench fuzz clean
 
 venv: $(STAMP)
 
@@ -51,6 +51,9 @@ bench: venv
 	$(BIN)/python bench/recognition.py
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(BIN)/python bench/cell.py
 	$(BIN)/python bench/overview.py
+
+fuzz: venv
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python bench/fuzz.py
 
 clean:
 	rm -rf $(VENV) build install log $(DEMO_OUT) *.egg-info

@@ -179,6 +179,9 @@ def board_image(board: Board, px_per_m: float) -> np.ndarray:
     return cv2.copyMakeBorder(image, m, m, m, m, cv2.BORDER_CONSTANT, value=255)
 
 
+MAX_PATTERN = 100  # columns or rows of a board (a printed 9x6 has 54 corners; 100x100 is 10 000)
+
+
 def make_board(kind: str, pattern: str, square: float, marker: float | None = None,
                dictionary: str = "DICT_5X5_100") -> Board:
     """A board from the CLI's words: ``pattern`` is COLSxROWS inner corners (chessboard) or squares (charuco)."""
@@ -188,6 +191,8 @@ def make_board(kind: str, pattern: str, square: float, marker: float | None = No
         raise BoardError(f"--pattern must be COLSxROWS, got {pattern!r}") from None
     if not square > 0:
         raise BoardError(f"square size must be positive (metres), got {square}")
+    if cols > MAX_PATTERN or rows > MAX_PATTERN:
+        raise BoardError(f"--pattern may have at most {MAX_PATTERN} columns and rows, got {pattern}")
     if kind == "chessboard":
         if cols < 2 or rows < 2:
             raise BoardError(f"a chessboard needs at least 2x2 inner corners, got {pattern}")

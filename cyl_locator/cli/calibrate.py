@@ -399,6 +399,9 @@ def _collect(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+MAX_BOARD_PIXELS = 2.0e8  # a printed board image (200 MP: 1.4 m x 1.4 m at 600 dpi)
+
+
 def _print_board(args: argparse.Namespace) -> int:
     try:
         board = _board(args)
@@ -406,6 +409,11 @@ def _print_board(args: argparse.Namespace) -> int:
         _emit({"ok": False, "error": str(err)})
         return EXIT_USAGE
     px_per_m = args.dpi / 0.0254
+    side_px = board.square * px_per_m
+    if (board.cols + 2) * (board.rows + 2) * side_px**2 > MAX_BOARD_PIXELS:
+        _emit({"ok": False, "error": f"the board would be over {MAX_BOARD_PIXELS / 1e6:.0f} megapixels at "
+               f"{args.dpi} dpi ({side_px:.0f} px per square): lower --dpi, --square-size or --pattern"})
+        return EXIT_USAGE
     image = board_image(board, px_per_m)
     if not cv2.imwrite(str(args.out), image):
         _emit({"ok": False, "error": f"{args.out}: cannot write the image"})

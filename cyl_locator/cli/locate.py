@@ -86,9 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if (args.dir is None) == (args.left is None or args.right is None):
-        parser.print_usage(sys.stderr)
-        print("cyl-locate: give either --left and --right, or --dir", file=sys.stderr)
-        return EXIT_USAGE
+        parser.error("give either --left and --right, or --dir")
     try:
         rig = load_rig(args.calib) if args.calib else load_rig(*args.camera_info) if args.camera_info else None
         cfg = LocatorConfig(parts=load_part_models(args.parts)) if args.parts else LocatorConfig()
@@ -96,9 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         _emit({"ok": False, "error": f"calibration or part table unusable: {err}"})
         return EXIT_USAGE
     if rig is None and args.dir is None:
-        parser.print_usage(sys.stderr)
-        print("cyl-locate: give the calibration: --calib or --camera-info", file=sys.stderr)
-        return EXIT_USAGE
+        parser.error("give the calibration: --calib or --camera-info")
     if args.part and args.part not in cfg.parts:
         _emit({"ok": False, "error": f"unknown part {args.part!r}; the table has {', '.join(cfg.parts)}"})
         return EXIT_USAGE

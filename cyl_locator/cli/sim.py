@@ -83,9 +83,13 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    if not randomized:
-        _save_rig(config.rig, out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        if not randomized:
+            _save_rig(config.rig, out)
+    except OSError as err:
+        print(f"cyl-sim: cannot write to {out}: {err.strerror or err}", file=sys.stderr)
+        return 2
     renderer = Renderer(config.rig, args.supersample or config.template.sensor.supersample)
     rng = np.random.default_rng(args.seed)
     written = []

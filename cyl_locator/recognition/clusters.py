@@ -7,6 +7,10 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from cyl_locator.recognition.cloud_filters import CloudError
+
+MAX_PAIRS = 10_000_000  # neighbour pairs a clustering may hold (~250 MB)
+
 
 @dataclass(frozen=True)
 class Cluster:
@@ -29,16 +33,22 @@ def euclidean_clusters(points: np.ndarray, tolerance: float, min_size: int = 1,
 
     Clusters with fewer than ``min_size`` or more than ``max_size`` points are left out (PCL's rule).
     Repeated points (a depth camera's (0, 0, 0) for every invalid pixel) are linked once, as one point:
-    memory grows with the distinct points' neighbours, not with the square of the repeats.
+    memory grows with the distinct points' neighbours, not with the square of the repeats. A cloud so
+    dense that its neighbour pairs would exceed MAX_PAIRS is refused (CloudError) before they are held.
     """
     if len(points) == 0:
         return []
     distinct, inverse = np.unique(points, axis=0, return_inverse=True)
-    pairs = cKDTree(distinct).query_pairs(tolerance, output_type="ndarray")
+    tree = cKDTree(distinct)
+    pairs = (int(tree.query_ball_point(distinct, tolerance, return_length=True).sum()) - len(distinct)) // 2
+    if pairs > MAX_PAIRS:  # counted without holding them; holding them would take pairs x ~25 bytes
+        raise CloudError(f"{len(distinct)} points with {pairs} neighbour pairs within {tolerance} m: too dense to "
+                         f"cluster (limit {MAX_PAIRS}); voxel-filter the cloud first (a voxel of about half the "
+                         "tolerance) or lower the tolerance")
+    found = tree.query_pairs(tolerance, output_type="ndarray")
     n = len(distinct)
-    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    _, distinct_labels = connected_components(graph, directed=False)
-    labels = distinct_labels[inverse.ravel()]
+    graph = coo_matrix((np.ones(len(found), dtype=np.int8), (found[:, 0], found[:, 1])), shape=(n, n))
+    labels = connected_components(graph, directed=False)[1][inverse.ravel()]
     order = np.argsort(labels, kind="stable")
     groups = np.split(order, np.flatnonzero(np.diff(labels[order])) + 1)
     clusters = []
