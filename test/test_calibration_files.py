@@ -169,6 +169,14 @@ STEREO_CASES = [
     ("unknown model", "left.distortion_model", lambda r: "fisheye", "left.distortion_model", "unsupported"),
     ("non-numeric", "T", lambda r: ["a", 0, 0], "T", "not a number"),
     ("bad image size", "image_width", lambda r: -5, "image_width", "positive integer"),
+    ("principal point far outside", "left.camera_matrix",
+     lambda r: [1650.0, 0, 1.0e9, 0, 1650, 480, 0, 0, 1], "left.camera_matrix", "principal point"),
+    ("focal length of no lens", "right.camera_matrix",
+     lambda r: [1.0e30, 0, 640, 0, 1.0e30, 480, 0, 0, 1], "right.camera_matrix", "focal lengths"),
+    ("distortion of no lens", "left.distortion_coefficients", lambda r: [1.0e6, 0.0, 0.0, 0.0, 0.0],
+     "left.distortion_coefficients", "beyond any lens"),
+    ("enormous translation", "T", lambda r: [1.0e300, 0.0, 0.0], "T", "not a stereo rig's"),
+    ("image of no camera", "image_width", lambda r: 10**9, "image_width/image_height", "not a camera's"),
 ]
 
 

@@ -28,6 +28,10 @@ from cyl_locator.calibration.rig import CameraModel, StereoRig
 from cyl_locator.yaml_io import YamlError, read_yaml
 
 MIN_BASELINE_M = 1e-4
+MAX_BASELINE_M = 10.0
+MIN_IMAGE_PX, MAX_IMAGE_PX = 16, 20_000
+FOCAL_PER_SIDE = (0.05, 100.0)  # focal length over the image's longer side: a fisheye to a long telephoto
+MAX_DISTORTION = 1.0e4  # |coefficient|; rational_polynomial fits of real lenses stay below ~1e3
 
 
 def _float_text(value: float) -> str:
@@ -116,15 +120,29 @@ def _read_yaml(path: str | Path) -> tuple[str, object]:
 
 
 def _camera(f: _Fields, key_k: str, key_model: str, key_d: str, width: int, height: int) -> CameraModel:
+    """One camera, checked against physical ranges so that nothing downstream can fail on its numbers."""
+    if not (MIN_IMAGE_PX <= width <= MAX_IMAGE_PX and MIN_IMAGE_PX <= height <= MAX_IMAGE_PX):
+        raise CalibrationError(f.source, "image_width/image_height", f"{width}x{height} px is not a camera's "
+                               f"({MIN_IMAGE_PX} to {MAX_IMAGE_PX} px a side)")
     K = f.numbers(key_k, 9).reshape(3, 3)
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise f.fail(key_k, f"focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
     if K[0, 1] != 0 or K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
         raise f.fail(key_k, "not a zero-skew camera matrix [fx 0 cx; 0 fy cy; 0 0 1]")
+    side = max(width, height)
+    if not all(FOCAL_PER_SIDE[0] * side <= fl <= FOCAL_PER_SIDE[1] * side for fl in (K[0, 0], K[1, 1])):
+        raise f.fail(key_k, f"focal lengths fx={K[0, 0]:.6g}, fy={K[1, 1]:.6g} px are outside {FOCAL_PER_SIDE[0]} to "
+                     f"{FOCAL_PER_SIDE[1]} x the image side ({side} px)")
+    if not (0 <= K[0, 2] <= width and 0 <= K[1, 2] <= height):
+        raise f.fail(key_k, f"principal point ({K[0, 2]:.6g}, {K[1, 2]:.6g}) px lies outside the "
+                     f"{width}x{height} image")
     model = f.text(key_model)
     if model not in DISTORTION_SIZES:
         raise f.fail(key_model, f"unsupported distortion model {model!r} (plumb_bob or rational_polynomial)")
     dist = f.numbers(key_d, DISTORTION_SIZES[model])
+    if np.abs(dist).max() > MAX_DISTORTION:
+        raise f.fail(key_d, f"a distortion coefficient of {np.abs(dist).max():.3g} is beyond any lens "
+                     f"(limit {MAX_DISTORTION:g})")
     return CameraModel(K=K, dist=dist, width=width, height=height, distortion_model=model)
 
 
@@ -138,6 +156,8 @@ def _rotation(f: _Fields, key: str) -> np.ndarray:
 def _check_baseline(f: _Fields, key: str, T: np.ndarray) -> None:
     if np.linalg.norm(T) < MIN_BASELINE_M:
         raise f.fail(key, f"baseline {np.linalg.norm(T):.3g} m is zero or below {MIN_BASELINE_M} m")
+    if np.linalg.norm(T) > MAX_BASELINE_M:
+        raise f.fail(key, f"baseline {np.linalg.norm(T):.3g} m is not a stereo rig's (at most {MAX_BASELINE_M} m)")
 
 
 def load_stereo_yaml(path: str | Path) -> StereoRig:
