@@ -49,3 +49,4 @@
     search_tilt_deg: 30.0
     move_timeout_margin_s: 5.0
     dry_run: false
+    motion_enabled: false              # set true once the cell is ready for this node to move the arm

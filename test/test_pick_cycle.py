@@ -6,6 +6,8 @@ sees a face the test placed in base, through the hand-eye, only when it lies nea
 ur_rtde client, DDS and the rendered cell are in test_cell.py and test_cell_coarse.py.
 """
 
+import re
+
 import numpy as np
 import pytest
 import yaml
@@ -28,7 +30,8 @@ LASER_REACH_M = 0.03  # the stand-in locator measures a face this close to the r
 
 def defaults(**changes) -> CycleSettings:
     values = yaml.safe_load(config_file("grasp.yaml").read_text())["/**"]["ros__parameters"]
-    values.update(view_pose=None, overview_pose=None, gripper_wait_s=0.0, settle_s=0.0, **changes)
+    values.update(view_pose=None, overview_pose=None, gripper_wait_s=0.0, settle_s=0.0, motion_enabled=True)
+    values.update(changes)
     return CycleSettings.from_values(values)
 
 
@@ -42,6 +45,7 @@ class StandInRobot:
         self.protective_stop_at: str | None = None  # a move to this pose (by order) stops the arm
         self.protective_stopped = False
         self.drift_during_call = False
+        self.remote_control = True
         self.digital_out = [False] * 8
         self.moves: list[np.ndarray] = []
         self.calls: list[str] = []
@@ -64,8 +68,10 @@ class StandInRobot:
                           emergency_stopped=False, runtime_state=2, digital_out=list(self.digital_out),
                           program_running=self.program_running, steady=True, link_ok=True)
 
-    def dashboard(self, method: str, *args) -> str:
+    def dashboard(self, method: str, *args) -> object:
         self.calls.append(method)
+        if method == "isInRemoteControl":
+            return self.remote_control
         if method == "unlockProtectiveStop":
             self.protective_stopped = False
         return "ok"
@@ -262,3 +268,16 @@ def test_a_dry_run_validates_and_reports_without_moving(cell):
     reply = cycle.pick(defaults(dry_run=True))
     assert reply["ok"] and reply["dry_run"] and robot.moves == [] and "moveL" not in robot.calls
     assert grasp_error(robot, scene, reply) < 1e-9
+
+
+@pytest.mark.parametrize(("changes", "remote", "words"), [
+    ({"motion_enabled": False}, True, "motion is disabled (motion_enabled: false)"),
+    ({}, False, "in local control: switch the teach pendant to remote control"),
+])
+def test_the_arm_is_moved_only_when_enabled_and_in_remote_control(cell, changes, remote, words):
+    cycle, robot, _, _, _, _ = cell
+    robot.remote_control = remote
+    for action in (cycle.pick, cycle.measure_in_base, cycle.recover):
+        with pytest.raises(CycleError, match=re.escape(words)):
+            action(defaults(**changes))
+    assert robot.moves == [] and "moveL" not in robot.calls

@@ -119,6 +119,9 @@ def parameter_table() -> tuple[Param, ...]:
         Param("move_timeout_margin_s", 5.0, "a move may take this much longer than planned before it is stopped",
               low=0.5, high=60.0),
         Param("dry_run", False, "compute, validate and publish everything, but never move the arm"),
+        Param("motion_enabled", False, "whether this node may move the arm at all (~/pick, ~/measure_in_base, "
+              "~/recover are refused while false; a dry run moves nothing and is allowed); also needed: the "
+              "controller in remote control and normal safety"),
     )
 
 
@@ -160,7 +163,8 @@ class Grasp(Node):
                             callback_group=group)
         self.create_timer(1.0, self._diagnostics, callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(f"grasp ready: robot {self.p['robot_host']}, hand-eye {handeye_meta or 'file'}, "
-                               f"laser {self.p['laser_port'] or 'none'}, dry_run={self.p['dry_run']}")
+                               f"laser {self.p['laser_port'] or 'none'}, dry_run={self.p['dry_run']}, "
+                               f"motion_enabled={self.p['motion_enabled']}")
 
     def _service(self, name: str) -> "TriggerService":
         """A Trigger service as the cycle calls it."""

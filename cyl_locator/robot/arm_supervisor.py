@@ -18,6 +18,7 @@ from cyl_locator.robot.ur_client import RobotState, URClient, URError
 from cyl_locator.robot.ur_kinematics import Arm
 
 ROBOT_RUNNING = 7
+SAFETY_NORMAL = 1  # RTDE safety_mode NORMAL (2 reduced, 3 protective stop, ...)
 POLL_S = 0.02
 GRIPPER_CONFIRM_S = 2.0  # the robot must report the changed output within this time
 ARRIVAL_TOLERANCE_M = 0.001
@@ -53,7 +54,10 @@ class ArmSupervisor:
         self._sleep, self._clock = sleep, clock
 
     def ready(self, tcp: list[float]) -> None:
-        """Connect (rebuilding after faults), power on, release brakes, start control and set the TCP."""
+        """Connect (rebuilding after faults), power on, release brakes, start control and set the TCP.
+
+        Refused unless the controller reports normal safety and remote control (the teach pendant's choice).
+        """
         step = "robot"
         try:
             if self.robot.connected and not self.robot.state().link_ok:
@@ -65,6 +69,12 @@ class ArmSupervisor:
                 raise CycleError(step, "emergency stop: release it on the robot, then power on")
             if state.protective_stopped:
                 raise CycleError(step, "protective stop: inspect the cell, then call ~/recover")
+            if state.safety_mode != SAFETY_NORMAL:
+                raise CycleError(step, f"the controller's safety mode is {state.safety_mode}, not normal (1): clear "
+                                 "the safety condition on the robot first")
+            if not self.robot.dashboard("isInRemoteControl"):
+                raise CycleError(step, "the controller is in local control: switch the teach pendant to remote "
+                                 "control to let this node move the arm")
             if state.robot_mode != ROBOT_RUNNING:
                 self.robot.dashboard("closeSafetyPopup")
                 self.robot.dashboard("powerOn")

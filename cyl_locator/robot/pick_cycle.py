@@ -89,6 +89,7 @@ class CycleSettings:
     search_tilt_deg: float
     move_timeout_margin_s: float
     dry_run: bool
+    motion_enabled: bool
 
     @classmethod
     def from_values(cls, values: dict[str, Any]) -> "CycleSettings":
@@ -102,6 +103,12 @@ class CycleSettings:
                             max_tilt_deg=self.max_tilt_deg, approach=self.approach_m, grasp_depth=self.grasp_depth_m,
                             lift=self.lift_m, workspace_min=tuple(self.workspace_min),
                             workspace_max=tuple(self.workspace_max))
+
+    def check_motion_allowed(self) -> None:
+        """CycleError unless this node may move the arm (``motion_enabled``; a dry run moves nothing)."""
+        if not (self.motion_enabled or self.dry_run):
+            raise CycleError("robot", "motion is disabled (motion_enabled: false): enable it once the cell is "
+                             "ready for this node to move the arm, or use dry_run")
 
     def motion(self) -> Motion:
         """How the arm moves."""
@@ -149,6 +156,7 @@ class PickCycle:
     def pick(self, s: CycleSettings) -> dict:
         """One full cycle: view, measure, validate, pre-grasp, grasp, close, lift, place, release, back."""
         start = self._clock()
+        s.check_motion_allowed()
         self.arm.ready(s.tcp)
         found = self._locate(s)
         self.events.step("validate")
@@ -191,6 +199,7 @@ class PickCycle:
     def measure_in_base(self, s: CycleSettings) -> dict:
         """Move to the view pose, measure with the laser on, report the face pose in base."""
         start = self._clock()
+        s.check_motion_allowed()
         self.arm.ready(s.tcp)
         found = self._locate(s)
         self.events.step("idle")
@@ -199,6 +208,7 @@ class PickCycle:
 
     def recover(self, s: CycleSettings) -> dict:
         """Explicit recovery after a fault: unlock a protective stop and restart the control script."""
+        s.check_motion_allowed()
         self.arm.recover(s.tcp)
         self.events.step("idle")
         return {"ok": True, "state": self.arm.state("recover").__dict__}

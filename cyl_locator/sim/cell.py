@@ -63,7 +63,8 @@ class Cell:
             if recognizer:
                 self._start("recognizer", ["recognizer", *ros, "-p", "mode:=on_demand"])
             coarse = "stereo/recognizer/recognize" if recognizer else "''"
-            grasp = ["grasp", "--ros-args", "-p", f"robot_host:={robot_host}", "-p", f"laser_port:={self.laser_link}",
+            grasp = ["grasp", "--ros-args", "-p", "motion_enabled:=true",  # the simulated cell is ready to move
+                     "-p", f"robot_host:={robot_host}", "-p", f"laser_port:={self.laser_link}",
                      "-p", f"recognizer_service:={coarse}", *(["-p", f"handeye_file:={handeye}"] if handeye else [])]
             for p in grasp_params:
                 grasp += ["-p", p]
