@@ -11,7 +11,7 @@ import sys
 from collections.abc import Callable
 from typing import NoReturn
 
-EXIT_USAGE = 2
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2  # done; refused with a reason; unusable input
 
 
 class JsonArgumentParser(argparse.ArgumentParser):

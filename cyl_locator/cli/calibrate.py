@@ -45,12 +45,10 @@ from cyl_locator.calibration.stereo_calibration import (
     board_area,
     calibrate,
 )
-from cyl_locator.cli.arguments import JsonArgumentParser, number
+from cyl_locator.cli.arguments import EXIT_FAILED, EXIT_OK, EXIT_USAGE, JsonArgumentParser, number
 from cyl_locator.paths import config_file
 from cyl_locator.robot.poses import from_pose_vector, quaternion_xyzw, rotation_vector, to_pose_vector
 from cyl_locator.yaml_io import YamlError, read_yaml
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 
 def _board_options(parser: argparse.ArgumentParser) -> None:

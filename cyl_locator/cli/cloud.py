@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cyl_locator.cli.arguments import JsonArgumentParser, number
+from cyl_locator.cli.arguments import EXIT_FAILED, EXIT_OK, EXIT_USAGE, JsonArgumentParser, number
 from cyl_locator.parts import PartTableError, load_parts
 from cyl_locator.recognition.cloud_filters import CloudError, estimate_normals
 from cyl_locator.recognition.cloud_io import Cloud, CloudFormatError, read_cloud
@@ -22,7 +22,6 @@ from cyl_locator.recognition.part_views import DepthCamera, part_templates
 from cyl_locator.recognition.recognize import Settings, recognize, segment
 from cyl_locator.recognition.templates import TemplateDatabase, make_template
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 DEFAULTS = Settings()
 
 

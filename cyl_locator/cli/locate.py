@@ -10,12 +10,10 @@ import cv2
 import numpy as np
 
 from cyl_locator.calibration import CalibrationError, StereoRig, load_rig
-from cyl_locator.cli.arguments import JsonArgumentParser
+from cyl_locator.cli.arguments import EXIT_FAILED, EXIT_OK, EXIT_USAGE, JsonArgumentParser
 from cyl_locator.locate.config import LocatorConfig, load_part_models
 from cyl_locator.locate.overlay import draw
 from cyl_locator.locate.pipeline import FRAME_ID, LocateResult, locate
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 
 def build_parser() -> argparse.ArgumentParser:
