@@ -1,10 +1,13 @@
-"""Hostile input against the command-line tools: every case must end cleanly.
+"""Hostile input against the command-line tools and the running parts: every case must end cleanly.
 
 Generates bad inputs of many classes (hostile YAML, impossible calibrations, broken part tables, bad
 images, bad point clouds, bad pose files, options out of range, unwritable outputs) and runs the CLI on
 each under a time cap, recording its peak memory. A case passes when it ends by itself with exit 0, 1
 or 2, prints exactly one JSON object per result line on stdout, shows no Python traceback and stays
-under the memory cap. ``python bench/fuzz.py`` writes bench/results/fuzz.md and fuzz.json;
+under the memory cap. The running parts (cyl-ursim's sockets, the laser's serial line, the nodes'
+start-up and run-time parameters and services) are attacked through bench/fuzz_targets.py, whose
+verdict (the target survived, refused with a reason, in bounded time, without a traceback) counts too.
+``python bench/fuzz.py`` writes bench/results/fuzz.md and fuzz.json;
 ``--sample N`` runs every N-th case only (what ``make test`` runs); exit 1 if any case fails.
 """
 
@@ -24,6 +27,8 @@ import numpy as np
 
 BIN = Path(sys.executable).parent
 RESULTS = Path(__file__).parent / "results"
+TARGETS = Path(__file__).parent / "fuzz_targets.py"
+NODES = ("camera_driver", "locator", "recognizer", "grasp")
 TIME_CAP_S = 60.0
 MEMORY_CAP_MB = 1024.0
 SIMPLE_BOMB = "".join(f"{chr(98 + k)}: &{chr(98 + k)} [{', '.join([f'*{chr(97 + k)}'] * 9)}]\n" for k in range(8))
@@ -36,6 +41,7 @@ class Case:
     kind: str
     name: str
     command: list[str]
+    tool: str = ""  # what is attacked, when it is not command[0]
 
 
 def _stereo_yaml(**changes: object) -> str:
@@ -241,6 +247,25 @@ def cases(work: Path, pair: tuple[Path, Path], calib: Path) -> list[Case]:
     for tool, variants in options.items():
         for k, variant in enumerate(variants):
             out.append(Case("options", f"{tool} #{k} {' '.join(variant)[:60]}", [tool, *variant]))
+    return out + target_cases()
+
+
+TARGET_KINDS = {"ursim": ("socket garbage", "cyl-ursim"), "laser": ("serial line", "laser switch"),
+                "startup": ("start-up parameters", None), "params": ("run-time parameters", None),
+                "service": ("service without sources", None)}
+
+
+def target_cases() -> list[Case]:
+    """The running parts (simulator sockets, the laser's serial line, the nodes) through bench/fuzz_targets.py."""
+    listing = subprocess.run([sys.executable, str(TARGETS), "--list"], capture_output=True, text=True, check=True,
+                             timeout=60).stdout.splitlines()
+    out = []
+    for line in listing:
+        words = line.split()
+        kind, tool = TARGET_KINDS[words[0]]
+        tool = tool or (words[1] if words[0] != "service" else words[1].split("_")[0])
+        name = " ".join(words[2:] if words[0] in ("startup", "params") else words[1:])
+        out.append(Case(kind, name, ["python", str(TARGETS), *words], tool=f"{tool} node" if tool in NODES else tool))
     return out
 
 
@@ -275,15 +300,18 @@ def run_case(case: Case, cwd: Path) -> dict:
     lines = [line for line in stdout.splitlines() if line.strip()]
     if case.command[0] != "cyl-sim" and not hung:  # cyl-sim reports progress on stderr and files on disk
         try:
-            if not lines or not all(isinstance(json.loads(line), dict) for line in lines):
+            objects = [json.loads(line) for line in lines]
+            if not objects or not all(isinstance(o, dict) for o in objects):
                 problems.append("no JSON object")
+            elif case.tool:  # a target's own verdict: what it did wrong
+                problems += objects[0].get("problems", ["no verdict"])
         except ValueError:
             problems.append("output not JSON")
     if "Traceback (most recent call last)" in stdout + stderr:
         problems.append("traceback")
     if peak_mb > MEMORY_CAP_MB:
         problems.append(f"peak memory {peak_mb:.0f} MB")
-    return {"kind": case.kind, "name": case.name, "tool": case.command[0], "exit": status,
+    return {"kind": case.kind, "name": case.name, "tool": case.tool or case.command[0], "exit": status,
             "time_s": round(time.monotonic() - start, 2), "peak_mb": round(peak_mb, 1), "problems": problems,
             "stdout": stdout[-300:], "stderr": stderr[-500:] if problems else ""}
 
@@ -298,10 +326,13 @@ def render_pair(work: Path) -> tuple[tuple[Path, Path], Path]:
 
 def report(results: list[dict], seconds: float) -> str:
     """The Markdown table of the results, by class and by tool."""
-    lines = ["# Fuzz: hostile input against the command-line tools", "",
+    lines = ["# Fuzz: hostile input against the command-line tools and the running parts", "",
              f"`python bench/fuzz.py`: {len(results)} cases in {seconds:.0f} s. A case passes when it ends by "
              f"itself within {TIME_CAP_S:.0f} s with exit 0, 1 or 2, prints one JSON object per result, shows no "
-             f"traceback and peaks under {MEMORY_CAP_MB:.0f} MB.", "",
+             f"traceback and peaks under {MEMORY_CAP_MB:.0f} MB (with its children). Cases on a running part "
+             "(`bench/fuzz_targets.py`: cyl-ursim's sockets, the laser switch on a pty, the nodes) also need the "
+             "target to survive, to refuse with a reason, to answer in bounded time and to log no traceback; "
+             "a node's run-time case sets every parameter of the node to values of one bad class.", "",
              "| class | tool | cases | passed | tracebacks | hangs | non-JSON | over memory | exits 0/1/2 | "
              "peak MB (max) | time s (max) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     groups = sorted({(r["kind"], r["tool"]) for r in results})
@@ -337,7 +368,8 @@ def main(argv: list[str] | None = None) -> int:
         for k, case in enumerate(selected):
             results.append(run_case(case, work))
             flag = "ok" if not results[-1]["problems"] else "FAIL " + ", ".join(results[-1]["problems"])
-            print(f"[{k + 1}/{len(selected)}] {case.kind}: {case.name}: {flag}", file=sys.stderr, flush=True)
+            print(f"[{k + 1}/{len(selected)}] {case.kind} ({case.tool or case.command[0]}): {case.name}: {flag}",
+                  file=sys.stderr, flush=True)
     text = report(results, time.monotonic() - start)
     if args.sample == 1:
         RESULTS.mkdir(exist_ok=True)

@@ -16,6 +16,6 @@
     templates_file: ""          # .npz from `cyl-cloud templates`; empty: built at start-up from the part table
     use_point_cloud: false      # true: 3-D branch on the 'points' PointCloud2 (RGB-D camera) instead of stereo
     min_fitness: 0.85
-    depth_min: 0.45             # dense stereo search range (m)
+    depth_min: 0.3              # dense stereo search range (m): the laser distance (0.35) to beyond the overview
     depth_max: 1.1
     diagnostics_period_s: 1.0

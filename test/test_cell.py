@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from cyl_locator_interfaces.srv import Pick
 from ros_processes import Client
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from cyl_locator.sim.cell import Cell
@@ -86,6 +87,20 @@ def test_doubtful_cycles_stop_safely_with_the_reason(cell, fault, step, words):
     world = c.robot(cmd="state")
     assert not world["gripper_closed"] and world["tcp_pose"] == tcp_before  # nothing moved after the refusal
     assert all(c.alive().values())
+
+
+def test_with_motion_disabled_a_pick_is_refused_before_anything_is_commanded(cell):
+    c, client = cell
+    states = client.subscribe(String, "/grasp/state")
+    assert client.set_parameters("/grasp", motion_enabled=False)[0].successful
+    tcp_before = c.robot(cmd="state")["tcp_pose"]
+    for service in ("pick", "measure_in_base", "recover"):
+        ok, reply = call(client, service)
+        assert not ok and reply["refused"] and "motion is disabled" in reply["error"], reply
+    settle = time.monotonic() + 1.0
+    client.spin_until(lambda: time.monotonic() > settle, 2.0, "late state messages")
+    assert not any(m.data.startswith("fault") for m in states), [m.data for m in states]  # a refusal, no fault
+    assert c.robot(cmd="state")["tcp_pose"] == tcp_before
 
 
 def test_protective_stop_mid_move_aborts_then_recover_and_pick(cell):

@@ -30,6 +30,19 @@ class _Config:
     def __init__(self, name: str) -> None:
         self.name = name
 
+    def perform(self, context: dict) -> str:
+        return context[self.name]
+
+
+class _If:
+    """IfCondition: true when the launch argument reads true or 1, in any case (launch's rule)."""
+
+    def __init__(self, config: _Config) -> None:
+        self.config = config
+
+    def evaluate(self, context: dict) -> bool:
+        return self.config.perform(context).lower() in ("true", "1")
+
 
 def _stand_ins(declared: dict, nodes: list) -> dict[str, types.ModuleType]:
     def module(name: str, **members: object) -> types.ModuleType:
@@ -46,8 +59,10 @@ def _stand_ins(declared: dict, nodes: list) -> dict[str, types.ModuleType]:
         return kw
 
     return {"launch": module("launch", LaunchDescription=list),
-            "launch.actions": module("launch.actions", DeclareLaunchArgument=declare),
-            "launch.conditions": module("launch.conditions", IfCondition=lambda c: ("if", c)),
+            "launch.actions": module("launch.actions", DeclareLaunchArgument=declare,
+                                     OpaqueFunction=lambda function, args: nodes.append(
+                                         {"opaque": lambda context: function(context, *args)})),
+            "launch.conditions": module("launch.conditions", IfCondition=_If),
             "launch.substitutions": module("launch.substitutions", LaunchConfiguration=_Config),
             "launch_ros": module("launch_ros"), "launch_ros.actions": module("launch_ros.actions", Node=node),
             "ament_index_python": module("ament_index_python"),
@@ -55,8 +70,8 @@ def _stand_ins(declared: dict, nodes: list) -> dict[str, types.ModuleType]:
                                                   get_package_share_directory=lambda package: str(REPO))}
 
 
-def launched_nodes() -> list[dict]:
-    """The nodes the launch file starts with its defaults: executable, name, namespace, parameter files."""
+def described() -> tuple[dict, list]:
+    """The launch file's arguments with their defaults, and its actions (nodes and opaque functions)."""
     declared, nodes = {}, []
     saved = {k: sys.modules.get(k) for k in _stand_ins({}, [])}
     sys.modules.update(_stand_ins(declared, nodes))
@@ -70,6 +85,13 @@ def launched_nodes() -> list[dict]:
                 sys.modules.pop(k, None)
             else:
                 sys.modules[k] = v
+    return declared, nodes
+
+
+def launched_nodes() -> list[dict]:
+    """The nodes the launch file starts with its defaults: executable, name, namespace, parameter files."""
+    declared, actions = described()
+    nodes = [a for a in actions if "opaque" not in a]
 
     def value(v: object) -> str:
         return declared[v.name] if isinstance(v, _Config) else v
@@ -77,7 +99,7 @@ def launched_nodes() -> list[dict]:
     started = []
     for n in nodes:
         condition = n.get("condition")
-        if condition is not None and value(condition[1]).lower() != "true":
+        if condition is not None and not condition.evaluate(declared):
             continue
         started.append({"executable": n["executable"], "name": n["name"], "namespace": "/" + value(n["namespace"]),
                         "params": [Path(value(f)) for f in n["parameters"]], "package": n["package"]})
@@ -92,6 +114,19 @@ def test_the_launch_file_starts_the_three_nodes_with_the_shipped_parameter_files
     assert {n["package"] for n in nodes} == {"cyl_locator"}
     assert [f.name for n in nodes for f in n["params"]] == ["camera_driver.yaml", "locator.yaml", "recognizer.yaml"]
     assert all(f.is_file() and f.parent == REPO / "config" for n in nodes for f in n["params"])
+
+
+def test_a_missing_parameter_file_stops_the_launch_before_any_node_starts(tmp_path):
+    declared, actions = described()
+    assert "opaque" in actions[0], "the check comes before every node"
+    check = actions[0]["opaque"]
+    assert check(declared) == []
+    for name in ("driver_params", "locator_params", "recognizer_params"):
+        with pytest.raises(RuntimeError, match=f"{name}:=.*no such parameter file"):
+            check({**declared, name: str(tmp_path / "mistyped.yaml")})
+    assert check({**declared, "recognizer": "false", "recognizer_params": str(tmp_path / "x.yaml")}) == []
+    with pytest.raises(RuntimeError, match="recognizer_params"):  # launch starts it on "1" too
+        check({**declared, "recognizer": "1", "recognizer_params": str(tmp_path / "x.yaml")})
 
 
 @pytest.fixture(scope="module")
@@ -122,6 +157,10 @@ def test_the_launched_nodes_measure_the_part_and_the_recognizer_answers(launched
     client.spin_until(lambda: any(stamp_ns(t.header.stamp) == ns for t in truth), 10.0, "the pair's ground truth")
     true = next(t for t in truth if stamp_ns(t.header.stamp) == ns).pose.position
     assert np.linalg.norm(np.array(reply["position"]) - [true.x, true.y, true.z]) < 5e-4
-    answer = client.call(Trigger, "/stereo/recognizer/recognize", Trigger.Request(), timeout=90.0)
-    assert "objects" in json.loads(answer.message)  # up and answering (what it finds is issue 18's)
+    answer = json.loads(client.call(Trigger, "/stereo/recognizer/recognize", Trigger.Request(), timeout=90.0).message)
+    assert answer["ok"] and answer["objects"][0]["part"] == "unwinding_disk", answer  # the scene's default part
+    ns = answer["stamp"]["sec"] * 1_000_000_000 + answer["stamp"]["nanosec"]
+    client.spin_until(lambda: any(stamp_ns(t.header.stamp) == ns for t in truth), 10.0, "the pair's ground truth")
+    true = next(t for t in truth if stamp_ns(t.header.stamp) == ns).pose.position
+    assert np.linalg.norm(np.array(answer["objects"][0]["position"]) - [true.x, true.y, true.z]) < 0.01
     assert all(p.poll() is None for p in procs), [(logs / f).read_text()[-2000:] for f in ("locator.log",)]

@@ -11,8 +11,9 @@ from cyl_locator_interfaces.msg import FaceMeasurement
 from cyl_locator_interfaces.srv import Measure
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterType
-from rcl_interfaces.srv import GetParameters, ListParameters
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 from rclpy.duration import Duration
 from rclpy.qos import qos_profile_sensor_data
 from ros_processes import Client, spawn, stop
@@ -162,6 +163,21 @@ def test_every_parameter_answers_get_even_the_unset_ones(cell):
     assert len(values) == len(names) and {"sim.position", "sim.normal"} <= set(names)
     normal = values[names.index("sim.normal")]  # unset in this cell: an empty double array
     assert normal.type == ParameterType.PARAMETER_DOUBLE_ARRAY and list(normal.double_array_value) == []
+
+
+def test_an_empty_array_of_any_type_unsets_an_optional_parameter(cell):
+    """What `ros2 param set ... "[]"` and `ros2 param load` of a dump send: an empty *bool* array."""
+    client = cell["client"]
+    assert client.set_parameters("/t1/camera_driver", sim__normal=[0.0, 0.0, -1.0])[0].successful
+    empty = ParameterMsg(name="sim.normal", value=ParameterValue(type=ParameterType.PARAMETER_BOOL_ARRAY))
+    result = client.call(SetParameters, "/t1/camera_driver/set_parameters", SetParameters.Request(parameters=[empty]))
+    assert result.results[0].successful, result.results[0].reason
+    value = client.call(GetParameters, "/t1/camera_driver/get_parameters",
+                        GetParameters.Request(names=["sim.normal"])).values[0]
+    assert value.type == ParameterType.PARAMETER_DOUBLE_ARRAY and list(value.double_array_value) == []
+    text = ParameterMsg(name="sim.normal", value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="x"))
+    result = client.call(SetParameters, "/t1/camera_driver/set_parameters", SetParameters.Request(parameters=[text]))
+    assert not result.results[0].successful  # anything else of the wrong type is still refused
 
 
 def test_a_bad_runtime_parameter_is_refused_with_the_reason(cell):

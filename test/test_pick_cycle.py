@@ -15,7 +15,7 @@ import yaml
 from cyl_locator.calibration import load_rig
 from cyl_locator.calibration.handeye_file import load_handeye
 from cyl_locator.paths import config_file
-from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError
+from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError, MotionRefused
 from cyl_locator.robot.laser import LaserError
 from cyl_locator.robot.pick_cycle import CycleEvents, CycleSettings, PickCycle, ServiceError
 from cyl_locator.robot.poses import face_transform, from_pose_vector, inverse, to_pose_vector
@@ -278,6 +278,6 @@ def test_the_arm_is_moved_only_when_enabled_and_in_remote_control(cell, changes,
     cycle, robot, _, _, _, _ = cell
     robot.remote_control = remote
     for action in (cycle.pick, cycle.measure_in_base, cycle.recover):
-        with pytest.raises(CycleError, match=re.escape(words)):
+        with pytest.raises(MotionRefused, match=re.escape(words)):
             action(defaults(**changes))
     assert robot.moves == [] and "moveL" not in robot.calls

@@ -50,6 +50,9 @@ def _device(spec: str) -> int | str:
     return int(spec) if spec.strip().isdigit() else spec
 
 
+CV_LOG_FATAL = 1  # cv::utils::logging::LOG_LEVEL_FATAL
+
+
 class OpenCVStereo:
     """Opens the devices on construction (DeviceError when one is missing); ``grab`` returns one pair."""
 
@@ -58,7 +61,11 @@ class OpenCVStereo:
         specs = [settings.left] if settings.side_by_side else [settings.left, settings.right]
         self._caps: list[cv2.VideoCapture] = []
         for spec in specs:
-            cap = cv2.VideoCapture(_device(spec))
+            level = cv2.setLogLevel(CV_LOG_FATAL)  # a missing device is our one error, not OpenCV's three lines
+            try:
+                cap = cv2.VideoCapture(_device(spec))
+            finally:
+                cv2.setLogLevel(level)
             if not cap.isOpened():
                 self.close()
                 raise DeviceError(f"cannot open video device {spec!r} (missing, busy or no permission: check "

@@ -35,7 +35,7 @@ from cyl_locator.nodes.runner import run
 from cyl_locator.nodes.typed import pick_response
 from cyl_locator.parameter_spec import Param, Unset, finite_vector
 from cyl_locator.paths import config_file
-from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError
+from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError, MotionRefused
 from cyl_locator.robot.laser import LaserError, LaserProtocol, LaserSwitch, SerialSettings
 from cyl_locator.robot.pick_cycle import CycleEvents, CycleSettings, PickCycle, ServiceError
 from cyl_locator.robot.poses import from_pose_vector
@@ -178,6 +178,10 @@ class Grasp(Node):
             result = action(CycleSettings.from_values(self.p))
             self.last_cycle_s = result.get("cycle_s", self.last_cycle_s)
             return result
+        except MotionRefused as err:  # nothing was commanded: no stop, no fault state
+            self.last_error = str(err)
+            self.get_logger().warning(f"refused: {err}")
+            return {"ok": False, "step": err.step, "error": err.reason, "refused": True}
         except CycleError as err:
             self.last_error = str(err)
             self.cycle.abort(err)

@@ -16,6 +16,8 @@ from rclpy.parameter import Parameter
 from cyl_locator.parameter_spec import Param, Unset
 
 ROS_TYPES = {Unset.DOUBLE_ARRAY: Parameter.Type.DOUBLE_ARRAY}
+ARRAYS = (Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY, Parameter.Type.INTEGER_ARRAY,
+          Parameter.Type.DOUBLE_ARRAY, Parameter.Type.STRING_ARRAY)
 
 
 def descriptor(p: Param) -> ParameterDescriptor:
@@ -88,6 +90,17 @@ def declare(node: Node, table: Sequence[Param], on_change: Callable[[dict[str, A
         values.update(changed)
         return SetParametersResult(successful=True)
 
+    def empty_means_unset(params: list[Parameter]) -> list[Parameter]:
+        """An empty array of any type unsets an optional parameter.
+
+        `ros2 param set N P "[]"` and `ros2 param load` of a dump send an empty bool array, which ROS would
+        refuse as the wrong type.
+        """
+        return [Parameter(q.name, ROS_TYPES[by_name[q.name].default], [])
+                if q.name in by_name and isinstance(by_name[q.name].default, Unset) and q.type_ in ARRAYS
+                and len(q.value) == 0 else q for q in params]
+
+    node.add_pre_set_parameters_callback(empty_means_unset)
     node.add_on_set_parameters_callback(callback)
     return values
 

@@ -52,7 +52,7 @@ def parameter_table() -> tuple[Param, ...]:
               "pair (no 2-D branch, no fusion)", read_only=True),
         Param("min_fitness", 0.85, "smallest ICP fitness of a recognised part (share of its points explained)",
               low=0.0, high=1.0, read_only=True),
-        Param("depth_min", 0.45, "nearest depth of the dense stereo search (m)", low=0.05, high=10.0,
+        Param("depth_min", 0.3, "nearest depth of the dense stereo search (m)", low=0.05, high=10.0,
               read_only=True),
         Param("depth_max", 1.1, "farthest depth of the dense stereo search (m)", low=0.1, high=20.0,
               read_only=True),

@@ -33,6 +33,10 @@ class CycleError(RuntimeError):
         self.step, self.reason = step, reason
 
 
+class MotionRefused(CycleError):  # noqa: N818 (an outcome, like the cycle's refusals)
+    """The arm may not be moved now (motion disabled, local control, safety not normal): nothing was commanded."""
+
+
 @dataclass(frozen=True)
 class Motion:
     """How linear moves are made: TCP speed (m/s), acceleration (m/s²), extra time before a move is stopped (s)."""
@@ -70,10 +74,10 @@ class ArmSupervisor:
             if state.protective_stopped:
                 raise CycleError(step, "protective stop: inspect the cell, then call ~/recover")
             if state.safety_mode != SAFETY_NORMAL:
-                raise CycleError(step, f"the controller's safety mode is {state.safety_mode}, not normal (1): clear "
+                raise MotionRefused(step, f"the controller's safety mode is {state.safety_mode}, not normal (1): clear "
                                  "the safety condition on the robot first")
             if not self.robot.dashboard("isInRemoteControl"):
-                raise CycleError(step, "the controller is in local control: switch the teach pendant to remote "
+                raise MotionRefused(step, "the controller is in local control: switch the teach pendant to remote "
                                  "control to let this node move the arm")
             if state.robot_mode != ROBOT_RUNNING:
                 self.robot.dashboard("closeSafetyPopup")

@@ -19,6 +19,7 @@ import serial
 MODES = ("ascii", "rts", "dtr")
 PARITIES = {"none": serial.PARITY_NONE, "even": serial.PARITY_EVEN, "odd": serial.PARITY_ODD}
 PORT_ERRORS = (serial.SerialException, OSError, termios.error)  # a vanished pty raises termios.error
+MAX_ANSWER = 256  # bytes; a longer answer line is garbage, not something to keep reading
 
 
 class LaserError(RuntimeError):
@@ -93,17 +94,21 @@ class LaserSwitch:
         port = self._port
         name = self.settings.port
         try:
+            port.reset_input_buffer()  # an answer belongs to its command: nothing stale or unsolicited before it
             port.write((command + self.protocol.line_ending).encode("ascii"))
             port.flush()
             deadline = time.monotonic() + self.settings.timeout
             raw = b""
-            while not raw.endswith(b"\n") and time.monotonic() < deadline:
-                raw += port.read_until(b"\n")
+            while not raw.endswith(b"\n") and len(raw) < MAX_ANSWER and time.monotonic() < deadline:
+                raw += port.read_until(b"\n", size=MAX_ANSWER - len(raw))
         except PORT_ERRORS as err:
             self._drop()
             raise LaserError(f"laser serial port {name} lost: {err}") from None
         if not raw.endswith(b"\n"):
             self._drop()  # the next command starts on a clean line
+            if len(raw) >= MAX_ANSWER:
+                raise LaserError(f"the laser on {name} answered {command!r} with more than {MAX_ANSWER} bytes "
+                                 f"and no line end: {raw[:40]!r}...")
             raise LaserError(f"no answer from the laser on {name} to {command!r} within "
                              f"{self.settings.timeout} s")
         text = raw.decode("ascii", errors="replace").strip()

@@ -18,7 +18,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from cyl_locator.calibration import StereoRig
-from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError, Motion
+from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError, Motion, MotionRefused
 from cyl_locator.robot.laser import LaserError, LaserSwitch
 from cyl_locator.robot.pick import (
     PickRefused,
@@ -105,9 +105,9 @@ class CycleSettings:
                             workspace_max=tuple(self.workspace_max))
 
     def check_motion_allowed(self) -> None:
-        """CycleError unless this node may move the arm (``motion_enabled``; a dry run moves nothing)."""
+        """MotionRefused unless this node may move the arm (``motion_enabled``; a dry run moves nothing)."""
         if not (self.motion_enabled or self.dry_run):
-            raise CycleError("robot", "motion is disabled (motion_enabled: false): enable it once the cell is "
+            raise MotionRefused("robot", "motion is disabled (motion_enabled: false): enable it once the cell is "
                              "ready for this node to move the arm, or use dry_run")
 
     def motion(self) -> Motion:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cyl_locator.calibration.boards import board_from_spec
 from cyl_locator.robot.poses import from_pose_vector, inverse, to_pose_vector
 from cyl_locator.sim.cell_truth import CellTruth
 from cyl_locator.sim.ursim.arm_motion import (
@@ -359,8 +360,13 @@ class Controller:
         """Put a calibration board in the world, or None.
 
         {"pose": base pose vector, "cols", "rows", "square"} (a chessboard's inner corners), or with
-        "type": "charuco", "marker", "dictionary" (cols x rows squares).
+        "type": "charuco", "marker", "dictionary" (cols x rows squares). ValueError when it is not a board.
         """
+        if board is not None:
+            if not isinstance(board, dict):
+                raise ValueError(f"a board is an object, got {board!r}")
+            board_from_spec(board)
+            from_pose_vector(board.get("pose"))
         with self.lock:
             self.board = board
             self.write_world()

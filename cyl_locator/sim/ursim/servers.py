@@ -12,13 +12,15 @@ import struct
 import threading
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 from cyl_locator.sim.ursim.controller import Controller
 from cyl_locator.sim.ursim.rtde_types import struct_format, type_of
 
 HEADER = struct.Struct(">HB")
 TICK_HZ = 500.0
+MAX_LINE = 4096  # bytes of one dashboard or control line; a longer one closes the connection
+MAX_SCRIPT = 1 << 20  # bytes of one script sent to 30001-30003; a longer one is dropped
 WORLD_PERIOD_S = 0.05
 DEFAULTS = {"VECTOR6D": [0.0] * 6, "VECTOR3D": [0.0] * 3, "VECTOR6INT32": [0] * 6, "VECTOR6UINT32": [0] * 6,
             "DOUBLE": 0.0}  # variables the simulation does not model
@@ -26,6 +28,15 @@ DEFAULTS = {"VECTOR6D": [0.0] * 6, "VECTOR3D": [0.0] * 3, "VECTOR6INT32": [0] * 
 
 def _nodelay(conn: socket.socket) -> None:
     conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+
+def _lines(conn: socket.socket) -> Iterator[str]:
+    """The lines a client sends, until it closes or sends a line longer than MAX_LINE."""
+    stream = conn.makefile("rb")
+    while raw := stream.readline(MAX_LINE + 1):
+        if len(raw) > MAX_LINE:
+            return
+        yield raw.decode(errors="replace")
 
 
 def _recv_exact(conn: socket.socket, size: int) -> bytes:
@@ -155,14 +166,19 @@ class URSim:
                 send(b"v", struct.pack(">IIII", *c.version))
             elif kind == b"O":
                 frequency = struct.unpack(">d", payload[:8])[0]
-                names = [n for n in payload[8:].decode().split(",") if n]
+                names = [n for n in payload[8:].decode(errors="replace").split(",") if n]
                 types = [type_of(n, "output") or "NOT_FOUND" for n in names]
-                output.update(names=names, types=types, frequency=frequency or TICK_HZ)
+                if not 0.0 < frequency <= TICK_HZ:  # NaN too: the recipe is refused (id 0), nothing streams
+                    output.clear()
+                    send(b"O", b"\x00" + ",".join(types).encode())
+                    continue
+                output.update(names=names, types=types, frequency=frequency)
+                output.pop("format", None)
                 if "NOT_FOUND" not in types:
                     output["format"] = struct_format(types)
                 send(b"O", b"\x01" + ",".join(types).encode())
             elif kind == b"I":
-                names = [n for n in payload.decode().split(",") if n]
+                names = [n for n in payload.decode(errors="replace").split(",") if n]
                 types = [type_of(n, "input") or "NOT_FOUND" for n in names]
                 recipe = len(inputs) + 1
                 if "NOT_FOUND" not in types:
@@ -184,7 +200,7 @@ class URSim:
                 conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_QUICKACK, 1)
 
     def _stream(self, conn: socket.socket, output: dict, send: Callable[[bytes, bytes], None]) -> None:
-        period = 1.0 / min(output["frequency"], TICK_HZ)
+        period = 1.0 / output["frequency"]
         names, fmt = output["names"], output["format"]
         defaults = [DEFAULTS.get(t, 0) for t in output["types"]]
         generation = self.controller.drop_generation
@@ -208,9 +224,8 @@ class URSim:
     # ---- dashboard and script ---------------------------------------------------------------------------
     def _dashboard(self, conn: socket.socket) -> None:
         conn.sendall(b"Connected: Universal Robots Dashboard Server\n")
-        stream = conn.makefile("rb")
-        for raw in stream:
-            reply = self.controller.dashboard(raw.decode(errors="replace"))
+        for line in _lines(conn):
+            reply = self.controller.dashboard(line)
             if reply is None:
                 conn.sendall(b"Disconnected\n")
                 return
@@ -227,7 +242,7 @@ class URSim:
             if chunk == b"":
                 break
             if chunk:
-                buffer += chunk
+                buffer = buffer + chunk if len(buffer) + len(chunk) <= MAX_SCRIPT else b""
                 continue
             if buffer.rstrip().endswith(b"end"):  # a complete program, and the sender paused
                 if buffer.lstrip().startswith(b"def rtde_control():"):
@@ -236,10 +251,9 @@ class URSim:
 
     # ---- control channel (faults, world) ----------------------------------------------------------------
     def _control(self, conn: socket.socket) -> None:
-        stream = conn.makefile("rb")
-        for raw in stream:
+        for line in _lines(conn):
             try:
-                request = json.loads(raw)
+                request = json.loads(line)
                 reply = self.handle_control(request)
             except (ValueError, KeyError, TypeError) as err:
                 reply = {"ok": False, "error": f"{type(err).__name__}: {err}"}
@@ -275,7 +289,10 @@ class URSim:
                 c.drop_generation += 1
                 self.drop_connections()
             elif name == "freeze_stream":
-                c.faults["freeze_until"] = time.monotonic() + float(request.get("seconds", 5.0))
+                seconds = float(request.get("seconds", 5.0))
+                if not 0.0 <= seconds <= 3600.0:
+                    raise ValueError(f"freeze_stream seconds must be 0-3600, got {seconds}")
+                c.faults["freeze_until"] = time.monotonic() + seconds
             elif name == "refuse_connections":
                 c.faults["refuse"] = bool(request.get("on", True))
             else:
