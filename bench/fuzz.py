@@ -250,7 +250,8 @@ def cases(work: Path, pair: tuple[Path, Path], calib: Path) -> list[Case]:
     return out + target_cases()
 
 
-TARGET_KINDS = {"ursim": ("socket garbage", "cyl-ursim"), "laser": ("serial line", "laser switch"),
+TARGET_KINDS = {"ursim": ("socket garbage", "cyl-ursim"), "laser_sim": ("socket garbage", "cyl-laser-sim"),
+                "laser": ("serial line", "laser switch"),
                 "startup": ("start-up parameters", None), "params": ("run-time parameters", None),
                 "service": ("service without sources", None)}
 

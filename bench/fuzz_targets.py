@@ -7,6 +7,7 @@ time and logs no traceback. Exit 0 when it behaved, 1 when not. ``bench/fuzz.py`
 under its time and memory caps; ``python bench/fuzz_targets.py --list`` prints the cases.
 
   ursim <attack>                      cyl-ursim: RTDE frequencies, framing, dashboard, script, control
+  laser_sim <attack>                  cyl-laser-sim: garbage on its control port and on its pty
   laser <device>                      cyl_locator.robot.laser against a hostile device on a pty
   startup <node> <argument set>       a node started with a bad parameter or params file: exit 2, one line
   params <node> <class>               bad run-time parameters: refused, the node unchanged and alive
@@ -28,9 +29,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from cyl_locator.sim.ursim.servers import HEADER, recv_exact
+
 BIN = Path(sys.executable).parent
 NODES = ("camera_driver", "locator", "recognizer", "grasp")
-HEADER = struct.Struct(">HB")
 
 
 def _env() -> dict:
@@ -73,18 +75,8 @@ class URSimProcess:
 
 def _rtde_request(sock: socket.socket, kind: bytes, payload: bytes = b"") -> tuple[bytes, bytes]:
     sock.sendall(HEADER.pack(len(payload) + 3, kind[0]) + payload)
-    size, got = HEADER.unpack(_recv(sock, 3))
-    return bytes([got]), _recv(sock, size - 3)
-
-
-def _recv(sock: socket.socket, size: int) -> bytes:
-    data = b""
-    while len(data) < size:
-        chunk = sock.recv(size - len(data))
-        if not chunk:
-            raise ConnectionError("closed by the simulator")
-        data += chunk
-    return data
+    size, got = HEADER.unpack(recv_exact(sock, 3))
+    return bytes([got]), recv_exact(sock, size - 3)
 
 
 def _output_setup(frequency: float, names: str = "timestamp") -> bytes:
@@ -230,6 +222,65 @@ def run_ursim(attack: str) -> dict:
         stderr = sim.close()
     result["problems"] += _traceback(stderr)
     return result
+
+
+# ---- cyl-laser-sim -------------------------------------------------------------------------------------
+
+LASER_SIM_ATTACKS = {  # name: (where, bytes)
+    "control_unterminated_1MB": ("control", b"x" * 1_000_000), "control_binary": ("control", os.urandom(100_000)),
+    "control_unknown_fault": ("control", b"fault melt\n"), "control_many_words": ("control", b"fault " * 600 + b"\n"),
+    "pty_unterminated_1MB": ("pty", b"L" * 1_000_000), "pty_binary": ("pty", os.urandom(100_000)),
+    "pty_many_commands": ("pty", b"LASER?\r\n" * 5000),
+}
+
+
+def run_laser_sim(attack: str) -> dict:
+    """One attack on cyl-laser-sim's control port or its pty; then it must still answer on both."""
+    proc = subprocess.Popen([str(BIN / "cyl-laser-sim"), "--max-runtime", "60"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    problems = []
+    try:
+        info = json.loads(proc.stdout.readline())
+        where, data = LASER_SIM_ATTACKS[attack]
+        if where == "control":
+            with socket.create_connection(("127.0.0.1", info["control_port"]), timeout=5.0) as sock, \
+                    contextlib.suppress(OSError):
+                sock.sendall(data)
+                sock.shutdown(socket.SHUT_WR)
+                while sock.recv(65536):
+                    pass
+        else:
+            fd = os.open(info["pty"], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+            with contextlib.suppress(BlockingIOError):
+                for k in range(0, len(data), 4096):
+                    os.write(fd, data[k:k + 4096])
+            os.close(fd)
+        from cyl_locator.robot.laser import LaserError, LaserSwitch, SerialSettings  # noqa: PLC0415
+        switch, errors = LaserSwitch(SerialSettings(port=info["pty"], timeout=1.0)), []
+        for _ in range(3):  # answers to the attack may still be on the line: a client retries after an error
+            time.sleep(0.5)
+            try:
+                switch.set(True)
+                break
+            except LaserError as err:
+                errors.append(str(err)[:200])
+        else:
+            problems.append(f"the simulated laser stopped answering: {errors}")
+        switch.close()
+        with socket.create_connection(("127.0.0.1", info["control_port"]), timeout=5.0) as sock:
+            sock.sendall(b"state\n")
+            if "on" not in json.loads(sock.makefile().readline()):
+                problems.append("the control port stopped answering")
+    except (OSError, ValueError) as err:
+        problems.append(f"{type(err).__name__}: {err}")
+    finally:
+        proc.terminate()
+        try:
+            _, err = proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+    return {"problems": problems + _traceback(err)}
 
 
 # ---- the laser's serial line -----------------------------------------------------------------------------
@@ -512,6 +563,7 @@ def run_service(what: str) -> dict:
 def cases() -> list[list[str]]:
     """Every case as its arguments."""
     out = [["ursim", a] for a in ursim_attacks()]
+    out += [["laser_sim", a] for a in LASER_SIM_ATTACKS]
     out += [["laser", b] for b in ("correct", "silent", "flood_no_line_end", "flood_of_lines", "binary", "nul_bytes",
                                    "on_to_everything", "ok_to_everything", "echo", "error", "long_valid_looking",
                                    "half_line_then_silence", "non_ascii", "late_stale_lines")]
@@ -529,8 +581,8 @@ def main(argv: list[str]) -> int:
     if argv == ["--list"]:
         print("\n".join(" ".join(c) for c in cases()))
         return 0
-    runners = {"ursim": run_ursim, "laser": run_laser, "startup": run_startup, "params": run_params,
-               "service": run_service}
+    runners = {"ursim": run_ursim, "laser_sim": run_laser_sim, "laser": run_laser, "startup": run_startup,
+               "params": run_params, "service": run_service}
     if not argv or argv[0] not in runners:
         print(json.dumps({"error": f"usage: fuzz_targets.py {{{'|'.join(runners)}}} ARGS... or --list"}))
         return 2

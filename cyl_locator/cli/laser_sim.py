@@ -12,6 +12,8 @@ from pathlib import Path
 from cyl_locator.cli.arguments import JsonArgumentParser
 from cyl_locator.sim.laser_controller import FAULTS, LaserControllerSim
 
+MAX_LINE = 4096  # bytes of one control line (longer: refused, the connection closed)
+
 
 def build_parser() -> argparse.ArgumentParser:
     """Options of ``cyl-laser-sim``."""
@@ -42,7 +44,10 @@ def main(argv: list[str] | None = None) -> int:
 
     class Control(socketserver.StreamRequestHandler):
         def handle(self) -> None:
-            for raw in self.rfile:
+            while raw := self.rfile.readline(MAX_LINE + 1):
+                if len(raw) > MAX_LINE:
+                    self.wfile.write(f"ERR line longer than {MAX_LINE} bytes\n".encode())
+                    return
                 words = raw.decode(errors="replace").split()
                 if words[:1] == ["fault"] and len(words) == 2:
                     try:

@@ -19,6 +19,7 @@ from pathlib import Path
 from cyl_locator.robot.laser import LaserProtocol
 
 FAULTS = ("none", "no_reply", "garbage", "slow", "closed")
+MAX_LINE = 4096  # bytes kept of a command line still without its end
 
 
 def read_state_file(path: str | Path) -> bool:
@@ -104,7 +105,7 @@ class LaserControllerSim:
         elif line == p.query:
             text = p.state_on if self.on else p.state_off
         else:
-            text = f"ERR unknown command {line!r}"
+            text = f"ERR unknown command {line[:40]!r}"
         return (text + p.line_ending).encode()
 
     def _serve(self) -> None:
@@ -123,7 +124,7 @@ class LaserControllerSim:
             except OSError:
                 time.sleep(0.02)  # the pty was closed under us (fault 'closed')
                 continue
-            buffer += data
+            buffer = (buffer + data)[-MAX_LINE:]  # a line longer than a real controller's buffer is garbage
             while b"\n" in buffer:
                 raw, buffer = buffer.split(b"\n", 1)
                 reply = self._answer(raw.decode("ascii", errors="replace").strip())

@@ -39,7 +39,8 @@ def _lines(conn: socket.socket) -> Iterator[str]:
         yield raw.decode(errors="replace")
 
 
-def _recv_exact(conn: socket.socket, size: int) -> bytes:
+def recv_exact(conn: socket.socket, size: int) -> bytes:
+    """Exactly ``size`` bytes; ConnectionError when the peer closes first."""
     data = b""
     while len(data) < size:
         chunk = conn.recv(size - len(data))
@@ -157,8 +158,8 @@ class URSim:
                 conn.sendall(HEADER.pack(len(payload) + 3, kind[0]) + payload)
 
         while not self.stopped.is_set():
-            size, kind = HEADER.unpack(_recv_exact(conn, 3))
-            payload = _recv_exact(conn, size - 3)
+            size, kind = HEADER.unpack(recv_exact(conn, 3))
+            payload = recv_exact(conn, size - 3)
             kind = bytes([kind])
             if kind == b"V":
                 send(b"V", b"\x01")
