@@ -32,7 +32,7 @@ lint: venv
 	$(BIN)/ruff check .
 
 test: lint
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadfile  # two workers, a module at a time each (see README)
 
 demo: venv
 	$(BIN)/cyl-sim --out $(DEMO_OUT) --n 3 --seed 1

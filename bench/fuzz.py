@@ -8,7 +8,7 @@ under the memory cap. The running parts (cyl-ursim's sockets, the laser's serial
 start-up and run-time parameters and services) are attacked through bench/fuzz_targets.py, whose
 verdict (the target survived, refused with a reason, in bounded time, without a traceback) counts too.
 ``python bench/fuzz.py`` writes bench/results/fuzz.md and fuzz.json;
-``--sample N`` runs every N-th case only (what ``make test`` runs); exit 1 if any case fails.
+``--sample N`` runs every N-th case of each class only (what ``make test`` runs); exit 1 if any case fails.
 """
 
 import argparse
@@ -358,13 +358,16 @@ def report(results: list[dict], seconds: float) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Run the cases (all, or every N-th), write the results unless sampling; exit 1 if any failed."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sample", type=int, default=1, help="run every N-th case only (and write no results)")
+    parser.add_argument("--sample", type=int, default=1,
+                        help="run every N-th case of each class only, its first included (and write no results)")
     args = parser.parse_args(argv)
     start = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="cyl_fuzz_") as tmp:
         work = Path(tmp)
         pair, calib = render_pair(work)
-        selected = cases(work, pair, calib)[:: args.sample]
+        every = cases(work, pair, calib)
+        selected = [c for kind in dict.fromkeys(c.kind for c in every) for c in
+                    [c for c in every if c.kind == kind][:: args.sample]]
         results = []
         for k, case in enumerate(selected):
             results.append(run_case(case, work))

@@ -6,7 +6,9 @@ import os
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
 os.environ.pop("ROS_LOCALHOST_ONLY", None)
-os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 100)
+# two pytest-xdist workers (gw0, gw1) never share a domain: the worker's number picks the parity
+os.environ["ROS_DOMAIN_ID"] = str(1 + 2 * (os.getpid() % 50)
+                                  + int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")) % 2)
 # full-size images through shared memory, UDP on loopback only (see the profile)
 os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = os.path.join(os.path.dirname(__file__), os.pardir, "config",
                                                             "fastdds_localhost.xml")

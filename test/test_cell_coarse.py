@@ -4,6 +4,7 @@ finds it from the overview pose, the rig moves over it and the locator measures 
 
 import json
 import os
+import re
 
 import numpy as np
 import pytest
@@ -58,7 +59,7 @@ def test_a_part_out_of_the_lasers_reach_is_found_coarse_then_measured_and_picked
 
 @pytest.mark.parametrize(("offset", "search_radius", "words"), [
     (None, 0.15, "coarse search found nothing: no part recognised"),
-    ((0.07, -0.05), 0.05, "the nearest recognised bobbin is part outside the search range: 86.0 mm"),
+    ((0.07, -0.05), 0.05, "the nearest recognised bobbin is part outside the search range: "),
 ])
 def test_no_part_in_the_search_range_stops_before_any_move_toward_it(cell, offset, search_radius, words):
     c, client = cell
@@ -68,6 +69,9 @@ def test_no_part_in_the_search_range_stops_before_any_move_toward_it(cell, offse
     ok, reply = call(client, "pick")
     assert not ok and reply["step"] == "recognize" and "measurement refused" in reply["error"], reply
     assert words in reply["error"], reply
+    if offset is not None:  # the part is 86.0 mm from the expected position; the coarse estimate within 5 mm
+        distance = float(re.search(r"outside the search range: ([0-9.]+) mm", reply["error"]).group(1))
+        assert abs(distance - 1e3 * np.hypot(*offset)) < 5.0, reply
     world = c.robot(cmd="state")
     assert "overview pose: " in reply["error"] and "overview pose 2: " in reply["error"]  # both overviews tried
     # still at an overview pose (TCP above 0.4 m; the pre-grasp would be at 0.2 m), nothing grasped

@@ -8,7 +8,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def test_every_sampled_hostile_input_ends_cleanly():
-    result = subprocess.run([sys.executable, str(REPO / "bench" / "fuzz.py"), "--sample", "12"], capture_output=True,
+    result = subprocess.run([sys.executable, str(REPO / "bench" / "fuzz.py"), "--sample", "24"], capture_output=True,
                             text=True, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert "passed.**" in result.stdout and " 0 of " not in result.stdout

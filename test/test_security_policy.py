@@ -71,9 +71,10 @@ def running(tmp_path_factory):
         stop(proc)
 
 
-@pytest.mark.parametrize(("ns", "node"), [("/stereo", "camera_driver"), ("/stereo", "locator"),
-                                          ("/stereo", "recognizer"), ("/", "grasp")])
-def test_the_policy_allows_everything_the_running_node_uses(running, ns, node):
+@pytest.mark.parametrize(("ns", "node", "service"), [("/stereo", "camera_driver", "capture"),
+                                                     ("/stereo", "locator", "measure"),
+                                                     ("/stereo", "recognizer", "recognize"), ("/", "grasp", "pick")])
+def test_the_policy_allows_everything_the_running_node_uses(running, ns, node, service):
     n = running.node
     endpoints = {"reply": "get_service_names_and_types_by_node", "request": "get_client_names_and_types_by_node",
                  "publish": "get_publisher_names_and_types_by_node",
@@ -85,13 +86,13 @@ def test_the_policy_allows_everything_the_running_node_uses(running, ns, node):
         except rclpy_implementation.NodeNameNonExistentError:  # until the node is discovered
             return {}
 
-    deadline = time.monotonic() + 60.0
-    used: dict[str, list[str]] = {}
-    while not (used.get("reply") and "/diagnostics" in used.get("publish", [])) and time.monotonic() < deadline:
-        running.spin_until(lambda: True, 1.0, "a spin")
-        time.sleep(0.5)
-        used = graph()
-    assert used.get("reply"), f"{ns}/{node} did not come up"
+    deadline, used, previous = time.monotonic() + 60.0, {}, None
+    ready = f"{ns.rstrip('/')}/{node}/{service}"  # offered once the node is up (the recognizer builds templates first)
+    while not (ready in used.get("reply", []) and used == previous) and time.monotonic() < deadline:
+        settle = time.monotonic() + 0.5
+        running.spin_until(lambda settle=settle: time.monotonic() > settle, 2.0, "discovery")
+        previous, used = used, graph()
+    assert ready in used.get("reply", []), f"{ns}/{node} did not come up"
     allowed = policy()[f"/cyl_locator/{node}"]
     missing = {k: [name for name in names if not allows(allowed[k], name)] for k, names in used.items()}
     assert not any(missing.values()), missing

@@ -1,6 +1,7 @@
 """cyl-ursim against the unmodified ur_rtde client (through our supervised worker) on loopback addresses."""
 
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -14,7 +15,9 @@ from cyl_locator.robot.poses import from_pose_vector, to_pose_vector
 from cyl_locator.robot.ur_client import URClient, URError
 
 BIN = Path(sys.executable).parent
-_HOSTS = iter(f"127.0.0.{k}" for k in range(20, 60))  # a fresh loopback address per simulator: no port clashes
+# a fresh loopback address per simulator (and per pytest-xdist worker): no port clashes
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw"))
+_HOSTS = iter(f"127.0.0.{k}" for k in range(20 + 40 * _WORKER, 60 + 40 * _WORKER))
 
 
 class Sim:
