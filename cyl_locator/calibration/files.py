@@ -198,27 +198,31 @@ def save_stereo_yaml(rig: StereoRig, path: str | Path, meta: dict | None = None)
     Path(path).write_text(text, encoding="utf-8")
 
 
-def _camera_info(path: str | Path) -> tuple[_Fields, CameraModel, np.ndarray, np.ndarray]:
-    source, doc = _read_yaml(path)
-    f = _Fields(source, doc)
+def _camera_info(f: _Fields) -> tuple[CameraModel, np.ndarray, np.ndarray]:
     width, height = f.integer("image_width"), f.integer("image_height")
     cam = _camera(f, "camera_matrix", "distortion_model", "distortion_coefficients", width, height)
     rect = _rotation(f, "rectification_matrix")
     proj = f.numbers("projection_matrix", 12).reshape(3, 4)
     if proj[0, 0] <= 0 or proj[1, 1] <= 0:
         raise f.fail("projection_matrix", "rectified focal lengths must be positive")
-    return f, cam, rect, proj
+    return cam, rect, proj
 
 
-def load_camera_info_pair(left: str | Path, right: str | Path) -> StereoRig:
-    """Load a ROS camera_info pair written by the stereo calibrator and recover R and T."""
-    fl, cam_l, R1, P1 = _camera_info(left)
-    fr, cam_r, R2, P2 = _camera_info(right)
+def camera_info_pair_rig(left: dict, right: dict, left_source: str, right_source: str) -> StereoRig:
+    """The rig of a camera_info pair as the ROS stereo calibrator writes it (the right P carries -fx·B).
+
+    ``left``/``right`` are camera_info documents (the YAML layout: image_width, camera_matrix {rows, cols,
+    data}, ...), from a file or a message; each value is checked as a calibration file's is and a
+    failure names ``*_source`` and the field (CalibrationError).
+    """
+    fl, fr = _Fields(left_source, left), _Fields(right_source, right)
+    cam_l, R1, P1 = _camera_info(fl)
+    cam_r, R2, P2 = _camera_info(fr)
     if (cam_l.width, cam_l.height) != (cam_r.width, cam_r.height):
         raise fr.fail("image_width/image_height",
                       f"{cam_r.width}x{cam_r.height} differs from the left camera's {cam_l.width}x{cam_l.height}")
     if np.abs(P1[:, :3] - P2[:, :3]).max() > 1e-3 * P1[0, 0]:
-        raise fr.fail("projection_matrix", "rectified intrinsics differ from the left file's: not one stereo pair")
+        raise fr.fail("projection_matrix", "rectified intrinsics differ from the left camera's: not one stereo pair")
 
     def offset(P: np.ndarray) -> np.ndarray:
         ty = P[1, 3] / P[1, 1]
@@ -228,7 +232,13 @@ def load_camera_info_pair(left: str | Path, right: str | Path) -> StereoRig:
     _check_baseline(fr, "projection_matrix", t_rect)
     Rm = R2.T @ R1
     T = R2.T @ t_rect
-    return StereoRig(cam_l, cam_r, Rm, T, source=f"{fl.source} + {fr.source}")
+    return StereoRig(cam_l, cam_r, Rm, T, source=f"{left_source} + {right_source}")
+
+
+def load_camera_info_pair(left: str | Path, right: str | Path) -> StereoRig:
+    """Load a ROS camera_info pair written by the stereo calibrator and recover R and T."""
+    (source_l, doc_l), (source_r, doc_r) = _read_yaml(left), _read_yaml(right)
+    return camera_info_pair_rig(doc_l, doc_r, source_l, source_r)
 
 
 def save_camera_info_pair(rig: StereoRig, left: str | Path, right: str | Path,
