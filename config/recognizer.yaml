@@ -4,6 +4,7 @@
     calibration_file: ""        # stereo.yaml; empty: the package's simulated rig (config/stereo.yaml)
     camera_info_left: ""        # or a ROS camera_info pair instead of calibration_file
     camera_info_right: ""
+    calibration_source: file    # file | topics: the rig from left/camera_info + right/camera_info (any ROS stereo driver)
     mode: on_demand             # on_demand | continuous (about 0.3 s per pair)
     recognize_timeout_s: 20.0
     capture_service: camera_driver/capture   # called by ~/recognize in on_demand mode; empty: not called

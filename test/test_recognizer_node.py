@@ -68,8 +68,9 @@ def test_recognize_on_a_fresh_pair_from_the_camera_driver(tmp_path, database, sc
     folder, tabletop, names, _ = scene
     driver = spawn("camera_driver", "/r1", "source:=files", f"files_dir:={folder}", "trigger:=on_demand",
                    log=tmp_path / "driver.log", params_file=CONFIG / "camera_driver.yaml")
-    node = spawn("recognizer", "/r1", f"templates_file:={database}", log=tmp_path / "recognizer.log",
-                 params_file=CONFIG / "recognizer.yaml")
+    # the rig from the driver's camera_info topics (the file path is the cell tests' and the launch test's)
+    node = spawn("recognizer", "/r1", f"templates_file:={database}", "calibration_source:=topics",
+                 log=tmp_path / "recognizer.log", params_file=CONFIG / "recognizer.yaml")
     client = Client("test_recognizer_client")
     try:
         poses = client.subscribe(PoseStamped, "/r1/recognizer/pose")

@@ -34,7 +34,7 @@ from cyl_locator.nodes.image_encoding import array_to_image
 from cyl_locator.nodes.measuring_node import MeasuringNode, mode_parameter, stamped
 from cyl_locator.nodes.messages import face_markers, face_pose, stamp_ns
 from cyl_locator.nodes.pair_worker import pairing_parameters
-from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS
+from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, CALIBRATION_SOURCE
 from cyl_locator.nodes.runner import run
 from cyl_locator.nodes.typed import face_measurement
 from cyl_locator.parameter_spec import Param
@@ -46,6 +46,7 @@ def parameter_table() -> tuple[Param, ...]:
     """The locator's parameters (defaults as in config/locator.yaml)."""
     return (
         *CALIBRATION_PARAMS,
+        CALIBRATION_SOURCE,
         mode_parameter("continuous", "measure every pair and publish every good pose", "measure only for ~/measure"),
         Param("measure_timeout_s", 5.0, "~/measure gives up after this long without a fresh result (s)",
               low=0.1, high=120.0),
@@ -89,7 +90,8 @@ class Locator(MeasuringNode):
         self.measurement_pub = self.create_publisher(FaceMeasurement, "~/measurement", 10)
         self.serve(Measure, "~/measure_face", self._measure_reply)
         self.start("~/measure")
-        self.get_logger().info(f"locator ready: mode={self.p['mode']}, rig {self.rig.source}")
+        self.get_logger().info(f"locator ready: mode={self.p['mode']}, "
+                               f"rig {self.rig.source if self.rig else 'from left/camera_info, right/camera_info'}")
 
     def process(self, header: Header, images: list[np.ndarray] | None, error: str) -> dict:
         """Locate on one pair, publish the result (and the pose when good); the result JSON."""

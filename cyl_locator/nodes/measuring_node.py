@@ -1,6 +1,7 @@
 """What the locator and the recognizer share: a node that measures on stereo pairs, on request or continuously.
 
-The base declares the node's parameters and loads the rig; once the subclass is set up
+The base declares the node's parameters and loads the rig (or, with ``calibration_source: topics``,
+builds it from the camera_info topics and hands a changed one to ``use_rig``); once the subclass is set up
 (:meth:`MeasuringNode.start`) it offers the Trigger service, starts /diagnostics (the subclass's
 ``status``) and pairs the images, running ``process`` on each pair on a worker thread with the images
 decoded. The service answers with the result of a pair captured after the request (the JSON in
@@ -20,9 +21,11 @@ from rclpy.publisher import Publisher
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
+from cyl_locator.calibration import CalibrationError, StereoRig
 from cyl_locator.capture.stereo_sync import Frame
+from cyl_locator.nodes.camera_info_topics import CameraInfoRig
 from cyl_locator.nodes.image_encoding import EncodingError, to_bgr_or_mono
-from cyl_locator.nodes.pair_worker import PairWorker
+from cyl_locator.nodes.pair_worker import PairWorker, image_qos
 from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import load_rig_from
 from cyl_locator.parameter_spec import Param
@@ -61,7 +64,9 @@ class MeasuringNode(Node):
         super().__init__(name, **kwargs)
         self.p = declare(self, table)
         log_parameters(self, self.p)
-        self.rig = load_rig_from(self.p)
+        from_topics = self.p["calibration_source"] == "topics"
+        self.rig: StereoRig | None = None if from_topics else load_rig_from(self.p)
+        self.camera_infos = CameraInfoRig(self, image_qos(self.p)) if from_topics else None
         self.processed, self.failures, self.undecodable, self.last_error = 0, 0, 0, ""
         self.pairs: PairWorker | None = None
         self._timeout_parameter = timeout_parameter
@@ -109,14 +114,38 @@ class MeasuringNode(Node):
             self.failures += 1
             self.last_error = reply["error"]
 
+    def use_rig(self, rig: StereoRig) -> None:
+        """A new rig from the camera_info topics (the first, or a changed calibration): rebuild what needs it."""
+        self.rig = rig
+
     def _on_pair(self, left: Frame, right: Frame) -> dict:
         header = Header(stamp=left.data.header.stamp, frame_id=left.data.header.frame_id)
-        try:
-            images, error = [to_bgr_or_mono(f.data) for f in (left, right)], ""
-        except EncodingError as err:
-            self.undecodable += 1
-            images, error = None, f"image not decodable: {err}"
+        images, error = None, ""
+        if self.camera_infos is not None:
+            rig, error = self.camera_infos.rig_for(left.stamp_ns)
+            if rig is not None and rig is not self.rig:
+                self.use_rig(rig)
+        if not error:
+            try:
+                images = [to_bgr_or_mono(f.data) for f in (left, right)]
+            except EncodingError as err:
+                self.undecodable += 1
+                error = f"image not decodable: {err}"
+        if images is not None:
+            try:  # a calibration that disagrees with the images is an error, not a wrong pose
+                for side, image in zip(("left", "right"), images, strict=True):
+                    self.rig.check_image_size(side, image.shape, image=f"the {side} image")
+            except CalibrationError as err:
+                images, error = None, str(err)
         return self.process(header, images, error)
+
+    def calibration_status(self) -> dict[str, Any]:
+        """Where the rig comes from, for /diagnostics."""
+        if self.camera_infos is None:
+            return {"calibration": self.rig.source}
+        topics = self.camera_infos
+        return {"calibration": f"topics: {topics.rig.source if topics.rig else topics.error or 'none yet'}",
+                "calibration_changes": topics.changes}
 
     def _trigger_reply(self, response: Trigger.Response, reply: dict | None, reason: str) -> None:
         if reply is None:
@@ -126,7 +155,10 @@ class MeasuringNode(Node):
 
     def _publish_diagnostics(self) -> None:
         level, message, values = self.status()
-        publish_status(self, self.diag_pub, self.WHAT, self.rig.source, level, message, values)
+        if self.camera_infos is not None and self.camera_infos.error:
+            level, message = DiagnosticStatus.ERROR, self.camera_infos.error
+        values = {**self.calibration_status(), **values}
+        publish_status(self, self.diag_pub, self.WHAT, values["calibration"], level, message, values)
 
     def close(self) -> None:
         """Stop the worker thread."""

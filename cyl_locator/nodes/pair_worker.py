@@ -44,6 +44,11 @@ def pairing_parameters(capture_default: str = "camera_driver/capture") -> tuple[
     )
 
 
+def image_qos(p: dict) -> QoSProfile:
+    """The QoS of the image (and camera_info) subscriptions the ``image_qos`` parameter names."""
+    return qos_profile_sensor_data if p["image_qos"] == "sensor_data" else QoSProfile(depth=5)
+
+
 def _policy_name(kind: object) -> str:
     """The name of a QoS policy kind (RELIABILITY, DURABILITY, ...), or what was given if unknown."""
     try:
@@ -112,7 +117,7 @@ class PairWorker:
         self._pending: deque[tuple[Frame, Frame]] = deque()
         self.waiters = Waiters()
         self._running = True
-        qos = qos_profile_sensor_data if p["image_qos"] == "sensor_data" else QoSProfile(depth=5)
+        qos = image_qos(p)
         events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
         images = MutuallyExclusiveCallbackGroup()
         for side in ("left", "right"):

@@ -21,16 +21,17 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import ColorRGBA, Header, String
 from visualization_msgs.msg import Marker, MarkerArray
 
+from cyl_locator.calibration import StereoRig
 from cyl_locator.locate.failure import LocateFailure
 from cyl_locator.locate.pipeline import gray8
 from cyl_locator.nodes.measuring_node import MeasuringNode, mode_parameter, stamped
 from cyl_locator.nodes.messages import cloud_points, face_pose, stamp_ns
 from cyl_locator.nodes.pair_worker import Waiters, pairing_parameters
-from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS
+from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, CALIBRATION_SOURCE
 from cyl_locator.nodes.runner import run
 from cyl_locator.parameter_spec import Param
 from cyl_locator.parts import load_parts
-from cyl_locator.recognition.part_views import part_recognizer
+from cyl_locator.recognition.part_views import DepthCamera, part_recognizer, part_templates
 from cyl_locator.recognition.pipeline import Estimate, Recognition, from_match
 from cyl_locator.recognition.recognize import Settings, recognize
 from cyl_locator.recognition.templates import TemplateDatabase
@@ -40,6 +41,7 @@ def parameter_table() -> tuple[Param, ...]:
     """The recognizer's parameters (defaults as in config/recognizer.yaml)."""
     return (
         *CALIBRATION_PARAMS,
+        CALIBRATION_SOURCE,
         mode_parameter("on_demand", "every pair (about 0.3 s each)", "recognise only for ~/recognize"),
         Param("recognize_timeout_s", 20.0, "~/recognize gives up after this long without a fresh result (s)",
               low=0.5, high=300.0),
@@ -75,9 +77,12 @@ class Recognizer(MeasuringNode):
         if self.p["depth_min"] >= self.p["depth_max"]:
             raise ValueError("depth_min must be smaller than depth_max")
         self.parts = load_parts(self.p["parts_file"] or None)
-        database = TemplateDatabase.load(self.p["templates_file"]) if self.p["templates_file"] else None
-        self.core = part_recognizer(self.rig, self.parts, database, Settings(min_fitness=self.p["min_fitness"]),
-                                    (self.p["depth_min"], self.p["depth_max"]))
+        self.database = (TemplateDatabase.load(self.p["templates_file"]) if self.p["templates_file"]
+                         else part_templates(self.parts, DepthCamera()))
+        self.settings = Settings(min_fitness=self.p["min_fitness"])
+        self.core = None  # the stereo recogniser of the current rig
+        if self.rig is not None:
+            self.use_rig(self.rig)
         self.last_time_ms = 0.0
         self.pose_pub = self.create_publisher(PoseStamped, "~/pose", 10)
         self.detections_pub = self.create_publisher(String, "~/detections", 10)
@@ -87,8 +92,14 @@ class Recognizer(MeasuringNode):
             self.create_subscription(PointCloud2, "points", self._on_cloud, 2,
                                      callback_group=MutuallyExclusiveCallbackGroup())
         self.start("~/recognize", pairs=not self.p["use_point_cloud"])
-        self.get_logger().info(f"recognizer ready: {len(self.core.database.templates)} templates of "
-                               f"{', '.join(self.core.database.names)}, mode={self.p['mode']}")
+        self.get_logger().info(f"recognizer ready: {len(self.database.templates)} templates of "
+                               f"{', '.join(self.database.names)}, mode={self.p['mode']}")
+
+    def use_rig(self, rig: StereoRig) -> None:
+        """The stereo recogniser for this rig (the templates are kept)."""
+        super().use_rig(rig)
+        self.core = part_recognizer(rig, self.parts, self.database, self.settings,
+                                    (self.p["depth_min"], self.p["depth_max"]))
 
     def process(self, header: Header, images: list[np.ndarray] | None, error: str) -> dict:
         """Recognise on one pair (both branches, fused) and publish; the detections JSON."""
@@ -118,7 +129,7 @@ class Recognizer(MeasuringNode):
         start = time.perf_counter()
         try:
             points = cloud_points(msg)
-            seg, matches = recognize(points, self.core.database, self.core.settings)
+            seg, matches = recognize(points, self.database, self.settings)
         except ValueError as err:
             reply = self._publish(header, None, f"point cloud not usable: {err}")
         else:
@@ -171,7 +182,7 @@ class Recognizer(MeasuringNode):
     def status(self) -> tuple[int, str, dict]:
         """Counts, the last recognition's time and error; a warning while every recognition failed."""
         values = {"processed": self.processed, "failures": self.failures, "last_time_ms": round(self.last_time_ms),
-                  "templates": len(self.core.database.templates), "undecodable": self.undecodable,
+                  "templates": len(self.database.templates), "undecodable": self.undecodable,
                   "last_error": self.last_error}
         if self.processed and self.failures == self.processed:
             return DiagnosticStatus.WARN, f"no recognition succeeded: {self.last_error}", values

@@ -15,6 +15,12 @@ CALIBRATION_PARAMS = (
 )
 
 
+CALIBRATION_SOURCE = Param(
+    "calibration_source", "file", "where the stereo node's rig comes from: file (calibration_file, or the "
+    "camera_info_left/right files) or topics (left/camera_info and right/camera_info next to the images, as any "
+    "ROS stereo driver publishes them; rebuilt whenever they change)", choices=("file", "topics"), read_only=True)
+
+
 def load_rig_from(values: dict[str, Any]) -> StereoRig:
     """The rig the calibration parameters name (CalibrationError / OSError when unusable)."""
     left, right = values["camera_info_left"], values["camera_info_right"]

@@ -1,0 +1,90 @@
+"""The stereo rig from ``left/camera_info`` and ``right/camera_info`` (calibration_source: topics).
+
+The image_pipeline way: any stereo driver publishes a CameraInfo next to each image, with the stereo
+calibrator's K, D, R, P (the right P carries -fx·B). The rig is rebuilt whenever the pair changes and
+checked as a calibration file is (cyl_locator.calibration.camera_info_pair_rig); a pair of images uses
+the camera infos with its own stamp when they came, else the latest ones.
+"""
+
+import threading
+from collections import OrderedDict
+
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import CameraInfo
+
+from cyl_locator.calibration import CalibrationError, StereoRig
+from cyl_locator.calibration.files import camera_info_pair_rig
+from cyl_locator.nodes.messages import stamp_ns
+
+KEEP = 20  # camera infos kept per side, by stamp
+
+
+def camera_info_document(msg: CameraInfo) -> dict:
+    """A CameraInfo message as a camera_info YAML document (what the calibration loader checks)."""
+    def matrix(values: object, rows: int, cols: int) -> dict:
+        return {"rows": rows, "cols": cols, "data": [float(v) for v in values]}
+    return {"image_width": int(msg.width), "image_height": int(msg.height),
+            "distortion_model": msg.distortion_model, "camera_matrix": matrix(msg.k, 3, 3),
+            "distortion_coefficients": matrix(msg.d, 1, len(msg.d)), "rectification_matrix": matrix(msg.r, 3, 3),
+            "projection_matrix": matrix(msg.p, 3, 4)}
+
+
+def _key(msg: CameraInfo) -> tuple:
+    return (msg.width, msg.height, msg.distortion_model, *map(float, msg.k), *map(float, msg.d),
+            *map(float, msg.r), *map(float, msg.p))
+
+
+class CameraInfoRig:
+    """Subscribes the two camera_info topics of ``node``; :meth:`rig_for` gives the rig of a pair's stamp."""
+
+    def __init__(self, node: Node, qos: QoSProfile) -> None:
+        self.node = node
+        self.topics = {side: node.resolve_topic_name(f"{side}/camera_info") for side in ("left", "right")}
+        self.rig: StereoRig | None = None
+        self.changes = 0  # calibration changes after the first
+        self.error = ""
+        self._infos: dict[str, OrderedDict[int, CameraInfo]] = {"left": OrderedDict(), "right": OrderedDict()}
+        self._key: tuple | None = None
+        self._lock = threading.Lock()
+        group = MutuallyExclusiveCallbackGroup()
+        for side in ("left", "right"):
+            node.create_subscription(CameraInfo, f"{side}/camera_info", lambda msg, s=side: self._on_info(s, msg),
+                                     qos, callback_group=group)
+
+    def _on_info(self, side: str, msg: CameraInfo) -> None:
+        with self._lock:
+            infos = self._infos[side]
+            infos[stamp_ns(msg.header.stamp)] = msg
+            while len(infos) > KEEP:
+                infos.popitem(last=False)
+
+    def rig_for(self, stamp: int) -> tuple[StereoRig | None, str]:
+        """(rig, '') for images stamped ``stamp`` (ns), or (None, why not)."""
+        with self._lock:
+            pair = [self._infos[s].get(stamp) or next(reversed(self._infos[s].values()), None)
+                    for s in ("left", "right")]
+        if None in pair:
+            missing = " and ".join(self.topics[s] for s, m in zip(("left", "right"), pair, strict=True) if m is None)
+            return None, f"no camera_info received on {missing} (calibration_source: topics)"
+        key = (_key(pair[0]), _key(pair[1]))
+        if key == self._key:
+            return self.rig, self.error
+        self._key = key
+        try:
+            rig = camera_info_pair_rig(*map(camera_info_document, pair), self.topics["left"], self.topics["right"])
+        except CalibrationError as err:
+            self.rig, self.error = None, f"camera_info pair unusable: {err}"
+            self.node.get_logger().error(self.error)
+            return None, self.error
+        log = self.node.get_logger()
+        if self.rig is None:
+            log.info(f"calibration from {rig.source}: {rig.left.width}x{rig.left.height}, "
+                     f"baseline {1e3 * rig.baseline:.2f} mm")
+        else:
+            self.changes += 1
+            log.warning(f"calibration changed ({self.changes} so far): baseline {1e3 * self.rig.baseline:.2f} -> "
+                        f"{1e3 * rig.baseline:.2f} mm, fx {self.rig.left.K[0, 0]:.2f} -> {rig.left.K[0, 0]:.2f} px")
+        self.rig, self.error = rig, ""
+        return rig, ""
