@@ -14,10 +14,12 @@ verdict (the target survived, refused with a reason, in bounded time, without a 
 import argparse
 import json
 import os
+import struct
 import subprocess
 import sys
 import tempfile
 import time
+import zlib
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -117,6 +119,21 @@ def part_tables() -> list[tuple[str, str]]:
     return out
 
 
+def _png_bomb(side: int, colour: bool, full: bool) -> bytes:
+    """A valid PNG of side x side black pixels (a few MB that decode to up to 1 GB), or only its header."""
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+    row = b"\x00" * (side * (3 if colour else 1) + 1)  # filter byte + pixels
+    if full:
+        packer = zlib.compressobj(1)
+        idat = b"".join(packer.compress(row * 64) for _ in range(side // 64)) + packer.compress(row * (side % 64))
+        idat += packer.flush()
+    else:
+        idat = zlib.compress(row)
+    header = struct.pack(">IIBBBBB", side, side, 8, 2 if colour else 0, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
 def images(folder: Path) -> list[tuple[str, Path]]:
     """(name, path) of image files that are not usable stereo images."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -144,6 +161,11 @@ def images(folder: Path) -> list[tuple[str, Path]]:
                           ("garbage", os.urandom(5000)), ("text", b"not an image\n" * 100)):
         path = folder / f"{name}.png"
         path.write_bytes(content)
+        out.append((name, path))
+    for name, side, colour, full in (("bomb_colour_18000px", 18000, True, True),
+                                     ("bomb_declared_30000px", 30000, False, False)):
+        path = folder / f"{name}.png"
+        path.write_bytes(_png_bomb(side, colour, full))
         out.append((name, path))
     fifo = folder / "fifo.png"
     os.mkfifo(fifo)

@@ -13,6 +13,7 @@
     queue_size: 5
     max_frame_age_s: 2.0
     image_qos: sensor_data      # sensor_data | reliable
+    image_transport: raw        # raw | compressed: <side>/image_raw/compressed (PNG lossless; JPEG lossy, warned)
     part: ""                    # part expected; empty: the table entry nearest the measured radius, or none
     parts_file: ""              # empty: config/parts.yaml
     min_score: 0.0

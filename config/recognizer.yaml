@@ -13,6 +13,7 @@
     queue_size: 5
     max_frame_age_s: 2.0
     image_qos: sensor_data      # sensor_data | reliable
+    image_transport: raw        # raw | compressed: <side>/image_raw/compressed (PNG lossless; JPEG lossy, warned)
     parts_file: ""              # empty: config/parts.yaml
     templates_file: ""          # .npz from `cyl-cloud templates`; empty: built at start-up from the part table
     use_point_cloud: false      # true: 3-D branch on the 'points' PointCloud2 (RGB-D camera) instead of stereo

@@ -1,11 +1,17 @@
-"""sensor_msgs/Image conversion without cv_bridge: every encoding, padded rows, big-endian, bad input."""
+"""sensor_msgs/Image conversion without cv_bridge: every encoding, padded rows, big-endian, bad input; and
+image_transport's CompressedImage (PNG 16 bit, JPEG, undecodable data, an image bomb)."""
 
+import os
+import struct
+import zlib
+
+import cv2
 import numpy as np
 import pytest
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header
 
-from cyl_locator.nodes.image_encoding import EncodingError, array_to_image, image_to_array, to_bgr_or_mono
+from cyl_locator.nodes.image_encoding import EncodingError, array_to_image, image_to_array, is_lossy, to_bgr_or_mono
 
 RNG = np.random.default_rng(3)
 
@@ -60,3 +66,31 @@ def test_arrays_that_do_not_fit_the_encoding_are_refused():
         array_to_image(np.zeros((2, 2), np.uint16), "mono8")
     with pytest.raises(EncodingError, match="cannot be sent as bgr8"):
         array_to_image(np.zeros((2, 2), np.uint8), "bgr8")
+
+
+def test_compressed_png_keeps_16_bits_and_jpeg_is_flagged_lossy():
+    pixels = np.random.default_rng(1).integers(0, 65536, (48, 64), dtype=np.uint16)
+    png = CompressedImage(format="mono16; png compressed ", data=cv2.imencode(".png", pixels)[1].tobytes())
+    decoded = to_bgr_or_mono(png)
+    assert decoded.dtype == np.uint16 and np.array_equal(decoded, pixels) and not is_lossy(png)
+    colour = np.random.default_rng(2).integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    jpeg = CompressedImage(format="bgr8; jpeg compressed bgr8", data=cv2.imencode(".jpg", colour)[1].tobytes())
+    assert to_bgr_or_mono(jpeg).shape == (48, 64, 3) and is_lossy(jpeg)
+
+
+@pytest.mark.parametrize(("data", "words"), [(b"", "empty"),
+                                             (b"\x89PNG\r\n\x1a\n" + b"\x00" * 40, "not an image OpenCV can decode"),
+                                             (os.urandom(2000), "not an image OpenCV can decode")])
+def test_undecodable_compressed_images_are_refused(data, words):
+    with pytest.raises(EncodingError, match=words):
+        to_bgr_or_mono(CompressedImage(format="png", data=data))
+
+
+def test_an_image_bomb_is_refused_before_it_is_decoded():
+    header = struct.pack(">IIBBBBB", 20000, 20000, 8, 2, 0, 0, 0)  # 400 MP of colour declared in 60 bytes
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+    data = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(b"\x00" * 100)) + \
+        chunk(b"IEND", b"")
+    with pytest.raises(EncodingError, match="more than 50 megapixels"):
+        to_bgr_or_mono(CompressedImage(format="png", data=data))

@@ -8,10 +8,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from cyl_locator.capture.pair_source import Shot
+from cyl_locator.image_io import ImageError, read_image
 from cyl_locator.parameter_spec import Param
 
 FILES_PARAMS = (
@@ -50,10 +50,10 @@ class FileReplay:
         self._index += 1
         images = []
         for side in ("left", "right"):
-            image = cv2.imread(str(folder / f"{side}.png"), cv2.IMREAD_UNCHANGED)
-            if image is None:
-                raise OSError(f"{folder / f'{side}.png'}: unreadable image")
-            images.append(image)
+            try:
+                images.append(read_image(folder / f"{side}.png"))
+            except ImageError as err:
+                raise OSError(str(err)) from None
         return images[0], images[1], folder.name
 
 

@@ -46,6 +46,7 @@ from cyl_locator.calibration.stereo_calibration import (
     calibrate,
 )
 from cyl_locator.cli.arguments import EXIT_FAILED, EXIT_OK, EXIT_USAGE, JsonArgumentParser, number
+from cyl_locator.image_io import ImageError, read_image
 from cyl_locator.paths import config_file
 from cyl_locator.robot.poses import from_pose_vector, quaternion_xyzw, rotation_vector, to_pose_vector
 from cyl_locator.yaml_io import YamlError, read_yaml
@@ -185,9 +186,10 @@ def _load_image_views(args: argparse.Namespace) -> tuple[list[np.ndarray], list[
     cam = load_stereo_yaml(args.calib).left
     robots, corners, objs, skipped, areas = [], [], [], [], []
     for path, pose in zip(files, poses, strict=True):
-        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if image is None:
-            raise HandEyeError(f"{path}: unreadable image")
+        try:
+            image = read_image(path)
+        except ImageError as err:
+            raise HandEyeError(str(err)) from None
         found = board.detect(image)
         if found is None:
             skipped.append(path.name)
@@ -312,11 +314,10 @@ def _stereo(args: argparse.Namespace) -> int:
         files = _image_pairs(args)
         images = []
         for k, (left, right) in enumerate(files):
-            pair = [cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in (left, right)]
-            for path, image in zip((left, right), pair, strict=True):
-                if image is None:
-                    raise StereoCalibrationError(f"{path}: unreadable image")
-            images.append((pair[0], pair[1]))
+            try:
+                images.append((read_image(left), read_image(right)))
+            except ImageError as err:
+                raise StereoCalibrationError(str(err)) from None
             print(f"\rcyl-calibrate: reading {k + 1}/{len(files)}", end="", file=sys.stderr, flush=True)
         print(file=sys.stderr)
         fixed = None

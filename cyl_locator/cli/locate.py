@@ -11,6 +11,7 @@ import numpy as np
 
 from cyl_locator.calibration import CalibrationError, StereoRig, load_rig
 from cyl_locator.cli.arguments import EXIT_FAILED, EXIT_OK, EXIT_USAGE, JsonArgumentParser
+from cyl_locator.image_io import ImageError, read_image
 from cyl_locator.locate.config import LocatorConfig, load_part_models
 from cyl_locator.locate.overlay import draw
 from cyl_locator.locate.pipeline import FRAME_ID, LocateResult, locate
@@ -50,14 +51,10 @@ def _emit(record: dict) -> None:
 def _run_pair(rig: StereoRig, cfg: LocatorConfig, left: Path, right: Path, part: str | None,
               debug: Path | None) -> dict:
     """The JSON of one pair; an overlay that cannot be written is reported beside the measurement, never instead."""
-    images = []
-    for path in (left, right):
-        if not path.is_file():  # a FIFO or a device would block or never end
-            return LocateResult(ok=False, error=f"cannot read image {path}: not a regular file").to_json()
-        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if image is None:
-            return LocateResult(ok=False, error=f"cannot read image {path}").to_json()
-        images.append(image)
+    try:
+        images = [read_image(path) for path in (left, right)]
+    except ImageError as err:
+        return LocateResult(ok=False, error=str(err)).to_json()
     result = locate(rig, images[0], images[1], cfg, part=part)
     reply = result.to_json()
     if debug is not None:

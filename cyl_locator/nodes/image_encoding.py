@@ -1,13 +1,16 @@
-"""sensor_msgs/Image <-> numpy without cv_bridge, for mono8, mono16, bgr8 and rgb8 (also 8UC1, 16UC1).
+"""sensor_msgs/Image <-> numpy without cv_bridge (mono8, mono16, bgr8, rgb8, 8UC1, 16UC1); CompressedImage -> numpy.
 
 Arrays are (H, W) for mono and (H, W, 3) for colour, in the channel order the encoding names; ``to_bgr``
 gives OpenCV's order. Rows may be padded (``step`` > width * bytes per pixel) and 16-bit data may be
-big-endian: both are handled on reading; writing produces unpadded little-endian rows.
+big-endian: both are handled on reading; writing produces unpadded little-endian rows. A CompressedImage
+is image_transport's ``compressed`` transport: PNG keeps 16 bits, JPEG is lossy.
 """
 
 import numpy as np
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header
+
+from cyl_locator.image_io import ImageError, decode_image
 
 # encoding -> (numpy dtype, channels)
 ENCODINGS = {"mono8": (np.uint8, 1), "8UC1": (np.uint8, 1), "mono16": (np.uint16, 1), "16UC1": (np.uint16, 1),
@@ -37,10 +40,20 @@ def image_to_array(msg: Image) -> np.ndarray:
     return pixels.reshape(msg.height, msg.width) if channels == 1 else pixels.reshape(msg.height, msg.width, 3)
 
 
-def to_bgr_or_mono(msg: Image) -> np.ndarray:
+def to_bgr_or_mono(msg: Image | CompressedImage) -> np.ndarray:
     """The pixels as OpenCV expects them: mono (H, W) unchanged, colour in BGR order."""
+    if isinstance(msg, CompressedImage):
+        try:  # the transport compresses colour as bgr8, so decoding gives BGR
+            return decode_image(np.frombuffer(msg.data, np.uint8), f"compressed image ({msg.format or 'no format'})")
+        except ImageError as err:
+            raise EncodingError(str(err)) from None
     pixels = image_to_array(msg)
     return pixels[..., ::-1].copy() if msg.encoding == "rgb8" else pixels
+
+
+def is_lossy(msg: Image | CompressedImage) -> bool:
+    """Whether the image went through lossy compression (image_transport's JPEG format)."""
+    return isinstance(msg, CompressedImage) and any(w in msg.format.lower() for w in ("jpeg", "jpg"))
 
 
 def array_to_image(pixels: np.ndarray, encoding: str | None = None, header: Header | None = None) -> Image:

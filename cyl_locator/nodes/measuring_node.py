@@ -24,7 +24,7 @@ from std_srvs.srv import Trigger
 from cyl_locator.calibration import CalibrationError, StereoRig
 from cyl_locator.capture.stereo_sync import Frame
 from cyl_locator.nodes.camera_info_topics import CameraInfoRig
-from cyl_locator.nodes.image_encoding import EncodingError, to_bgr_or_mono
+from cyl_locator.nodes.image_encoding import EncodingError, is_lossy, to_bgr_or_mono
 from cyl_locator.nodes.pair_worker import PairWorker, image_qos
 from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import load_rig_from
@@ -67,7 +67,7 @@ class MeasuringNode(Node):
         from_topics = self.p["calibration_source"] == "topics"
         self.rig: StereoRig | None = None if from_topics else load_rig_from(self.p)
         self.camera_infos = CameraInfoRig(self, image_qos(self.p)) if from_topics else None
-        self.processed, self.failures, self.undecodable, self.last_error = 0, 0, 0, ""
+        self.processed, self.failures, self.undecodable, self.lossy, self.last_error = 0, 0, 0, 0, ""
         self.pairs: PairWorker | None = None
         self._timeout_parameter = timeout_parameter
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -125,6 +125,8 @@ class MeasuringNode(Node):
             rig, error = self.camera_infos.rig_for(left.stamp_ns)
             if rig is not None and rig is not self.rig:
                 self.use_rig(rig)
+        if is_lossy(left.data) or is_lossy(right.data):
+            self.lossy += 1
         if not error:
             try:
                 images = [to_bgr_or_mono(f.data) for f in (left, right)]
@@ -157,7 +159,11 @@ class MeasuringNode(Node):
         level, message, values = self.status()
         if self.camera_infos is not None and self.camera_infos.error:
             level, message = DiagnosticStatus.ERROR, self.camera_infos.error
-        values = {**self.calibration_status(), **values}
+        elif self.lossy and level == DiagnosticStatus.OK:
+            level, message = DiagnosticStatus.WARN, ("JPEG-compressed images: lossy compression degrades the laser "
+                                                     "stripes' sub-pixel centres; use PNG or raw images")
+        values = {**self.calibration_status(), "image_transport": self.p["image_transport"], "lossy_pairs": self.lossy,
+                  **values}
         publish_status(self, self.diag_pub, self.WHAT, values["calibration"], level, message, values)
 
     def close(self) -> None:

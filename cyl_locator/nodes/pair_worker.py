@@ -1,7 +1,8 @@
 """Stereo-pair processing shared by the locator and the recognizer: pairing, a worker thread, on-demand calls.
 
-Images arrive on ``left/image_raw`` and ``right/image_raw``; complete pairs queue (at most PENDING_PAIRS,
-older ones dropped and counted) for a worker thread that calls the node's ``process``; a service call
+Images arrive on ``left/image_raw`` and ``right/image_raw`` (or their ``/compressed`` topics); complete
+pairs queue (at most PENDING_PAIRS, older ones dropped and counted) for a worker thread that calls the
+node's ``process``; a service call
 (``wait_for_result``) waits for the result of a pair stamped after the request, asking the camera driver's
 capture service for one in on-demand mode, and says why when none comes.
 """
@@ -16,7 +17,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSPolicyKind, QoSProfile, qos_profile_sensor_data
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CompressedImage, Image
 from std_srvs.srv import Trigger
 
 from cyl_locator.capture.stereo_sync import Frame, StereoPairer
@@ -26,6 +27,7 @@ from cyl_locator.parameter_spec import Param
 PENDING_PAIRS = 2  # pairs waiting for the worker; older ones are dropped (and counted) when it lags
 CAPTURE_RETRY_S = 2.0  # on demand: capture again when the requested pair was not processed within this time
 QOS_CHOICES = ("sensor_data", "reliable")
+TRANSPORTS = {"raw": (Image, "image_raw"), "compressed": (CompressedImage, "image_raw/compressed")}
 
 
 def pairing_parameters(capture_default: str = "camera_driver/capture") -> tuple[Param, ...]:
@@ -41,6 +43,10 @@ def pairing_parameters(capture_default: str = "camera_driver/capture") -> tuple[
         Param("max_frame_age_s", 2.0, "images older than this on arrival are stale and dropped (s; clocks of "
               "driver and node must agree)", low=0.01, high=3600.0),
         Param("image_qos", "sensor_data", "QoS of the image subscriptions", choices=QOS_CHOICES, read_only=True),
+        Param("image_transport", "raw", "raw: sensor_msgs/Image on <side>/image_raw; compressed: "
+              "sensor_msgs/CompressedImage on <side>/image_raw/compressed (image_transport's compressed transport; "
+              "PNG is lossless and keeps 16 bits, JPEG is lossy and warned about in /diagnostics)",
+              choices=TRANSPORTS, read_only=True),
     )
 
 
@@ -120,8 +126,9 @@ class PairWorker:
         qos = image_qos(p)
         events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
         images = MutuallyExclusiveCallbackGroup()
+        msg_type, topic = TRANSPORTS[p["image_transport"]]
         for side in ("left", "right"):
-            node.create_subscription(Image, f"{side}/image_raw", lambda msg, s=side: self._on_image(s, msg), qos,
+            node.create_subscription(msg_type, f"{side}/{topic}", lambda msg, s=side: self._on_image(s, msg), qos,
                                      callback_group=images, event_callbacks=events)
         self.capture_client = (node.create_client(Trigger, p["capture_service"],
                                                   callback_group=MutuallyExclusiveCallbackGroup())
@@ -135,7 +142,7 @@ class PairWorker:
             f"image subscription ({self.p['image_qos']}) is incompatible with a publisher's QoS: {policy} differs "
             f"({event.total_count} so far); set image_qos to match the camera driver (sensor_data = best effort)")
 
-    def _on_image(self, side: str, msg: Image) -> None:
+    def _on_image(self, side: str, msg: Image | CompressedImage) -> None:
         self.received[side] += 1
         self.last_image_s = time.monotonic()
         pair = self.pairer.add(side, Frame(stamp_ns(msg.header.stamp), time.time_ns(), msg))

@@ -1,0 +1,61 @@
+"""The locator on image_transport's compressed images (PNG lossless, 8 and 16 bit; JPEG lossy and warned about).
+
+A stand-in driver (vendor_driver.py) publishes sensor_msgs/CompressedImage on <side>/image_raw/compressed;
+the locator runs with ``image_transport:=compressed`` and the package's rig (the simulator's).
+"""
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
+from ros_processes import Client, spawn, stop
+from vendor_driver import VendorDriver
+
+from cyl_locator.locate.config import LocatorConfig
+from cyl_locator.locate.pipeline import locate
+from cyl_locator.sim.render import expose_pair
+from cyl_locator.sim.scenarios import random_scene
+from cyl_locator.sim.truth import ground_truth
+
+
+@pytest.fixture(scope="module")
+def scene(sim_config, renderer):
+    s = random_scene(sim_config, np.random.default_rng(6), seed=92, part="bobbin")
+    left, right = expose_pair(renderer.render(s), s)
+    return left, right, ground_truth(s, sim_config.rig)
+
+
+@pytest.fixture(scope="module", params=["png", "jpeg"])
+def driver(request, tmp_path_factory):
+    ns = f"/{request.param}"
+    locator = spawn("locator", ns, "image_transport:=compressed", "mode:=continuous", "diagnostics_period_s:=0.2",
+                    log=tmp_path_factory.mktemp(request.param) / "locator.log")
+    client = Client(f"{request.param}_driver")
+    yield VendorDriver(client, ns, f"{ns}/locator/result", fmt=request.param), ns
+    client.close()
+    stop(locator)
+
+
+def test_png_gives_the_raw_images_answer_and_jpeg_a_warned_close_one(driver, scene, sim_config):
+    vendor, ns = driver
+    left, right, truth = scene
+    reply = vendor.publish_until_result(left, right, None)
+    assert reply["ok"], reply
+    status = vendor.status(f"{ns}/locator")
+    if vendor.fmt == "png":  # lossless: exactly what the pipeline gives on the raw pixels
+        raw = locate(sim_config.rig, left, right, LocatorConfig())
+        assert np.abs(np.array(reply["position"]) - raw.position).max() < 1e-9
+        assert status["level"] == DiagnosticStatus.OK and status["lossy_pairs"] == "0", status
+    else:
+        assert np.linalg.norm(np.array(reply["position"]) - truth["centre"]) < 1e-3  # lossy, still close
+        assert status["level"] == DiagnosticStatus.WARN and "JPEG" in status["message"], status
+
+
+def test_sixteen_bit_png_keeps_its_depth(driver, scene, sim_config):
+    vendor, _ = driver
+    if vendor.fmt != "png":
+        pytest.skip("16-bit images travel as PNG only")
+    rng = np.random.default_rng(0)  # low bytes that an 8-bit path would lose, moving the sub-pixel stripe centres
+    left, right = (a.astype(np.uint16) * 256 + rng.integers(0, 256, a.shape, dtype=np.uint16) for a in scene[:2])
+    reply = vendor.publish_until_result(left, right, None)
+    raw = locate(sim_config.rig, left, right, LocatorConfig())
+    assert reply["ok"] and np.abs(np.array(reply["position"]) - raw.position).max() < 1e-9, reply
