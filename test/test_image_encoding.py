@@ -11,7 +11,8 @@ import pytest
 from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header
 
-from cyl_locator.nodes.image_encoding import EncodingError, array_to_image, image_to_array, is_lossy, to_bgr_or_mono
+from cyl_locator.capture.image_messages import EncodingError, image_to_array, is_lossy, to_bgr_or_mono
+from cyl_locator.nodes.image_encoding import array_to_image
 
 RNG = np.random.default_rng(3)
 

@@ -22,7 +22,8 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from cyl_locator.nodes.image_encoding import array_to_image, image_to_array
+from cyl_locator.capture.image_messages import image_to_array
+from cyl_locator.nodes.image_encoding import array_to_image
 from cyl_locator.nodes.messages import rotation_of, stamp_ns
 from cyl_locator.robot.laser import LaserSwitch, SerialSettings
 from cyl_locator.sim.laser_controller import LaserControllerSim

@@ -18,6 +18,7 @@ Numbers are written with full double precision, so a write/read round trip is ex
 
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -206,6 +207,16 @@ def _camera_info(f: _Fields) -> tuple[CameraModel, np.ndarray, np.ndarray]:
     if proj[0, 0] <= 0 or proj[1, 1] <= 0:
         raise f.fail("projection_matrix", "rectified focal lengths must be positive")
     return cam, rect, proj
+
+
+def camera_info_document(msg: Any) -> dict:
+    """A sensor_msgs/CameraInfo (any object with its fields) as a camera_info YAML document, for checking."""
+    def matrix(values: object, rows: int, cols: int) -> dict:
+        return {"rows": rows, "cols": cols, "data": [float(v) for v in values]}
+    return {"image_width": int(msg.width), "image_height": int(msg.height),
+            "distortion_model": msg.distortion_model, "camera_matrix": matrix(msg.k, 3, 3),
+            "distortion_coefficients": matrix(msg.d, 1, len(msg.d)), "rectification_matrix": matrix(msg.r, 3, 3),
+            "projection_matrix": matrix(msg.p, 3, 4)}
 
 
 def camera_info_pair_rig(left: dict, right: dict, left_source: str, right_source: str) -> StereoRig:

@@ -45,6 +45,7 @@ from cyl_locator.calibration.stereo_calibration import (
     board_area,
     calibrate,
 )
+from cyl_locator.capture.image_messages import to_bgr_or_mono
 from cyl_locator.cli.arguments import EXIT_FAILED, EXIT_OK, EXIT_USAGE, JsonArgumentParser, number
 from cyl_locator.image_io import ImageError, read_image
 from cyl_locator.paths import config_file
@@ -347,7 +348,6 @@ def _collect(args: argparse.Namespace) -> int:
     from sensor_msgs.msg import Image  # noqa: PLC0415 (ROS only for this subcommand)
     from std_srvs.srv import Trigger  # noqa: PLC0415
 
-    from cyl_locator.nodes.image_encoding import to_bgr_or_mono  # noqa: PLC0415
     from cyl_locator.nodes.messages import stamp_ns  # noqa: PLC0415
     from cyl_locator.nodes.ros_client import RosClient  # noqa: PLC0415
     from cyl_locator.robot.ur_client import URClient, URError  # noqa: PLC0415

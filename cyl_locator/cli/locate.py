@@ -10,6 +10,9 @@ import cv2
 import numpy as np
 
 from cyl_locator.calibration import CalibrationError, StereoRig, load_rig
+from cyl_locator.calibration.files import camera_info_document, camera_info_pair_rig
+from cyl_locator.capture.bag import BagError, BagPair, BagPairs
+from cyl_locator.capture.image_messages import EncodingError, to_bgr_or_mono
 from cyl_locator.cli.arguments import EXIT_FAILED, EXIT_OK, EXIT_USAGE, JsonArgumentParser
 from cyl_locator.image_io import ImageError, read_image
 from cyl_locator.locate.config import LocatorConfig, load_part_models
@@ -35,9 +38,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--dir", type=Path,
                         help="process every sub-folder holding left.png and right.png; one JSON line each, "
                         "with a 'scene' key; a folder's own stereo.yaml (a rig per scene) takes precedence")
+    parser.add_argument("--bag", type=Path,
+                        help="measure every synchronised pair of a rosbag2 recording (folder, .mcap or .db3; "
+                        "needs the rosbags package): one JSON line per pair with its 'stamp' {sec, nanosec}, in "
+                        "stamp order; without --calib/--camera-info the camera_info recorded next to each image "
+                        "topic (<namespace>/camera_info)")
+    parser.add_argument("--left-topic", default="/stereo/left/image_raw",
+                        help="with --bag: the left image topic (ending in /compressed: CompressedImage)")
+    parser.add_argument("--right-topic", default="/stereo/right/image_raw", help="with --bag: the right image topic")
     parser.add_argument("--debug-image", type=Path,
                         help="write the overlay (stripes, lines, edge points, fitted rim) to this PNG; "
-                        "with --dir a folder that gets one <scene>.png per pair")
+                        "with --dir or --bag a folder that gets one <scene>.png (<sec>_<nanosec>.png) per pair")
     parser.add_argument("--part", help="part-table entry expected (default: the entry nearest the measured radius, "
                         "or none)")
     parser.add_argument("--parts", type=Path, help="part table (default: the package's config/parts.yaml)")
@@ -55,6 +66,12 @@ def _run_pair(rig: StereoRig, cfg: LocatorConfig, left: Path, right: Path, part:
         images = [read_image(path) for path in (left, right)]
     except ImageError as err:
         return LocateResult(ok=False, error=str(err)).to_json()
+    return _measure(rig, cfg, images, part, debug)
+
+
+def _measure(rig: StereoRig, cfg: LocatorConfig, images: list[np.ndarray], part: str | None,
+             debug: Path | None) -> dict:
+    """The JSON of one decoded pair, with its overlay written to ``debug`` (or the reason it was not)."""
     result = locate(rig, images[0], images[1], cfg, part=part)
     reply = result.to_json()
     if debug is not None:
@@ -66,6 +83,63 @@ def _run_pair(rig: StereoRig, cfg: LocatorConfig, left: Path, right: Path, part:
         if problem:
             reply["debug_image_error"] = f"{debug}: {problem}"
     return reply
+
+
+def _bag_pair(pair: BagPair, rig: StereoRig | None, recorded: dict) -> tuple[StereoRig | None, list | None, str]:
+    """(rig, images, '') of one recorded pair, or why it cannot be measured.
+
+    ``recorded`` caches the rig of the recorded camera infos (rebuilt only when they change).
+    """
+    if rig is None:
+        if pair.infos is None:
+            return None, None, "no camera_info recorded for this pair (give --calib or --camera-info)"
+        docs = [camera_info_document(info) for info in pair.infos]
+        if recorded.get("key") != repr(docs):
+            try:
+                recorded.update(key=repr(docs), error="", rig=camera_info_pair_rig(
+                    *docs, "recorded left camera_info", "recorded right camera_info"))
+            except CalibrationError as err:
+                recorded.update(key=repr(docs), rig=None, error=f"recorded camera_info unusable: {err}")
+        if recorded["rig"] is None:
+            return None, None, recorded["error"]
+        rig = recorded["rig"]
+    try:
+        return rig, [to_bgr_or_mono(m) for m in pair.images], ""
+    except EncodingError as err:
+        return rig, None, f"image not decodable: {err}"
+
+
+def _run_bag(args: argparse.Namespace, rig: StereoRig | None, cfg: LocatorConfig) -> int:
+    """Every synchronised pair of the bag, one JSON line each in stamp order."""
+    try:
+        pairs = BagPairs(args.bag, args.left_topic, args.right_topic, with_infos=rig is None)
+    except BagError as err:
+        _emit({"ok": False, "error": str(err)})
+        return EXIT_USAGE
+    if args.debug_image is not None:
+        try:
+            args.debug_image.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            _emit({"ok": False, "error": f"--debug-image {args.debug_image}: cannot create the folder: {err.strerror}"})
+            return EXIT_USAGE
+    count, all_ok, recorded = 0, True, {}
+    try:
+        for pair in pairs:
+            count += 1
+            stamp = {"sec": pair.stamp_ns // 1_000_000_000, "nanosec": pair.stamp_ns % 1_000_000_000}
+            pair_rig, images, error = _bag_pair(pair, rig, recorded)
+            debug = (args.debug_image / f"{stamp['sec']}_{stamp['nanosec']:09d}.png"
+                     if args.debug_image is not None else None)
+            reply = LocateResult(ok=False, error=error).to_json() if images is None else \
+                _safely(lambda r=pair_rig, i=images, d=debug: _measure(r, cfg, i, args.part, d))
+            _emit({"stamp": stamp, **reply})
+            all_ok &= reply["ok"]
+    finally:
+        pairs.close()
+    if not count:
+        _emit({"ok": False, "error": f"{args.bag}: no synchronised pair of {args.left_topic} and {args.right_topic}"})
+        return EXIT_FAILED
+    return EXIT_OK if all_ok else EXIT_FAILED
 
 
 def _safely(run: Callable[[], dict]) -> dict:
@@ -80,19 +154,22 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``cyl-locate``."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    if (args.dir is None) == (args.left is None or args.right is None):
-        parser.error("give either --left and --right, or --dir")
+    if [args.dir is not None, args.left is not None or args.right is not None, args.bag is not None].count(True) != 1 \
+            or (args.left is None) != (args.right is None):
+        parser.error("give one of: --left and --right, --dir, --bag")
     try:
         rig = load_rig(args.calib) if args.calib else load_rig(*args.camera_info) if args.camera_info else None
         cfg = LocatorConfig(parts=load_part_models(args.parts)) if args.parts else LocatorConfig()
     except (CalibrationError, OSError, KeyError, TypeError, ValueError) as err:
         _emit({"ok": False, "error": f"calibration or part table unusable: {err}"})
         return EXIT_USAGE
-    if rig is None and args.dir is None:
+    if rig is None and args.dir is None and args.bag is None:
         parser.error("give the calibration: --calib or --camera-info")
     if args.part and args.part not in cfg.parts:
         _emit({"ok": False, "error": f"unknown part {args.part!r}; the table has {', '.join(cfg.parts)}"})
         return EXIT_USAGE
+    if args.bag is not None:
+        return _run_bag(args, rig, cfg)
     if args.dir is None:
         reply = _safely(lambda: _run_pair(rig, cfg, args.left, args.right, args.part, args.debug_image))
         _emit(reply)

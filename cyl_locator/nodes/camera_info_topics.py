@@ -15,20 +15,10 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import CameraInfo
 
 from cyl_locator.calibration import CalibrationError, StereoRig
-from cyl_locator.calibration.files import camera_info_pair_rig
+from cyl_locator.calibration.files import camera_info_document, camera_info_pair_rig
 from cyl_locator.nodes.messages import stamp_ns
 
 KEEP = 20  # camera infos kept per side, by stamp
-
-
-def camera_info_document(msg: CameraInfo) -> dict:
-    """A CameraInfo message as a camera_info YAML document (what the calibration loader checks)."""
-    def matrix(values: object, rows: int, cols: int) -> dict:
-        return {"rows": rows, "cols": cols, "data": [float(v) for v in values]}
-    return {"image_width": int(msg.width), "image_height": int(msg.height),
-            "distortion_model": msg.distortion_model, "camera_matrix": matrix(msg.k, 3, 3),
-            "distortion_coefficients": matrix(msg.d, 1, len(msg.d)), "rectification_matrix": matrix(msg.r, 3, 3),
-            "projection_matrix": matrix(msg.p, 3, 4)}
 
 
 def _key(msg: CameraInfo) -> tuple:

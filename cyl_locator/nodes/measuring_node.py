@@ -22,9 +22,9 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from cyl_locator.calibration import CalibrationError, StereoRig
+from cyl_locator.capture.image_messages import EncodingError, is_lossy, to_bgr_or_mono
 from cyl_locator.capture.stereo_sync import Frame
 from cyl_locator.nodes.camera_info_topics import CameraInfoRig
-from cyl_locator.nodes.image_encoding import EncodingError, is_lossy, to_bgr_or_mono
 from cyl_locator.nodes.pair_worker import PairWorker, image_qos
 from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import load_rig_from
