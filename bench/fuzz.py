@@ -205,6 +205,64 @@ def clouds(folder: Path) -> list[tuple[str, Path]]:
     return out
 
 
+def bags(folder: Path, pair: tuple[Path, Path]) -> list[tuple[str, Path]]:
+    """(name, path) of rosbag2 recordings that cannot be replayed, or hold images that cannot be measured."""
+    from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: PLC0415 (only this class of cases needs it)
+    from rosbags.typesys import Stores, get_typestore  # noqa: PLC0415
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = store.types
+    left = cv2.imread(str(pair[0]), cv2.IMREAD_UNCHANGED)
+
+    def image(stamp: int, height: int, width: int, step: int, data: np.ndarray, encoding: str = "mono8") -> bytes:
+        header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=1, nanosec=stamp),
+                                              frame_id="f")
+        return store.serialize_cdr(types["sensor_msgs/msg/Image"](header=header, height=height, width=width,
+                                                                  encoding=encoding, is_bigendian=0, step=step,
+                                                                  data=data), "sensor_msgs/msg/Image")
+
+    def bag(name: str, messages: list[tuple[str, str, bytes]], storage: StoragePlugin = StoragePlugin.MCAP) -> Path:
+        path = folder / name
+        with Writer(path, version=9, storage_plugin=storage) as writer:
+            conns = {}
+            for topic, kind, raw in messages:
+                if topic not in conns:
+                    conns[topic] = writer.add_connection(topic, kind, typestore=store)
+                writer.write(conns[topic], 1_000_000_000, raw)
+        return path
+
+    img = "sensor_msgs/msg/Image"
+    good = image(0, *left.shape, left.shape[1], left.ravel())
+    out = [("empty_folder", folder / "empty"), ("no_messages", bag("no_messages", [])),
+           ("wrong_types", bag("wrong_types", [("/stereo/left/image_raw", "std_msgs/msg/String",
+                                               store.serialize_cdr(types["std_msgs/msg/String"](data="x"),
+                                                                   "std_msgs/msg/String"))])),
+           ("one_side_only", bag("one_side_only", [("/stereo/left/image_raw", img, good)])),
+           ("lying_sizes", bag("lying_sizes", [(f"/stereo/{s}/image_raw", img, image(0, 100000, 100000, 100000,
+                                                                                    left.ravel()[:1000]))
+                                              for s in ("left", "right")])),
+           ("unknown_encoding", bag("unknown_encoding", [(f"/stereo/{s}/image_raw", img, image(
+               0, *left.shape, left.shape[1], left.ravel(), "yuv422")) for s in ("left", "right")])),
+           ("sqlite_good_pair", bag("sqlite_good_pair", [(f"/stereo/{s}/image_raw", img, good)
+                                                         for s in ("left", "right")], StoragePlugin.SQLITE3))]
+    (folder / "empty").mkdir()
+    truncated = bag("truncated", [(f"/stereo/{s}/image_raw", img, good) for s in ("left", "right")])
+    mcap = next(truncated.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    out.append(("truncated_mcap", truncated))
+    bomb = "a: &a [x, x, x, x, x, x, x, x, x]\n" + SIMPLE_BOMB  # 9^9 references to 'x' once expanded
+    for name, text in [("metadata_garbage", "\x00\x01 not yaml: [\n"), ("metadata_alias_bomb", bomb),
+                       ("metadata_wrong_shape", "rosbag2_bagfile_information: 3\n"),
+                       ("metadata_bomb_as_topics", bomb + "rosbag2_bagfile_information: {version: 9, "
+                        "storage_identifier: mcap, relative_file_paths: *i, topics_with_message_count: *i, files: *i, "
+                        "message_count: 1, duration: {nanoseconds: 0}, starting_time: {nanoseconds_since_epoch: 0}, "
+                        "compression_format: '', compression_mode: ''}\n")]:
+        path = folder / name
+        path.mkdir()
+        (path / "metadata.yaml").write_text(text)
+        out.append((name, path))
+    return out
+
+
 def cases(work: Path, pair: tuple[Path, Path], calib: Path) -> list[Case]:
     """Every case, grouped by the class of input."""
     out = []
@@ -236,6 +294,9 @@ def cases(work: Path, pair: tuple[Path, Path], calib: Path) -> list[Case]:
         out.append(Case("point cloud", f"register_{name}", ["cyl-cloud", "register", "--source", str(path),
                                                             "--target", str(path)]))
         out.append(Case("point cloud", f"recognize_{name}", ["cyl-cloud", "recognize", "--scene", str(path)]))
+    for name, path in bags(work / "bags", pair):
+        out.append(Case("rosbag2", name, ["cyl-locate", "--bag", str(path), "--calib", str(calib)]))
+        out.append(Case("rosbag2", f"{name}_recorded_camera_info", ["cyl-locate", "--bag", str(path)]))
     pair_files = [("pairs_not_list", "pairs: 3\n"), ("pair_bad", "pairs: [{base_T_tcp: 1}]\n"),
                   ("pair_nan", "pairs: [{base_T_tcp: [.nan, 0, 0, 0, 0, 0], cam_T_target: [0, 0, 0.5, 0, 0, 0]}]\n")]
     for name, text in [*hostile_yaml(), *pair_files]:
