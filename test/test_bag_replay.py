@@ -1,8 +1,7 @@
 """cyl-locate --bag on rosbag2 recordings written by rosbags (not by this project), MCAP and sqlite3.
 
-The bags hold simulator pairs as ``ros2 bag record`` of a stereo driver would: Image (or CompressedImage)
-and CameraInfo per camera under /stereo, one stamp per capture. The reference is cyl-locate --dir on the
-same PNGs.
+The bags (cyl_locator.sim.bag_writer, rosbags' Writer) hold simulator pairs as ``ros2 bag record`` of a
+stereo driver would. The reference is cyl-locate --dir on the same PNGs.
 """
 
 import json
@@ -10,18 +9,13 @@ import subprocess
 import sys
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
 
-from cyl_locator.calibration import load_rig
+from cyl_locator.sim.bag_writer import write_bag
 
 BIN = Path(sys.executable).parent
-TYPES = get_typestore(Stores.ROS2_JAZZY)
-T = TYPES.types
-STAMP0 = 1_750_000_000_000_000_000  # ns
+STAMP0 = 1_750_000_000_000_000_000  # ns: write_bag's first stamp, then 100 ms apart
 
 
 def run(*args: str) -> tuple[int, list[dict]]:
@@ -40,59 +34,7 @@ def scenes(tmp_path_factory):
     return out, replies
 
 
-def header(stamp: int) -> object:
-    time = T["builtin_interfaces/msg/Time"](sec=stamp // 10**9, nanosec=stamp % 10**9)
-    return T["std_msgs/msg/Header"](stamp=time, frame_id="left_camera_optical_frame")
-
-
-def image_msg(pixels: np.ndarray, stamp: int, fmt: str | None) -> tuple[str, object]:
-    if fmt is None:
-        return "sensor_msgs/msg/Image", T["sensor_msgs/msg/Image"](
-            header=header(stamp), height=pixels.shape[0], width=pixels.shape[1], encoding="mono8", is_bigendian=0,
-            step=pixels.shape[1], data=np.ascontiguousarray(pixels).ravel())
-    data = cv2.imencode(f".{fmt}", pixels, [cv2.IMWRITE_JPEG_QUALITY, 95] if fmt == "jpeg" else [])[1].ravel()
-    return "sensor_msgs/msg/CompressedImage", T["sensor_msgs/msg/CompressedImage"](
-        header=header(stamp), format=f"mono8; {fmt} compressed ", data=data)
-
-
-def info_msg(info: dict, stamp: int) -> object:
-    roi = T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
-    return T["sensor_msgs/msg/CameraInfo"](
-        header=header(stamp), height=info["height"], width=info["width"], distortion_model=info["distortion_model"],
-        d=np.array(info["d"]), k=np.array(info["k"]), r=np.array(info["r"]), p=np.array(info["p"]), binning_x=0,
-        binning_y=0, roi=roi)
-
-
-def write_bag(path: Path, scenes: Path, storage: StoragePlugin, fmt: str | None = None,
-              info_sizes: dict[int, float] | None = None) -> Path:
-    """The scenes as a recording at 10 Hz; right before left in the file for every other pair."""
-    rig = load_rig(scenes / "stereo.yaml")
-    folders = sorted(p for p in scenes.iterdir() if (p / "left.png").is_file())
-    suffix = "" if fmt is None else "/compressed"
-    with Writer(path, version=9, storage_plugin=storage) as writer:
-        conns = {}
-        for side in ("left", "right"):
-            kind = "sensor_msgs/msg/Image" if fmt is None else "sensor_msgs/msg/CompressedImage"
-            conns[side] = writer.add_connection(f"/stereo/{side}/image_raw{suffix}", kind, typestore=TYPES)
-            conns[f"{side}_info"] = writer.add_connection(f"/stereo/{side}/camera_info", "sensor_msgs/msg/CameraInfo",
-                                                          typestore=TYPES)
-        for k, folder in enumerate(folders):
-            stamp = STAMP0 + k * 100_000_000
-            scale = (info_sizes or {}).get(k, 1.0)
-            for side in (("left", "right") if k % 2 == 0 else ("right", "left")):
-                info = rig.to_camera_info(side)
-                if scale != 1.0:  # the calibration of a camera at another resolution
-                    info["width"], info["height"] = int(info["width"] * scale), int(info["height"] * scale)
-                    info["k"] = [v * scale if i in (0, 2, 4, 5) else v for i, v in enumerate(info["k"])]
-                    info["p"] = [v * scale if i in (0, 2, 3, 5, 6, 7) else v for i, v in enumerate(info["p"])]
-                writer.write(conns[f"{side}_info"], stamp, TYPES.serialize_cdr(info_msg(info, stamp),
-                                                                              "sensor_msgs/msg/CameraInfo"))
-                kind, msg = image_msg(cv2.imread(str(folder / f"{side}.png"), cv2.IMREAD_UNCHANGED), stamp, fmt)
-                writer.write(conns[side], stamp + 1000, TYPES.serialize_cdr(msg, kind))
-    return path
-
-
-@pytest.mark.parametrize("storage", [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_a_bag_gives_the_poses_of_the_pngs_in_stamp_order(tmp_path, scenes, storage):
     folder, reference = scenes
     bag = write_bag(tmp_path / "bag", folder, storage)
@@ -110,7 +52,7 @@ def test_a_bag_gives_the_poses_of_the_pngs_in_stamp_order(tmp_path, scenes, stor
 @pytest.mark.parametrize(("fmt", "tolerance"), [("png", 1e-9), ("jpeg", 1e-3)])
 def test_compressed_topics(tmp_path, scenes, fmt, tolerance):
     folder, reference = scenes
-    bag = write_bag(tmp_path / "bag", folder, StoragePlugin.MCAP, fmt)
+    bag = write_bag(tmp_path / "bag", folder, "mcap", fmt)
     code, replies = run("--bag", str(bag), "--left-topic", "/stereo/left/image_raw/compressed", "--right-topic",
                         "/stereo/right/image_raw/compressed")
     assert code == 0 and len(replies) == 3, replies
@@ -120,7 +62,7 @@ def test_compressed_topics(tmp_path, scenes, fmt, tolerance):
 
 def test_a_recorded_camera_info_of_another_size_fails_that_pair_only(tmp_path, scenes):
     folder, _ = scenes
-    bag = write_bag(tmp_path / "bag", folder, StoragePlugin.MCAP, info_sizes={1: 0.5})
+    bag = write_bag(tmp_path / "bag", folder, "mcap", info_scale={1: 0.5})
     code, replies = run("--bag", str(bag))
     assert code == 1 and [r["ok"] for r in replies] == [True, False, True], replies
     assert "calibrated for 640x480 but the left image is 1280x960" in replies[1]["error"]
@@ -128,7 +70,7 @@ def test_a_recorded_camera_info_of_another_size_fails_that_pair_only(tmp_path, s
 
 def test_bags_that_cannot_be_replayed_are_one_json_error(tmp_path, scenes):
     folder, _ = scenes
-    bag = write_bag(tmp_path / "bag", folder, StoragePlugin.MCAP)
+    bag = write_bag(tmp_path / "bag", folder)
     code, replies = run("--bag", str(bag), "--left-topic", "/cam/left/image_raw")
     assert code == 2 and "no topic /cam/left/image_raw (recorded: /stereo/left/camera_info" in replies[0]["error"]
     code, replies = run("--bag", str(tmp_path / "missing"))
