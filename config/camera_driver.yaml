@@ -1,7 +1,7 @@
 # camera_driver parameters (any node name matches). Units: SI; frames: the left camera optical frame.
 /**:
   ros__parameters:
-    source: sim                 # sim | files | opencv
+    source: sim                 # sim | files | opencv | bag
     trigger: free_run           # free_run (at rate_hz) | on_demand (~/capture only)
     rate_hz: 5.0
     calibration_file: ""        # stereo.yaml; empty: the package's simulated rig (config/stereo.yaml)
@@ -10,6 +10,14 @@
     frame_prefix: ""            # optical frames: <prefix>left_camera_optical_frame, <prefix>right_...
     files_dir: ""               # files source: folder of <scene>/left.png + right.png
     files_loop: true
+    bag_path: ""                # bag source: a rosbag2 recording (folder, .mcap or .db3)
+    bag_left_topic: /stereo/left/image_raw     # ending in /compressed: CompressedImage
+    bag_right_topic: /stereo/right/image_raw
+    bag_left_info_topic: ""     # recorded camera_info to publish instead of calibration_file's (with the right one)
+    bag_right_info_topic: ""
+    bag_rate: 1.0               # free run: playback speed of the recorded timing; 0: a pair per rate_hz tick
+    bag_loop: false
+    bag_restamp: false          # true: stamp pairs now; false: their recorded stamps (set max_frame_age_s: 0 downstream)
     sim:
       config: ""                # simulator configuration; empty: config/sim.yaml
       part: ""                  # part-table entry; empty: the first part

@@ -7,6 +7,7 @@ stereo driver would. The reference is cyl-locate --dir on the same PNGs.
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -78,3 +79,40 @@ def test_bags_that_cannot_be_replayed_are_one_json_error(tmp_path, scenes):
     (tmp_path / "not_a_bag").mkdir()
     code, replies = run("--bag", str(tmp_path / "not_a_bag"))
     assert code == 2 and "not a readable rosbag2 bag" in replies[0]["error"]
+
+
+@pytest.mark.parametrize("restamp", [False, True])
+def test_replay_through_the_camera_driver_gives_the_same_poses_and_loses_no_pair(tmp_path, scenes, restamp):
+    from ros_processes import Client, spawn, stop  # noqa: PLC0415 (ROS only for this test)
+    from std_msgs.msg import String  # noqa: PLC0415
+
+    folder, reference = scenes
+    bag = write_bag(tmp_path / "bag", folder)  # 3 pairs recorded at 10 Hz
+    ns = f"/replay{int(restamp)}"
+    calib = f"calibration_file:={folder / 'stereo.yaml'}"
+    locator = spawn("locator", ns, calib, "mode:=continuous", "max_frame_age_s:=0.0",  # recorded stamps are old
+                    log=tmp_path / "locator.log")
+    client = Client("replay_client")
+    driver = None
+    try:
+        results = client.subscribe(String, f"{ns}/locator/result")
+        client.spin_until(lambda: client.node.count_publishers(f"{ns}/locator/result"), 30.0, "the locator")
+        started = time.time_ns()
+        driver = spawn("camera_driver", ns, "source:=bag", f"bag_path:={bag}", calib, f"bag_restamp:={restamp}",
+                       log=tmp_path / "driver.log")
+        client.spin_until(lambda: len(results) >= 3, 60.0, "a result for each recorded pair")
+        replies = [json.loads(m.data) for m in results]
+        assert len(replies) == 3 and all(r["ok"] for r in replies), replies  # none lost, none twice
+        stamps = [r["stamp"]["sec"] * 10**9 + r["stamp"]["nanosec"] for r in replies]
+        if restamp:
+            assert all(s > started for s in stamps) and stamps == sorted(stamps)
+        else:
+            assert stamps == [STAMP0 + k * 100_000_000 for k in range(3)]
+        for got, want in zip(replies, reference, strict=True):
+            assert np.abs(np.array(got["position"]) - want["position"]).max() < 1e-9, (got, want)
+        assert "played every pair" in (tmp_path / "driver.log").read_text()
+    finally:
+        client.close()
+        stop(locator)
+        if driver is not None:
+            stop(driver)

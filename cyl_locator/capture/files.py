@@ -61,6 +61,7 @@ class FilesSource:
     """The camera driver's ``files`` source: ``files_dir`` replayed in order, looping with ``files_loop``."""
 
     has_ground_truth = False
+    paced = False
 
     def __init__(self, values: dict[str, Any]) -> None:
         if not values["files_dir"]:

@@ -110,6 +110,7 @@ class OpenCVSource:
     """The camera driver's ``opencv`` source: the ``opencv.*`` devices, each pair stamped once grabbed."""
 
     has_ground_truth = False
+    paced = False
 
     def __init__(self, values: dict[str, Any]) -> None:
         self._cams = OpenCVStereo(DeviceSettings(

@@ -13,18 +13,25 @@ import numpy as np
 
 @dataclass
 class Shot:
-    """One captured pair, its stamp and, from a simulator, the true face (centre, normal; left optical frame, m)."""
+    """One captured pair, its stamp and, from a simulator, the true face (centre, normal; left optical frame, m).
+
+    A replayed recording may carry the stamp it was recorded with (``recorded_ns``, used instead of
+    ``stamp``) and its recorded camera infos (camera_info documents, published instead of the driver's).
+    """
 
     left: np.ndarray
     right: np.ndarray
     stamp: Any
     truth: tuple[np.ndarray, np.ndarray] | None = None
+    recorded_ns: int | None = None
+    infos: tuple[dict, dict] | None = None
 
 
 class PairSource(Protocol):
     """What the camera driver needs of a source."""
 
     has_ground_truth: bool  # the driver then publishes ~/ground_truth
+    paced: bool  # capture() waits for each pair's time itself: free run then captures back to back
 
     def capture(self, now: Callable[[], Any]) -> Shot | None:
         """One pair stamped ``now()`` at its exposure; None when there are no more; OSError when it failed."""

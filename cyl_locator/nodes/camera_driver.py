@@ -1,4 +1,4 @@
-"""camera_driver: publishes synchronised stereo images and camera infos from the simulator, files or OpenCV.
+"""camera_driver: publishes synchronised stereo images and camera infos from the simulator, files, OpenCV or a bag.
 
 Topics (relative, meant for a namespace such as ``/stereo``): ``left/image_raw``, ``right/image_raw``
 (sensor_msgs/Image), ``left/camera_info``, ``right/camera_info``; one stamp for all four of a capture;
@@ -8,6 +8,7 @@ frames ``<frame_prefix>left_camera_optical_frame`` / ``...right...``. In ``sim``
 """
 
 import threading
+import time
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
@@ -19,13 +20,14 @@ from std_srvs.srv import Trigger
 
 from cyl_locator.capture.sources import SOURCES, open_source, source_parameters
 from cyl_locator.nodes.image_encoding import array_to_image
-from cyl_locator.nodes.messages import camera_info, face_pose
+from cyl_locator.nodes.messages import camera_info, camera_info_message, face_pose
 from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
 from cyl_locator.parameter_spec import Param
 
 TRIGGERS = ("free_run", "on_demand")
+PACED_PERIOD_S = 0.001  # free run of a paced source: the next capture starts as soon as the last one ended
 
 
 def parameter_table() -> tuple[Param, ...]:
@@ -72,7 +74,7 @@ class CameraDriver(Node):
         reason = self._source.configure(new, set(changed))
         if reason:
             return reason
-        if "trigger" in changed or "rate_hz" in changed:
+        if {"trigger", "rate_hz", "bag_rate"} & set(changed):
             self._set_timer(new["trigger"], new["rate_hz"])
         return None
 
@@ -80,14 +82,23 @@ class CameraDriver(Node):
         if self._timer is not None:
             self.destroy_timer(self._timer)
             self._timer = None
-        if trigger == "free_run":
-            self._timer = self.create_timer(1.0 / rate_hz, self._on_timer, callback_group=self._timer_group)
+        if trigger == "free_run":  # a paced source (a bag at its recorded timing) waits in capture() itself
+            period = PACED_PERIOD_S if self._source.paced else 1.0 / rate_hz
+            self._timer = self.create_timer(period, self._on_timer, callback_group=self._timer_group)
 
     def _on_timer(self) -> None:
+        if self._source.paced and not self.captured and not all(p.get_subscription_count() for p in self.pub.values()):
+            time.sleep(0.05)  # a recording starts playing once both image topics are subscribed: no pair is lost
+            return
         try:
-            self.capture()
+            stamp = self.capture()
         except OSError as err:  # DeviceError included
             self.get_logger().error(f"capture failed: {err}", throttle_duration_sec=5.0)
+            return
+        if stamp is None and self._source.paced and self._timer is not None:
+            self.destroy_timer(self._timer)
+            self._timer = None
+            self.get_logger().info(f"played every pair of {self.p['bag_path']} ({self.captured}); free run stopped")
 
     def _on_capture(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         try:
@@ -96,7 +107,7 @@ class CameraDriver(Node):
             response.success, response.message = False, f"capture failed: {err}"
             return response
         if stamp is None:
-            response.success, response.message = False, "no more pairs: the files source played every pair once"
+            response.success, response.message = False, "no more pairs: the source played every pair once"
         else:
             response.success, response.message = True, f"captured pair stamped {stamp.sec}.{stamp.nanosec:09d}"
         return response
@@ -107,9 +118,11 @@ class CameraDriver(Node):
             shot = self._source.capture(lambda: self.get_clock().now().to_msg())
             if shot is None:
                 return None
-            for side, image in (("left", shot.left), ("right", shot.right)):
+            if shot.recorded_ns is not None:
+                shot.stamp = Time(sec=shot.recorded_ns // 1_000_000_000, nanosec=shot.recorded_ns % 1_000_000_000)
+            for k, (side, image) in enumerate((("left", shot.left), ("right", shot.right))):
                 header = Header(stamp=shot.stamp, frame_id=self.frames[side])
-                info = self._infos[side]
+                info = self._infos[side] if shot.infos is None else camera_info_message(shot.infos[k])
                 info.header = header
                 self.info_pub[side].publish(info)
                 self.pub[side].publish(array_to_image(image, header=header))

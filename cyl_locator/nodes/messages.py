@@ -23,6 +23,13 @@ def camera_info(rig: StereoRig, side: str, header: Header) -> CameraInfo:
     return msg
 
 
+def camera_info_message(doc: dict) -> CameraInfo:
+    """A CameraInfo from a camera_info document (calibration.files.camera_info_document's layout)."""
+    return CameraInfo(width=doc["image_width"], height=doc["image_height"], distortion_model=doc["distortion_model"],
+                      d=doc["distortion_coefficients"]["data"], k=doc["camera_matrix"]["data"],
+                      r=doc["rectification_matrix"]["data"], p=doc["projection_matrix"]["data"])
+
+
 def quaternion(rotation: np.ndarray) -> Quaternion:
     """Quaternion message of a rotation matrix (w >= 0)."""
     x, y, z, w = quaternion_xyzw(rotation)

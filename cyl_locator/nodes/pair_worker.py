@@ -41,7 +41,8 @@ def pairing_parameters(capture_default: str = "camera_driver/capture") -> tuple[
               low=0.0, high=1.0, read_only=True),
         Param("queue_size", 5, "images per side waiting for a partner", low=1, high=100, read_only=True),
         Param("max_frame_age_s", 2.0, "images older than this on arrival are stale and dropped (s; clocks of "
-              "driver and node must agree)", low=0.01, high=3600.0),
+              "driver and node must agree; 0: never, e.g. for a bag replayed with its recorded stamps)",
+              low=0.0, high=3600.0),
         Param("image_qos", "sensor_data", "QoS of the image subscriptions", choices=QOS_CHOICES, read_only=True),
         Param("image_transport", "raw", "raw: sensor_msgs/Image on <side>/image_raw; compressed: "
               "sensor_msgs/CompressedImage on <side>/image_raw/compressed (image_transport's compressed transport; "
@@ -114,7 +115,7 @@ class PairWorker:
         self.node, self.p, self._process, self._continuous = node, p, process, continuous
         tolerance = p["approximate_sync_tolerance_seconds"] if p["approximate_sync"] else 0.0
         self.pairer = StereoPairer(tolerance_ns=round(tolerance * 1e9), queue_size=p["queue_size"],
-                                   max_age_ns=round(p["max_frame_age_s"] * 1e9))
+                                   max_age_ns=round(p["max_frame_age_s"] * 1e9) or None)
         self.received = {"left": 0, "right": 0}
         self.busy_drops = 0
         self.last_image_s = 0.0

@@ -35,6 +35,7 @@ class SimSource:
     """Renders the pair the driver's parameters describe; the true face comes with every capture."""
 
     has_ground_truth = True
+    paced = False
 
     def __init__(self, values: dict[str, Any], rig: StereoRig, warn: Callable[[str], None]) -> None:
         self._values, self._warn = values, warn
