@@ -365,7 +365,8 @@ def _table(node: str) -> tuple:
 STARTUP = ("missing_params_file", "params_file_is_a_folder", "deep_params_file", "binary_params_file",
            "alias_bomb_params_file", "wrong_type_in_params_file", "double_as_text", "double_as_int",
            "double_out_of_range", "double_nan", "missing_value", "bad_remap", "missing_calibration",
-           "files_source_empty_folder", "opencv_source_missing_device")
+           "files_source_empty_folder", "opencv_source_missing_device", "bag_source_missing_bag",
+           "bag_source_not_a_bag", "bag_source_half_info_topics")
 
 
 def _startup_sets(tmp: Path, node: str) -> dict[str, list[str]]:
@@ -391,7 +392,11 @@ def _startup_sets(tmp: Path, node: str) -> dict[str, list[str]]:
             "missing_value": ["-p", double], "bad_remap": ["-r", "::=x"],
             "missing_calibration": ["-p", f"{file_param}:=/nonexistent/file.yaml"],
             "files_source_empty_folder": ["-p", "source:=files", "-p", f"files_dir:={tmp}"],
-            "opencv_source_missing_device": ["-p", "source:=opencv", "-p", "opencv.left_device:=/dev/no_camera"]}
+            "opencv_source_missing_device": ["-p", "source:=opencv", "-p", "opencv.left_device:=/dev/no_camera"],
+            "bag_source_missing_bag": ["-p", "source:=bag", "-p", f"bag_path:={tmp}/missing_bag"],
+            "bag_source_not_a_bag": ["-p", "source:=bag", "-p", f"bag_path:={tmp}"],
+            "bag_source_half_info_topics": ["-p", "source:=bag", "-p", f"bag_path:={tmp}", "-p",
+                                            "bag_left_info_topic:=/stereo/left/camera_info"]}
 
 
 def run_startup(node: str, name: str) -> dict:
@@ -567,7 +572,8 @@ def cases() -> list[list[str]]:
     out += [["laser", b] for b in ("correct", "silent", "flood_no_line_end", "flood_of_lines", "binary", "nul_bytes",
                                    "on_to_everything", "ok_to_everything", "echo", "error", "long_valid_looking",
                                    "half_line_then_silence", "non_ascii", "late_stale_lines")]
-    only = {"camera_driver": ("files_source_empty_folder", "opencv_source_missing_device"),  # its own sources
+    only = {"camera_driver": ("files_source_empty_folder", "opencv_source_missing_device", "bag_source_missing_bag",
+                              "bag_source_not_a_bag", "bag_source_half_info_topics"),  # its own sources
             "locator": ("params_file_is_a_folder", "deep_params_file", "binary_params_file", "alias_bomb_params_file")}
     out += [["startup", n, s] for n in NODES for s in STARTUP
             if n == next((k for k, sets in only.items() if s in sets), n)]  # rcl parses files alike for every node

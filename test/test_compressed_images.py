@@ -50,10 +50,9 @@ def test_png_gives_the_raw_images_answer_and_jpeg_a_warned_close_one(driver, sce
         assert status["level"] == DiagnosticStatus.WARN and "JPEG" in status["message"], status
 
 
+@pytest.mark.parametrize("driver", ["png"], indirect=True)  # 16-bit images travel as PNG only
 def test_sixteen_bit_png_keeps_its_depth(driver, scene, sim_config):
     vendor, _ = driver
-    if vendor.fmt != "png":
-        pytest.skip("16-bit images travel as PNG only")
     rng = np.random.default_rng(0)  # low bytes that an 8-bit path would lose, moving the sub-pixel stripe centres
     left, right = (a.astype(np.uint16) * 256 + rng.integers(0, 256, a.shape, dtype=np.uint16) for a in scene[:2])
     reply = vendor.publish_until_result(left, right, None)
