@@ -109,19 +109,27 @@ def _bag_pair(pair: BagPair, rig: StereoRig | None, recorded: dict) -> tuple[Ste
         return rig, None, f"image not decodable: {err}"
 
 
+def _overlay_folder(folder: Path | None) -> bool:
+    """Create the --debug-image folder of a batch (or say why it cannot be); True when usable or not asked for."""
+    if folder is None:
+        return True
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        _emit({"ok": False, "error": f"--debug-image {folder}: cannot create the folder: {err.strerror}"})
+        return False
+    return True
+
+
 def _run_bag(args: argparse.Namespace, rig: StereoRig | None, cfg: LocatorConfig) -> int:
     """Every synchronised pair of the bag, one JSON line each in stamp order."""
+    if not _overlay_folder(args.debug_image):
+        return EXIT_USAGE
     try:
         pairs = BagPairs(args.bag, args.left_topic, args.right_topic, with_infos=rig is None)
     except BagError as err:
         _emit({"ok": False, "error": str(err)})
         return EXIT_USAGE
-    if args.debug_image is not None:
-        try:
-            args.debug_image.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            _emit({"ok": False, "error": f"--debug-image {args.debug_image}: cannot create the folder: {err.strerror}"})
-            return EXIT_USAGE
     count, all_ok, recorded = 0, True, {}
     try:
         for pair in pairs:
@@ -179,12 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     if not scenes:
         _emit({"ok": False, "error": f"no sub-folder of {args.dir} holds left.png and right.png"})
         return EXIT_USAGE
-    if args.debug_image is not None:
-        try:
-            args.debug_image.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            _emit({"ok": False, "error": f"--debug-image {args.debug_image}: cannot create the folder: {err.strerror}"})
-            return EXIT_USAGE
+    if not _overlay_folder(args.debug_image):
+        return EXIT_USAGE
     all_ok = True
     for scene in scenes:
         debug = args.debug_image / f"{scene.name}.png" if args.debug_image is not None else None
