@@ -46,14 +46,11 @@ def info_topic(image_topic: str) -> str:
     return base.rsplit("/", 1)[0] + "/camera_info"
 
 
-def _keep(store: dict[int, Any], stamp: int, msg: Any, limit: int) -> int:
-    """Add ``msg`` under ``stamp``, dropping the oldest beyond ``limit``; how many were dropped."""
+def _keep(store: dict[int, Any], stamp: int, msg: Any, limit: int) -> None:
+    """Add ``msg`` under ``stamp``, dropping the oldest beyond ``limit``."""
     store[stamp] = msg
-    dropped = 0
     while len(store) > limit:
         del store[min(store)]
-        dropped += 1
-    return dropped
 
 
 def _stamp(msg: Any) -> int:
@@ -78,14 +75,17 @@ class BagPairs:
         try:
             self._reader = AnyReader([bag])
             self._reader.open()
-        except Exception as err:
+        except Exception as err:  # rosbags raises its own errors and OSError, KeyError, TypeError... on bad bags
             raise BagError(f"{self.path}: not a readable rosbag2 bag ({type(err).__name__}: {err})") from None
         self._connections = {c.topic: c for c in self._reader.connections}
-        for topic in self.topics:
-            self._check(topic, IMAGE_TYPES[topic.endswith("/compressed")])
-        if self.info_topics is not None:
-            for topic in self.info_topics:
+        try:
+            for topic in self.topics:
+                self._check(topic, IMAGE_TYPES[topic.endswith("/compressed")])
+            for topic in self.info_topics or ():
                 self._check(topic, INFO_TYPE)
+        except BagError:
+            self._reader.close()
+            raise
 
     def _check(self, topic: str, msgtype: str) -> None:
         connection = self._connections.get(topic)
@@ -97,14 +97,13 @@ class BagPairs:
     def __iter__(self) -> Iterator[BagPair]:
         """The pairs in stamp order, streamed: memory stays bounded whatever the bag's length.
 
-        Images wait at most WAITING per side for their partner (the oldest are dropped and counted in
-        ``unpaired``); complete pairs are held back WINDOW deep so that slightly out-of-order recordings
-        and camera infos written just after their image still come out right.
+        Images wait at most WAITING per side for their partner (the oldest are dropped); complete pairs
+        are held back WINDOW deep so that slightly out-of-order recordings and camera infos written just
+        after their image still come out right.
         """
         waiting: dict[str, dict[int, Any]] = {t: {} for t in self.topics}
         infos: dict[str, dict[int, Any]] = {t: {} for t in self.info_topics or ()}
         ready: list[tuple[int, int, Any, Any]] = []
-        self.unpaired = 0
         connections = [self._connections[t] for t in (*self.topics, *(self.info_topics or ()))]
         for count, (connection, _, raw) in enumerate(self._reader.messages(connections=connections)):
             msg, topic = self._reader.deserialize(raw, connection.msgtype), connection.topic
@@ -114,7 +113,7 @@ class BagPairs:
             stamp, other = _stamp(msg), self.topics[1 - self.topics.index(topic)]
             partner = waiting[other].pop(stamp, None)
             if partner is None:
-                self.unpaired += _keep(waiting[topic], stamp, msg, WAITING)
+                _keep(waiting[topic], stamp, msg, WAITING)
                 continue
             left, right = (msg, partner) if topic == self.topics[0] else (partner, msg)
             heapq.heappush(ready, (stamp, count, left, right))
@@ -122,7 +121,6 @@ class BagPairs:
                 yield self._pair(heapq.heappop(ready), infos)
         while ready:
             yield self._pair(heapq.heappop(ready), infos)
-        self.unpaired += sum(len(w) for w in waiting.values())
 
     def _pair(self, item: tuple[int, int, Any, Any], infos: dict[str, dict[int, Any]]) -> BagPair:
         stamp, _, left, right = item
