@@ -246,6 +246,36 @@ def camera_info_pair_rig(left: dict, right: dict, left_source: str, right_source
     return StereoRig(cam_l, cam_r, Rm, T, source=f"{left_source} + {right_source}")
 
 
+class CameraInfoPair:
+    """The rig of a stream of camera_info pairs (messages, or objects with CameraInfo's fields).
+
+    :meth:`update` rebuilds it only when the pair differs from the last one; ``error`` says why the last
+    pair is unusable (then ``rig`` is None) and ``changes`` counts rigs that replaced a rig.
+    """
+
+    def __init__(self, sources: tuple[str, str], what: str) -> None:
+        self.sources, self.what = sources, what
+        self.rig: StereoRig | None = None
+        self.error = ""
+        self.changes = 0
+        self._key: str | None = None
+
+    def update(self, left: Any, right: Any) -> bool:
+        """Take this pair; True when it differed from the last one (``rig`` or ``error`` is new)."""
+        docs = [camera_info_document(left), camera_info_document(right)]
+        if repr(docs) == self._key:
+            return False
+        self._key = repr(docs)
+        try:
+            rig = camera_info_pair_rig(*docs, *self.sources)
+        except CalibrationError as err:
+            self.rig, self.error = None, f"{self.what} unusable: {err}"
+            return True
+        self.changes += self.rig is not None
+        self.rig, self.error = rig, ""
+        return True
+
+
 def load_camera_info_pair(left: str | Path, right: str | Path) -> StereoRig:
     """Load a ROS camera_info pair written by the stereo calibrator and recover R and T."""
     (source_l, doc_l), (source_r, doc_r) = _read_yaml(left), _read_yaml(right)

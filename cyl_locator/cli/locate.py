@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from cyl_locator.calibration import CalibrationError, StereoRig, load_rig
-from cyl_locator.calibration.files import camera_info_document, camera_info_pair_rig
+from cyl_locator.calibration.files import CameraInfoPair
 from cyl_locator.capture.bag import BagError, BagPair, BagPairs
 from cyl_locator.capture.image_messages import EncodingError, to_bgr_or_mono
 from cyl_locator.cli.arguments import EXIT_FAILED, EXIT_OK, EXIT_USAGE, JsonArgumentParser
@@ -85,24 +85,19 @@ def _measure(rig: StereoRig, cfg: LocatorConfig, images: list[np.ndarray], part:
     return reply
 
 
-def _bag_pair(pair: BagPair, rig: StereoRig | None, recorded: dict) -> tuple[StereoRig | None, list | None, str]:
+def _bag_pair(pair: BagPair, rig: StereoRig | None, recorded: CameraInfoPair | None
+              ) -> tuple[StereoRig | None, list | None, str]:
     """(rig, images, '') of one recorded pair, or why it cannot be measured.
 
-    ``recorded`` caches the rig of the recorded camera infos (rebuilt only when they change).
+    Without a ``rig`` the pair's recorded camera infos give it (``recorded`` rebuilds only on a change).
     """
-    if rig is None:
+    if recorded is not None:
         if pair.infos is None:
             return None, None, "no camera_info recorded for this pair (give --calib or --camera-info)"
-        docs = [camera_info_document(info) for info in pair.infos]
-        if recorded.get("key") != repr(docs):
-            try:
-                recorded.update(key=repr(docs), error="", rig=camera_info_pair_rig(
-                    *docs, "recorded left camera_info", "recorded right camera_info"))
-            except CalibrationError as err:
-                recorded.update(key=repr(docs), rig=None, error=f"recorded camera_info unusable: {err}")
-        if recorded["rig"] is None:
-            return None, None, recorded["error"]
-        rig = recorded["rig"]
+        recorded.update(*pair.infos)
+        if recorded.rig is None:
+            return None, None, recorded.error
+        rig = recorded.rig
     try:
         return rig, [to_bgr_or_mono(m) for m in pair.images], ""
     except EncodingError as err:
@@ -130,7 +125,8 @@ def _run_bag(args: argparse.Namespace, rig: StereoRig | None, cfg: LocatorConfig
     except BagError as err:
         _emit({"ok": False, "error": str(err)})
         return EXIT_USAGE
-    count, all_ok, recorded = 0, True, {}
+    count, all_ok = 0, True
+    recorded = CameraInfoPair(pairs.info_topics, "recorded camera_info") if rig is None else None
     try:
         for pair in pairs:
             count += 1

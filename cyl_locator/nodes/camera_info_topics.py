@@ -14,16 +14,11 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import CameraInfo
 
-from cyl_locator.calibration import CalibrationError, StereoRig
-from cyl_locator.calibration.files import camera_info_document, camera_info_pair_rig
+from cyl_locator.calibration import StereoRig
+from cyl_locator.calibration.files import CameraInfoPair
 from cyl_locator.nodes.messages import stamp_ns
 
 KEEP = 20  # camera infos kept per side, by stamp
-
-
-def _key(msg: CameraInfo) -> tuple:
-    return (msg.width, msg.height, msg.distortion_model, *map(float, msg.k), *map(float, msg.d),
-            *map(float, msg.r), *map(float, msg.p))
 
 
 class CameraInfoRig:
@@ -32,11 +27,8 @@ class CameraInfoRig:
     def __init__(self, node: Node, qos: QoSProfile) -> None:
         self.node = node
         self.topics = {side: node.resolve_topic_name(f"{side}/camera_info") for side in ("left", "right")}
-        self.rig: StereoRig | None = None
-        self.changes = 0  # calibration changes after the first
-        self.error = ""
+        self.pair = CameraInfoPair((self.topics["left"], self.topics["right"]), "camera_info pair")
         self._infos: dict[str, OrderedDict[int, CameraInfo]] = {"left": OrderedDict(), "right": OrderedDict()}
-        self._key: tuple | None = None
         self._lock = threading.Lock()
         group = MutuallyExclusiveCallbackGroup()
         for side in ("left", "right"):
@@ -58,23 +50,16 @@ class CameraInfoRig:
         if None in pair:
             missing = " and ".join(self.topics[s] for s, m in zip(("left", "right"), pair, strict=True) if m is None)
             return None, f"no camera_info received on {missing} (calibration_source: topics)"
-        key = (_key(pair[0]), _key(pair[1]))
-        if key == self._key:
-            return self.rig, self.error
-        self._key = key
-        try:
-            rig = camera_info_pair_rig(*map(camera_info_document, pair), self.topics["left"], self.topics["right"])
-        except CalibrationError as err:
-            self.rig, self.error = None, f"camera_info pair unusable: {err}"
-            self.node.get_logger().error(self.error)
-            return None, self.error
-        log = self.node.get_logger()
-        if self.rig is None:
-            log.info(f"calibration from {rig.source}: {rig.left.width}x{rig.left.height}, "
-                     f"baseline {1e3 * rig.baseline:.2f} mm")
-        else:
-            self.changes += 1
-            log.warning(f"calibration changed ({self.changes} so far): baseline {1e3 * self.rig.baseline:.2f} -> "
-                        f"{1e3 * rig.baseline:.2f} mm, fx {self.rig.left.K[0, 0]:.2f} -> {rig.left.K[0, 0]:.2f} px")
-        self.rig, self.error = rig, ""
-        return rig, ""
+        previous = self.pair.rig
+        if self.pair.update(*pair):
+            rig, log = self.pair.rig, self.node.get_logger()
+            if rig is None:
+                log.error(self.pair.error)
+            elif previous is None:
+                log.info(f"calibration from {rig.source}: {rig.left.width}x{rig.left.height}, "
+                         f"baseline {1e3 * rig.baseline:.2f} mm")
+            else:
+                log.warning(f"calibration changed ({self.pair.changes} so far): baseline "
+                            f"{1e3 * previous.baseline:.2f} -> {1e3 * rig.baseline:.2f} mm, fx "
+                            f"{previous.left.K[0, 0]:.2f} -> {rig.left.K[0, 0]:.2f} px")
+        return self.pair.rig, self.pair.error

@@ -145,9 +145,9 @@ class MeasuringNode(Node):
         """Where the rig comes from, for /diagnostics."""
         if self.camera_infos is None:
             return {"calibration": self.rig.source}
-        topics = self.camera_infos
-        return {"calibration": f"topics: {topics.rig.source if topics.rig else topics.error or 'none yet'}",
-                "calibration_changes": topics.changes}
+        pair = self.camera_infos.pair
+        return {"calibration": f"topics: {pair.rig.source if pair.rig else pair.error or 'none yet'}",
+                "calibration_changes": pair.changes}
 
     def _trigger_reply(self, response: Trigger.Response, reply: dict | None, reason: str) -> None:
         if reply is None:
@@ -157,8 +157,8 @@ class MeasuringNode(Node):
 
     def _publish_diagnostics(self) -> None:
         level, message, values = self.status()
-        if self.camera_infos is not None and self.camera_infos.error:
-            level, message = DiagnosticStatus.ERROR, self.camera_infos.error
+        if self.camera_infos is not None and self.camera_infos.pair.error:
+            level, message = DiagnosticStatus.ERROR, self.camera_infos.pair.error
         elif self.lossy and level == DiagnosticStatus.OK:
             level, message = DiagnosticStatus.WARN, ("JPEG-compressed images: lossy compression degrades the laser "
                                                      "stripes' sub-pixel centres; use PNG or raw images")
