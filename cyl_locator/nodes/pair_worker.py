@@ -2,9 +2,8 @@
 
 Images arrive on ``left/image_raw`` and ``right/image_raw`` (or their ``/compressed`` topics); complete
 pairs queue (at most PENDING_PAIRS, older ones dropped and counted) for a worker thread that calls the
-node's ``process``; a service call
-(``wait_for_result``) waits for the result of a pair stamped after the request, asking the camera driver's
-capture service for one in on-demand mode, and says why when none comes.
+node's ``process``; a service call (``wait_for_result``) waits for the result of a pair stamped after the
+request, asking the camera driver's capture service for one in on-demand mode, and says why when none comes.
 """
 
 import threading

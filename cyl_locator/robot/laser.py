@@ -76,7 +76,6 @@ class LaserSwitch:
             except (*PORT_ERRORS, ValueError) as err:
                 raise LaserError(f"cannot open the laser's serial port {s.port}: {err}") from None
             if s.mode == "ascii":
-                self._port.reset_input_buffer()
                 self.state = self._query_locked()  # after every (re)connect the state is read back
             else:
                 self.state = None
