@@ -42,6 +42,16 @@ def _env() -> dict:
     return env
 
 
+def _terminate(proc: subprocess.Popen) -> str:
+    """Stop a simulator subprocess (SIGTERM, SIGKILL after 10 s); its stderr."""
+    proc.terminate()
+    try:
+        return proc.communicate(timeout=10)[1]
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.communicate()[1]
+
+
 def _traceback(text: str) -> list[str]:
     return ["traceback in the target's output"] if "Traceback (most recent call last)" in text else []
 
@@ -64,13 +74,7 @@ class URSimProcess:
 
     def close(self) -> str:
         """Stop it; its stderr."""
-        self.proc.terminate()
-        try:
-            _, err = self.proc.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            _, err = self.proc.communicate()
-        return err
+        return _terminate(self.proc)
 
 
 def _rtde_request(sock: socket.socket, kind: bytes, payload: bytes = b"") -> tuple[bytes, bytes]:
@@ -274,12 +278,7 @@ def run_laser_sim(attack: str) -> dict:
     except (OSError, ValueError) as err:
         problems.append(f"{type(err).__name__}: {err}")
     finally:
-        proc.terminate()
-        try:
-            _, err = proc.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            _, err = proc.communicate()
+        err = _terminate(proc)
     return {"problems": problems + _traceback(err)}
 
 
