@@ -1,15 +1,19 @@
-"""Locator benchmark: accuracy and speed on two scene families, against two peers. Run by ``make bench``.
+"""Locator benchmark: accuracy and speed on our scene families and on pairs we did not render. ``make bench``.
 
 Default family: 60 scenes inside ±35 mm / ±10° and 30 inside ±50 mm / ±15° of the simulated cell (random
 part from the table, pose, lighting), plus every bad case twice. Randomised family (``cyl-sim --family
-randomized``): 100 in-range scenes, each with its own rig, projector, part (any size, fillet, bore; a share
-are table parts a few per cent off), light, background and sensor, reported per condition. The locator
-gets the rendering rig and the package's part table (config/parts.yaml), nothing else the simulator knows.
-One OpenCV thread. Writes bench/results/locator.md, locator.json and PNG plots.
+randomized``): 100 in-range scenes of development seeds and 50 of a held-out seed range no threshold is
+chosen on, each with its own rig, projector, part (any size, fillet, bore; a share are table parts a few per
+cent off), light, background and sensor, reported per condition. Pairs another renderer made: the Mitsuba 3
+family (bench/mitsuba_family.py: the shipped test/data/mitsuba scenes and any rendered into
+bench/cache/mitsuba) and the field pairs (``../shared/field_pairs``, where present). The locator gets the
+rendering rig and the package's part table (config/parts.yaml), nothing else the renderer knows. One OpenCV
+thread. Writes bench/results/locator.md, locator.json and PNG plots, naming the commit measured.
 """
 
 import json
 import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -22,6 +26,7 @@ import scipy
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+from cyl_locator.calibration import load_stereo_yaml
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.pipeline import locate
 from cyl_locator.sim.family import conditions, randomized_scene
@@ -36,6 +41,11 @@ from peers import pointwise, sgbm
 RESULTS = Path(__file__).parent / "results"
 DEFAULT_SETS = (("in-range ±35 mm / ±10°", 60, 0.035, 10.0), ("wide ±50 mm / ±15°", 30, 0.050, 15.0))
 RANDOMIZED = ("randomised, in range ±35 mm / ±10°", 100)
+HELD_OUT = ("randomised, held-out seeds", 50)
+ROOT = Path(__file__).resolve().parents[1]
+EXTERNAL = (("Mitsuba 3 family", (ROOT / "test" / "data" / "mitsuba", Path(__file__).parent / "cache" / "mitsuba")),
+            ("field pairs", (ROOT.parent / "shared" / "field_pairs",)))
+SIGMA_COVERAGE = 2.0  # an honest σ: the radial error within this many σ
 METHODS = ("ours", "pointwise", "sgbm")
 LABELS = {"ours": "cyl_locator", "pointwise": "(a) point-wise triangulation, stripe ends (published method)",
           "sgbm": "(b) SGBM + RANSAC plane, outline circle (rectify + disparity time)"}
@@ -61,6 +71,40 @@ def stats(values: list[float]) -> str:
     return f"{np.median(v):.3f} / {np.percentile(v, 95):.3f} / {v.max():.3f}"
 
 
+def commit() -> str:
+    """The measured commit (and "+ changes" when the work tree differs from it)."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=False).stdout.strip()
+    head = git("rev-parse", "--short", "HEAD") or "unknown"
+    return head + (" + uncommitted changes" if git("status", "--porcelain", "--untracked-files=no") else "")
+
+
+def external_pairs(roots: tuple[Path, ...]) -> list[tuple[str, Path, Path]]:
+    """(name, pair folder, stereo.yaml) of every folder under ``roots`` holding left.png, right.png, truth.json.
+
+    A pair's stereo.yaml is in its folder or in its family's (the folder above).
+    """
+    pairs = []
+    for root in roots:
+        for folder in sorted(p.parent for p in root.glob("**/truth.json")):
+            calib = next((c for c in (folder / "stereo.yaml", folder.parent / "stereo.yaml") if c.exists()), None)
+            if calib is not None and (folder / "left.png").exists() and (folder / "right.png").exists():
+                pairs.append((f"{folder.parent.name}/{folder.name}", folder, calib))
+    seen, out = set(), []
+    for name, folder, calib in pairs:  # a cached scene also shipped as test data counts once
+        key = (folder / "truth.json").read_text()
+        if key not in seen:
+            seen.add(key)
+            out.append((name, folder, calib))
+    return out
+
+
+def external_truth(folder: Path) -> dict:
+    """A pair's truth in cyl-sim's keys (the field pairs write ``center``)."""
+    raw = json.loads((folder / "truth.json").read_text())
+    return {"centre": raw.get("centre", raw.get("center")), "normal": raw["normal"], "radius": raw["radius"]}
+
+
 def measure(rig, scene, truth: dict, left: np.ndarray, right: np.ndarray, cfg: LocatorConfig) -> dict:
     """Ours and both peers on one pair; ours timed on a second run (caches warm)."""
     locate(rig, left, right, cfg)
@@ -70,7 +114,11 @@ def measure(rig, scene, truth: dict, left: np.ndarray, right: np.ndarray, cfg: L
     if result.ok:
         q = result.quality
         ours.update(errors(result.position, result.normal, truth))
-        ours.update(radius_mm=1000 * abs(result.radius - truth["radius"]), score=q["score"], flags=q["flags"],
+        edges = result.debug["laser"].fit
+        ours.update(radius_mm=1000 * abs(result.radius - truth["radius"]),
+                    radius_signed_mm=1000 * (result.radius - truth["radius"]), score=q["score"], flags=q["flags"],
+                    cameras_mm=None if edges is None or edges.left_right is None
+                    else [1000 * v for v in edges.left_right],
                     method=q["method"], part=result.part, part_match=q["part_match"],
                     sigma_mm=1000 * q["centre_sigma_m"], laser_sigma_mm=1000 * q["laser_sigma_m"],
                     laser=errors(result.debug["laser_position"], result.normal, truth))
@@ -107,17 +155,26 @@ def main() -> int:
                    **measure(rig, scene, truth, left, right, cfg)}
             records.append(rec)
             _progress(rec, len(records))
-    rng = np.random.default_rng(20261217)
-    for k in range(RANDOMIZED[1]):
-        drawn = randomized_scene(rng, seed=5000 + k, table=config.parts)
-        scene, scene_rig = drawn.scene, drawn.rig
-        left, right = expose_pair(Renderer(scene_rig, scene.sensor.supersample).render(scene), scene)
-        truth = ground_truth(scene, scene_rig)
-        rec = {"family": "randomized", "set": RANDOMIZED[0], "part": scene.part.name, "tilt_deg": truth["tilt_deg"],
-               "conditions": conditions(drawn), "drawn": drawn.drawn, "radius_mm_true": 1000 * scene.part.radius,
-               **measure(scene_rig, scene, truth, left, right, cfg)}
-        records.append(rec)
-        _progress(rec, len(records))
+    for (set_name, count), seed, first in ((RANDOMIZED, 20261217, 5000), (HELD_OUT, 20261223, 90000)):
+        rng = np.random.default_rng(seed)
+        for k in range(count):
+            drawn = randomized_scene(rng, seed=first + k, table=config.parts)
+            scene, scene_rig = drawn.scene, drawn.rig
+            left, right = expose_pair(Renderer(scene_rig, scene.sensor.supersample).render(scene), scene)
+            truth = ground_truth(scene, scene_rig)
+            rec = {"family": "randomized", "set": set_name, "part": scene.part.name, "tilt_deg": truth["tilt_deg"],
+                   "conditions": conditions(drawn), "drawn": drawn.drawn, "radius_mm_true": 1000 * scene.part.radius,
+                   **measure(scene_rig, scene, truth, left, right, cfg)}
+            records.append(rec)
+            _progress(rec, len(records))
+    for set_name, roots in EXTERNAL:
+        for name, folder, calib in external_pairs(roots):
+            left, right = (cv2.imread(str(folder / f"{side}.png"), cv2.IMREAD_UNCHANGED) for side in ("left", "right"))
+            truth = external_truth(folder)
+            rec = {"family": "external", "set": set_name, "part": name, "conditions": [],
+                   **measure(load_stereo_yaml(calib), None, truth, left, right, cfg)}
+            records.append(rec)
+            _progress(rec, len(records))
     bad = []
     for k, case in enumerate(BAD_CASES * 2):
         scene = bad_scene(config, case, rng, seed=1000 + k)
@@ -216,19 +273,88 @@ def _targets(rows: list[dict]) -> list[str]:
     return lines
 
 
+ISSUE_TARGETS = (  # issue 28's, per set: (label, key, wanted, at least)
+    ("answered", "answered", 0.95, True), ("plane max (mm)", "plane_max", 0.05, False),
+    ("normal max (°)", "normal_max", 0.2, False), ("radial median (mm)", "radial_median", 0.15, False),
+    ("radial p90 (mm)", "radial_p90", 0.5, False), ("answers > 1 mm off scored ≥ 0.5", "far_scored", 0, False),
+    ("radius error median (mm)", "radius_median", 0.2, False), ("radius bias (mm)", "radius_bias", 0.1, False),
+    (f"`laser` within {SIGMA_COVERAGE:g} σ", "cover_laser", 0.9, True),
+    (f"`laser+rim` within {SIGMA_COVERAGE:g} σ", "cover_rim", 0.9, True),
+    ("cameras' edge centres agree within 2 σ", "cameras_agree", 0.9, True))
+
+
+def set_figures(rows: list[dict]) -> dict:
+    """Issue 28's figures of one set of scenes (NaN where nothing was answered)."""
+    ok = [r["ours"] for r in rows if r["ours"]["ok"]]
+    if not ok:
+        return {"answered": 0.0}
+    radial = np.array([o["radial_mm"] for o in ok])
+
+    def cover(method: str) -> float:
+        sub = [o for o in ok if o["method"] == method]
+        return float(np.mean([o["radial_mm"] <= SIGMA_COVERAGE * o["sigma_mm"] for o in sub])) if sub else np.nan
+
+    pairs = [o["cameras_mm"] for o in ok if o.get("cameras_mm")]
+    return {"answered": len(ok) / len(rows), "plane_max": max(o["plane_mm"] for o in ok),
+            "normal_max": max(o["normal_deg"] for o in ok), "radial_median": float(np.median(radial)),
+            "radial_p90": float(np.percentile(radial, 90)),
+            "far_scored": sum(o["radial_mm"] > 1.0 and o["score"] >= 0.5 for o in ok),
+            "radius_median": float(np.median([o["radius_mm"] for o in ok])),
+            "radius_bias": abs(float(np.median([o["radius_signed_mm"] for o in ok]))),
+            "cover_laser": cover("laser"), "cover_rim": cover("laser+rim"),
+            "cameras_agree": float(np.mean([d <= 2 * s for d, s in pairs])) if pairs else np.nan,
+            "rim_share": sum(o["method"] == "laser+rim" for o in ok) / len(ok),
+            "time_median": float(np.median([o["time_ms"] for o in ok]))}
+
+
+def _side_by_side(records: list[dict]) -> list[str]:
+    sets = [("development seeds", RANDOMIZED[0]), ("held-out seeds", HELD_OUT[0]),
+            *((name, name) for name, _ in EXTERNAL)]
+    columns = [(label, [r for r in records if r["set"] == key]) for label, key in sets]
+    columns = [(label, rows) for label, rows in columns if rows]
+    figures = [set_figures(rows) for _, rows in columns]
+    lines = ["| target | wanted | " + " | ".join(f"{label} ({len(rows)})" for label, rows in columns) + " |",
+             "|---|---|" + "---|" * len(columns)]
+    for label, key, want, at_least in ISSUE_TARGETS:
+        cells = []
+        for f in figures:
+            value = f.get(key, np.nan)
+            if value is None or not np.isfinite(value):
+                cells.append("–")
+                continue
+            met = value >= want if at_least else value <= want
+            text = f"{value:.0f}" if key == "far_scored" else f"{value:.3f}"
+            cells.append(text if met else f"**{text}**")
+        lines.append(f"| {label} | {'≥' if at_least else '≤'} {want:g} | " + " | ".join(cells) + " |")
+    lines.append("| share answered by `laser+rim` | | " + " | ".join(
+        f"{f.get('rim_share', np.nan):.2f}" for f in figures) + " |")
+    lines.append("| time per pair, median (ms) | | " + " | ".join(
+        f"{f.get('time_median', np.nan):.0f}" for f in figures) + " |")
+    return lines
+
+
 def write_table(records: list[dict], bad: list[dict]) -> None:
     """bench/results/locator.md."""
-    lines = ["# Locator benchmark", "",
+    lines = ["# Locator benchmark", "", f"Commit measured: {commit()}.", "",
              f"Machine: {platform.machine()}, {platform.processor() or 'unknown CPU'}, one core "
              f"(cv2.setNumThreads(1)); Python {platform.python_version()}, NumPy {np.__version__}, "
              f"OpenCV {cv2.__version__}, SciPy {scipy.__version__}.", "",
              "Errors against the simulator's ground truth: median / 95th percentile / max. Plane error = distance "
              "along the true normal, radial = in the face plane, centre = 3-D; times per pair. `laser`: the "
-             "answer from the stripes alone; `laser+rim`: refined on the face outline.", ""]
-    for family in ("default", "randomized"):
-        sets = [s for s, *_ in DEFAULT_SETS] if family == "default" else [RANDOMIZED[0]]
+             "answer from the stripes alone; `laser+rim`: refined on the face outline.", "",
+             "## Issue 28's targets on four sets", "",
+             "Development and held-out seeds of the randomised family, and two sets another renderer made (bold: "
+             "target not met). Coverage: the share of answers whose radial error is within the stated multiple of "
+             "their `centre_sigma_m`; the cameras' agreement: the left-only and right-only laser centres within "
+             "twice their combined σ.", "", *_side_by_side(records), ""]
+    for family in ("default", "randomized", "external"):
+        sets = {"default": [s for s, *_ in DEFAULT_SETS], "randomized": [RANDOMIZED[0], HELD_OUT[0]],
+                "external": [name for name, _ in EXTERNAL]}[family]
         for set_name in sets:
             rows = [r for r in records if r["family"] == family and r["set"] == set_name]
+            if not rows:
+                lines += [f"## {family}: {set_name}: no pairs found", ""]
+                continue
             lines += [f"## {family} family: {set_name} ({len(rows)} scenes)", "", *_method_table(rows),
                       *_summary(rows)]
             if family == "randomized":

@@ -9,6 +9,7 @@
     R: [9 numbers, row-major]
     T: [3 numbers]
     calibration: {date: ..., method: ..., rms_px: ...}   # optional, kept as metadata
+    laser_planes: [{normal: [3], distance: d, residual_m: r, points: k}, {...}]   # optional (cyl-calibrate laser)
 
 A camera_info pair is what ROS ``camera_calibration`` writes for a stereo rig (``left.yaml`` and
 ``right.yaml``): K, D, the rectification rotations R1/R2 and the rectified projections P1/P2. The
@@ -25,6 +26,7 @@ import yaml
 
 from cyl_locator.calibration.distortion import DISTORTION_SIZES
 from cyl_locator.calibration.errors import CalibrationError
+from cyl_locator.calibration.laser_planes import parse_laser_planes
 from cyl_locator.calibration.rig import CameraModel, StereoRig
 from cyl_locator.yaml_io import YamlError, read_yaml
 
@@ -174,7 +176,9 @@ def load_stereo_yaml(path: str | Path) -> StereoRig:
     T = f.numbers("T", 3)
     _check_baseline(f, "T", T)
     meta = doc.get("calibration") or {}
-    return StereoRig(cams[0], cams[1], Rm, T, source=source, meta=meta if isinstance(meta, dict) else {})
+    planes = parse_laser_planes(source, doc["laser_planes"]) if doc.get("laser_planes") is not None else ()
+    return StereoRig(cams[0], cams[1], Rm, T, source=source, meta=meta if isinstance(meta, dict) else {},
+                     laser_planes=planes)
 
 
 def save_stereo_yaml(rig: StereoRig, path: str | Path, meta: dict | None = None) -> None:
@@ -195,6 +199,11 @@ def save_stereo_yaml(rig: StereoRig, path: str | Path, meta: dict | None = None)
             f"  distortion_coefficients: {_flow(cam.dist)}",
         ]
     lines += [f"R: {_flow(rig.R)}", f"T: {_flow(rig.T)}"]
+    if rig.laser_planes:
+        lines.append("# the cross laser's light planes: normal . X = distance (left optical frame, metres)")
+        lines.append("laser_planes:")
+        lines += [f"  - {{normal: {_flow(p.normal)}, distance: {_float_text(p.distance)}, residual_m: "
+                  f"{_float_text(p.residual_m)}, points: {p.points}}}" for p in rig.laser_planes]
     text = "\n".join(lines) + "\n" + yaml.safe_dump({"calibration": info}, sort_keys=False)
     Path(path).write_text(text, encoding="utf-8")
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from cyl_locator.calibration.distortion import distort, undistort
 from cyl_locator.calibration.errors import CalibrationError
+from cyl_locator.calibration.laser_planes import LaserPlane
 
 SIDES = ("left", "right")
 
@@ -54,7 +55,11 @@ class CameraModel:
 
 @dataclass(frozen=True)
 class StereoRig:
-    """A calibrated stereo pair; ``source`` names the file(s) it came from for error messages."""
+    """A calibrated stereo pair; ``source`` names the file(s) it came from for error messages.
+
+    ``laser_planes`` are the cross laser's calibrated light planes (left optical frame), when the
+    calibration file has them (``cyl-calibrate laser``); empty otherwise.
+    """
 
     left: CameraModel
     right: CameraModel
@@ -62,6 +67,7 @@ class StereoRig:
     T: np.ndarray
     source: str = "<rig>"
     meta: dict = field(default_factory=dict, compare=False)
+    laser_planes: tuple[LaserPlane, ...] = field(default=(), compare=False)
 
     def camera(self, side: str) -> CameraModel:
         """The left or right camera model."""

@@ -209,3 +209,31 @@ def consensus_free_radius(points: np.ndarray, radii: np.ndarray, guess: np.ndarr
                - outside_weight * np.count_nonzero(res > threshold, axis=1)
                - inside_weight * np.count_nonzero(res < -threshold, axis=1))
     return np.abs(res[int(np.argmax(support))]) < threshold
+
+
+def sector_covariance(points: np.ndarray, centre: np.ndarray, residuals: np.ndarray, weights: np.ndarray,
+                      fit_radius: bool, sectors: int = 12, floor: float = 0.0) -> np.ndarray | None:
+    """Centre (and radius) covariance of a circle fit from the scatter of its arcs, not of its points.
+
+    Neighbouring samples of an outline share their errors (blur, shading, the edge model): each of
+    ``sectors`` equal arcs holding points counts as one observation, its weighted mean residual along its
+    mean direction; their scatter about the circle that fits them (at least ``floor``, m) is each arc's
+    uncertainty. None when too few arcs hold points for a residual.
+    """
+    rel = points - centre
+    azimuth = np.arctan2(rel[:, 1], rel[:, 0])
+    arc = np.minimum(((azimuth + np.pi) / (2 * np.pi) * sectors).astype(int), sectors - 1)
+    total = np.bincount(arc, weights, minlength=sectors)
+    held = total > 0
+    n_par = 3 if fit_radius else 2
+    if np.count_nonzero(held) <= n_par:
+        return None
+    unit = rel / np.maximum(np.linalg.norm(rel, axis=1, keepdims=True), 1e-15)
+    direction = np.stack([np.bincount(arc, weights * unit[:, k], minlength=sectors) for k in (0, 1)], axis=1)[held]
+    direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-15)
+    mean = np.bincount(arc, weights * residuals, minlength=sectors)[held] / total[held]
+    J = np.concatenate([-direction, -np.ones((len(mean), 1))], axis=1)[:, :n_par]
+    solution, *_ = np.linalg.lstsq(J, mean, rcond=None)
+    res = mean - J @ solution
+    s2 = max(float(res @ res) / (len(mean) - n_par), floor**2)
+    return np.linalg.inv(J.T @ J) * s2

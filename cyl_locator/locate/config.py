@@ -17,6 +17,8 @@ class LocatorConfig:
     """Thresholds of the pipeline stages; the defaults suit a 1280x960 rig at 0.25-0.48 m."""
 
     min_stripe_height_dn: float = 18.0      # stripe peak above the local background
+    min_relative_stripe_height: float = 0.3  # ... and at least this share of the stripe's typical (upper
+                                            # quartile) height on the face: fainter ridges along it are texture
     stripe_half_width_px: float = 6.0       # half width of the profiles across a stripe (fine pass)
     sample_step_px: float = 1.0             # spacing of profiles along a stripe (fine pass)
     coarse_step_px: float = 6.0             # spacing in the first pass along the coarse line
@@ -44,8 +46,15 @@ class LocatorConfig:
     max_tilt_deg: float = 20.0              # face normal vs the rig's viewing axis
     max_saturated_fraction: float = 0.15    # of all pixels at 255 in either image: refuse
     saturation_hint_fraction: float = 0.02  # above this, failures say the image is overexposed
-    rim_half_width_px: tuple[float, ...] = (16.0, 5.0)  # profile half widths of the rim passes
-    rim_azimuths: tuple[int, ...] = (120, 240)  # profiles around the rim in each pass
+    rim_half_width_px: tuple[float, ...] = (16.0, 16.0, 5.0)  # profile half widths of the rim passes
+    rim_azimuths: tuple[int, ...] = (120, 120, 240)  # profiles around the rim in each pass
+    rim_search_sigma_m: float = 0.0005     # the outline's radial spread about the circle a pass searches
+    # around (the laser's, then the previous pass's fit), beyond that circle's σ
+    rim_match_m: float = 0.0003             # a left and a right edge are the same outline within this radius,
+    rim_match_fraction: float = 0.25        # or this share of the searched circle's σ (a rough circle maps the
+    # outline to different radii in the two cameras)
+    rim_fillet_uncertainty_m: float = 0.001  # σ of the outline model's fillet where the stripes did not show it
+    min_fillet_sigma_m: float = 0.0002      # ... and at least this where they did
     min_rim_contrast_dn: float = 6.0        # step across a rim sample
     min_rim_gradient_dn: float = 3.0        # DN per pixel at a rim sample
     min_rim_samples: int = 40
@@ -55,16 +64,19 @@ class LocatorConfig:
     max_radius_m: float = 0.12              # (the cross on the background gives the fan's extent)
     end_inside_px: float = 16.0             # stripe ends are traced from this far inside the flat run
     end_reach_m: float = 0.010              # ... to this far beyond it (on the face)
-    end_step_px: float = 2.0                # spacing of the traced profiles
+    end_step_px: float = 1.0                # spacing of the traced profiles
     max_bore_fraction: float = 0.8          # inner run ends farther out (of the flat runs' radius) are no bore
     end_start_inset_m: float = 0.002        # the flat radius starts this far inside the flat runs' ends
     max_fillet_m: float = 0.008             # largest rounded-edge radius fitted
+    light_plane_tolerance_m: float = 0.0005  # a face line lies in a light plane: its ends this close (RMS)
+    background_min_depth_m: float = 0.005   # a stripe's continuation this far behind the face is on the background
     unmodelled_sigma_m: float = 0.005       # centre uncertainty where the ends cannot be traced (the runs may
                                             # stop anywhere: a label, a dark patch; measured 2-26 mm off)
     min_rim_consistent_fraction: float = 0.4  # fewer rim samples agreeing: partly inconsistent (used only
                                             # when the laser confirms it)
     unconfirmed_rim_score: float = 0.4      # a rim answer's score at most when the laser's σ is max_laser_sigma_m
-    max_laser_sigma_m: float = 0.0008       # laser-only centre uncertainty at which its score reaches 0
+    # (and fewer than min_rim_samples of its samples agreed between the cameras)
+    max_laser_sigma_m: float = 0.0008       # centre uncertainty at which a score reaches 0
     laser_only_score: float = 0.8           # the score of a perfect laser-only result (the rim's: up to 1)
     rim_agreement_sigmas: float = 3.0       # the rim is used when its centre is within this many sigmas
     rim_agreement_floor_m: float = 0.0001   # ... plus this of the laser centre

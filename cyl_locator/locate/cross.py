@@ -306,7 +306,8 @@ def extract_stripe(rig: StereoRig, side: str, image: np.ndarray, candidate: Cand
     The candidate's samples in runs (split at gaps wider than ``max_gap_px``) bound the dense pass; the
     runs of the dense samples within ``run_threshold_px`` of the refitted line are the flat face (two
     across a bore); the line is fitted to the samples within ``line_threshold_px``, less
-    ``stripe_end_trim_px`` at each run end where the stripe starts to bend.
+    ``stripe_end_trim_px`` at each run end where the stripe starts to bend. Samples fainter than
+    ``min_relative_stripe_height`` of the stripe's typical height are not the stripe (texture along its line).
     """
     cam = rig.camera(side)
     f = float(cam.K[0, 0])
@@ -324,6 +325,8 @@ def extract_stripe(rig: StereoRig, side: str, image: np.ndarray, candidate: Cand
     xy = cam.normalised(fine.pixels)
     line, inl = refine(xy, fine.strength, np.abs(line.distance(xy)) < threshold, threshold)
     near = np.abs(line.distance(xy)) < cfg.run_threshold_px / f  # runs tolerate a saturated core's scatter
+    if near.any():  # a ridge far fainter than the stripe (a texture band along its line beyond the face) is not it
+        near &= fine.strength >= cfg.min_relative_stripe_height * np.percentile(fine.strength[near], 75)
     run, core = face_segments(line.position(xy), near, cfg.max_gap_px / f, cfg.min_segment_samples,
                               trim=cfg.stripe_end_trim_px / f)
     core &= inl
@@ -339,7 +342,16 @@ def extract_stripe(rig: StereoRig, side: str, image: np.ndarray, candidate: Cand
                   saturated_fraction=float(fine.saturated[core].mean()), spans=spans)
 
 
-def find_cross(rig: StereoRig, images: dict[str, np.ndarray], cfg: LocatorConfig) -> dict[str, list[Stripe]]:
+@dataclass
+class Cross:
+    """The cross found in both images: the two stripes, the candidate lines and the two chosen of them."""
+
+    stripes: dict[str, list[Stripe]]
+    candidates: dict[str, list[Candidate]]
+    chosen: dict[str, list[Candidate]]
+
+
+def find_cross(rig: StereoRig, images: dict[str, np.ndarray], cfg: LocatorConfig) -> Cross:
     """The two stripes of the cross on the face in both images (right stripes in the left ones' order)."""
     found = {}
     for side in SIDES:
@@ -361,7 +373,15 @@ def find_cross(rig: StereoRig, images: dict[str, np.ndarray], cfg: LocatorConfig
         pair = chosen[side]
         junction = _junction(pair[0].line, pair[1].line)
         stripes[side] = [extract_stripe(rig, side, images[side], c, junction, cfg) for c in pair]
-    return stripes
+    return Cross(stripes, found, chosen)
+
+
+def same_image_line(a: Candidate, b: Candidate, pixel: float) -> bool:
+    """Whether two candidates of one image lie on one line (a run of a line is the same line as the whole).
+
+    ``pixel`` is the size of a pixel in normalised coordinates (1 / f).
+    """
+    return _same_line(a.line, b.line, a.xy, pixel) or _same_line(b.line, a.line, b.xy, pixel)
 
 
 def match_stripes(rig: StereoRig, left: list[Stripe], right: list[Stripe]) -> tuple[list[Line3D], FacePlane]:

@@ -13,11 +13,13 @@ is sharp (ρ → 0) the stripe simply stops; the last sample of each trace then 
 Pixels are distorted image pixels; 3-D points are in the left camera optical frame (metres).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.special import erfc
 
 from cyl_locator.calibration import StereoRig
+from cyl_locator.calibration.laser_planes import LaserPlane
 from cyl_locator.calibration.rig import SIDES
 from cyl_locator.locate.lines import Line2D
 from cyl_locator.locate.spatial import FacePlane
@@ -39,21 +41,27 @@ class EndSpec:
 
 @dataclass
 class Trace:
-    """The stripe centre followed across one end: pixels (N, 2) from inside the run outward, peak heights."""
+    """The stripe centre followed across one end: pixels (N, 2) from inside the run outward, peak heights.
+
+    ``track``/``track_height``: every column along the track (continued past where the trace stopped) and
+    the peak height there, from which the stripe's fade is found.
+    """
 
     side: str
     stripe: int
     spec: EndSpec
     pixels: np.ndarray
     strength: np.ndarray
+    track: np.ndarray
+    track_height: np.ndarray
 
 
 @dataclass(frozen=True)
 class EdgeFit:
     """The rounded-edge fit of all stripe ends (metres, plane frame).
 
-    Centre (2,), flat radius a, fillet ρ, bore b and its fillet (None without a bore), the 2x2 centre
-    covariance, RMS residual, point count and the flat-end points (3-D, left optical frame).
+    Centre (2,), flat radius a, fillet ρ (σ ``fillet_sigma``), bore b and its fillet (None without a bore),
+    the 2x2 centre covariance, RMS residual, point count and the flat-end points (3-D, left optical frame).
     """
 
     centre: np.ndarray
@@ -65,6 +73,18 @@ class EdgeFit:
     rms: float
     points: int
     end_points: np.ndarray
+    sharp: bool = False
+    cameras: dict = field(default_factory=dict)  # camera (0 left, 1 right) -> (its own centre (2,), σ (m))
+    offsets: list = field(default_factory=list)  # EndOffset of every end
+    fillet_sigma: float = 0.0  # σ of the fitted fillet (m); 0 when it is held (a sharp edge)
+
+    @property
+    def left_right(self) -> tuple[float, float] | None:
+        """Distance between the left-only and right-only centres (m) and its σ, or None without both."""
+        if len(self.cameras) < 2:
+            return None
+        (c0, s0), (c1, s1) = self.cameras[0], self.cameras[1]
+        return float(np.linalg.norm(c0 - c1)), float(np.hypot(s0, s1))
 
     @property
     def radius(self) -> float:
@@ -80,14 +100,16 @@ class EdgeFit:
 def trace_ends(image: np.ndarray, rig: StereoRig, side: str, ends: list[tuple[Line2D, EndSpec]], reach_px: float,
                inside_px: float = 20.0, half_window_px: float = 16.0, track_px: float = 2.5, max_misses: int = 4,
                min_height_dn: float = 9.0, min_fraction: float = 0.1, step_px: float = 1.0,
-               ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Follow the stripe from ``inside_px`` inside each end to ``reach_px`` beyond it; (pixels, heights) per end.
+               ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Follow the stripe from ``inside_px`` inside each end to ``reach_px`` beyond it.
 
-    ``ends`` pairs each end with its stripe's image line. Profiles across the line (±``half_window_px``)
-    are sampled at every pixel along it; from the run's inside the centre is followed outward within
-    ±``track_px`` of its linear prediction. A column counts when its peak is at least ``min_height_dn``
-    and ``min_fraction`` of the run's median peak above the profile's floor; the trace stops after
-    ``max_misses`` columns in a row that do not. All ends of one image are traced together.
+    Per end: the traced pixels and their peak heights, and for every column along the track (its
+    prediction continued past where the trace stopped) the pixel and the peak height there, for the
+    stripe's fade. ``ends`` pairs each end with its stripe's image line. Profiles across the line
+    (±``half_window_px``) are sampled at every ``step_px`` along it; from the run's inside the centre is
+    followed outward within ±``track_px`` of its linear prediction. A column counts when its peak is at
+    least ``min_height_dn`` and ``min_fraction`` of the run's median peak above the profile's floor; the
+    trace stops after ``max_misses`` columns in a row that do not. All ends of one image are traced together.
     """
     cam = rig.camera(side)
     f = float(cam.K[0, 0])
@@ -117,6 +139,8 @@ def trace_ends(image: np.ndarray, rig: StereoRig, side: str, ends: list[tuple[Li
     misses = np.zeros(len(specs), dtype=int)
     found = np.full((len(specs), n_col), np.nan)
     height = np.zeros((len(specs), n_col))
+    track = np.zeros((len(specs), n_col))  # the centre followed, or predicted where the stripe is missed
+    tops = np.zeros((len(specs), n_col))
     rows = np.arange(len(specs))
     for j in range(n_col):
         prof = profiles[:, j]
@@ -129,6 +153,8 @@ def trace_ends(image: np.ndarray, rig: StereoRig, side: str, ends: list[tuple[Li
         ok = (top >= threshold) & (misses < max_misses) & (peak > 1) & (peak < k - 2)
         found[ok, j] = centroid[ok]
         height[ok, j] = top[ok]
+        track[:, j] = np.where(ok, centroid, position + slope)
+        tops[:, j] = top
         if j > 0:
             slope = np.where(ok, 0.5 * slope + 0.5 * (centroid - position), slope)
         position = np.where(ok, centroid, position + slope)
@@ -141,7 +167,9 @@ def trace_ends(image: np.ndarray, rig: StereoRig, side: str, ends: list[tuple[Li
             gaps = np.flatnonzero(np.diff(cols) > max_misses)  # columns, not pixels
             cols = cols[: gaps[0] + 1] if len(gaps) else cols
         off = offsets[0] + found[e, cols] * step
-        out.append((pts[e][cols] + off[:, None] * nrm[e][cols], height[e, cols]))
+        along = offsets[0] + track[e] * step
+        out.append((pts[e][cols] + off[:, None] * nrm[e][cols], height[e, cols], pts[e] + along[:, None] * nrm[e],
+                    tops[e]))
     return out
 
 
@@ -192,84 +220,246 @@ def _line_circle(point: np.ndarray, direction: np.ndarray, centre: np.ndarray, r
 
 
 @dataclass
-class _Points:
-    """Triangulated trace points in the plane frame: uv (N, 2), height h (N,), outer edge or bore (N,)."""
+class EdgePoints:
+    """Stripe points near the face edge in the plane frame, all ends of both cameras.
+
+    uv (N, 2) in the face plane, height h (N,) above it, ``outer`` (the face's edge, else the bore's),
+    ``camera`` (0 left, 1 right on the light plane, 2 stereo-triangulated), ``end`` (the trace's index)
+    and a base ``weight`` (the light-plane triangulation's conditioning).
+    """
 
     uv: np.ndarray
     h: np.ndarray
     outer: np.ndarray
+    camera: np.ndarray
+    end: np.ndarray
+    weight: np.ndarray
+
+    def subset(self, mask: np.ndarray) -> "EdgePoints":
+        """The points where ``mask`` holds."""
+        return EdgePoints(self.uv[mask], self.h[mask], self.outer[mask], self.camera[mask], self.end[mask],
+                          self.weight[mask])
 
 
-def fit_edges(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[Trace],
-              lines3: list, centre: np.ndarray, flat_radius: float, bore_radius: float | None,
-              max_fillet: float = 0.008, extent_margin_px: float = 1.0, iterations: int = 12,
-              correlation: float = 3.0, max_shift: float = 0.008, sharp_evidence: float = 2.0) -> EdgeFit | None:
-    """Fit centre, flat radius, fillet (and bore) to the traced ends of both images; None if too few points.
+@dataclass(frozen=True)
+class Extent:
+    """Where a stripe fades or its profile leaves the part (plane frame, m): on a sharp edge, the edge.
 
-    ``centre`` (plane frame), ``flat_radius`` and ``bore_radius`` start the fit. Points more than
-    ``max_fillet`` + 4 mm below the face are ignored; a fit whose centre or flat radius ends more than
-    ``max_shift`` from its start is None. The last sample of each trace (on the face plane, per camera)
-    bounds the flat radius (the bore radius) from above (below) to within ``extent_margin_px``: the only
-    information on a sharp edge. A sharp edge (no fillet) is taken when its robust cost exceeds the
-    free fit's by less than ``sharp_evidence`` (in units of the residual variance, times ``correlation``):
-    the fillet is then not observed. The centre covariance is the Gauss-Newton one scaled by the residual
-    variance and by ``correlation`` (neighbouring samples share speckle, so the independent ones are
-    fewer than the samples).
+    ``margin`` (m) is how far beyond it the flat face may still end (a pixel's footprint), ``sigma`` (m)
+    its uncertainty; ``camera`` and ``end`` as in EdgePoints.
     """
-    uv_all, h_all, outer_all = [], [], []
-    extents: list[tuple[np.ndarray, bool, float]] = []
-    for tr in traces:
-        if len(tr.pixels):
-            origin, ray = rig.rays(tr.side, tr.pixels[-1:])
-            last = plane.intersect_rays(origin, ray)[0]
-            footprint = float(np.linalg.norm(last - origin)) / float(rig.camera(tr.side).K[0, 0])
-            extents.append(((last - plane.point) @ basis.T, tr.spec.outer, extent_margin_px * footprint))
-    # the left and right traces of one end: the right end nearest the left end's image in the right camera
-    pairs = _pair_ends(rig, plane, traces)
-    for left, right in pairs:
+
+    uv: np.ndarray
+    outer: bool
+    margin: float
+    sigma: float
+    camera: int
+    end: int
+
+
+def _cut(h: np.ndarray, along: np.ndarray, jump_m: float, above_m: float, below_m: float) -> int:
+    """How many samples of a profile (inside outward) stay on the part: up to a depth jump or off its surface.
+
+    ``h``: heights above the face plane, ``along``: positions outward along the stripe (m). The profile
+    leaves the part where it jumps in height (the background, another object), rises above the face,
+    drops more than ``below_m`` or runs back inward.
+    """
+    bad = ~np.isfinite(h) | (h > above_m) | (h < -below_m)
+    bad[1:] |= (np.abs(np.diff(h)) > jump_m) | (np.diff(along) < -jump_m)
+    return int(np.argmax(bad)) if bad.any() else len(h)
+
+
+def _kept(trace: Trace, inside: int, keep_fraction: float) -> int:
+    """How many traced samples are the stripe: up to the first that falls below ``keep_fraction`` of its level.
+
+    The level is the median peak height of the ``inside`` samples in the flat run.
+    """
+    s = trace.strength
+    if len(s) == 0:
+        return 0
+    weak = np.flatnonzero(s[1:] < keep_fraction * float(np.median(s[: max(1, inside)]))) + 1
+    return int(weak[0]) if len(weak) else len(s)
+
+
+def fade(trace: Trace, inside: int, step_px: float, floor_columns: int = 12,
+         iterations: int = 10) -> tuple[np.ndarray, float] | None:
+    """Where the stripe fades along its track: the pixel and its σ (px); None if it does not fade in reach.
+
+    The peak height along the track is fitted with a blurred step, B + L/2 erfc((s - s0) / (√2 w)), from
+    the run's inside through its first sustained drop below half its level and ``floor_columns`` beyond,
+    by robust Gauss-Newton; s0 (sub-pixel) is where it has faded to half. A stripe stopping at a sharp
+    edge stops there; over a rounded edge it dims over the fillet (a bound on the flat face's end).
+    """
+    y = trace.track_height
+    level = float(np.median(y[: max(1, inside)]))
+    low = y < 0.5 * level
+    run = np.flatnonzero(low[:-2] & low[1:-1] & low[2:])
+    run = run[run >= inside // 2]
+    if not len(run) or level <= 0:
+        return None
+    j0 = int(run[0])
+    n = min(len(y), j0 + floor_columns)
+    if n - j0 < 4:
+        return None
+    s, y = np.arange(n) * step_px, y[:n]
+    p = np.array([float(np.median(y[j0:n])), level, j0 * step_px, 1.5 * step_px])  # B, L, s0, w
+    for _ in range(iterations):
+        z = (s - p[2]) / (np.sqrt(2.0) * p[3])
+        e = 0.5 * erfc(z)
+        g = np.exp(-z * z) / np.sqrt(np.pi)  # -d erfc/dz / 2
+        res = y - (p[0] + p[1] * e)
+        J = np.stack([np.ones(n), e, p[1] * g / (np.sqrt(2.0) * p[3]), p[1] * g * z / p[3]], axis=1)
+        scale = max(1.4826 * float(np.median(np.abs(res))), 1e-3 * level)
+        w = np.minimum(1.0, 2.0 * scale / np.maximum(np.abs(res), 1e-12))
+        H = J.T @ (w[:, None] * J) + 1e-9 * np.eye(4)
+        step = np.linalg.solve(H, J.T @ (w * res))
+        p += np.clip(step, [-level, -level, -2 * step_px, -step_px], [level, level, 2 * step_px, step_px])
+        p[3] = min(max(p[3], 0.3), 20.0)
+        if abs(step[2]) < 1e-3:
+            break
+    if not 0.0 <= p[2] <= s[-1] or p[1] <= 0:
+        return None
+    sigma2 = float((w * res**2).sum() / max(w.sum() - 4, 1.0))
+    s0_sigma = float(np.sqrt(max(np.linalg.inv(H)[2, 2] * sigma2, 0.0)))
+    k = min(int(p[2] / step_px), n - 2)
+    t = p[2] / step_px - k
+    return trace.track[k] + t * (trace.track[k + 1] - trace.track[k]), s0_sigma
+
+
+def profile_points(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[Trace],
+                   light: list[LaserPlane | None], directions: list[np.ndarray], max_fillet: float,
+                   inside: int, step_px: float, extent_margin_px: float = 1.0, jump_m: float = 0.003,
+                   min_cos: float = 0.03, keep_fraction: float = 0.25) -> tuple[EdgePoints, list[Extent]]:
+    """Each trace's pixels as 3-D points on its stripe's light plane (each camera alone), cut where they leave the part.
+
+    ``light[i]`` is stripe i's light plane (None: not known); the ends of a stripe that not both cameras
+    profile on its light plane are triangulated by stereo too, left and right traces matched along
+    epipolar lines. ``directions[i]`` is the 3-D direction of its face line. Only
+    the samples that keep ``keep_fraction`` of the stripe's level in the run (its ``inside`` first samples)
+    count (traced every ``step_px``). A ray within ``min_cos`` of the plane (the camera nearly in it) gives
+    nothing; the others are weighted by how steeply they cross it. The profile is cut at a jump of
+    ``jump_m`` (the stripe's continuation on the background, in line with it in the image), above the face
+    or ``max_fillet`` + 4 mm below it. Where the stripe fades (:func:`fade`; on the light plane, else on the
+    face plane) is the end's extent: the flat face ends there at the latest.
+    """
+    uv, h, outer, camera, end, weight = [], [], [], [], [], []
+    extents: list[Extent] = []
+    below = max_fillet + 0.004
+
+    def add(points: np.ndarray, k: int, tr: Trace, cam: int, wts: np.ndarray) -> None:
+        uv.append((points - plane.point) @ basis.T)
+        h.append(plane.distance(points))
+        outer.append(np.full(len(points), tr.spec.outer))
+        camera.append(np.full(len(points), cam))
+        end.append(np.full(len(points), k))
+        weight.append(wts)
+
+    trimmed = []
+    profiled = [set() for _ in directions]  # the cameras that gave each stripe a light-plane profile
+    for k, tr in enumerate(traces):
+        n = _kept(tr, inside, keep_fraction)
+        trimmed.append(replace(tr, pixels=tr.pixels[:n], strength=tr.strength[:n]))
+        if n == 0:
+            continue
+        cam = SIDES.index(tr.side)
+        lp = light[tr.stripe]
+        faded = fade(tr, inside, step_px)
+        fade_px = max(faded[1], 0.2) if faded is not None and len(tr.pixels) == n else 1.0
+        origin, rays = rig.rays(tr.side, tr.pixels[:n] if faded is None else np.vstack([tr.pixels[:n], faded[0]]))
+        X, cos = lp.intersect_rays(origin, rays) if lp is not None else (None, np.zeros(len(rays)))
+        if np.median(cos[:n]) >= min_cos:  # this camera sees the stripe's light plane at an angle: its profile
+            heights = np.where(cos >= min_cos, plane.distance(X), np.nan)
+            outward = tr.spec.outward * directions[tr.stripe]
+            with np.errstate(invalid="ignore"):
+                m = _cut(heights[:n], (X @ outward)[:n], jump_m, 0.0015, below)
+            if m == 0:
+                continue
+            add(X[:m], k, tr, cam, np.clip((cos[:m] / 0.15) ** 2, 0.05, 1.0))
+            profiled[tr.stripe].add(cam)
+            if m < n:  # the profile left the part before the stripe faded: it ends there
+                rays, cos = rays[:m], cos[:m]
+        # where the stripe ends: on its light plane when the camera sees that well, else on the face plane (a
+        # stripe that stops at a sharp edge stops on it)
+        if cos[-1] >= 0.15:
+            last, cos_last = X[len(rays) - 1], float(cos[-1])
+        else:
+            last, cos_last = plane.intersect_rays(origin, rays[-1:])[0], 1.0
+        footprint = float(np.linalg.norm(last - origin)) / float(rig.camera(tr.side).K[0, 0])
+        across = footprint / max(float(cos_last), 0.1)
+        extents.append(Extent((last - plane.point) @ basis.T, tr.spec.outer, extent_margin_px * across,
+                              fade_px * across, cam, k))
+    for left, right in _pair_ends(rig, plane, trimmed):
         X = _match(rig, left.pixels, right.pixels)
         if len(X):
-            uv_all.append((X - plane.point) @ basis.T)
-            h_all.append((X - plane.point) @ plane.normal)
-            outer_all.append(np.full(len(X), left.spec.outer))
-    if not uv_all:
-        return None
-    pts = _Points(np.concatenate(uv_all), np.concatenate(h_all), np.concatenate(outer_all))
+            keep = (plane.distance(X) > -below) & (plane.distance(X) < 0.002)
+            add(X[keep], trimmed.index(left), left, 2, np.ones(int(keep.sum())))
+    if not uv:
+        empty = np.zeros(0)
+        return EdgePoints(np.zeros((0, 2)), empty, empty.astype(bool), empty.astype(int), empty.astype(int),
+                          empty), extents
+    return EdgePoints(np.concatenate(uv), np.concatenate(h), np.concatenate(outer), np.concatenate(camera),
+                      np.concatenate(end), np.concatenate(weight)), extents
+
+
+def fit_edges(pts: EdgePoints, extents: list[Extent], lines3: list, plane: FacePlane, basis: np.ndarray,
+              centre: np.ndarray, flat_radius: float, bore_radius: float | None, max_fillet: float = 0.008,
+              iterations: int = 12, correlation: float = 3.0, max_shift: float = 0.008,
+              sharp_evidence: float = 2.0, min_points: int = 20) -> EdgeFit | None:
+    """Fit centre, flat radius, fillet (and bore) to the edge points of all ends; None if too few points.
+
+    ``centre`` (plane frame), ``flat_radius`` and ``bore_radius`` start the fit; a fit whose centre or flat
+    radius ends more than ``max_shift`` from its start is None. The end of each kept profile bounds the flat
+    radius (the bore radius) from above (below): the only information on a sharp edge. A sharp edge (no
+    fillet) is taken when its robust cost exceeds the free fit's by less than ``sharp_evidence`` (in units
+    of the residual variance, times ``correlation``): the fillet is then not observed. The centre
+    covariance is the larger of the Gauss-Newton one (scaled by the residual variance and by
+    ``correlation``: neighbouring samples share speckle) and the one the ends' own scatter gives (each
+    end's edge offset fitted alone, :func:`end_offsets`). Each camera's points are fitted alone too (the
+    fillet held): their centres' distance is the left-right check.
+    """
     has_bore = bore_radius is not None and bool(np.any(~pts.outer))
-    keep = (pts.h > -(max_fillet + 0.004)) & (pts.h < 0.002)  # not the background, nor far off the face
-    pts = _Points(pts.uv[keep], pts.h[keep], pts.outer[keep])
-    if np.count_nonzero(pts.outer) < 20:
+    if np.count_nonzero(pts.outer) < min_points:
         return None
+    pts = _stereo_weighted(pts, centre, flat_radius)
     start = np.array([centre[0], centre[1], flat_radius, 0.001, bore_radius or 0.0, 0.0])
     active = np.array([True, True, True, True, has_bore, has_bore])
-    params, weights, scale = _solve(start, active, pts, extents, has_bore, max_fillet, iterations)
-    # a sharp edge (no fillet) where it explains the ends as well: where no trace shows the stripe falling
-    # the fillet is not observed and trades freely against the flat radius
+    # a sharp edge (no fillet) where no two ends show the stripe falling over it, or where that explains the
+    # ends as well: an unobserved fillet trades freely against the flat radius
     fillet_free = np.arange(6) != 3
     sharp_active = active & fillet_free
-    sharp, sharp_weights, _ = _solve(start * fillet_free, sharp_active, pts, extents, has_bore, max_fillet,
-                                     iterations, scale)
-    is_sharp = (_cost(sharp, pts, extents, has_bore, scale) - _cost(params, pts, extents, has_bore, scale)
-                < sharp_evidence * correlation)
-    if is_sharp:
+    sharp, sharp_weights, scale = _solve(start * fillet_free, sharp_active, pts, extents, has_bore, max_fillet,
+                                         iterations)
+    is_sharp = bent_ends(pts, start[:2], flat_radius) < 2
+    if not is_sharp:
+        params, weights, _ = _solve(start, active, pts, extents, has_bore, max_fillet, iterations, scale)
+        if has_bore and params[5] >= max_fillet:  # the bore's bend is no rounded edge's (its wall): held sharp
+            active = active & (np.arange(6) != 5)
+            params, weights, _ = _solve(start, active, pts, extents, has_bore, max_fillet, iterations, scale)
+        is_sharp = (params[3] >= max_fillet  # a fillet at its bound: the bend is no rounded edge's
+                    or _cost(sharp, pts, extents, has_bore, scale) - _cost(params, pts, extents, has_bore, scale)
+                    < sharp_evidence * correlation)
+    if is_sharp:  # the stripes stop on the edge: where they fade is on it
         params, weights, active = sharp, sharp_weights, sharp_active
-    n_par = int(active.sum())
+        circle = _extent_circle(extents, sharp, has_bore)
+        if circle is not None:
+            params = circle
     if np.linalg.norm(params[:2] - centre) > max_shift or abs(params[2] - flat_radius) > max_shift:
         return None  # wandered off its start: the traces do not describe one face edge
-    res, jac = _residuals(params, pts, extents, has_bore)
-    n_pts = len(pts.h)
-    w = weights[:n_pts]
-    sigma2 = float((w * res[:n_pts] ** 2).sum() / max(w.sum() - n_par, 1.0))
-    J = jac[:, active]
-    H = J.T @ (np.concatenate([w, weights[n_pts:]])[:, None] * J) + 1e-12 * np.eye(n_par)
-    cov = np.linalg.inv(H)[:2, :2] * sigma2 * correlation
-    outer_ext = np.array([outer for _, outer, _ in extents], bool)
-    if is_sharp and outer_ext.sum() > 3:  # where the traces end is on the edge too: that information added
-        edge, edge_jac = _residuals(params, pts, extents, has_bore, sharp=True)
-        ext, Je = edge[n_pts:][outer_ext], edge_jac[n_pts:][outer_ext][:, :3]
-        spread = 1.4826 * float(np.median(np.abs(ext)))  # robust: a trace may run on past the edge
-        ends_cov = np.linalg.inv(Je.T @ Je + 1e-12 * np.eye(3))[:2, :2] * spread**2 * len(ext) / (len(ext) - 3)
-        cov = np.linalg.inv(np.linalg.inv(cov) + np.linalg.inv(ends_cov))
+    cov, sigma2, fillet_var = _covariance(params, active, weights, pts, extents, has_bore, correlation, is_sharp)
+    offsets = end_offsets(params, pts, extents, has_bore, weights[: len(pts.h)], sigma2 * correlation, is_sharp)
+    scatter = _scatter_covariance(params[:2], offsets, has_bore)
+    if scatter is not None and np.trace(scatter) > np.trace(cov):
+        cov = scatter
+    cameras = {}
+    per_camera = active & (np.arange(6) != 3) & (np.arange(6) != 5)  # each camera's centre, the edge shape held
+    for cam in (0, 1):
+        mask = pts.camera == cam
+        own = [e for e in extents if e.camera == cam]
+        if np.count_nonzero(mask & pts.outer) >= min_points // 2:
+            sub = pts.subset(mask)
+            p_cam, w_cam, _ = _solve(params, per_camera, sub, own, has_bore, max_fillet, iterations, scale)
+            c_cam, *_ = _covariance(p_cam, per_camera, w_cam, sub, own, has_bore, correlation, is_sharp)
+            cameras[cam] = (p_cam[:2].copy(), float(np.sqrt(max(np.trace(c_cam), 0.0))))
     c = params[:2]
     ends = []
     for line in lines3:
@@ -283,15 +473,194 @@ def fit_edges(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[
     return EdgeFit(centre=c.copy(), flat_radius=float(params[2]), fillet=float(params[3]),
                    bore_radius=float(params[4]) if has_bore else None,
                    bore_fillet=float(params[5]) if has_bore else None, covariance=cov,
-                   rms=float(np.sqrt(sigma2)), points=n_pts, end_points=end_points)
+                   rms=float(np.sqrt(sigma2)), points=len(pts.h), end_points=end_points, sharp=bool(is_sharp),
+                   cameras=cameras, offsets=offsets, fillet_sigma=float(np.sqrt(fillet_var)))
 
 
-def _solve(params: np.ndarray, active: np.ndarray, pts: _Points, extents: list, has_bore: bool, max_fillet: float,
-           iterations: int, scale: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+def _stereo_weighted(pts: EdgePoints, centre: np.ndarray, flat_radius: float, inside_m: float = 0.0005,
+                     min_flat: int = 8, min_weight: float = 0.01) -> EdgePoints:
+    """The points with the stereo-matched ones reweighted by how much noisier they are than a camera's.
+
+    A source's noise (left camera, right camera, stereo) is the robust scatter of its heights where the
+    face is surely flat (``inside_m`` within the outer edge); stereo points weigh (the quietest source's
+    noise / theirs)², at least ``min_weight`` and at most 1. Without enough flat points (``min_flat``) of
+    the stereo and one other source, nothing changes.
+    """
+    flat = (np.linalg.norm(pts.uv - centre, axis=1) < flat_radius - inside_m) & pts.outer
+    noise = {}
+    for cam in np.unique(pts.camera):
+        h = pts.h[flat & (pts.camera == cam)]
+        if len(h) >= min_flat:
+            noise[int(cam)] = max(1.4826 * float(np.median(np.abs(h - np.median(h)))), 1e-6)
+    if len(noise) < 2 or 2 not in noise:
+        return pts
+    factor = min(max((min(noise.values()) / noise[2]) ** 2, min_weight), 1.0)
+    return replace(pts, weight=np.where(pts.camera == 2, factor * pts.weight, pts.weight))
+
+
+def _extent_circle(extents: list[Extent], params: np.ndarray, has_bore: bool, iterations: int = 12,
+                   sigma_floor: float = 2e-4, bore_weight: float = 0.25) -> np.ndarray | None:
+    """The circle (and the bore's, concentric) through the ends' fade points: robust weighted Gauss-Newton.
+
+    ``params`` (cx, cy, a, ρ, b, ρ_b) start it; returns them with the centre, a (and b) refitted, or None
+    with too few ends for a residual. Each end weighs by its σ (at least ``sigma_floor``); a bore's ends,
+    where the stripe may run on down the bore's wall, by ``bore_weight`` more. Huber weights for the
+    first half of the iterations, then Tukey's biweight, which drops an end that disagrees with the rest.
+    """
+    use = [e for e in extents if e.outer or has_bore]
+    bore = has_bore and any(not e.outer for e in use)
+    n_par = 4 if bore else 3
+    if len(use) <= n_par:
+        return None
+    uv = np.array([e.uv for e in use])
+    outer = np.array([e.outer for e in use])
+    w0 = np.where(outer, 1.0, bore_weight) / np.maximum([e.sigma for e in use], sigma_floor) ** 2
+    p = params.copy()
+    for it in range(iterations):
+        rel = uv - p[:2]
+        r = np.maximum(np.linalg.norm(rel, axis=1), 1e-12)
+        res = r - np.where(outer, p[2], p[4])
+        J = np.zeros((len(use), n_par))
+        J[:, :2] = -rel / r[:, None]
+        J[:, 2] = -outer.astype(float)
+        if bore:
+            J[:, 3] = -(~outer).astype(float)
+        u = np.abs(res) * np.sqrt(w0)
+        scale = max(1.4826 * float(np.median(u)), 1.0)
+        if it < iterations // 2:
+            w = w0 * np.minimum(1.0, 2.0 * scale / np.maximum(u, 1e-12))
+        else:
+            w = w0 * np.clip(1.0 - (u / (4.685 * scale)) ** 2, 0.0, None) ** 2
+        step = -np.linalg.solve(J.T @ (w[:, None] * J) + 1e-9 * np.eye(n_par), J.T @ (w * res))
+        p[:3] += np.clip(step[:3], -0.002, 0.002)
+        if bore:
+            p[4] += np.clip(step[3], -0.002, 0.002)
+    return p
+
+
+def bent_ends(pts: EdgePoints, centre: np.ndarray, flat_radius: float, min_drop_m: float = 5e-4,
+              noise_factor: float = 4.0) -> int:
+    """How many outer ends' profiles show the stripe falling off the face (the fillet seen).
+
+    An end shows it when its second-lowest point beyond the flat runs lies ``min_drop_m`` or
+    ``noise_factor`` times the scatter of its points on the flat face below the face, whichever is more.
+    """
+    count = 0
+    r = np.linalg.norm(pts.uv - centre, axis=1)
+    for k in np.unique(pts.end[pts.outer]):
+        m = pts.end == k
+        flat, beyond = m & (r < flat_radius - 0.001), m & (r >= flat_radius - 0.001)
+        if np.count_nonzero(beyond) < 2:
+            continue
+        noise = 1.4826 * float(np.median(np.abs(pts.h[flat] - np.median(pts.h[flat])))) if flat.sum() >= 3 else 0.0
+        if np.sort(pts.h[beyond])[1] < -max(min_drop_m, noise_factor * noise):
+            count += 1
+    return count
+
+
+def _covariance(params: np.ndarray, active: np.ndarray, weights: np.ndarray, pts: EdgePoints, extents: list[Extent],
+                has_bore: bool, correlation: float, is_sharp: bool) -> tuple[np.ndarray, float, float]:
+    """The centre's 2x2 Gauss-Newton covariance, the residual variance and the fillet's variance (m²).
+
+    The fillet's variance is 0 when the fillet is held.
+    """
+    n_par = int(active.sum())
+    res, jac = _residuals(params, pts, extents, has_bore)
+    n_pts = len(pts.h)
+    w = weights[:n_pts]
+    sigma2 = float((w * res[:n_pts] ** 2).sum() / max(w.sum() - n_par, 1.0))
+    J = jac[:, active]
+    H = J.T @ (weights[:, None] * J) + 1e-12 * np.eye(n_par)
+    full = np.linalg.inv(H) * sigma2 * correlation
+    cov = full[:2, :2]
+    fillet_var = float(full[int(active[:3].sum()), int(active[:3].sum())]) if active[3] else 0.0
+    outer_ext = np.array([e.outer for e in extents], bool)
+    if is_sharp and outer_ext.sum() > 3:  # where the traces end is on the edge too: that information added
+        edge, edge_jac = _residuals(params, pts, extents, has_bore, sharp=True)
+        ext, Je = edge[n_pts:][outer_ext], edge_jac[n_pts:][outer_ext][:, :3]
+        spread = max(1.4826 * float(np.median(np.abs(ext))), 1e-6)  # robust: a trace may run on past the edge
+        ends_cov = np.linalg.inv(Je.T @ Je + 1e-12 * np.eye(3))[:2, :2] * spread**2 * len(ext) / (len(ext) - 3)
+        cov = np.linalg.inv(np.linalg.inv(cov) + np.linalg.inv(ends_cov))
+    return cov, sigma2, fillet_var
+
+
+@dataclass(frozen=True)
+class EndOffset:
+    """One profile's own edge: its unit direction from the centre (plane frame), offset (m) from the fit, σ (m)."""
+
+    direction: np.ndarray
+    offset: float
+    sigma: float
+    outer: bool
+    camera: int
+    end: int
+
+
+def end_offsets(params: np.ndarray, pts: EdgePoints, extents: list[Extent], has_bore: bool, weights: np.ndarray,
+                variance: float, is_sharp: bool) -> list[EndOffset]:
+    """Each end's own edge with the centre and the edge shape held: its offset (m) from the fitted circle.
+
+    On a sharp edge the stripe stops on it: each end's is where its stripe fades (its extent). On a
+    fillet, the points on the bend fit the end's flat radius alone.
+    """
+    c, a, rho, b, rho_b = params[:2], params[2], params[3], params[4], params[5]
+    out = []
+    if is_sharp:
+        for e in extents:
+            if e.outer or has_bore:
+                rel = e.uv - c
+                r_e = float(np.linalg.norm(rel))
+                out.append(EndOffset(rel / max(r_e, 1e-12), (r_e - a) if e.outer else (b - r_e), e.margin, e.outer,
+                                     e.camera, e.end))
+        return out
+    for k in np.unique(pts.end):
+        m = pts.end == k
+        rel = pts.uv[m] - c
+        r = np.linalg.norm(rel, axis=1)
+        outer = bool(pts.outer[m][0])
+        direction = rel.mean(axis=0) / max(float(np.linalg.norm(rel.mean(axis=0))), 1e-12)
+        w = weights[m] * pts.weight[m]
+        delta, info = 0.0, 0.0
+        for _ in range(3):
+            d = np.where(outer, r - (a + delta), (b + delta) - r)
+            sd, by_d, _ = _edge_profile(d, pts.h[m], rho if outer else rho_b)
+            g = by_d * (-1.0 if outer else 1.0)  # ∂sd/∂δ
+            info = float((w * g * g).sum())
+            if info < 1e-3 * max(w.sum(), 1e-12):
+                break
+            delta -= float((w * g * sd).sum()) / info
+        if info >= 1e-3 * max(w.sum(), 1e-12):
+            out.append(EndOffset(direction, delta, float(np.sqrt(variance / info)), outer, int(pts.camera[m][0]),
+                                 int(k)))
+    return out
+
+
+def _scatter_covariance(centre: np.ndarray, offsets: list[EndOffset], has_bore: bool) -> np.ndarray | None:
+    """The centre covariance the ends' own offsets give: a circle (two with a bore) through the ends' edges.
+
+    Each end's edge point lies at its offset from the fitted circle along its direction; the circle that
+    fits them best moves the centre by little, and their residual scatter (a few points, so a t-like
+    spread) is the uncertainty of each end, systematic errors between the ends included. None with too
+    few ends for any residual.
+    """
+    n_par = 4 if has_bore and any(not o.outer for o in offsets) else 3
+    if len(offsets) <= n_par:
+        return None
+    J = np.array([[-o.direction[0], -o.direction[1], float(o.outer), float(not o.outer)][:n_par] for o in offsets])
+    y = np.array([o.offset for o in offsets])
+    sol, *_ = np.linalg.lstsq(J, y, rcond=None)
+    res = y - J @ sol
+    s2 = float(res @ res) / (len(y) - n_par)
+    return np.linalg.inv(J.T @ J + 1e-12 * np.eye(n_par))[:2, :2] * s2
+
+
+def _solve(params: np.ndarray, active: np.ndarray, pts: EdgePoints, extents: list[Extent], has_bore: bool,
+           max_fillet: float, iterations: int, scale: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:
     """Robust Gauss-Newton of the ``active`` parameters from ``params``: (params, weights, residual scale).
 
-    Huber weights at 2.5 times the scale (from the first iterations' residuals unless given); active
-    extent bounds weigh like ten samples; steps of at most 2 mm, fillets kept within [0, ``max_fillet``].
+    Huber weights at 2.5 times the scale (from the first iterations' residuals unless given) times each
+    point's base weight; active extent bounds weigh like ten samples; steps of at most 2 mm, fillets kept
+    within [0, ``max_fillet``].
     """
     params = params.copy()
     n_par = int(active.sum())
@@ -304,6 +673,7 @@ def _solve(params: np.ndarray, active: np.ndarray, pts: _Points, extents: list, 
         if it < 3 and not fixed_scale:
             scale = max(1.4826 * float(np.median(np.abs(res[:n_pts] - np.median(res[:n_pts])))), 2e-5)
         weights = np.minimum(1.0, 2.5 * scale / np.maximum(np.abs(res), 1e-15))
+        weights[:n_pts] *= pts.weight
         weights[n_pts:] = 10.0 * (np.abs(res[n_pts:]) > 0)
         J = jac[:, active]
         H = J.T @ (weights[:, None] * J) + 1e-9 * np.eye(n_par)
@@ -316,17 +686,17 @@ def _solve(params: np.ndarray, active: np.ndarray, pts: _Points, extents: list, 
     return params, weights, scale
 
 
-def _cost(params: np.ndarray, pts: _Points, extents: list, has_bore: bool, scale: float) -> float:
+def _cost(params: np.ndarray, pts: EdgePoints, extents: list[Extent], has_bore: bool, scale: float) -> float:
     """Huber cost (2.5 ``scale``) of the points plus the extent bounds, in units of the residual variance."""
     res, _ = _residuals(params, pts, extents, has_bore)
     n_pts = len(pts.h)
     r = np.abs(res[:n_pts]) / scale
     huber = np.where(r <= 2.5, r * r, 5.0 * r - 6.25)
-    return float(huber.sum() + 10.0 * ((res[n_pts:] / scale) ** 2).sum())
+    return float((pts.weight * huber).sum() + 10.0 * ((res[n_pts:] / scale) ** 2).sum())
 
 
-def _residuals(params: np.ndarray, pts: _Points, extents: list[tuple[np.ndarray, bool, float]],
-               has_bore: bool, sharp: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def _residuals(params: np.ndarray, pts: EdgePoints, extents: list[Extent], has_bore: bool,
+               sharp: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Profile distances of the points, then the extent bounds; Jacobian by (cx, cy, a, ρ, b, ρ_b).
 
     ``sharp``: the outer edge has no fillet, so each outer trace's last sample lies on it (an equality).
@@ -350,8 +720,9 @@ def _residuals(params: np.ndarray, pts: _Points, extents: list[tuple[np.ndarray,
         jac[: len(r), 4] = np.where(outer, 0.0, by_d)
         jac[: len(r), 5] = np.where(outer, 0.0, dr_i)
     ext = np.zeros(len(extents))
-    for k, (uv, is_outer, margin) in enumerate(extents):
-        rel_e = uv - c
+    for k, extent in enumerate(extents):
+        is_outer, margin = extent.outer, extent.margin
+        rel_e = extent.uv - c
         r_e = float(np.linalg.norm(rel_e))
         e_e = rel_e / max(r_e, 1e-12)
         row = len(r) + k

@@ -15,12 +15,22 @@ import cv2
 import numpy as np
 
 from cyl_locator.calibration import CalibrationError, StereoRig
+from cyl_locator.calibration.laser_planes import LaserPlane
 from cyl_locator.calibration.rig import SIDES
 from cyl_locator.locate.circle import CircleFit, hyper_fit, plane_basis
 from cyl_locator.locate.config import LocatorConfig
-from cyl_locator.locate.cross import Stripe, epipolar_angle_deg, find_cross, match_stripes, seen_by_both
-from cyl_locator.locate.ends import EdgeFit, EndSpec, Trace, fit_edges, trace_ends
+from cyl_locator.locate.cross import Cross, Stripe, epipolar_angle_deg, find_cross, match_stripes, seen_by_both
+from cyl_locator.locate.ends import (
+    EdgeFit,
+    EdgePoints,
+    EndSpec,
+    Trace,
+    fit_edges,
+    profile_points,
+    trace_ends,
+)
 from cyl_locator.locate.failure import LocateFailure
+from cyl_locator.locate.light_planes import LightPlane, assign, background_planes
 from cyl_locator.locate.rim import RimModel, find_rim, fit_rim
 from cyl_locator.locate.spatial import FacePlane, Line3D
 
@@ -165,14 +175,52 @@ class LaserCircle:
     end_points: np.ndarray
     fit: EdgeFit | None
     traces: list[Trace]
+    light: list[LightPlane | None]
+    points: EdgePoints | None = None
 
 
-def _laser_circle(rig: StereoRig, images: dict[str, np.ndarray], stripes: dict[str, list[Stripe]],
-                  lines3: list[Line3D], plane: FacePlane, basis: np.ndarray, cfg: LocatorConfig) -> LaserCircle:
-    """Centre and radius from the stripe ends alone: traced over the rounded edge, fitted jointly.
+def _face_segments(lines3: list[Line3D], edges: np.ndarray) -> list[np.ndarray]:
+    """Each stripe's face line as its two run ends (2, 3), put on the 3-D line."""
+    out = []
+    for i, line in enumerate(lines3):
+        s = (edges[2 * i : 2 * i + 2] - line.point) @ line.direction
+        out.append(line.point + s[:, None] * line.direction)
+    return out
 
-    When the ends cannot be traced in both images, the flat runs' ends (fused over both views) give a
-    free-radius circle whose uncertainty is ``unmodelled_sigma_m``: nothing says the runs end at the edge.
+
+def _light_planes(rig: StereoRig, cross: Cross, lines3: list[Line3D], plane: FacePlane, segments: list[np.ndarray],
+                  online: tuple[LaserPlane, ...], cfg: LocatorConfig, quality: dict) -> list[LightPlane | None]:
+    """Each stripe's light plane from the calibration, the online estimate or this frame's background lines.
+
+    A calibrated plane the face line does not lie in (within ``light_plane_tolerance_m``) is flagged: the
+    laser moved since it was calibrated.
+    """
+    out: list[LightPlane | None] = [None] * len(lines3)
+    for source, given in (("calibration", rig.laser_planes), ("online", online)):
+        if not given:
+            continue
+        for i, p in enumerate(assign(given, segments, cfg.light_plane_tolerance_m)):
+            if out[i] is None and p is not None:
+                out[i] = LightPlane(p, source)
+        if source == "calibration" and any(p is None for p in out):
+            quality["light_plane_calibration_off"] = True
+    if any(p is None for p in out):
+        frame = background_planes(rig, cross.candidates, cross.chosen, lines3, plane, cfg.background_min_depth_m,
+                                  cfg.light_plane_tolerance_m)
+        out = [p if p is not None else (LightPlane(f, "frame") if f is not None else None)
+               for p, f in zip(out, frame, strict=True)]
+    return out
+
+
+def _laser_circle(rig: StereoRig, images: dict[str, np.ndarray], cross: Cross, stripes: dict[str, list[Stripe]],
+                  lines3: list[Line3D], plane: FacePlane, basis: np.ndarray, online: tuple[LaserPlane, ...],
+                  cfg: LocatorConfig, quality: dict) -> LaserCircle:
+    """Centre and radius from the stripe ends alone: each end's profile on its light plane, fitted jointly.
+
+    Each camera turns its traced stripe pixels into 3-D points on the stripe's light plane, cut where they
+    leave the part; the ends of a stripe whose light plane is not known are triangulated by stereo. When
+    nothing can be fitted, the flat runs' ends (fused over both views) give a free-radius circle whose uncertainty is
+    ``unmodelled_sigma_m``: nothing says the runs end at the edge.
     """
     edges = _edge_points(rig, plane, stripes["left"], stripes["right"])
     edges2 = (edges - plane.point) @ basis.T
@@ -194,13 +242,18 @@ def _laser_circle(rig: StereoRig, images: dict[str, np.ndarray], stripes: dict[s
                     keys.append(i)
         found = trace_ends(images[side], rig, side, ends, cfg.end_reach_m * f / depth, inside_px=cfg.end_inside_px,
                            min_height_dn=0.5 * cfg.min_stripe_height_dn, step_px=cfg.end_step_px)
-        traces += [Trace(side, k, spec, px, h) for k, (_, spec), (px, h) in zip(keys, ends, found, strict=True)]
-    fit = fit_edges(rig, plane, basis, traces, lines3, centre, run_radius - cfg.end_start_inset_m, bore,
+        traces += [Trace(side, k, spec, *traced) for k, (_, spec), traced in zip(keys, ends, found, strict=True)]
+    light = _light_planes(rig, cross, lines3, plane, _face_segments(lines3, edges), online, cfg, quality)
+    quality["light_planes"] = [p.source if p is not None else None for p in light]
+    directions = [line.direction for line in lines3]
+    pts, extents = profile_points(rig, plane, basis, traces, [p.plane if p else None for p in light], directions,
+                                  cfg.max_fillet_m, round(cfg.end_inside_px / cfg.end_step_px), cfg.end_step_px)
+    fit = fit_edges(pts, extents, lines3, plane, basis, centre, run_radius - cfg.end_start_inset_m, bore,
                     max_fillet=cfg.max_fillet_m)
     if fit is not None and np.all(np.isfinite(fit.centre)) and fit.flat_radius > 0:
         sigma = min(fit.sigma, fit.radius)  # an ill-conditioned fit: nothing known beyond the face itself
-        return LaserCircle(fit.centre, fit.radius, sigma, fit.end_points, fit, traces)
-    return LaserCircle(centre, run_radius, cfg.unmodelled_sigma_m, edges, None, traces)
+        return LaserCircle(fit.centre, fit.radius, sigma, fit.end_points, fit, traces, light, pts)
+    return LaserCircle(centre, run_radius, cfg.unmodelled_sigma_m, edges, None, traces, light, pts)
 
 
 def _match_part(cfg: LocatorConfig, part: str | None, radius: float) -> tuple[str | None, str]:
@@ -267,12 +320,18 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
     opened = {side: _without_stripes(rig, side, images[side], plane, basis, centre, model.radius + 0.01)
               for side in SIDES}
     quality["rim_radius_prior"] = "none"
+    # the first pass searches around the laser's circle: its centre's and its radius's (the fillet's) σ
+    fillet_sigma = laser.fit.fillet_sigma if laser.fit is not None else 0.0
+    expected = float(np.sqrt(laser.sigma**2 + fillet_sigma**2 + cfg.rim_search_sigma_m**2))
     for k, (half_width, azimuths) in enumerate(zip(cfg.rim_half_width_px, cfg.rim_azimuths, strict=True)):
-        samples = find_rim(rig, opened, plane, basis, centre, model, half_width, exclude, n_azimuths=azimuths,
-                           min_contrast=cfg.min_rim_contrast_dn, min_gradient=cfg.min_rim_gradient_dn)
+        samples = find_rim(rig, opened, plane, basis, centre, model, half_width, exclude, expected,
+                           n_azimuths=azimuths, min_contrast=cfg.min_rim_contrast_dn,
+                           min_gradient=cfg.min_rim_gradient_dn,
+                           match_m=max(cfg.rim_match_m, cfg.rim_match_fraction * expected), unpaired=k > 0)
         out.samples = samples
         count = sum(len(s.pixels) for s in samples)
         quality["rim_samples"] = int(count)
+        quality["rim_paired_samples"] = sum(int(s.paired.sum()) for s in samples)
         if count < cfg.min_rim_samples:
             out.refused = f"edge points missing: only {count} rim samples found in both images"
             return out
@@ -280,8 +339,14 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
         free = quality["rim_radius_prior"] == "none"
         fit, points, inliers = fit_rim(rig, samples, plane, basis, centre, model, fit_radius=free,
                                        outer_iterations=2 if last else 1, max_offset=cfg.max_rim_radius_offset_m)
-        centre = fit.centre
         model = RimModel(radius=model.radius + (fit.radius if free else 0.0), fillet=model.fillet)
+        if k == 0 and table is None:  # the fillet the two cameras' outlines agree on best, for the later passes
+            model, fit, points = _fillet_by_agreement(rig, samples, plane, basis, (fit, points), model, inliers,
+                                                      free, _fillet_uncertainty(laser, model, table, cfg),
+                                                      cfg.max_fillet_m)
+        centre = fit.centre
+        # the next pass around this fit (the first one's: paired edges only, maybe on a short arc)
+        expected = np.hypot(min(np.sqrt(np.trace(fit.covariance[:2, :2])), laser.sigma), cfg.rim_search_sigma_m)
         if free:
             quality["rim_radius_m"] = model.radius  # the outline's fitted radius, whatever the table says
             if table is not None and abs(model.radius - table.radius) <= cfg.rim_table_tolerance_m:
@@ -293,6 +358,7 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
                 if agrees:
                     model = table  # search and fit the rest with the entry
                     quality["rim_radius_prior"] = "table"
+    quality["rim_fillet_m"] = model.fillet
     out.fit, out.points, out.inliers = fit, points, inliers
     stages["rim"] = _lap(start, stages)
     quality.update({
@@ -300,13 +366,21 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
         "rim_rms_m": fit.rms,
         "laser_vs_rim_m": float(np.linalg.norm(laser.centre - fit.centre)),
         "rim_sigma_m": float(np.sqrt(np.trace(fit.covariance[:2, :2]))),
+        "rim_model_sigma_m": _fillet_sensitivity(rig, samples, plane, basis, fit, model, inliers, free,
+                                                 _fillet_uncertainty(laser, model, table, cfg)),
     })
+    if not np.isfinite(quality["rim_sigma_m"]):
+        out.refused = "rim seen on too short an arc: its centre is not determined"
+        return out
     if fit.rms > cfg.max_rim_rms_m:
         out.refused = f"rim not found reliably: residual {1000 * fit.rms:.2f} mm RMS"
         return out
     out.left_right = _left_right_disagreement(rig, samples, plane, basis, fit.centre, model)
     quality["rim_left_right_m"] = out.left_right
     stages["rim_check"] = _lap(start, stages)
+    # the centre's σ: its arcs' scatter, the edge model's fillet, half the cameras' disagreement
+    quality["rim_sigma_m"] = float(np.sqrt(quality["rim_sigma_m"] ** 2 + quality["rim_model_sigma_m"] ** 2
+                                           + (out.left_right / 2) ** 2))
     if out.left_right > cfg.max_rim_left_right_m:
         out.refused = (f"rim inconsistent between the cameras: their centres differ by {1000 * out.left_right:.2f} mm "
                        "(part of the face outline is not visible)")
@@ -323,6 +397,59 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
         out.refused = (f"rim and laser disagree: centres {1000 * quality['laser_vs_rim_m']:.2f} mm apart "
                        f"(allowed {1000 * allowed:.2f} mm)")
     return out
+
+
+def _fillet_uncertainty(laser: LaserCircle, model: RimModel, table: RimModel | None, cfg: LocatorConfig) -> float:
+    """σ (m) of the fillet the outline's edge model assumes: the laser fit's where the stripes showed it.
+
+    A sharp fit says the stripes did not show a fillet, not that there is none: ``rim_fillet_uncertainty_m``
+    then, and for a table entry's fillet too (a real part's edge varies).
+    """
+    if model is table or laser.fit is None or laser.fit.sharp:
+        return cfg.rim_fillet_uncertainty_m
+    return max(laser.fit.fillet_sigma, cfg.min_fillet_sigma_m)
+
+
+def _fillet_by_agreement(rig: StereoRig, samples: list, plane: FacePlane, basis: np.ndarray,
+                         fitted: tuple[CircleFit, np.ndarray], model: RimModel, inliers: np.ndarray,
+                         fit_radius: bool, uncertainty: float, max_fillet: float, span: float = 2.0,
+                         count: int = 7) -> tuple[RimModel, CircleFit, np.ndarray]:
+    """The edge model whose fillet (within ``span`` σ of the model's) makes the cameras' outlines agree best.
+
+    The two cameras see the rounded edge's contour from different angles: with the wrong fillet, their
+    own centres part. Their distance is evaluated at ``count`` fillets across the span and its minimum
+    refined by a parabola. ``fitted`` is the fit with the model's fillet and its 3-D contour points.
+    Returns the model (its radius refitted with ``fit_radius``), the fit and the points.
+    """
+    fit, points = fitted
+    lo, hi = max(model.fillet - span * uncertainty, 0.0), min(model.fillet + span * uncertainty, max_fillet)
+    fillets = np.linspace(lo, hi, count)
+    scores = np.array([_left_right_disagreement(rig, samples, plane, basis, fit.centre, RimModel(model.radius, f))
+                       for f in fillets])
+    k = int(np.clip(np.argmin(scores), 1, count - 2))
+    a, b, c = scores[k - 1 : k + 2]
+    curvature = a - 2 * b + c
+    shift = 0.5 * (a - c) / curvature if curvature > 0 else float(np.argmin(scores) - k)
+    best = float(np.interp(k + np.clip(shift, -1.0, 1.0), np.arange(count), fillets))
+    if hi - lo < 1e-5:
+        return model, fit, points
+    chosen = RimModel(model.radius, best)
+    refit, points, _ = fit_rim(rig, samples, plane, basis, fit.centre, chosen, fit_radius=fit_radius,
+                               outer_iterations=2, inliers=inliers)
+    return RimModel(model.radius + (refit.radius if fit_radius else 0.0), best), refit, points
+
+
+def _fillet_sensitivity(rig: StereoRig, samples: list, plane: FacePlane, basis: np.ndarray, fit: CircleFit,
+                        model: RimModel, inliers: np.ndarray, fit_radius: bool, uncertainty: float) -> float:
+    """How far (m) the rim centre moves when the edge model's fillet is ``uncertainty`` off (its σ).
+
+    The outline is the rounded edge's contour, seen at a height below the face that the fillet sets and a
+    camera's viewing angle varies around the rim: a wrong fillet moves the centre.
+    """
+    low, high = max(model.fillet - uncertainty, 0.0), model.fillet + uncertainty
+    centres = [fit_rim(rig, samples, plane, basis, fit.centre, RimModel(model.radius, f), fit_radius=fit_radius,
+                       outer_iterations=1, inliers=inliers)[0].centre for f in (low, high)]
+    return float(np.linalg.norm(centres[1] - centres[0]) * uncertainty / (high - low))
 
 
 def _laser_confirms(laser: LaserCircle, cfg: LocatorConfig) -> bool:
@@ -375,8 +502,11 @@ def _prepare(rig: StereoRig, left: np.ndarray, right: np.ndarray, cfg: LocatorCo
 
 
 def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorConfig | None = None,
-           part: str | None = None) -> LocateResult:
+           part: str | None = None, light_planes: tuple[LaserPlane, ...] = ()) -> LocateResult:
     """Measure the end face in a stereo pair; ``part`` names the expected part-table entry.
+
+    ``light_planes`` are the laser's planes refined online (:class:`OnlineLightPlanes`); the rig's
+    calibrated ones (``rig.laser_planes``) come first.
 
     Without ``part`` the part is the table entry nearest the measured radius, or none. The laser alone
     gives the plane, the normal and a face circle; the rim refines the centre only when its own evidence
@@ -391,7 +521,8 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
     try:
         images = _prepare(rig, left, right, cfg, quality)
         stages["checks"] = _lap(start)
-        stripes = find_cross(rig, images, cfg)
+        cross = find_cross(rig, images, cfg)
+        stripes = cross.stripes
         debug["stripes"] = stripes
         stages["stripes"] = _lap(start, stages)
         lines3, plane = match_stripes(rig, stripes["left"], stripes["right"])
@@ -413,8 +544,8 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
             raise LocateFailure(f"lines not coplanar: the two stripe lines pass {1000 * plane.skew_gap:.2f} mm apart")
         debug["plane"] = plane
         basis = plane_basis(plane.normal)
-        laser = _laser_circle(rig, images, stripes, lines3, plane, basis, cfg)
-        debug["edge_points"] = laser.end_points
+        laser = _laser_circle(rig, images, cross, stripes, lines3, plane, basis, light_planes, cfg, quality)
+        debug["laser"], debug["edge_points"] = laser, laser.end_points
         debug["traces"] = laser.traces
         laser_position = plane.point + laser.centre @ basis
         debug["laser_position"] = laser_position
@@ -457,11 +588,16 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
         else:
             quality["method"], quality["rim_status"] = "laser+rim", "used"
             centre, sigma, radius = rim.fit.centre, quality["rim_sigma_m"], quality["rim_radius_m"]
-            score = float(np.clip(1.0 - rim.fit.rms / cfg.max_rim_rms_m, 0.0, 1.0)
-                          * np.clip(1.0 - rim.left_right / cfg.max_rim_left_right_m, 0.0, 1.0)
+            # its σ holds the residual, the edge model and the cameras' disagreement
+            score = float(np.clip(1.0 - sigma / cfg.max_laser_sigma_m, 0.0, 1.0)
                           * np.clip(1.0 - (quality["laser_vs_rim_m"] / rim.allowed) ** 2, 0.0, 1.0))
-            if not _laser_confirms(laser, cfg):
+            # an outline neither the laser nor the two cameras' agreement confirms: a caller should look again
+            if not _laser_confirms(laser, cfg) and quality["rim_paired_samples"] < cfg.min_rim_samples:
                 score = min(score, cfg.unconfirmed_rim_score)
+            if match == "none":  # the outline's radius is the better measure of which part this is
+                name, match = _match_part(cfg, part, radius)
+                quality["part_match"] = match
+                quality["part_radius_m"] = cfg.parts[name].radius if name else None
         quality.update({"radius_m": radius, "centre_sigma_m": sigma})
         quality["flags"] = _flags(quality, stripes, laser, cfg)
         quality["score"] = score

@@ -15,7 +15,13 @@ import numpy as np
 
 from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.rig import SIDES
-from cyl_locator.locate.circle import CircleFit, consensus, consensus_free_radius, geometric_fit
+from cyl_locator.locate.circle import (
+    CircleFit,
+    consensus,
+    consensus_free_radius,
+    geometric_fit,
+    sector_covariance,
+)
 from cyl_locator.locate.spatial import FacePlane
 from cyl_locator.locate.stripes import sample_along
 
@@ -30,12 +36,16 @@ class RimModel:
 
 @dataclass
 class RimSamples:
-    """Silhouette samples of one camera: edge pixels (N, 2), their unit rays (N, 3) and edge contrast (DN)."""
+    """Silhouette samples of one camera: edge pixels (N, 2), their unit rays (N, 3) and edge contrast (DN).
+
+    ``paired`` (N,): whether the other camera's edge at the same azimuth agreed with the sample's.
+    """
 
     side: str
     pixels: np.ndarray
     rays: np.ndarray
     contrast: np.ndarray
+    paired: np.ndarray
 
 
 def contour_points(plane: FacePlane, basis: np.ndarray, centre: np.ndarray, model: RimModel,
@@ -56,10 +66,20 @@ def contour_points(plane: FacePlane, basis: np.ndarray, centre: np.ndarray, mode
 
 def find_rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis: np.ndarray,
              centre: np.ndarray, model: RimModel, half_width_px: float, exclude_azimuths: np.ndarray,
-             n_azimuths: int = 240, exclude_halfwidth: float = np.deg2rad(4.0), min_contrast: float = 12.0,
-             min_gradient: float = 6.0) -> list[RimSamples]:
-    """Silhouette edge samples in both images around the predicted contour (sub-pixel, outermost step).
+             expected_m: float, n_azimuths: int = 240, exclude_halfwidth: float = np.deg2rad(4.0),
+             min_contrast: float = 12.0, min_gradient: float = 6.0, match_m: float = 3e-4,
+             candidates: int = 4, relative: float = 0.3, unpaired: bool = True) -> list[RimSamples]:
+    """Silhouette edge samples in both images around the predicted contour (sub-pixel, either polarity).
 
+    At each azimuth the profile across the predicted contour is searched for up to ``candidates`` edges
+    in each image; each edge's offset is turned into the outline radius it means on the face plane. An
+    edge of the outline means the same radius in both images, an edge behind the face (the background's
+    texture, its shadow) does not: the left and right edges that agree within ``match_m`` are paired,
+    and scored by their edges' strength, weighted by how near they are to the prediction (``expected_m``:
+    its radial σ); the outermost pair scoring ``relative`` of the best is kept (inside the outline the
+    rounded edge's shading makes edges on the face plane too). Where only one camera sees the face's own
+    outline (the other sees the side surface there), that camera's edges are chosen alike, unpaired, if
+    ``unpaired`` (a search about a fitted outline, in a window too narrow for the background's edges).
     ``images`` should have the laser stripes removed (a grey opening), so they are not taken for edges.
     """
     azimuths = np.linspace(0, 2 * np.pi, n_azimuths, endpoint=False)
@@ -67,71 +87,92 @@ def find_rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, ba
     if len(exclude_azimuths):
         diff = np.angle(np.exp(1j * (azimuths[:, None] - exclude_azimuths[None, :])))
         allowed = np.all(np.abs(diff) > exclude_halfwidth, axis=1)
-    out = []
+    azimuths = azimuths[allowed]
+    bigger = RimModel(model.radius + 1e-3, model.fillet)
+    found = {}
     for side in SIDES:
-        image = images[side]
         cam = rig.camera(side)
         camera = rig.camera_centre(side)
         pts, usable = contour_points(plane, basis, centre, model, camera, azimuths)
-        ring = rig.project(side, pts)
-        tangent = (np.roll(ring, -1, axis=0) - np.roll(ring, 1, axis=0))[allowed]  # closed contour
-        px, usable = ring[allowed], usable[allowed]
+        px = rig.project(side, pts)
         centre_px = rig.project(side, (plane.point + centre @ basis)[None])[0]
-        normal = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)
-        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        outward = rig.project(side, contour_points(plane, basis, centre, bigger, camera, azimuths)[0]) - px
+        px_per_m = np.linalg.norm(outward, axis=1) / 1e-3  # image shift of the contour per metre of radius
+        normal = outward / np.maximum(np.linalg.norm(outward, axis=1, keepdims=True), 1e-12)
         normal *= np.sign(np.einsum("ij,ij->i", normal, px - centre_px))[:, None]
         inside = np.all((px > half_width_px + 2) & (px < [cam.width - half_width_px - 3,
                                                           cam.height - half_width_px - 3]), axis=1)
-        keep = usable & inside
-        if not np.any(keep):
-            out.append(RimSamples(side, np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0)))
-            continue
-        profiles, offsets = sample_along(image, px[keep], normal[keep], half_width_px, step=0.5)
-        edge, contrast = _outermost_edge(profiles, offsets, min_gradient)
-        good = np.isfinite(edge) & (contrast > min_contrast)
-        pixels = px[keep][good] + edge[good, None] * normal[keep][good]
+        seen = usable & inside & (px_per_m > 0)
+        edge = np.full((len(azimuths), candidates), np.nan)
+        strength, contrast = np.zeros_like(edge), np.zeros_like(edge)
+        if np.any(seen):
+            profiles, offsets = sample_along(images[side], px[seen], normal[seen], half_width_px, step=0.5)
+            edge[seen], strength[seen], contrast[seen] = _edges(profiles, offsets, min_gradient, candidates)
+        strength[contrast <= min_contrast] = 0.0
+        radial = edge / np.maximum(px_per_m, 1e-12)[:, None]
+        with np.errstate(invalid="ignore"):
+            score = strength * np.exp(-0.5 * (radial / max(expected_m, 1e-5)) ** 2)
+        found[side] = (px, normal, edge, contrast, radial, np.nan_to_num(score), seen)
+    (*_, r_l, s_l, seen_l), (*_, r_r, s_r, seen_r) = found["left"], found["right"]
+    both = seen_l & seen_r
+    pair_score = np.where(np.abs(r_l[:, :, None] - r_r[:, None, :]) <= match_m,
+                          s_l[:, :, None] + s_r[:, None, :], 0.0).reshape(len(azimuths), -1)
+    pair_r = (0.5 * (r_l[:, :, None] + r_r[:, None, :])).reshape(len(azimuths), -1)
+    pair = _outermost_strong(pair_score, pair_r, relative)
+    out = []
+    for side in SIDES:
+        px, normal, edge, contrast, radial, score, seen = found[side]
+        alone = _outermost_strong(score, radial, relative)  # where only this camera sees the face's outline
+        j = np.where(both, pair // candidates if side == SIDES[0] else pair % candidates, alone)
+        rows = np.arange(len(azimuths))
+        good = (both & (pair_score[rows, pair] > 0)) | (unpaired & seen & ~both & (score[rows, alone] > 0))
+        j, rows = j[good], rows[good]
+        pixels = px[rows] + edge[rows, j, None] * normal[rows]
         _, rays = rig.rays(side, pixels)
-        out.append(RimSamples(side, pixels, rays, contrast[good]))
+        out.append(RimSamples(side, pixels, rays, contrast[rows, j], both[rows]))
     return out
 
 
-def _outermost_edge(profiles: np.ndarray, offsets: np.ndarray, min_gradient: float,
-                    relative: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
-    """Sub-pixel position of the outermost strong intensity step of each profile, and its contrast (DN).
+def _outermost_strong(score: np.ndarray, radial: np.ndarray, relative: float) -> np.ndarray:
+    """Per row, the column of the largest ``radial`` among the scores of at least ``relative`` of the best."""
+    strong = (score >= relative * score.max(axis=1, keepdims=True)) & (score > 0)
+    return np.argmax(np.where(strong, np.nan_to_num(radial, nan=-np.inf), -np.inf), axis=1)
 
-    Either polarity: at the silhouette the grazing rounded edge may be darker or brighter than the
-    background. A step counts when its gradient reaches ``min_gradient`` DN/px and ``relative`` of the
-    profile's strongest step; the outermost one is the occluding contour, inner ones are shading.
+
+def _edges(profiles: np.ndarray, offsets: np.ndarray, min_gradient: float,
+           count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``count`` strongest intensity steps of each profile: sub-pixel offsets, gradients, contrasts.
+
+    Either polarity: the face may be brighter or darker than what lies behind it, and the grazing rounded
+    edge either. A step is a local maximum of the smoothed gradient magnitude of at least ``min_gradient``
+    DN/px; its contrast is the step in level across ±3 px. Missing steps have offset NaN and gradient 0.
     """
     k = profiles.shape[1]
     step = offsets[1] - offsets[0]
     smooth = profiles.copy()
     smooth[:, 1:-1] = 0.25 * profiles[:, :-2] + 0.5 * profiles[:, 1:-1] + 0.25 * profiles[:, 2:]
-    g = np.empty_like(smooth)  # |central differences|, one-sided at the ends (np.gradient, without its overhead)
+    g = np.zeros_like(smooth)
     g[:, 1:-1] = np.abs(smooth[:, 2:] - smooth[:, :-2]) / (2 * step)
-    g[:, 0], g[:, -1] = np.abs(smooth[:, 1] - smooth[:, 0]) / step, np.abs(smooth[:, -1] - smooth[:, -2]) / step
-    strong = g >= np.maximum(min_gradient, relative * g.max(axis=1, keepdims=True))
-    peak = np.zeros_like(strong)
-    peak[:, 1:-1] = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] > g[:, 2:])
-    candidates = strong & peak
-    has = candidates.any(axis=1)
-    j = np.clip(k - 1 - np.argmax(candidates[:, ::-1], axis=1), 1, k - 2)
-    rows = np.arange(len(profiles))
+    peak = np.zeros(g.shape, dtype=bool)
+    peak[:, 3:-3] = (g[:, 3:-3] >= g[:, 2:-4]) & (g[:, 3:-3] > g[:, 4:-2]) & (g[:, 3:-3] >= min_gradient)
+    ranked = np.argsort(np.where(peak, -g, np.inf), axis=1)[:, :count]
+    rows = np.arange(len(profiles))[:, None]
+    valid = peak[rows, ranked]
+    j = np.clip(ranked, 1, k - 2)
     a, b, c = g[rows, j - 1], g[rows, j], g[rows, j + 1]
     denom = a - 2 * b + c
     with np.errstate(divide="ignore", invalid="ignore"):
         frac = np.where(np.abs(denom) > 1e-12, 0.5 * (a - c) / denom, 0.0)
     edge = offsets[j] + np.clip(frac, -0.5, 0.5) * step
     span = max(1, round(3.0 / step))
-    lo, hi = np.clip(j - span, 0, k - 1), np.clip(j + span, 0, k - 1)
-    contrast = np.abs(smooth[rows, hi] - smooth[rows, lo])
-    valid = has & (j > 2) & (j < k - 3)
-    return np.where(valid, edge, np.nan), contrast
+    contrast = np.abs(smooth[rows, np.clip(j + span, 0, k - 1)] - smooth[rows, np.clip(j - span, 0, k - 1)])
+    return np.where(valid, edge, np.nan), np.where(valid, b, 0.0), np.where(valid, contrast, 0.0)
 
 
 def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: np.ndarray, centre: np.ndarray,
             model: RimModel, fit_radius: bool, outer_iterations: int = 2, consensus_threshold: float = 1e-4,
-            outside_weight: float = 2.0, max_offset: float = np.inf) -> tuple[CircleFit, np.ndarray, np.ndarray]:
+            outside_weight: float = 2.0, max_offset: float = np.inf,
+            arc_floor: float = 3e-5, inliers: np.ndarray | None = None) -> tuple[CircleFit, np.ndarray, np.ndarray]:
     """Face centre (plane frame) from silhouette rays of both cameras under the rounded-edge contour model.
 
     The samples that agree on one circle (within ``consensus_threshold`` m, samples outside it counting
@@ -139,13 +180,15 @@ def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: 
     model is iterated on them; with ``fit_radius`` the radius is fitted too, at most ``max_offset`` from the
     model's (the consensus would otherwise prefer background texture outside the part). Returns the fit
     (``radius`` = fitted radius offset when ``fit_radius``), the 3-D contour points and the inlier mask.
+    The fit's covariance is the larger of the samples' and the arcs' (:func:`sector_covariance`, each arc's
+    scatter at least ``arc_floor``); infinite when the samples hold too few arcs. Given ``inliers``, the
+    consensus is not searched again.
     """
     origins = np.concatenate([np.tile(rig.camera_centre(s.side), (len(s.rays), 1)) for s in samples])
     rays = np.concatenate([s.rays for s in samples])
     c = np.asarray(centre, dtype=float)
     offset = 0.0
     fit = None
-    inliers = None
     for _ in range(outer_iterations):
         # radial direction of each ray at the face plane, then its tangency angle on the tube
         t0 = ((plane.point - origins) @ plane.normal) / (rays @ plane.normal)
@@ -168,6 +211,11 @@ def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: 
         c = fit.centre
         offset += fit.radius if fit_radius else 0.0
     assert fit is not None
+    arcs = sector_covariance(pts2[inliers], fit.centre, fit.residuals, fit.weights, fit_radius, floor=arc_floor)
+    if arcs is None:  # the outline's samples lie on too short an arc to tell their scatter
+        covariance = np.full_like(fit.covariance, np.inf)
+    else:
+        covariance = fit.covariance if np.trace(arcs) < np.trace(fit.covariance) else arcs
     result = CircleFit(centre=fit.centre, radius=offset, residuals=fit.residuals, weights=fit.weights,
-                       covariance=fit.covariance)
+                       covariance=covariance)
     return result, pts3, inliers

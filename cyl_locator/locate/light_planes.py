@@ -1,0 +1,193 @@
+"""The light plane of each laser line in a measurement, and where it came from.
+
+Each laser line is a plane fixed to the rig; a stripe's 3-D line on the face lies in it. The plane is
+known, in this order of preference, from:
+
+- ``calibration``: the rig's ``laser_planes`` (``cyl-calibrate laser``), when the face line lies in one;
+- ``online``: the planes refined from accepted measurements (:class:`OnlineLightPlanes`);
+- ``frame``: the stripe's 3-D line on the face and its continuation on the background, both in it.
+
+A calibrated or online plane the face line does not lie in (the laser was moved) is not used. Frames:
+left camera optical frame, metres.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cyl_locator.calibration import StereoRig
+from cyl_locator.calibration.laser_planes import LaserPlane, fit_plane, plane_from_normal
+from cyl_locator.calibration.rig import SIDES
+from cyl_locator.locate.cross import Candidate, same_image_line
+from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, intersect_planes
+
+SOURCES = ("calibration", "online", "frame")
+
+
+@dataclass(frozen=True)
+class LightPlane:
+    """A stripe's light plane and its ``source`` (one of :data:`SOURCES`)."""
+
+    plane: LaserPlane
+    source: str
+
+
+def plane_through_line(line: Line3D, points: np.ndarray, weights: np.ndarray | None = None) -> LaserPlane:
+    """The plane containing ``line`` that fits ``points`` (N, 3) best (least squares); residual = their RMS.
+
+    Only the points' offsets across the line count: the normal is the direction normal to the line in
+    which they spread least.
+    """
+    d = line.direction
+    helper = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(d, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(d, e1)
+    rel = np.asarray(points, dtype=float) - line.point
+    ab = np.stack([rel @ e1, rel @ e2], axis=1)
+    w = np.ones(len(ab)) if weights is None else weights
+    _, vecs = np.linalg.eigh((w[:, None] * ab).T @ ab)
+    normal = vecs[0, 0] * e1 + vecs[1, 0] * e2
+    rms = float(np.sqrt((w * (ab @ vecs[:, 0]) ** 2).sum() / w.sum()))
+    return plane_from_normal(normal, line.point, rms, len(ab))
+
+
+def contains(plane: LaserPlane, points: np.ndarray, tolerance_m: float) -> bool:
+    """Whether all ``points`` (a face line's ends, say) lie within ``tolerance_m`` of the plane."""
+    return bool(np.all(np.abs(plane.signed_distance(points)) <= tolerance_m))
+
+
+def assign(planes: tuple[LaserPlane, ...], segments: list[np.ndarray], tolerance_m: float) -> list[LaserPlane | None]:
+    """For each face line (its two end points, (2, 3)) the given plane it lies in, or None."""
+    out = []
+    for ends in segments:
+        fits = [(float(np.abs(p.signed_distance(ends)).max()), p) for p in planes]
+        best = min(fits, key=lambda f: f[0], default=(np.inf, None))
+        out.append(best[1] if best[0] <= tolerance_m else None)
+    return out
+
+
+def _samples_on(rig: StereoRig, own: Candidate, side: str, other_plane: np.ndarray) -> np.ndarray:
+    """3-D points (N, 3) of a candidate's samples on the line it makes with the other camera's plane."""
+    origin = rig.camera_centre(side)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -(other_plane[:3] @ origin + other_plane[3]) / (own.rays @ other_plane[:3])
+    points = origin + t[:, None] * own.rays
+    return points[np.isfinite(t) & (t > 0)]
+
+
+def background_planes(rig: StereoRig, found: dict[str, list[Candidate]], chosen: dict[str, list[Candidate]],
+                      lines3: list[Line3D], plane: FacePlane, min_depth_m: float, tolerance_m: float,
+                      min_points: int = 20) -> list[LaserPlane | None]:
+    """Each stripe's plane from its face line and its continuation behind the face (None where not seen).
+
+    The continuation is any pair of left and right candidates (other image lines than the face stripes')
+    whose 3-D line lies at least ``min_depth_m`` behind the face and within ``tolerance_m`` (RMS) of one
+    plane with the face line, its samples from both cameras on it; of several, the one with the most
+    samples, and with it the others in the same plane.
+    """
+    planes = {side: [backprojected_plane(rig, side, c.line.homogeneous) for c in found[side]] for side in SIDES}
+    pixel = {side: 1.0 / float(rig.camera(side).K[0, 0]) for side in SIDES}
+    others = {side: [k for k, c in enumerate(found[side])
+                     if not any(same_image_line(c, face, pixel[side]) for face in chosen[side])] for side in SIDES}
+    behind = []  # the candidate pairs' samples on their 3-D line, where that lies behind the face
+    for a in others["left"]:
+        for b in others["right"]:
+            left, right = found["left"][a], found["right"][b]
+            if abs(left.line.direction @ right.line.direction) < 0.9:
+                continue
+            m = intersect_planes(planes["left"][a], planes["right"][b])
+            if not np.all(np.isfinite(m.point)):
+                continue
+            pts = np.concatenate([_samples_on(rig, left, "left", planes["right"][b]),
+                                  _samples_on(rig, right, "right", planes["left"][a])])
+            if len(pts) >= min_points and np.median(plane.distance(pts)) <= -min_depth_m:
+                behind.append(pts)
+    out: list[LaserPlane | None] = []
+    for line in lines3:
+        options = []
+        for pts in behind:
+            fitted = plane_through_line(line, pts)
+            if fitted.residual_m <= tolerance_m:
+                options.append((len(pts), fitted, pts))
+        if not options:
+            out.append(None)
+            continue
+        _, best, _ = max(options, key=lambda o: o[0])
+        pts = np.concatenate([p for _, f, p in options if abs(f.normal @ best.normal) > np.cos(np.deg2rad(0.5))])
+        out.append(plane_through_line(line, pts))
+    return out
+
+
+class OnlineLightPlanes:
+    """The light planes refined from accepted measurements: each measurement's two face lines add their ends.
+
+    The lines of one laser line at several distances or tilts fix its plane; a plane is ready once its
+    lines span ``min_spread_m`` across their direction and fit it within ``max_residual_m``. A
+    measurement's two lines go to the two planes they fit best (both lines lie in the face plane, so
+    they never share one, and a line keeps its direction within 45°); a measurement that fits neither way
+    within ``max_residual_m`` adds nothing and is counted as rejected. :meth:`reset` forgets everything (a
+    calibration change).
+    """
+
+    def __init__(self, min_spread_m: float = 0.01, max_residual_m: float = 1e-4, max_lines: int = 200) -> None:
+        self.min_spread_m, self.max_residual_m, self.max_lines = min_spread_m, max_residual_m, max_lines
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every line (the calibration changed)."""
+        self._lines: list[list[np.ndarray]] = [[], []]
+        self.rejected = 0
+
+    def add(self, segments: list[np.ndarray]) -> bool:
+        """Add an accepted measurement's two face lines (each its end points, (2, 3)); False if rejected."""
+        segments = [np.asarray(s, dtype=float) for s in segments]
+        if len(segments) != 2:
+            return False
+        if self._lines[0]:
+            costs = [max(self._residual(self._lines[k], segments[i]) for k, i in enumerate(order))
+                     for order in ((0, 1), (1, 0))]
+            if min(costs) > self.max_residual_m:
+                self.rejected += 1
+                return False
+            if costs[1] < costs[0]:
+                segments = segments[::-1]
+        for slot, ends in zip(self._lines, segments, strict=True):
+            slot.append(ends)
+            del slot[: -self.max_lines]
+        return True
+
+    def planes(self) -> tuple[LaserPlane, ...]:
+        """Both refined planes once both are ready, else none."""
+        fitted = [self._fit(s) for s in self._lines]
+        return tuple(fitted) if all(p is not None for p in fitted) else ()
+
+    def state(self) -> dict:
+        """What the refinement holds, for diagnostics: lines per plane, ready planes, residuals, rejections."""
+        fitted = [self._fit(s) for s in self._lines]
+        return {"lines": [len(s) for s in self._lines], "ready": sum(p is not None for p in fitted),
+                "residual_m": [p.residual_m if p is not None else None for p in fitted], "rejected": self.rejected}
+
+    @staticmethod
+    def _residual(segments: list[np.ndarray], ends: np.ndarray) -> float:
+        """RMS residual of one plane through the recent lines and a new one (inf if turned over 45°).
+
+        The two face lines of a measurement in the same face plane as an earlier one would fit one plane
+        whichever way round: a laser line's trace keeps its direction within the face tilts, the two
+        lines differ by the cross angle.
+        """
+        last, new = segments[-1][1] - segments[-1][0], ends[1] - ends[0]
+        if abs(last @ new) < np.cos(np.deg2rad(45.0)) * np.linalg.norm(last) * np.linalg.norm(new):
+            return np.inf
+        return fit_plane(np.concatenate([*segments[-20:], ends])).residual_m
+
+    def _fit(self, segments: list[np.ndarray]) -> LaserPlane | None:
+        if len(segments) < 2:
+            return None
+        pts = np.concatenate(segments)
+        plane = fit_plane(pts)
+        d = segments[-1][1] - segments[-1][0]
+        across = np.cross(plane.normal, d / np.linalg.norm(d))
+        if float(np.ptp(pts @ across)) < self.min_spread_m or plane.residual_m > self.max_residual_m:
+            return None
+        return plane
