@@ -137,6 +137,7 @@ def measure(rig, scene, truth: dict, left: np.ndarray, right: np.ndarray, cfg: L
 
 def main() -> int:
     """Render, measure, score and write the results."""
+    measured = commit()  # before anything runs: the code this process imported
     cv2.setNumThreads(1)
     config = load_sim_config()
     rig = config.rig
@@ -186,8 +187,9 @@ def main() -> int:
             entry["method"] = result.quality["method"]
         bad.append(entry)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "locator.json").write_text(json.dumps({"scenes": records, "bad": bad}, indent=1) + "\n")
-    write_table(records, bad)
+    (RESULTS / "locator.json").write_text(json.dumps({"commit": measured, "scenes": records, "bad": bad}, indent=1)
+                                          + "\n")
+    write_table(records, bad, measured)
     write_plots(records)
     return 0
 
@@ -333,9 +335,9 @@ def _side_by_side(records: list[dict]) -> list[str]:
     return lines
 
 
-def write_table(records: list[dict], bad: list[dict]) -> None:
+def write_table(records: list[dict], bad: list[dict], measured: str) -> None:
     """bench/results/locator.md."""
-    lines = ["# Locator benchmark", "", f"Commit measured: {commit()}.", "",
+    lines = ["# Locator benchmark", "", f"Commit measured: {measured}.", "",
              f"Machine: {platform.machine()}, {platform.processor() or 'unknown CPU'}, one core "
              f"(cv2.setNumThreads(1)); Python {platform.python_version()}, NumPy {np.__version__}, "
              f"OpenCV {cv2.__version__}, SciPy {scipy.__version__}.", "",

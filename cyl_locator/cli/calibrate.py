@@ -1,7 +1,8 @@
 """cyl-calibrate: calibration tools.
 
-``stereo``: the stereo rig from board views; ``handeye``: the eye-in-hand calibration from robot and board
-poses; ``collect``: hand-eye views over RTDE; ``board``: a printable calibration board.
+``stereo``: the stereo rig from board views; ``laser``: the cross laser's light planes from views of a flat
+surface under it; ``handeye``: the eye-in-hand calibration from robot and board poses; ``collect``: hand-eye
+views over RTDE; ``board``: a printable calibration board.
 """
 
 import argparse
@@ -12,6 +13,7 @@ import os
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -48,6 +50,8 @@ from cyl_locator.calibration.stereo_calibration import (
 from cyl_locator.capture.image_messages import to_bgr_or_mono
 from cyl_locator.cli.arguments import EXIT_FAILED, EXIT_OK, EXIT_USAGE, JsonArgumentParser, number
 from cyl_locator.image_io import ImageError, read_image
+from cyl_locator.locate.failure import LocateFailure
+from cyl_locator.locate.laser_calibration import LaserCalibrationError, fit_laser_planes, view_lines
 from cyl_locator.paths import config_file
 from cyl_locator.robot.poses import from_pose_vector, quaternion_xyzw, rotation_vector, to_pose_vector
 from cyl_locator.yaml_io import YamlError, read_yaml
@@ -87,6 +91,17 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--drop-outliers", action="store_true",
                     help="drop views whose RMS is over 3x the median and solve again")
     st.add_argument("--out", type=Path, required=True, help="output folder")
+    la = sub.add_parser("laser", help="the cross laser's light planes from stereo views of a flat surface",
+                        description="A flat surface (a board's back, the table, a wall) under the laser at two or "
+                        "more distances at least 20 mm apart (tilts help), one stereo pair each: each stripe's 3-D "
+                        "line by the spatial-line stereo match, each laser line's plane fitted to its lines. Writes "
+                        "DIR/stereo.yaml, the --calib file with laser_planes added; prints one JSON summary.")
+    la_src = la.add_mutually_exclusive_group(required=True)
+    la_src.add_argument("--left", help="glob of the left images (paired with --right by sorted order)")
+    la_src.add_argument("--pairs", type=Path, help="folder with left* and right* images (paired by sorted order)")
+    la.add_argument("--right", help="glob of the right images")
+    la.add_argument("--calib", type=Path, required=True, help="the rig's stereo.yaml (cyl-calibrate stereo)")
+    la.add_argument("--out", type=Path, required=True, help="output folder")
     he = sub.add_parser("handeye", help="eye-in-hand calibration: tcp_T_camera from robot and board poses",
                         description="Solve AX = XB with every OpenCV method (Tsai, Park, Horaud, Andreff, Daniilidis), "
                         "rank them by the consistency of the board's pose in the base frame, optionally refine the "
@@ -344,6 +359,38 @@ def _stereo(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _laser(args: argparse.Namespace) -> int:
+    try:
+        rig = load_stereo_yaml(args.calib)
+        files = _image_pairs(args)
+        views, skipped = [], []
+        for k, (left, right) in enumerate(files):
+            try:
+                images = read_image(left), read_image(right)
+            except ImageError as err:
+                raise LaserCalibrationError(str(err)) from None
+            try:
+                views.append(view_lines(rig, *images))
+            except LocateFailure as err:  # no cross on a flat surface in this pair: said, not fatal
+                skipped.append({"pair": left.name, "reason": str(err)})
+            print(f"\rcyl-calibrate: view {k + 1}/{len(files)}", end="", file=sys.stderr, flush=True)
+        print(file=sys.stderr)
+        planes = fit_laser_planes(views)
+    except (LaserCalibrationError, StereoCalibrationError, CalibrationError) as err:
+        _emit({"ok": False, "error": str(err)})
+        return EXIT_FAILED
+    args.out.mkdir(parents=True, exist_ok=True)
+    depths = [v.depth for v in views]
+    save_stereo_yaml(replace(rig, laser_planes=planes), args.out / "stereo.yaml",
+                     meta={"laser_planes_method": f"cyl-calibrate laser ({len(views)} views of a flat surface, "
+                           f"{min(depths):.3f}-{max(depths):.3f} m)"})
+    angle = float(np.degrees(np.arccos(min(1.0, abs(float(planes[0].normal @ planes[1].normal))))))
+    _emit({"ok": True, "pairs_used": len(views), "pairs_skipped": skipped,
+           "depth_range_m": [min(depths), max(depths)], "laser_planes": [p.to_dict() for p in planes],
+           "plane_angle_deg": angle, "out": str(args.out)})
+    return EXIT_OK
+
+
 def _collect(args: argparse.Namespace) -> int:
     from sensor_msgs.msg import Image  # noqa: PLC0415 (ROS only for this subcommand)
     from std_srvs.srv import Trigger  # noqa: PLC0415
@@ -447,7 +494,8 @@ def main(argv: list[str] | None = None) -> int:
     if problem:
         _emit({"ok": False, "error": problem})
         return EXIT_USAGE
-    return {"stereo": _stereo, "handeye": _handeye, "collect": _collect, "board": _print_board}[args.command](args)
+    return {"stereo": _stereo, "laser": _laser, "handeye": _handeye, "collect": _collect,
+            "board": _print_board}[args.command](args)
 
 
 if __name__ == "__main__":

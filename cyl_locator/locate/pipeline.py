@@ -483,8 +483,8 @@ def _lap(start: float, stages: dict[str, float] | None = None) -> float:
     return 1000 * (time.perf_counter() - start) - (sum(stages.values()) if stages else 0.0)
 
 
-def _prepare(rig: StereoRig, left: np.ndarray, right: np.ndarray, cfg: LocatorConfig,
-             quality: dict) -> dict[str, np.ndarray]:
+def prepare_images(rig: StereoRig, left: np.ndarray, right: np.ndarray, cfg: LocatorConfig,
+                   quality: dict) -> dict[str, np.ndarray]:
     """8-bit grey images of the right size, not saturated beyond ``max_saturated_fraction``."""
     depth = bit_depth(left, right)
     quality["image_bits"] = depth
@@ -519,7 +519,7 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
     stages: dict[str, float] = {}
     debug["stage_ms"] = quality["stage_ms"] = stages
     try:
-        images = _prepare(rig, left, right, cfg, quality)
+        images = prepare_images(rig, left, right, cfg, quality)
         stages["checks"] = _lap(start)
         cross = find_cross(rig, images, cfg)
         stripes = cross.stripes
