@@ -76,23 +76,15 @@ def _samples_on(rig: StereoRig, own: Candidate, side: str, other_plane: np.ndarr
     return points[np.isfinite(t) & (t > 0)]
 
 
-def _coplanar(a: Line3D, b: Line3D, gate_m: float) -> bool:
-    """Whether two lines may lie in one plane: their skew distance within ``gate_m`` (nearly parallel: yes)."""
-    normal = np.cross(a.direction, b.direction)
-    sine = float(np.linalg.norm(normal))
-    return sine < 0.05 or abs(float((b.point - a.point) @ normal)) <= gate_m * sine
-
-
 def background_planes(rig: StereoRig, found: dict[str, list[Candidate]], chosen: dict[str, list[Candidate]],
                       lines3: list[Line3D], plane: FacePlane, min_depth_m: float, tolerance_m: float,
-                      min_points: int = 20, gate_m: float = 0.005) -> list[LaserPlane | None]:
+                      min_points: int = 20) -> list[LaserPlane | None]:
     """Each stripe's plane from its face line and its continuation behind the face (None where not seen).
 
     The continuation is any pair of left and right candidates (other image lines than the face stripes')
     whose 3-D line lies at least ``min_depth_m`` behind the face and within ``tolerance_m`` (RMS) of one
     plane with the face line, its samples from both cameras on it; of several, the one with the most
-    samples, and with it the others in the same plane. Pairs whose 3-D line passes farther than ``gate_m``
-    from the face line are not tried.
+    samples, and with it the others in the same plane.
     """
     planes = {side: [backprojected_plane(rig, side, c.line.homogeneous) for c in found[side]] for side in SIDES}
     pixel = {side: 1.0 / float(rig.camera(side).K[0, 0]) for side in SIDES}
@@ -104,20 +96,16 @@ def background_planes(rig: StereoRig, found: dict[str, list[Candidate]], chosen:
             left, right = found["left"][a], found["right"][b]
             if abs(left.line.direction @ right.line.direction) < 0.9:
                 continue
-            m = intersect_planes(planes["left"][a], planes["right"][b])
-            near = [k for k, line in enumerate(lines3) if _coplanar(line, m, gate_m)]
-            if not near or not np.all(np.isfinite(m.point)):
+            if not np.all(np.isfinite(intersect_planes(planes["left"][a], planes["right"][b]).point)):
                 continue
             pts = np.concatenate([_samples_on(rig, left, "left", planes["right"][b]),
                                   _samples_on(rig, right, "right", planes["left"][a])])
             if len(pts) >= min_points and np.median(plane.distance(pts)) <= -min_depth_m:
-                behind.append((near, pts))
+                behind.append(pts)
     out: list[LaserPlane | None] = []
-    for k, line in enumerate(lines3):
+    for line in lines3:
         options = []
-        for near, pts in behind:
-            if k not in near:
-                continue
+        for pts in behind:
             fitted = plane_through_line(line, pts)
             if fitted.residual_m <= tolerance_m:
                 options.append((len(pts), fitted, pts))
