@@ -217,6 +217,9 @@ def test_diagnostics_report_rate_success_and_skew_gap(cell):
     # the laser-off and no-part tests before may have left mostly failures in the history
     assert status.level == DiagnosticStatus.OK or status.message.startswith("most measurements fail")
     assert {"rate_hz", "success_ratio", "latency_ms_median", "last_error", "dropped_unpaired"} <= set(values)
+    # each accepted measurement's two face lines refine the light planes; one pose spans no depth: not used
+    lines = json.loads(values["light_planes_online_lines"])
+    assert len(lines) == 2 and lines[0] == lines[1] and values["light_planes_online_ready"] == "0", values
 
 
 def test_locator_survives_a_driver_restart(cell):

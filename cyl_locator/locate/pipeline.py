@@ -177,6 +177,7 @@ class LaserCircle:
     traces: list[Trace]
     light: list[LightPlane | None]
     points: EdgePoints | None = None
+    segments: list[np.ndarray] = field(default_factory=list)  # each stripe's face line: its run ends (2, 3)
 
 
 def _face_segments(lines3: list[Line3D], edges: np.ndarray) -> list[np.ndarray]:
@@ -243,7 +244,8 @@ def _laser_circle(rig: StereoRig, images: dict[str, np.ndarray], cross: Cross, s
         found = trace_ends(images[side], rig, side, ends, cfg.end_reach_m * f / depth, inside_px=cfg.end_inside_px,
                            min_height_dn=0.5 * cfg.min_stripe_height_dn, step_px=cfg.end_step_px)
         traces += [Trace(side, k, spec, *traced) for k, (_, spec), traced in zip(keys, ends, found, strict=True)]
-    light = _light_planes(rig, cross, lines3, plane, _face_segments(lines3, edges), online, cfg, quality)
+    segments = _face_segments(lines3, edges)
+    light = _light_planes(rig, cross, lines3, plane, segments, online, cfg, quality)
     quality["light_planes"] = [p.source if p is not None else None for p in light]
     directions = [line.direction for line in lines3]
     pts, extents = profile_points(rig, plane, basis, traces, [p.plane if p else None for p in light], directions,
@@ -252,8 +254,8 @@ def _laser_circle(rig: StereoRig, images: dict[str, np.ndarray], cross: Cross, s
                     max_fillet=cfg.max_fillet_m)
     if fit is not None and np.all(np.isfinite(fit.centre)) and fit.flat_radius > 0:
         sigma = min(fit.sigma, fit.radius)  # an ill-conditioned fit: nothing known beyond the face itself
-        return LaserCircle(fit.centre, fit.radius, sigma, fit.end_points, fit, traces, light, pts)
-    return LaserCircle(centre, run_radius, cfg.unmodelled_sigma_m, edges, None, traces, light, pts)
+        return LaserCircle(fit.centre, fit.radius, sigma, fit.end_points, fit, traces, light, pts, segments)
+    return LaserCircle(centre, run_radius, cfg.unmodelled_sigma_m, edges, None, traces, light, pts, segments)
 
 
 def _match_part(cfg: LocatorConfig, part: str | None, radius: float) -> tuple[str | None, str]:

@@ -7,12 +7,16 @@ measurement, failures included) and the same typed as ``~/measurement`` (cyl_loc
 FaceMeasurement), ``~/debug_image`` (overlay, when subscribed), ``~/markers`` (RViz) and ``/diagnostics``.
 Service ``~/measure`` (std_srvs/Trigger, the JSON in ``message``) measures on a pair captured after the
 request; ``~/measure_face`` (cyl_locator_interfaces/Measure) does the same, typed.
-The pipeline runs on a worker thread, so services and subscriptions stay responsive.
+The pipeline runs on a worker thread, so services and subscriptions stay responsive. Each accepted
+measurement (score 0.5 or more) adds its two face lines to the light planes refined online; once they are
+ready they are the locator's planes where the calibration has none, their state is in ``/diagnostics``
+(``light_planes_online_*``), and a changed calibration drops them.
 """
 
 import json
 import math
 import statistics
+import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -27,7 +31,9 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Header, String
 from visualization_msgs.msg import MarkerArray
 
+from cyl_locator.calibration import StereoRig
 from cyl_locator.locate.config import LocatorConfig, load_part_models
+from cyl_locator.locate.light_planes import OnlineLightPlanes
 from cyl_locator.locate.overlay import draw
 from cyl_locator.locate.pipeline import LocateResult, locate
 from cyl_locator.nodes.image_encoding import array_to_image
@@ -40,6 +46,7 @@ from cyl_locator.nodes.typed import face_measurement
 from cyl_locator.parameter_spec import Param
 
 HISTORY = 50  # measurements the diagnostics statistics run over
+ONLINE_MIN_SCORE = 0.5  # a measurement scored this well adds its face lines to the online light planes
 
 
 def parameter_table() -> tuple[Param, ...]:
@@ -83,6 +90,8 @@ class Locator(MeasuringNode):
         if self.p["part"] and self.p["part"] not in parts:
             raise ValueError(f"part {self.p['part']!r} is not in the part table ({', '.join(parts)})")
         self.history = History()
+        self.online = OnlineLightPlanes()  # the light planes refined from accepted measurements
+        self._online_lock = threading.Lock()
         self.pose_pub = self.create_publisher(PoseStamped, "~/pose", 10)
         self.result_pub = self.create_publisher(String, "~/result", 10)
         self.debug_pub = self.create_publisher(Image, "~/debug_image", 2)
@@ -98,12 +107,18 @@ class Locator(MeasuringNode):
         if images is None:
             result = LocateResult(ok=False, error=error)
         else:
-            result = locate(self.rig, images[0], images[1], self.cfg, part=self.p["part"] or None)
+            with self._online_lock:
+                online = self.online.planes()
+            result = locate(self.rig, images[0], images[1], self.cfg, part=self.p["part"] or None,
+                            light_planes=online)
         reply = result.to_json()
         if result.ok:
             problem = self._doubt(result)
             if problem:
                 reply = {"ok": False, "error": problem, "quality": reply["quality"], "time_ms": reply["time_ms"]}
+            elif result.quality["score"] >= ONLINE_MIN_SCORE:
+                with self._online_lock:
+                    self.online.add(result.debug["laser"].segments)
         reply.update(stamped(header))
         self._record(reply, result, (time.time_ns() - stamp_ns(header.stamp)) / 1e6)
         if reply["ok"]:
@@ -114,6 +129,12 @@ class Locator(MeasuringNode):
         if images is not None and self.p["publish_debug_image"] and self.debug_pub.get_subscription_count():
             self.debug_pub.publish(array_to_image(draw(self.rig, images[0], images[1], result), header=header))
         return reply
+
+    def use_rig(self, rig: StereoRig) -> None:
+        """A changed calibration: the light planes refined under the old one are dropped."""
+        super().use_rig(rig)
+        with self._online_lock:
+            self.online.reset()
 
     @staticmethod
     def _measure_reply(response: Measure.Response, reply: dict | None, reason: str) -> None:
@@ -162,6 +183,11 @@ class Locator(MeasuringNode):
             "dropped_unpaired": pairs.pairer.dropped["unpaired"], "dropped_busy": pairs.busy_drops,
             "undecodable": self.undecodable, "last_error": self.last_error,
         }
+        with self._online_lock:
+            online = self.online.state()
+        values.update({"light_planes_online_lines": online["lines"], "light_planes_online_ready": online["ready"],
+                       "light_planes_online_residual_m": online["residual_m"],
+                       "light_planes_online_rejected": online["rejected"]})
         if gap > self.p["skew_gap_warn_m"]:
             return (DiagnosticStatus.WARN, f"stripe lines {1000 * gap:.3f} mm apart (median): check the stereo "
                     "calibration", values)
