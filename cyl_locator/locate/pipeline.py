@@ -334,7 +334,8 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
         count = sum(len(s.pixels) for s in samples)
         quality["rim_samples"] = int(count)
         quality["rim_paired_samples"] = sum(int(s.paired.sum()) for s in samples)
-        if count < cfg.min_rim_samples:
+        # the first pass's samples are all paired (agreed by both images): half as many suffice to go on
+        if count < (cfg.min_rim_samples // 2 if k == 0 else cfg.min_rim_samples):
             out.refused = f"edge points missing: only {count} rim samples found in both images"
             return out
         last = k == len(cfg.rim_azimuths) - 1  # earlier passes bring the centre and the radius closer
