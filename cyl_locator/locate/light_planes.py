@@ -4,8 +4,9 @@ Each laser line is a plane fixed to the rig; a stripe's 3-D line on the face lie
 known, in this order of preference, from:
 
 - ``calibration``: the rig's ``laser_planes`` (``cyl-calibrate laser``), when the face line lies in one;
-- ``online``: the planes refined from accepted measurements (:class:`OnlineLightPlanes`);
-- ``frame``: the stripe's 3-D line on the face and its continuation on the background, both in it.
+- ``frame``: the stripe's 3-D line on the face and its continuation on the background, both in it;
+- ``online``: the planes refined from accepted measurements (:class:`OnlineLightPlanes`), where the frame
+  shows no continuation (a measurement depends on its own pair where it can: a replay gives the same).
 
 A calibrated or online plane the face line does not lie in (the laser was moved) is not used. Frames:
 left camera optical frame, metres.
@@ -21,7 +22,7 @@ from cyl_locator.calibration.rig import SIDES
 from cyl_locator.locate.cross import Candidate, same_image_line
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, intersect_planes
 
-SOURCES = ("calibration", "online", "frame")
+SOURCES = ("calibration", "frame", "online")
 
 
 @dataclass(frozen=True)

@@ -191,25 +191,26 @@ def _face_segments(lines3: list[Line3D], edges: np.ndarray) -> list[np.ndarray]:
 
 def _light_planes(rig: StereoRig, cross: Cross, lines3: list[Line3D], plane: FacePlane, segments: list[np.ndarray],
                   online: tuple[LaserPlane, ...], cfg: LocatorConfig, quality: dict) -> list[LightPlane | None]:
-    """Each stripe's light plane from the calibration, the online estimate or this frame's background lines.
+    """Each stripe's light plane from the calibration, this frame's background lines or the online estimate.
 
     A calibrated plane the face line does not lie in (within ``light_plane_tolerance_m``) is flagged: the
-    laser moved since it was calibrated.
+    laser moved since it was calibrated. The online estimate only fills in where the frame shows no
+    background continuation: a measurement depends on its own pair, not on the ones before, where it can.
     """
     out: list[LightPlane | None] = [None] * len(lines3)
-    for source, given in (("calibration", rig.laser_planes), ("online", online)):
-        if not given:
-            continue
-        for i, p in enumerate(assign(given, segments, cfg.light_plane_tolerance_m)):
-            if out[i] is None and p is not None:
-                out[i] = LightPlane(p, source)
-        if source == "calibration" and any(p is None for p in out):
+    if rig.laser_planes:
+        out = [LightPlane(p, "calibration") if p is not None else None
+               for p in assign(rig.laser_planes, segments, cfg.light_plane_tolerance_m)]
+        if any(p is None for p in out):
             quality["light_plane_calibration_off"] = True
     if any(p is None for p in out):
         frame = background_planes(rig, cross.candidates, cross.chosen, lines3, plane, cfg.background_min_depth_m,
                                   cfg.light_plane_tolerance_m)
         out = [p if p is not None else (LightPlane(f, "frame") if f is not None else None)
                for p, f in zip(out, frame, strict=True)]
+    if online and any(p is None for p in out):
+        out = [p if p is not None else (LightPlane(o, "online") if o is not None else None)
+               for p, o in zip(out, assign(online, segments, cfg.light_plane_tolerance_m), strict=True)]
     return out
 
 

@@ -9,7 +9,7 @@ Service ``~/measure`` (std_srvs/Trigger, the JSON in ``message``) measures on a 
 request; ``~/measure_face`` (cyl_locator_interfaces/Measure) does the same, typed.
 The pipeline runs on a worker thread, so services and subscriptions stay responsive. Each accepted
 measurement (score 0.5 or more) adds its two face lines to the light planes refined online; once they are
-ready they are the locator's planes where the calibration has none, their state is in ``/diagnostics``
+ready they serve where neither the calibration nor the pair itself gives a plane, their state is in ``/diagnostics``
 (``light_planes_online_*``), and a changed calibration drops them.
 """
 
