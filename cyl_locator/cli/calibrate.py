@@ -68,6 +68,14 @@ def _board_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dictionary", default="DICT_5X5_100", help="ChArUco marker dictionary (OpenCV name)")
 
 
+def _pair_options(parser: argparse.ArgumentParser) -> None:
+    """Where a subcommand's stereo pairs are: --left/--right globs or a --pairs folder (read by _image_pairs)."""
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument("--left", help="glob of the left images (paired with --right by sorted order)")
+    src.add_argument("--pairs", type=Path, help="folder with left* and right* images (paired by sorted order)")
+    parser.add_argument("--right", help="glob of the right images")
+
+
 def _board(args: argparse.Namespace) -> Board:
     return make_board(args.board, args.pattern, args.square_size, args.marker_size, args.dictionary)
 
@@ -80,10 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Zhang's method through OpenCV: sub-pixel corners, per-camera intrinsics, then the "
                         "stereo extrinsics. Writes DIR/stereo.yaml, DIR/left.yaml + right.yaml (ROS camera_info), "
                         "DIR/report.png and DIR/report.json; prints one JSON summary.")
-    src = st.add_mutually_exclusive_group(required=True)
-    src.add_argument("--left", help="glob of the left images (paired with --right by sorted order)")
-    src.add_argument("--pairs", type=Path, help="folder with left* and right* images (paired by sorted order)")
-    st.add_argument("--right", help="glob of the right images")
+    _pair_options(st)
     _board_options(st)
     st.add_argument("--model", choices=("plumb_bob", "rational_polynomial"), default="plumb_bob")
     st.add_argument("--fix-intrinsics", nargs=2, type=Path, metavar=("LEFT_YAML", "RIGHT_YAML"),
@@ -96,10 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "more distances at least 20 mm apart (tilts help), one stereo pair each: each stripe's 3-D "
                         "line by the spatial-line stereo match, each laser line's plane fitted to its lines. Writes "
                         "DIR/stereo.yaml, the --calib file with laser_planes added; prints one JSON summary.")
-    la_src = la.add_mutually_exclusive_group(required=True)
-    la_src.add_argument("--left", help="glob of the left images (paired with --right by sorted order)")
-    la_src.add_argument("--pairs", type=Path, help="folder with left* and right* images (paired by sorted order)")
-    la.add_argument("--right", help="glob of the right images")
+    _pair_options(la)
     la.add_argument("--calib", type=Path, required=True, help="the rig's stereo.yaml (cyl-calibrate stereo)")
     la.add_argument("--out", type=Path, required=True, help="output folder")
     he = sub.add_parser("handeye", help="eye-in-hand calibration: tcp_T_camera from robot and board poses",

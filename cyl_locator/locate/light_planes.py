@@ -53,11 +53,6 @@ def plane_through_line(line: Line3D, points: np.ndarray, weights: np.ndarray | N
     return plane_from_normal(normal, line.point, rms, len(ab))
 
 
-def contains(plane: LaserPlane, points: np.ndarray, tolerance_m: float) -> bool:
-    """Whether all ``points`` (a face line's ends, say) lie within ``tolerance_m`` of the plane."""
-    return bool(np.all(np.abs(plane.signed_distance(points)) <= tolerance_m))
-
-
 def assign(planes: tuple[LaserPlane, ...], segments: list[np.ndarray], tolerance_m: float) -> list[LaserPlane | None]:
     """For each face line (its two end points, (2, 3)) the given plane it lies in, or None."""
     out = []
