@@ -57,14 +57,13 @@ def plane_from_normal(normal: np.ndarray, point: np.ndarray, residual: float = 0
     return LaserPlane(n, d, float(residual), int(points))
 
 
-def fit_plane(points: np.ndarray, weights: np.ndarray | None = None) -> LaserPlane:
+def fit_plane(points: np.ndarray) -> LaserPlane:
     """Least-squares plane (total least squares) through points (N, 3), N ≥ 3; its RMS residual."""
-    w = np.ones(len(points)) if weights is None else np.asarray(weights, dtype=float)
-    centre = (w[:, None] * points).sum(axis=0) / w.sum()
+    centre = points.mean(axis=0)
     d = points - centre
-    _, vecs = np.linalg.eigh((w[:, None] * d).T @ d)
+    _, vecs = np.linalg.eigh(d.T @ d)
     normal = vecs[:, 0]
-    rms = float(np.sqrt((w * (d @ normal) ** 2).sum() / w.sum()))
+    rms = float(np.sqrt(np.mean((d @ normal) ** 2)))
     return plane_from_normal(normal, centre, rms, len(points))
 
 

@@ -21,6 +21,7 @@ from scipy.special import erfc
 from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.laser_planes import LaserPlane
 from cyl_locator.calibration.rig import SIDES
+from cyl_locator.locate.circle import robust_scale
 from cyl_locator.locate.lines import Line2D
 from cyl_locator.locate.spatial import FacePlane
 from cyl_locator.locate.stripes import sample_along
@@ -332,9 +333,9 @@ def profile_points(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: 
                    min_cos: float = 0.03, keep_fraction: float = 0.25) -> tuple[EdgePoints, list[Extent]]:
     """Each trace's pixels as 3-D points on its stripe's light plane (each camera alone), cut where they leave the part.
 
-    ``light[i]`` is stripe i's light plane (None: not known); the ends of a stripe that not both cameras
-    profile on its light plane are triangulated by stereo too, left and right traces matched along
-    epipolar lines. ``directions[i]`` is the 3-D direction of its face line. Only
+    ``light[i]`` is stripe i's light plane (None: not known); every end is also triangulated by stereo,
+    its left and right traces matched along epipolar lines (camera 2). ``directions[i]`` is the 3-D
+    direction of its face line. Only
     the samples that keep ``keep_fraction`` of the stripe's level in the run (its ``inside`` first samples)
     count (traced every ``step_px``). A ray within ``min_cos`` of the plane (the camera nearly in it) gives
     nothing; the others are weighted by how steeply they cross it. The profile is cut at a jump of
@@ -355,7 +356,6 @@ def profile_points(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: 
         weight.append(wts)
 
     trimmed = []
-    profiled = [set() for _ in directions]  # the cameras that gave each stripe a light-plane profile
     for k, tr in enumerate(traces):
         n = _kept(tr, inside, keep_fraction)
         trimmed.append(replace(tr, pixels=tr.pixels[:n], strength=tr.strength[:n]))
@@ -375,7 +375,6 @@ def profile_points(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: 
             if m == 0:
                 continue
             add(X[:m], k, tr, cam, np.clip((cos[:m] / 0.15) ** 2, 0.05, 1.0))
-            profiled[tr.stripe].add(cam)
             if m < n:  # the profile left the part before the stripe faded: it ends there
                 rays, cos = rays[:m], cos[:m]
         # where the stripe ends: on its light plane when the camera sees that well, else on the face plane (a
@@ -491,7 +490,7 @@ def _stereo_weighted(pts: EdgePoints, centre: np.ndarray, flat_radius: float, in
     for cam in np.unique(pts.camera):
         h = pts.h[flat & (pts.camera == cam)]
         if len(h) >= min_flat:
-            noise[int(cam)] = max(1.4826 * float(np.median(np.abs(h - np.median(h)))), 1e-6)
+            noise[int(cam)] = max(robust_scale(h), 1e-6)
     if len(noise) < 2 or 2 not in noise:
         return pts
     factor = min(max((min(noise.values()) / noise[2]) ** 2, min_weight), 1.0)
@@ -552,7 +551,7 @@ def bent_ends(pts: EdgePoints, centre: np.ndarray, flat_radius: float, min_drop_
         flat, beyond = m & (r < flat_radius - 0.001), m & (r >= flat_radius - 0.001)
         if np.count_nonzero(beyond) < 2:
             continue
-        noise = 1.4826 * float(np.median(np.abs(pts.h[flat] - np.median(pts.h[flat])))) if flat.sum() >= 3 else 0.0
+        noise = robust_scale(pts.h[flat]) if flat.sum() >= 3 else 0.0
         if np.sort(pts.h[beyond])[1] < -max(min_drop_m, noise_factor * noise):
             count += 1
     return count
@@ -671,7 +670,7 @@ def _solve(params: np.ndarray, active: np.ndarray, pts: EdgePoints, extents: lis
         res, jac = _residuals(params, pts, extents, has_bore)
         n_pts = len(pts.h)
         if it < 3 and not fixed_scale:
-            scale = max(1.4826 * float(np.median(np.abs(res[:n_pts] - np.median(res[:n_pts])))), 2e-5)
+            scale = max(robust_scale(res[:n_pts]), 2e-5)
         weights = np.minimum(1.0, 2.5 * scale / np.maximum(np.abs(res), 1e-15))
         weights[:n_pts] *= pts.weight
         weights[n_pts:] = 10.0 * (np.abs(res[n_pts:]) > 0)

@@ -16,7 +16,7 @@ from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.cross import find_cross, match_stripes
 from cyl_locator.locate.failure import LocateFailure
 from cyl_locator.locate.pipeline import prepare_images
-from cyl_locator.locate.spatial import backprojected_plane
+from cyl_locator.locate.spatial import backprojected_plane, rays_on_plane
 
 
 class LaserCalibrationError(ValueError):
@@ -44,15 +44,10 @@ def view_lines(rig: StereoRig, left: np.ndarray, right: np.ndarray, cfg: Locator
     _, plane = match_stripes(rig, stripes["left"], stripes["right"])
     if plane.skew_gap > max_skew_gap_m:
         raise LocateFailure(f"the two stripes pass {1000 * plane.skew_gap:.2f} mm apart: not one flat surface")
-    origin = rig.camera_centre("left")
     out = []
     for left_stripe, right_stripe in zip(stripes["left"], stripes["right"], strict=True):
-        other = backprojected_plane(rig, "right", right_stripe.line.homogeneous)
-        _, rays = rig.rays("left", left_stripe.pixels)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = -(other[:3] @ origin + other[3]) / (rays @ other[:3])
-        keep = np.isfinite(t) & (t > 0)
-        out.append(origin + t[keep, None] * rays[keep])
+        origin, rays = rig.rays("left", left_stripe.pixels)
+        out.append(rays_on_plane(backprojected_plane(rig, "right", right_stripe.line.homogeneous), origin, rays))
     return LaserView(lines=(out[0], out[1]), depth=float(plane.point[2]))
 
 

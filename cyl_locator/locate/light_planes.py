@@ -20,7 +20,7 @@ from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.laser_planes import LaserPlane, fit_plane, plane_from_normal
 from cyl_locator.calibration.rig import SIDES
 from cyl_locator.locate.cross import Candidate, same_image_line
-from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, intersect_planes
+from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, intersect_planes, rays_on_plane
 
 SOURCES = ("calibration", "frame", "online")
 
@@ -33,7 +33,7 @@ class LightPlane:
     source: str
 
 
-def plane_through_line(line: Line3D, points: np.ndarray, weights: np.ndarray | None = None) -> LaserPlane:
+def plane_through_line(line: Line3D, points: np.ndarray) -> LaserPlane:
     """The plane containing ``line`` that fits ``points`` (N, 3) best (least squares); residual = their RMS.
 
     Only the points' offsets across the line count: the normal is the direction normal to the line in
@@ -46,10 +46,9 @@ def plane_through_line(line: Line3D, points: np.ndarray, weights: np.ndarray | N
     e2 = np.cross(d, e1)
     rel = np.asarray(points, dtype=float) - line.point
     ab = np.stack([rel @ e1, rel @ e2], axis=1)
-    w = np.ones(len(ab)) if weights is None else weights
-    _, vecs = np.linalg.eigh((w[:, None] * ab).T @ ab)
+    _, vecs = np.linalg.eigh(ab.T @ ab)
     normal = vecs[0, 0] * e1 + vecs[1, 0] * e2
-    rms = float(np.sqrt((w * (ab @ vecs[:, 0]) ** 2).sum() / w.sum()))
+    rms = float(np.sqrt(np.mean((ab @ vecs[:, 0]) ** 2)))
     return plane_from_normal(normal, line.point, rms, len(ab))
 
 
@@ -61,15 +60,6 @@ def assign(planes: tuple[LaserPlane, ...], segments: list[np.ndarray], tolerance
         best = min(fits, key=lambda f: f[0], default=(np.inf, None))
         out.append(best[1] if best[0] <= tolerance_m else None)
     return out
-
-
-def _samples_on(rig: StereoRig, own: Candidate, side: str, other_plane: np.ndarray) -> np.ndarray:
-    """3-D points (N, 3) of a candidate's samples on the line it makes with the other camera's plane."""
-    origin = rig.camera_centre(side)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = -(other_plane[:3] @ origin + other_plane[3]) / (own.rays @ other_plane[:3])
-    points = origin + t[:, None] * own.rays
-    return points[np.isfinite(t) & (t > 0)]
 
 
 def background_planes(rig: StereoRig, found: dict[str, list[Candidate]], chosen: dict[str, list[Candidate]],
@@ -94,8 +84,9 @@ def background_planes(rig: StereoRig, found: dict[str, list[Candidate]], chosen:
                 continue
             if not np.all(np.isfinite(intersect_planes(planes["left"][a], planes["right"][b]).point)):
                 continue
-            pts = np.concatenate([_samples_on(rig, left, "left", planes["right"][b]),
-                                  _samples_on(rig, right, "right", planes["left"][a])])
+            # each camera's samples on the line they make with the other camera's plane
+            pts = np.concatenate([rays_on_plane(planes["right"][b], rig.camera_centre("left"), left.rays),
+                                  rays_on_plane(planes["left"][a], rig.camera_centre("right"), right.rays)])
             if len(pts) >= min_points and np.median(plane.distance(pts)) <= -min_depth_m:
                 behind.append(pts)
     out: list[LaserPlane | None] = []

@@ -197,20 +197,20 @@ def _light_planes(rig: StereoRig, cross: Cross, lines3: list[Line3D], plane: Fac
     laser moved since it was calibrated. The online estimate only fills in where the frame shows no
     background continuation: a measurement depends on its own pair, not on the ones before, where it can.
     """
+    def fill(out: list[LightPlane | None], found: list[LaserPlane | None], source: str) -> list[LightPlane | None]:
+        return [p if p is not None else (LightPlane(f, source) if f is not None else None)
+                for p, f in zip(out, found, strict=True)]
+
     out: list[LightPlane | None] = [None] * len(lines3)
     if rig.laser_planes:
-        out = [LightPlane(p, "calibration") if p is not None else None
-               for p in assign(rig.laser_planes, segments, cfg.light_plane_tolerance_m)]
+        out = fill(out, assign(rig.laser_planes, segments, cfg.light_plane_tolerance_m), "calibration")
         if any(p is None for p in out):
             quality["light_plane_calibration_off"] = True
     if any(p is None for p in out):
-        frame = background_planes(rig, cross.candidates, cross.chosen, lines3, plane, cfg.background_min_depth_m,
-                                  cfg.light_plane_tolerance_m)
-        out = [p if p is not None else (LightPlane(f, "frame") if f is not None else None)
-               for p, f in zip(out, frame, strict=True)]
+        out = fill(out, background_planes(rig, cross.candidates, cross.chosen, lines3, plane,
+                                          cfg.background_min_depth_m, cfg.light_plane_tolerance_m), "frame")
     if online and any(p is None for p in out):
-        out = [p if p is not None else (LightPlane(o, "online") if o is not None else None)
-               for p, o in zip(out, assign(online, segments, cfg.light_plane_tolerance_m), strict=True)]
+        out = fill(out, assign(online, segments, cfg.light_plane_tolerance_m), "online")
     return out
 
 
@@ -220,8 +220,8 @@ def _laser_circle(rig: StereoRig, images: dict[str, np.ndarray], cross: Cross, s
     """Centre and radius from the stripe ends alone: each end's profile on its light plane, fitted jointly.
 
     Each camera turns its traced stripe pixels into 3-D points on the stripe's light plane, cut where they
-    leave the part; the ends of a stripe whose light plane is not known are triangulated by stereo. When
-    nothing can be fitted, the flat runs' ends (fused over both views) give a free-radius circle whose uncertainty is
+    leave the part, and every end is triangulated by stereo too. When nothing can be fitted, the flat
+    runs' ends (fused over both views) give a free-radius circle whose uncertainty is
     ``unmodelled_sigma_m``: nothing says the runs end at the edge.
     """
     edges = _edge_points(rig, plane, stripes["left"], stripes["right"])
@@ -427,6 +427,8 @@ def _fillet_by_agreement(rig: StereoRig, samples: list, plane: FacePlane, basis:
     """
     fit, points = fitted
     lo, hi = max(model.fillet - span * uncertainty, 0.0), min(model.fillet + span * uncertainty, max_fillet)
+    if hi - lo < 1e-5:
+        return model, fit, points
     fillets = np.linspace(lo, hi, count)
     scores = np.array([_left_right_disagreement(rig, samples, plane, basis, fit.centre, RimModel(model.radius, f))
                        for f in fillets])
@@ -435,8 +437,6 @@ def _fillet_by_agreement(rig: StereoRig, samples: list, plane: FacePlane, basis:
     curvature = a - 2 * b + c
     shift = 0.5 * (a - c) / curvature if curvature > 0 else float(np.argmin(scores) - k)
     best = float(np.interp(k + np.clip(shift, -1.0, 1.0), np.arange(count), fillets))
-    if hi - lo < 1e-5:
-        return model, fit, points
     chosen = RimModel(model.radius, best)
     refit, points, _ = fit_rim(rig, samples, plane, basis, fit.centre, chosen, fit_radius=fit_radius,
                                outer_iterations=2, inliers=inliers)
@@ -510,7 +510,7 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
     """Measure the end face in a stereo pair; ``part`` names the expected part-table entry.
 
     ``light_planes`` are the laser's planes refined online (:class:`OnlineLightPlanes`); the rig's
-    calibrated ones (``rig.laser_planes``) come first.
+    calibrated ones (``rig.laser_planes``) and this pair's own come first.
 
     Without ``part`` the part is the table entry nearest the measured radius, or none. The laser alone
     gives the plane, the normal and a face circle; the rim refines the centre only when its own evidence

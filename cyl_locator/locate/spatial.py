@@ -19,6 +19,17 @@ def backprojected_plane(rig: StereoRig, side: str, line_homogeneous: np.ndarray)
     return plane / np.linalg.norm(plane[:3])
 
 
+def rays_on_plane(plane: np.ndarray, origin: np.ndarray, rays: np.ndarray) -> np.ndarray:
+    """Points (M, 3) where the rays ``origin + t * ray`` (N, 3) meet the plane π, in front (t > 0).
+
+    Rays along the plane (no finite meeting) and those meeting it behind the origin are left out.
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -(plane[:3] @ origin + plane[3]) / (rays @ plane[:3])
+    keep = np.isfinite(t) & (t > 0)
+    return origin + t[keep, None] * rays[keep]
+
+
 @dataclass(frozen=True)
 class Line3D:
     """3-D line ``point + s * direction`` (unit direction) and the angle between the two planes it came from."""
