@@ -41,6 +41,9 @@ from scipy import fft
 from scipy.ndimage import map_coordinates
 
 from cyl_locator.calibration import CameraModel, StereoRig, save_stereo_yaml
+from cyl_locator.sim.family import rotation
+from cyl_locator.sim.scene import unit
+from cyl_locator.sim.truth import circle_crossings
 
 mi.set_variant("scalar_rgb")
 
@@ -65,18 +68,6 @@ LASER_BAND_SIGMAS = 6.0  # a pixel is near a stripe within this many line sigmas
 AMBIENT_SPP_DIVISOR = 4  # the ambient render (smooth, its noise under the sensor's) takes spp / 4 samples
 FAMILY_VERSION = 2  # bumped when a seed's scene or its rendering changes (the cache is keyed on it)
 _FLIP = np.diag([-1.0, -1.0, 1.0])  # OpenCV optical frame -> Mitsuba camera frame (x left, y up)
-
-
-def unit(v: np.ndarray) -> np.ndarray:
-    """``v`` scaled to length 1."""
-    return np.asarray(v, dtype=float) / np.linalg.norm(v)
-
-
-def rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation matrix of ``angle`` (rad) about ``axis`` (Rodrigues)."""
-    k = unit(axis)
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(angle) * kx + (1 - math.cos(angle)) * kx @ kx
 
 
 def frame(z_axis: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
@@ -949,16 +940,6 @@ def expose(design: Design, laser: dict[str, np.ndarray], ambient: dict[str, np.n
 
 
 FRAME_ID = "left_camera_optical_frame"
-
-
-def circle_crossings(point: np.ndarray, direction: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
-    """The two points where a line in the face plane crosses a circle about the face centre (none: (0, 3))."""
-    w = point - centre
-    b = direction @ w
-    disc = b * b - (w @ w - radius**2)
-    if disc < 0:
-        return np.zeros((0, 3))
-    return point + (-b + np.array([-1.0, 1.0]) * math.sqrt(disc))[:, None] * direction
 
 
 def truth(design: Design) -> dict:

@@ -34,7 +34,7 @@ class FamilyScene:
     drawn: dict = field(default_factory=dict)
 
 
-def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+def rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     """Rotation matrix of ``angle`` (rad) about a unit axis (Rodrigues)."""
     k = unit(axis)
     kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
@@ -61,7 +61,7 @@ def random_rig(rng: np.random.Generator) -> tuple[StereoRig, dict]:
     toe_in = np.deg2rad(rng.uniform(0.0, 12.0))
     centre_right = np.array([baseline, rng.uniform(-0.002, 0.002), rng.uniform(-0.004, 0.004)])
     # the right camera turned toward the left one by the toe-in (about its y axis), plus a small misalignment
-    R = _rotation(np.array([0.0, 1.0, 0.0]), toe_in) @ _rotation(rng.normal(size=3), np.deg2rad(rng.uniform(0, 0.8)))
+    R = rotation(np.array([0.0, 1.0, 0.0]), toe_in) @ rotation(rng.normal(size=3), np.deg2rad(rng.uniform(0, 0.8)))
     T = -R @ centre_right
     rig = StereoRig(camera(), camera(), R, T, source="randomised family rig")
     return rig, {"baseline_m": baseline, "focal_px": focal, "toe_in_deg": float(np.degrees(toe_in)), "k1": k1}

@@ -10,7 +10,7 @@ FRAME_ID = "left_camera_optical_frame"
 IN_VIEW_MARGIN_PX = 5.0
 
 
-def _circle_crossings(point: np.ndarray, direction: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
+def circle_crossings(point: np.ndarray, direction: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
     """The two points where a line in the face plane crosses a circle about the face centre."""
     w = point - centre
     b = direction @ w
@@ -35,7 +35,7 @@ def laser_chords(scene: Scene) -> list[float]:
     out = []
     for i in range(2):
         point, direction = plane_trace(scene.laser, i, centre, normal)
-        ends = _circle_crossings(point, direction, centre, scene.part.flat_radius)
+        ends = circle_crossings(point, direction, centre, scene.part.flat_radius)
         out.append(float(np.linalg.norm(ends[1] - ends[0])) if len(ends) else 0.0)
     return out
 
@@ -83,11 +83,11 @@ def ground_truth(scene: Scene, rig: StereoRig) -> dict:
         point, direction = plane_trace(laser, i, centre, normal)
         # the trace point nearest the face centre
         point = point + direction * (direction @ (centre - point))
-        flat = _circle_crossings(point, direction, centre, part.flat_radius)
+        flat = circle_crossings(point, direction, centre, part.flat_radius)
         lit = laser.on and laser.lines[i]
         lines.append({"line": i + 1, "on": lit, "point": point.tolist(), "direction": direction.tolist(),
                       "flat_end_points": flat.tolist(),
-                      "rim_points": _circle_crossings(point, direction, centre, part.radius).tolist()})
+                      "rim_points": circle_crossings(point, direction, centre, part.radius).tolist()})
         if lit:
             edges += flat.tolist()
     record.update({
