@@ -90,6 +90,7 @@ def bad(sim_config, renderer):
     ("laser_off", "no laser found"),
     ("one_line", "one laser line only"),
     ("no_part", "no part"),
+    ("outside_laser_cross", "one laser line only found on the face"),
 ])
 def test_bad_cases_that_must_fail(bad, sim_config, cfg, case, reason):
     _, left, right = bad[case]
@@ -97,7 +98,7 @@ def test_bad_cases_that_must_fail(bad, sim_config, cfg, case, reason):
     assert not result.ok and reason in result.error, result.error
 
 
-@pytest.mark.parametrize("case", ["overexposed", "too_tilted", "partly_out_of_view", "outside_laser_cross"])
+@pytest.mark.parametrize("case", ["overexposed", "too_tilted", "partly_out_of_view"])
 def test_bad_cases_fail_or_are_right_to_a_millimetre(bad, sim_config, cfg, case):
     scene, left, right = bad[case]
     result = locate(sim_config.rig, left, right, cfg)

@@ -1,7 +1,7 @@
 """The locator on stereo pairs no part of this package rendered, one failure class per test.
 
 ``test/data/mitsuba``: path-traced by Mitsuba 3 (bench/mitsuba_family.py: projector laser, rough plastic,
-bores, the rig's distortion, speckle and noise applied afterwards). ``test/data/field``: two pairs of an
+bores, the rig's distortion, speckle and noise applied afterwards). ``test/data/field``: three pairs of an
 independent ray-marching renderer (its own light, speckle, lens and texture models, each family its own rig;
 copied from the shared field pairs with their truth). Bounds: what the locator reaches on them with headroom
 (bench/results/locator.md scores the whole families).
@@ -55,15 +55,25 @@ def test_bright_ambient_light_leaves_the_outline_usable():
     assert radial < 0.1e-3 and abs(result.radius - truth["radius"]) < 0.3e-3, (radial, result.radius)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 28, not met yet: a 24 mm part darker than its background, the long "
-                   "background stripes taken for the cross")
 def test_a_small_part_darker_than_its_background():
-    result, *_ = run(DATA / "mitsuba" / "scene_001")
+    """Mitsuba scene 001: a 24 mm part, its short stripes on the dark face far fainter in sum than the long
+    ones on the background; the cross is the nearest coplanar pair whose stripes are bright per sample."""
+    result, plane, radial, angle, truth = run(DATA / "mitsuba" / "scene_001")
     assert result.ok, result.error
+    # short stripes: the normal is less sure than on a large face
+    assert plane < 0.1e-3 and angle < 0.5 and radial < 0.1e-3 and radial <= 2 * result.quality["centre_sigma_m"]
+    assert abs(result.radius - truth["radius"]) < 0.3e-3
+
+
+def test_a_face_only_one_laser_line_meets_is_refused_as_such():
+    """field_a/good_014: the cross's centre on the rim, its other line on the part's side; no cross on the face
+    (the background's is farther than the stripe on the face), so no answer, and the reason says what to do."""
+    result, *_ = run(DATA / "field" / "field_a" / "good_014")
+    assert not result.ok and "one laser line only found on the face" in result.error, result.error
 
 
 @pytest.mark.xfail(strict=True, reason="issue 28, not met yet: a dark face on a high-contrast checker background, "
-                   "no coplanar pair of stripe lines chosen")
+                   "whose diagonals take the coarse lines: one face stripe of the right image is no candidate")
 def test_a_dark_face_on_a_checker_background():
     result, *_ = run(DATA / "mitsuba" / "scene_004")
     assert result.ok, result.error

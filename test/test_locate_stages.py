@@ -131,7 +131,8 @@ def _candidate_of(rig, side: str, points: np.ndarray):
 
 
 def test_stereo_overlap_is_not_spoilt_by_stray_samples_and_tells_unrelated_stretches(sim_config):
-    """One stripe seen by both cameras covers the same stretch of its 3-D line, stray samples or not."""
+    """One stripe seen by both cameras covers the same stretch of its 3-D line, stray samples or not; the
+    samples' depth is the line's."""
     rig = sim_config.rig
     point, direction = np.array([0.01, -0.005, 0.36]), np.array([0.6, 0.8, 0.0])
     stretch = point + np.linspace(-0.03, 0.03, 40)[:, None] * direction
@@ -144,7 +145,9 @@ def test_stereo_overlap_is_not_spoilt_by_stray_samples_and_tells_unrelated_stret
         planes = (backprojected_plane(rig, "right", rc.line.homogeneous),
                   backprojected_plane(rig, "left", lc.line.homogeneous))
         centres = (rig.camera_centre("left"), rig.camera_centre("right"))
-        return cross._overlap((lc, rc), planes, centres, line, 12.0 / rig.left.K[0, 0])
+        iou, depth = cross._overlap((lc, rc), planes, centres, line, 12.0 / rig.left.K[0, 0])
+        assert abs(depth - point[2]) < 1e-4  # the line runs at one depth
+        return iou
 
     assert overlap(left, right) > 0.8
     elsewhere = _candidate_of(rig, "right", stretch + 0.05 * direction)  # the same line, a stretch further on

@@ -37,7 +37,7 @@ class LocatorConfig:
     candidate_separation_px: float = 2.0    # a second line along a coarse line lies this far from the first
     min_stripe_overlap: float = 0.4         # left and right samples of a stripe cover the same stretch (IoU)
     junction_margin_px: float = 20.0        # both stripes of the cross reach (nearly) to where they cross
-    min_cross_strength: float = 0.1        # the cross is the nearest coplanar pair this strong (of the strongest)
+    min_cross_strength: float = 0.25        # the cross: nearest coplanar pair this bright per sample (of the best)
     same_surface_depth_m: float = 0.005     # ... of the crosses this much farther, the strongest (one face)
     min_epipolar_angle_deg: float = 8.0     # a stripe this close to the epipolar lines (left image): degenerate
     max_skew_gap_m: float = 0.002           # 3-D stripe lines farther apart than this are not one face

@@ -181,8 +181,9 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     of such lines from different candidates, crossing at ``min_cross_angle_deg`` or more in the left
     image and coplanar (gap below ``max_coarse_gap_m``), and whose lines reach the junction in both
     images: pairs sharing two of their four lines are one surface, the strongest standing for it; the
-    cross on the face is the nearest surface whose lines are at least ``min_cross_strength`` of the
-    strongest's (a chance coplanarity of faint lines does not count); of the surfaces within
+    cross on the face is the nearest surface whose lines' mean stripe height is at least
+    ``min_cross_strength`` of the brightest's (a chance coplanarity of faint lines does not count, a small
+    part's short stripes do); of the surfaces within
     ``same_surface_depth_m`` of it (other lines of the same stripes) the one strongest where the cameras
     agree (strength times the lesser overlap). None when no pair is coplanar.
     """
@@ -202,6 +203,7 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     rhs = np.stack([-planes["left"][li, 3], -planes["right"][ri, 3], np.zeros(len(li))], axis=1)
     P = np.linalg.solve(np.stack([n1, n2, D], axis=1), rhs[..., None])[..., 0]  # nearest the left centre
     score = np.array([c.score for c in left])[li] + np.array([c.score for c in right])[ri]
+    count = np.array([len(c.xy) for c in left])[li] + np.array([len(c.xy) for c in right])[ri]
     k, m = np.triu_indices(len(li), 1)
     ok = (li[k] != li[m]) & (ri[k] != ri[m])
     ok &= np.abs(np.einsum("ij,ij->i", dirs[li[k]], dirs[li[m]])) < np.cos(np.deg2rad(cfg.min_cross_angle_deg))
@@ -225,11 +227,12 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     overlap = np.zeros(len(li))
     for row in np.unique(np.concatenate([k[good], m[good]])):
         pair, other = (left[li[row]], right[ri[row]]), (planes["right"][ri[row]], planes["left"][li[row]])
-        overlap[row] = _overlap(pair, other, origins, Line3D(P[row], D[row], 0.0), bin_angle)
+        overlap[row], _ = _overlap(pair, other, origins, Line3D(P[row], D[row], 0.0), bin_angle)
     good &= np.minimum(overlap[k], overlap[m]) >= cfg.min_stripe_overlap
     if not np.any(good):
         return None
     k, m, depth, strength = k[good], m[good], depth[good], score[k[good]] + score[m[good]]
+    height = strength / (count[k] + count[m])  # mean stripe height (DN): a small part's stripes are short, not faint
     agreement = np.minimum(overlap[k], overlap[m])
     # combinations sharing two of their four lines are variants of one surface: its strongest stands for it
     groups: list[tuple[int, set]] = []  # (representative combination, its lines)
@@ -238,7 +241,7 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
         if not any(len(lines & members) >= 2 for _, members in groups):
             groups.append((int(c), lines))
     reps = np.array([c for c, _ in groups])
-    strong = reps[strength[reps] >= cfg.min_cross_strength * strength.max()]
+    strong = reps[height[reps] >= cfg.min_cross_strength * height[reps].max()]
     # the nearest surface; of its variants (other lines of the same stripes, a few mm at most from it) the
     # strongest where both cameras agree: a line with samples beyond the face in one image agrees less
     near = strong[depth[strong] <= depth[strong].min() + cfg.same_surface_depth_m]
@@ -248,13 +251,14 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
 
 
 def _overlap(pair: tuple[Candidate, Candidate], other_planes: tuple[np.ndarray, np.ndarray],
-             origins: tuple[np.ndarray, np.ndarray], line: Line3D, bin_angle: float) -> float:
-    """How much the left and right samples of one 3-D stripe line cover the same stretch of it (IoU).
+             origins: tuple[np.ndarray, np.ndarray], line: Line3D, bin_angle: float) -> tuple[float, float]:
+    """How much the left and right samples of a 3-D stripe line cover the same stretch of it; their depth.
 
-    Each camera's samples are put on the 3-D line (their rays meet the other camera's back-projected
-    plane, ``other_planes`` in the order of ``pair``) and binned at ``bin_angle`` (radians) times their
-    median depth; one stripe seen by both cameras fills the same bins, unrelated lines do not. A few stray
-    samples far along the line add a bin each, not the stretch up to them.
+    The overlap is an IoU, the depth (m) the samples' median. Each camera's samples are put on the 3-D line
+    (their rays meet the other camera's back-projected plane, ``other_planes`` in the order of ``pair``) and
+    binned at ``bin_angle`` (radians) times their median depth; one stripe seen by both cameras fills the
+    same bins, unrelated lines do not. A few stray samples far along the line add a bin each, not the
+    stretch up to them.
     """
     positions, depths = [], []
     for own, plane, origin in zip(pair, other_planes, origins, strict=True):
@@ -263,13 +267,48 @@ def _overlap(pair: tuple[Candidate, Candidate], other_planes: tuple[np.ndarray, 
         pos = (origin - line.point) @ line.direction + t * (own.rays @ line.direction)
         ok = np.isfinite(pos) & (t > 0)
         if ok.sum() < 2:
-            return 0.0
+            return 0.0, np.inf
         positions.append(pos[ok])
         depths.append(origin[2] + t[ok] * own.rays[ok, 2])
-    width = bin_angle * max(float(np.median(np.concatenate(depths))), 1e-3)
+    depth = float(np.median(np.concatenate(depths)))
+    width = bin_angle * max(depth, 1e-3)
     bins = [np.unique(np.floor(p / width).astype(np.int64)) for p in positions]
     common = len(np.intersect1d(bins[0], bins[1], assume_unique=True))
-    return common / (len(bins[0]) + len(bins[1]) - common)
+    return common / (len(bins[0]) + len(bins[1]) - common), depth
+
+
+def lone_stripe_depth(rig: StereoRig, found: dict[str, list[Candidate]], cfg: LocatorConfig) -> float:
+    """Depth (m) of the nearest laser line both cameras see on one stretch (inf when none).
+
+    A left and a right candidate of similar direction whose samples cover the same stretch of their 3-D
+    line (``min_stripe_overlap``) and whose mean stripe height is ``min_cross_strength`` of the brightest
+    such line's. Nearer than the cross, or with no cross at all, it is a stripe on a face that the cross's
+    other line misses.
+    """
+    origins = (rig.camera_centre("left"), rig.camera_centre("right"))
+    bin_angle = 2.0 * cfg.coarse_step_px / max(float(rig.camera(side).K[0, 0]) for side in SIDES)
+    seen: list[tuple[float, float]] = []  # (mean height, depth)
+    for a in found["left"]:
+        for b in found["right"]:
+            if abs(a.line.direction @ b.line.direction) < 0.9:
+                continue
+            planes = (backprojected_plane(rig, "right", b.line.homogeneous),
+                      backprojected_plane(rig, "left", a.line.homogeneous))
+            line = intersect_planes(planes[1], planes[0])
+            if not np.all(np.isfinite(line.point)):
+                continue
+            overlap, depth = _overlap((a, b), planes, origins, line, bin_angle)
+            if overlap >= cfg.min_stripe_overlap and depth > 0:
+                seen.append(((a.score + b.score) / (len(a.xy) + len(b.xy)), depth))
+    if not seen:
+        return np.inf
+    brightest = max(h for h, _ in seen)
+    return min(d for h, d in seen if h >= cfg.min_cross_strength * brightest)
+
+
+LONE_STRIPE = ("one laser line only found on the face: the cross's other line misses the part (a small part, or "
+               "the cross near the face's edge) or is lost in the background's texture; bring the cross's centre "
+               "onto the face")
 
 
 def _reaches_junction(cands: list[Candidate], margin: float) -> np.ndarray:
@@ -367,6 +406,8 @@ def find_cross(rig: StereoRig, images: dict[str, np.ndarray], cfg: LocatorConfig
         if worst < cfg.min_epipolar_angle_deg:
             raise LocateFailure(f"degenerate stripe: a laser line lies within {worst:.1f}° of the epipolar direction; "
                                 "turn the laser cross (about 45° to the baseline)")
+        if np.isfinite(lone_stripe_depth(rig, found, cfg)):
+            raise LocateFailure(LONE_STRIPE)
         raise LocateFailure("lines not coplanar: no two laser lines of the left and right images meet in one plane")
     stripes = {}
     for side in SIDES:

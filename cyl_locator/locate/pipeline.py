@@ -19,7 +19,16 @@ from cyl_locator.calibration.laser_planes import LaserPlane
 from cyl_locator.calibration.rig import SIDES
 from cyl_locator.locate.circle import CircleFit, hyper_fit, plane_basis
 from cyl_locator.locate.config import LocatorConfig
-from cyl_locator.locate.cross import Cross, Stripe, epipolar_angle_deg, find_cross, match_stripes, seen_by_both
+from cyl_locator.locate.cross import (
+    LONE_STRIPE,
+    Cross,
+    Stripe,
+    epipolar_angle_deg,
+    find_cross,
+    lone_stripe_depth,
+    match_stripes,
+    seen_by_both,
+)
 from cyl_locator.locate.ends import (
     EdgeFit,
     EdgePoints,
@@ -554,6 +563,8 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
         laser_position = plane.point + laser.centre @ basis
         debug["laser_position"] = laser_position
         if not cfg.min_radius_m <= laser.radius <= cfg.max_radius_m:
+            if lone_stripe_depth(rig, cross.candidates, cfg) < laser_position[2] - cfg.same_surface_depth_m:
+                raise LocateFailure(LONE_STRIPE)
             raise LocateFailure(f"no part under the laser: the stripes' ends lie on a circle of radius "
                                 f"{1000 * laser.radius:.1f} mm, outside {1000 * cfg.min_radius_m:.0f}-"
                                 f"{1000 * cfg.max_radius_m:.0f} mm")
