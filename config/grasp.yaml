@@ -2,6 +2,8 @@
 /**:
   ros__parameters:
     robot_host: 127.0.0.1
+    watchdog_hz: 10.0                  # the controller stops the arm when the node's kicks come less often
+    allow_remote_power_on: false       # ~/recover_arm with power_on may power on and release the brakes
     rtde_upper_range_registers: false  # true: RTDE registers 24-47 (a fieldbus adapter holds 0-23)
     handeye_file: ""                   # empty: config/handeye.yaml (tcp_T_camera)
     calibration_file: ""               # the stereo rig (for the working point); empty: config/stereo.yaml
@@ -30,6 +32,7 @@
     laser_baudrate: 9600
     laser_mode: ascii                  # ascii | rts | dtr
     laser_timeout_s: 0.5
+    laser_max_on_s: 60.0               # switched off once on this long (a hung measurement)
     laser_parity: none                 # none | even | odd
     laser_on_command: LASER ON         # the ASCII protocol (see README)
     laser_off_command: LASER OFF

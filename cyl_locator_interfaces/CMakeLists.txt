@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/FaceMeasurement.msg"
   "srv/Measure.srv"
   "srv/Pick.srv"
+  "srv/Recover.srv"
   DEPENDENCIES std_msgs geometry_msgs)
 
 # ROS 2 from PyPI wheels: their exported *__rosidl_generator_py targets carry the include paths of the

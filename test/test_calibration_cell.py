@@ -29,7 +29,8 @@ def test_collect_then_calibrate_recovers_the_true_hand_eye(tmp_path):
         collect = subprocess.run(
             [BIN / "cyl-calibrate", "collect", "--robot-host", "127.0.0.8", "--board-centre",
              *map(str, to_pose_vector(centre)), "--handeye-guess", str(tmp_path / "guess.yaml"), "--views", "6",
-             "--out", str(tmp_path / "views")], env=cell.env, capture_output=True, text=True, timeout=300)
+             "--allow-motion", "--grasp-params", str(config_file("grasp.yaml")), "--out", str(tmp_path / "views")],
+            env=cell.env, capture_output=True, text=True, timeout=300)
     assert collect.stdout.strip(), collect.stderr
     summary = json.loads(collect.stdout.strip().splitlines()[-1])
     assert collect.returncode == 0 and summary["views"] == 6, collect.stdout + collect.stderr

@@ -94,9 +94,12 @@ def test_refused_command_and_missing_port(sim, tmp_path):
 
 
 def test_rts_and_dtr_modes_drive_the_modem_line():
-    """A pty has no modem lines (the ioctl fails), so pyserial's loopback port stands in for the relay board."""
+    """A pty has no modem lines (the ioctl fails), so pyserial's loopback port stands in for the relay board.
+
+    The port opens with its line low: the laser does not flash on at start."""
     for mode in ("rts", "dtr"):
         laser = LaserSwitch(SerialSettings(port="loop://", mode=mode))
+        assert laser.query() is False  # just opened
         laser.set(True)
         assert laser.query() is True
         laser.set(False)
@@ -136,3 +139,17 @@ def test_cli_prints_its_port_and_takes_faults_on_the_control_port(tmp_path):
         assert proc.wait(timeout=10) == 0
     finally:
         proc.kill()
+
+
+def test_a_laser_left_on_too_long_is_switched_off(monkeypatch):
+    """The grasp node's laser_max_on_s: the switch knows since when it is on."""
+    clock = [100.0]
+    monkeypatch.setattr("cyl_locator.robot.laser.time.monotonic", lambda: clock[0])
+    laser = LaserSwitch(SerialSettings(port="loop://", mode="rts"))
+    laser.set(True)
+    clock[0] += 30.0
+    assert not laser.off_if_on_longer_than(60.0) and laser.query() is True
+    clock[0] += 31.0
+    assert laser.off_if_on_longer_than(60.0) and laser.query() is False and laser.on_since is None
+    assert not laser.off_if_on_longer_than(60.0)
+    laser.close()

@@ -55,7 +55,7 @@ def test_colcon_installs_the_ament_package(workspace):
     assert (index / "packages" / "cyl_locator_interfaces").is_file()
     assert (index / "rosidl_interfaces" / "cyl_locator_interfaces").read_text().split() == [
         "msg/FaceMeasurement.idl", "msg/FaceMeasurement.msg", "srv/Measure.idl", "srv/Measure.srv", "srv/Pick.idl",
-        "srv/Pick.srv"]
+        "srv/Pick.srv", "srv/Recover.idl", "srv/Recover.srv"]
     lib = workspace / "install" / "cyl_locator" / "lib"
     assert (lib / "libcyl_locator_interfaces__rosidl_typesupport_c.so").is_file()
 

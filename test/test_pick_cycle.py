@@ -44,6 +44,8 @@ class StandInRobot:
         self.program_running = False
         self.protective_stop_at: str | None = None  # a move to this pose (by order) stops the arm
         self.protective_stopped = False
+        self.emergency_stopped = False
+        self.robot_mode = 7  # running; 3 power off, 5 idle (powered, brakes on)
         self.drift_during_call = False
         self.remote_control = True
         self.digital_out = [False] * 8
@@ -54,6 +56,7 @@ class StandInRobot:
         self.connected = True
 
     def start_control(self) -> None:
+        self.calls.append("start_control")
         self.program_running = True
 
     def kill(self) -> None:
@@ -63,9 +66,10 @@ class StandInRobot:
     def state(self) -> RobotState:
         if not self.connected:
             raise URError("state: not connected")
-        return RobotState(tcp_pose=to_pose_vector(self.arm.tcp(self.q)).tolist(), q=self.q.tolist(), robot_mode=7,
-                          safety_mode=3 if self.protective_stopped else 1, protective_stopped=self.protective_stopped,
-                          emergency_stopped=False, runtime_state=2, digital_out=list(self.digital_out),
+        safety = 7 if self.emergency_stopped else 3 if self.protective_stopped else 1
+        return RobotState(tcp_pose=to_pose_vector(self.arm.tcp(self.q)).tolist(), q=self.q.tolist(),
+                          robot_mode=self.robot_mode, safety_mode=safety, protective_stopped=self.protective_stopped,
+                          emergency_stopped=self.emergency_stopped, runtime_state=2, digital_out=list(self.digital_out),
                           program_running=self.program_running, steady=True, link_ok=True)
 
     def dashboard(self, method: str, *args) -> object:
@@ -74,6 +78,8 @@ class StandInRobot:
             return self.remote_control
         if method == "unlockProtectiveStop":
             self.protective_stopped = False
+        if method == "brakeRelease" and not self.emergency_stopped:
+            self.robot_mode = 7
         return "ok"
 
     def io(self, method: str, output: int, value: bool) -> bool:
@@ -268,6 +274,64 @@ def test_a_dry_run_validates_and_reports_without_moving(cell):
     reply = cycle.pick(defaults(dry_run=True))
     assert reply["ok"] and reply["dry_run"] and robot.moves == [] and "moveL" not in robot.calls
     assert grasp_error(robot, scene, reply) < 1e-9
+
+
+# what changes a robot's power, brakes, stops, program, TCP, outputs or position
+TOUCHING = ("powerOn", "brakeRelease", "unlockProtectiveStop", "closeSafetyPopup", "start_control", "setTcp", "moveL",
+            "stopL", "setStandardDigitalOut")
+
+
+def touched(robot: StandInRobot) -> list[str]:
+    return [c for c in robot.calls if c.startswith(TOUCHING)]
+
+
+def test_a_dry_run_touches_nothing_on_a_powered_off_robot(cell):
+    cycle, robot, _, _, _, _ = cell
+    robot.robot_mode = 3  # powered off
+    robot.connect()
+    robot.q = robot.arm.solve(cycle.view_pose(defaults()), HOME)
+    assert cycle.pick(defaults(dry_run=True))["ok"]
+    cycle.abort(CycleError("validate", "a later dry run failed"), dry_run=True)
+    with pytest.raises(MotionRefused, match="a dry run touches nothing"):
+        cycle.recover(defaults(dry_run=True), power_on=True)
+    assert touched(robot) == [] and robot.robot_mode == 3
+
+
+@pytest.mark.parametrize(("fault", "words"), [
+    ("power_off", "the robot is not running (robot mode 3, 7 is running): power it on and release the brakes on "
+                  "the teach pendant, or call ~/recover_arm with power_on"),
+    ("idle", "the robot is not running (robot mode 5"),
+    ("emergency_stop", "emergency stop: release it on the robot"),
+    ("protective_stop", "protective stop: inspect the cell, then call ~/recover"),
+])
+def test_a_pick_after_a_stop_or_power_off_is_refused_and_the_robot_left_as_it_is(cell, fault, words):
+    cycle, robot, _, _, _, _ = cell
+    robot.robot_mode = {"power_off": 3, "idle": 5}.get(fault, 7)
+    robot.emergency_stopped = fault == "emergency_stop"
+    robot.protective_stopped = fault == "protective_stop"
+    for action in (cycle.pick, cycle.measure_in_base):
+        with pytest.raises(MotionRefused, match=re.escape(words)):
+            action(defaults())
+    assert touched(robot) == [] and robot.robot_mode == {"power_off": 3, "idle": 5}.get(fault, 7)
+
+
+def test_power_on_only_through_recover_when_allowed_and_never_out_of_an_emergency_stop(cell):
+    cycle, robot, _, _, _, _ = cell
+    robot.robot_mode = 3
+    with pytest.raises(MotionRefused, match="the robot is not running"):
+        cycle.recover(defaults())  # without power_on: unlocks stops only
+    with pytest.raises(MotionRefused, match=re.escape("remote power-on is not allowed (allow_remote_power_on: false)")):
+        cycle.recover(defaults(), power_on=True)
+    assert touched(robot) == [] and robot.robot_mode == 3
+    cycle.arm.allow_power_on = True
+    robot.emergency_stopped = True
+    with pytest.raises(MotionRefused, match="emergency stop: it is never cleared remotely"):
+        cycle.recover(defaults(), power_on=True)
+    assert touched(robot) == []
+    robot.emergency_stopped = False
+    assert cycle.recover(defaults(), power_on=True)["ok"]
+    assert touched(robot)[:3] == ["closeSafetyPopup", "powerOn", "brakeRelease"] and robot.robot_mode == 7
+    assert cycle.pick(defaults())["ok"]
 
 
 @pytest.mark.parametrize(("changes", "remote", "words"), [

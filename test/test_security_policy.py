@@ -17,7 +17,8 @@ from ros_processes import Client, spawn, stop
 
 REPO = Path(__file__).resolve().parents[1]
 POLICY = REPO / "config" / "sros2" / "policy.xml"
-ARM = ("/grasp/pick", "/grasp/pick_part", "/grasp/measure_in_base", "/grasp/recover", "/grasp/set_parameters",
+ARM = ("/grasp/pick", "/grasp/pick_part", "/grasp/measure_in_base", "/grasp/recover", "/grasp/recover_arm",
+       "/grasp/set_parameters",
        "/grasp/set_parameters_atomically")
 
 

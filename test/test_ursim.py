@@ -15,6 +15,7 @@ from cyl_locator.robot.poses import from_pose_vector, to_pose_vector
 from cyl_locator.robot.ur_client import URClient, URError
 
 BIN = Path(sys.executable).parent
+WATCHDOG_HZ = 2.0  # test clients' watchdog: loose enough for a busy machine (the grasp node's default is 10)
 # a fresh loopback address per simulator (and per pytest-xdist worker): no port clashes
 _WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw"))
 _HOSTS = iter(f"127.0.0.{k}" for k in range(20 + 40 * _WORKER, 60 + 40 * _WORKER))
@@ -52,7 +53,7 @@ def sim(tmp_path):
 
 
 def ready_client(sim: Sim) -> URClient:
-    client = URClient(sim.host, timeout=10.0)
+    client = URClient(sim.host, timeout=10.0, watchdog_hz=WATCHDOG_HZ)
     client.connect(control=False)
     client.dashboard("powerOn")
     client.dashboard("brakeRelease")
@@ -131,7 +132,7 @@ def test_dropped_and_refused_connections_are_errors_not_hangs(sim):
         sim.send(cmd="fault", name="refuse_connections", on=True)
         sim.send(cmd="fault", name="drop_connections")
         time.sleep(3.0)  # the receive side times out after 2.5 s without data
-        fresh = URClient(sim.host, timeout=5.0, connect_timeout=8.0)
+        fresh = URClient(sim.host, timeout=5.0, connect_timeout=8.0, watchdog_hz=WATCHDOG_HZ)
         with pytest.raises(URError):
             fresh.connect()  # refused
         fresh.kill()

@@ -14,7 +14,7 @@ import pytest
 from ros_processes import Client, spawn, stop
 from rtde_probe import Probe
 from std_srvs.srv import Trigger
-from test_ursim import Sim
+from test_ursim import WATCHDOG_HZ, Sim
 
 from cyl_locator.robot.ur_client import URClient, URError
 from cyl_locator.sim.ursim.programs import EXAMPLE_PROGRAMS
@@ -174,12 +174,12 @@ def test_a_fieldbus_adapter_holds_the_lower_registers(tmp_path, fieldbus):
 def test_the_grasp_nodes_client_names_the_fix_and_the_upper_range_works(tmp_path):
     sim = Sim(tmp_path, "--robot-mode", "running", "--fieldbus", "modbus")
     try:
-        client = URClient(sim.host, timeout=10.0)
+        client = URClient(sim.host, timeout=10.0, watchdog_hz=WATCHDOG_HZ)
         with pytest.raises(URError, match="disable the fieldbus adapter or move to the upper register range "
                                           r"\(grasp node parameter rtde_upper_range_registers: true\)"):
             client.connect()
         client.kill()
-        client = URClient(sim.host, timeout=10.0, upper_range_registers=True)
+        client = URClient(sim.host, timeout=10.0, upper_range_registers=True, watchdog_hz=WATCHDOG_HZ)
         client.connect()
         try:
             pose = client.state().tcp_pose

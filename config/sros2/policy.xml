@@ -2,7 +2,7 @@
 <!-- SROS2 access-control policy of a cyl_locator cell (sros2 policy format 0.2.0), see doc/security.md.
 
 Only the cell controller's enclave may ask the grasp node to move the arm (~/pick, ~/pick_part,
-~/measure_in_base, ~/recover) or change its parameters (motion_enabled). The operator's enclave (the ros2
+~/measure_in_base, ~/recover, ~/recover_arm) or change its parameters (motion_enabled). The operator's enclave (the ros2
 CLI, rviz, ros2 bag) may watch everything, trigger measurements and tune the stereo nodes, but not move
 the arm. Names are those of the shipped launch file (namespace /stereo) and a grasp node at /grasp;
 edit them if your cell remaps. -->
@@ -172,6 +172,7 @@ edit them if your cell remaps. -->
             <service>~/pick_part</service>
             <service>~/measure_in_base</service>
             <service>~/recover</service>
+            <service>~/recover_arm</service>
           </services>
           <services request="ALLOW">
             <service>/stereo/locator/measure</service>
@@ -209,6 +210,7 @@ edit them if your cell remaps. -->
             <service>/grasp/pick_part</service>
             <service>/grasp/measure_in_base</service>
             <service>/grasp/recover</service>
+            <service>/grasp/recover_arm</service>
             <service>/grasp/describe_parameters</service>
             <service>/grasp/get_parameter_types</service>
             <service>/grasp/get_parameters</service>

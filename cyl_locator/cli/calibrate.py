@@ -10,6 +10,7 @@ import contextlib
 import glob
 import json
 import os
+import signal
 import sys
 import tempfile
 import time
@@ -53,7 +54,7 @@ from cyl_locator.image_io import ImageError, read_image
 from cyl_locator.locate.failure import LocateFailure
 from cyl_locator.locate.laser_calibration import LaserCalibrationError, fit_laser_planes, view_lines
 from cyl_locator.paths import config_file
-from cyl_locator.robot.poses import from_pose_vector, quaternion_xyzw, rotation_vector, to_pose_vector
+from cyl_locator.robot.poses import from_pose_vector, quaternion_xyzw, rotation_vector
 from cyl_locator.yaml_io import YamlError, read_yaml
 
 
@@ -123,7 +124,10 @@ def build_parser() -> argparse.ArgumentParser:
     co = sub.add_parser("collect", help="move the arm around the board and capture a stereo pair at each pose",
                         description="Hand-eye data collection over RTDE and ROS: moves the UR arm through views of the "
                         "board, captures a pair from the camera driver after each move, and writes DIR/left_NN.png, "
-                        "DIR/right_NN.png and DIR/poses.yaml (TCP poses in base) for `cyl-calibrate handeye --images`.")
+                        "DIR/right_NN.png and DIR/poses.yaml (TCP poses in base) for `cyl-calibrate handeye --images`. "
+                        "It moves only with --allow-motion, in remote control and normal safety, every view and the "
+                        "straight path to it inside the workspace box and reachable, under the controller's "
+                        "watchdog; Ctrl-C or SIGTERM stops the arm (stopL) before it exits.")
     co.add_argument("--robot-host", default="127.0.0.1", help="UR controller address")
     co.add_argument("--board-centre", type=float, nargs=6, required=True, metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
                     help="the board centre's pose in base (UR pose vector, z into the board)")
@@ -133,7 +137,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help="number of views (default 15)")
     co.add_argument("--distance", type=number(above=0.0), default=0.45, help="camera to board centre (m)")
     co.add_argument("--max-tilt", type=number(at_least=0.0, at_most=80.0), default=20.0, help="largest view tilt (deg)")
-    co.add_argument("--speed", type=number(above=0.0, at_most=1.0), default=0.25, help="TCP speed (m/s)")
+    co.add_argument("--allow-motion", action="store_true",
+                    help="let collect move the arm (required: the cell must be clear; nothing moves without it)")
+    co.add_argument("--power-on", action="store_true",
+                    help="power the arm on and release its brakes if it is not running (otherwise refused)")
+    co.add_argument("--workspace", type=float, nargs=6, metavar=("XMIN", "YMIN", "ZMIN", "XMAX", "YMAX", "ZMAX"),
+                    help="the box the TCP never leaves (base, m); or --grasp-params")
+    co.add_argument("--grasp-params", type=Path,
+                    help="the grasp node's parameter file: its workspace_min / workspace_max are the box")
+    co.add_argument("--speed", type=number(above=0.0, at_most=0.5), default=0.25, help="TCP speed (m/s, at most 0.5)")
+    co.add_argument("--acceleration", type=number(above=0.0, at_most=2.0), default=1.2,
+                    help="TCP acceleration (m/s², at most 2)")
     co.add_argument("--namespace", default="/stereo", help="namespace of the camera driver")
     co.add_argument("--settle", type=number(at_least=0.0, at_most=60.0), default=0.3, help="wait after each move (s)")
     co.add_argument("--out", type=Path, required=True, help="output folder")
@@ -393,53 +407,103 @@ def _laser(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _workspace(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
+    """The workspace box (lower, upper corner; base, m) from --workspace or the grasp node's parameter file.
+
+    ValueError (or YamlError) naming what is wrong.
+    """
+    if args.workspace is not None:
+        low, high = np.array(args.workspace[:3]), np.array(args.workspace[3:])
+    elif args.grasp_params is not None:
+        doc = read_yaml(args.grasp_params)
+        params = next((v["ros__parameters"] for v in (doc or {}).values()
+                       if isinstance(v, dict) and isinstance(v.get("ros__parameters"), dict)), None)
+        if params is None or "workspace_min" not in params or "workspace_max" not in params:
+            raise ValueError(f"{args.grasp_params}: no ros__parameters with workspace_min and workspace_max")
+        low, high = (np.array(params[k], dtype=float) for k in ("workspace_min", "workspace_max"))
+    else:
+        raise ValueError("collect needs the workspace box: --workspace or --grasp-params")
+    if low.shape != (3,) or high.shape != (3,) or not np.all(np.isfinite([*low, *high])) or np.any(low >= high):
+        raise ValueError(f"workspace box {low.tolist()} .. {high.tolist()}: needs three finite lower values "
+                               "below three upper ones")
+    return low, high
+
+
+def _interrupt(signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
 def _collect(args: argparse.Namespace) -> int:
     from sensor_msgs.msg import Image  # noqa: PLC0415 (ROS only for this subcommand)
     from std_srvs.srv import Trigger  # noqa: PLC0415
 
     from cyl_locator.nodes.messages import stamp_ns  # noqa: PLC0415
     from cyl_locator.nodes.ros_client import RosClient  # noqa: PLC0415
+    from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError, Motion, MotionRefused  # noqa: PLC0415
+    from cyl_locator.robot.pick import PickSettings  # noqa: PLC0415
     from cyl_locator.robot.ur_client import URClient, URError  # noqa: PLC0415
     from cyl_locator.robot.ur_kinematics import Arm  # noqa: PLC0415
 
+    if not args.allow_motion:
+        _emit({"ok": False, "error": "collect moves the arm: pass --allow-motion once the cell is clear "
+               "(nothing was moved)", "views": 0})
+        return EXIT_USAGE
+    try:
+        low, high = _workspace(args)
+    except (ValueError, YamlError) as err:
+        _emit({"ok": False, "error": str(err), "views": 0})
+        return EXIT_USAGE
     guess, _ = load_handeye(args.handeye_guess or config_file("handeye.yaml"))
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(config_file("fastdds_large_images.xml")))
+    arm = Arm(tool0_T_tcp=from_pose_vector(args.tcp))
     robot = URClient(args.robot_host, timeout=10.0)
+    supervisor = ArmSupervisor(robot, arm, allow_power_on=args.power_on)
+    board = from_pose_vector(args.board_centre)
+    limits = PickSettings(expected_position=board[:3, 3], expected_normal=board[:3, 2],
+                          workspace_min=tuple(low), workspace_max=tuple(high))
+    motion = Motion(args.speed, args.acceleration, timeout_margin_s=5.0)
     ros = RosClient("cyl_calibrate_collect")
+    previous = {signum: signal.signal(signum, _interrupt) for signum in (signal.SIGINT, signal.SIGTERM)}
     args.out.mkdir(parents=True, exist_ok=True)
     poses = []
     try:
-        robot.connect(control=False)
-        robot.dashboard("powerOn")
-        robot.dashboard("brakeRelease")
-        robot.start_control()
-        robot.control("setTcp", list(args.tcp))
-        arm = Arm(tool0_T_tcp=from_pose_vector(args.tcp))
-        targets = view_poses(from_pose_vector(args.board_centre), guess, arm, np.array(robot.state().q), args.views,
+        if args.power_on:
+            supervisor.power_on("robot")
+        supervisor.ready(list(args.tcp))
+        targets = view_poses(board, guess, arm, np.array(supervisor.state("robot").q), args.views,
                              args.distance, args.max_tilt)
+        route = [(f"view {k}", target) for k, target in enumerate(targets)]
+        supervisor.check(route, limits)  # every view and the straight path to it, before anything moves
         images = {side: ros.subscribe(Image, f"{args.namespace}/{side}/image_raw") for side in ("left", "right")}
-        for k, target in enumerate(targets):
-            if not robot.control("moveL", to_pose_vector(target).tolist(), args.speed, 1.2, timeout=60.0):
-                raise URError(f"view {k}: the robot refused the move")
+        for k, (name, target) in enumerate(route):
+            supervisor.move(name, target, motion)
             time.sleep(args.settle)
             pose = robot.tcp_pose()
             counts = {side: len(images[side]) for side in images}
             answer = ros.call(Trigger, f"{args.namespace}/camera_driver/capture", Trigger.Request(), timeout=30.0)
             if not answer.success:
-                raise URError(f"view {k}: capture failed: {answer.message}")
+                raise CycleError(name, f"capture failed: {answer.message}")
             ros.spin_until(lambda c=counts: all(len(images[side]) > c[side] for side in images), 30.0,
                            f"view {k}'s stereo pair")
             if stamp_ns(images["left"][-1].header.stamp) != stamp_ns(images["right"][-1].header.stamp):
-                raise URError(f"view {k}: left and right images of different captures")
+                raise CycleError(name, "left and right images of different captures")
             for side in ("left", "right"):
                 cv2.imwrite(str(args.out / f"{side}_{k:02d}.png"), to_bgr_or_mono(images[side][-1]))
             poses.append(list(pose))
             print(f"\rcyl-calibrate: view {k + 1}/{len(targets)}", end="", file=sys.stderr, flush=True)
         print(file=sys.stderr)
-    except (URError, TimeoutError, CalibrationError) as err:
-        _emit({"ok": False, "error": str(err), "views": len(poses)})
+    except KeyboardInterrupt as stop:
+        problems = supervisor.stop()
+        _emit({"ok": False, "error": f"interrupted ({stop or 'SIGINT'}): the arm was stopped (stopL)"
+               + "".join(f"; {p}" for p in problems), "views": len(poses)})
+        return EXIT_FAILED
+    except (CycleError, URError, TimeoutError, CalibrationError) as err:
+        problems = supervisor.stop() if not isinstance(err, MotionRefused) else []
+        _emit({"ok": False, "error": str(err) + "".join(f"; {p}" for p in problems), "views": len(poses)})
         return EXIT_FAILED
     finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
         ros.close()
         robot.close()
     (args.out / "poses.yaml").write_text(yaml.safe_dump({"poses": poses}))

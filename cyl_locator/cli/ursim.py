@@ -41,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", default="5.15.0.0", help="controller (PolyScope) version a.b.c.d")
     parser.add_argument("--robot-mode", choices=sorted(ROBOT_MODE), default="power_off",
                         help="robot mode at start (default power_off: power on and release the brakes)")
+    parser.add_argument("--local-control", action="store_true",
+                        help="the teach pendant in local control (the dashboard's 'is in remote control' is false)")
     parser.add_argument("--tcp", type=float, nargs=6, metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
                         default=[0.0, 0.0, 0.15, 0.0, 0.0, 0.0], help="TCP on the flange (m, rad; default 0.15 m)")
     parser.add_argument("--world-file", type=Path, help="write the world state (part, gripper, arm) here as JSON")
@@ -81,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     controller = Controller(version=version, robot_mode=args.robot_mode, tcp=args.tcp, world_file=args.world_file,
                             unlock_delay_s=args.unlock_delay, truth=truth)
+    controller.remote_control = not args.local_control
     try:
         sim = URSim(controller, args.host, args.rtde_port, args.dashboard_port, tuple(args.script_ports),
                     args.control_port, args.fieldbus, args.programs)

@@ -2,7 +2,11 @@
 
 Services: ``~/pick`` (std_srvs/Trigger, one full cycle; the JSON result in ``message``), ``~/pick_part``
 (cyl_locator_interfaces/Pick, the same cycle, typed), ``~/measure_in_base`` (measure only), ``~/recover``
-(after a fault: unlock the protective stop, restart the control script; an explicit step).
+(a person's restart after a fault: unlock the protective stop, restart the control script) and
+``~/recover_arm`` (cyl_locator_interfaces/Recover, the same, typed; with ``power_on`` it also powers the
+arm on and releases its brakes, only with ``allow_remote_power_on``). Nothing else powers the arm on,
+releases its brakes or unlocks a stop: a pick on a stopped robot is refused. Every motion runs under the
+controller's RTDE watchdog (``watchdog_hz``): if this node stops kicking it, the arm stops.
 Coarse to fine: when the locator finds no part at the view pose, or one outside the detection range, the
 recognizer (``recognizer_service``) looks from the overview pose and the rig moves over what it found.
 Topics: ``~/object_pose`` (geometry_msgs/PoseStamped, frame ``base``: the UR controller's base),
@@ -17,7 +21,7 @@ import math
 import threading
 
 import numpy as np
-from cyl_locator_interfaces.srv import Pick
+from cyl_locator_interfaces.srv import Pick, Recover
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -32,7 +36,7 @@ from cyl_locator.nodes.messages import face_pose
 from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
-from cyl_locator.nodes.typed import pick_response
+from cyl_locator.nodes.typed import pick_response, recover_response
 from cyl_locator.parameter_spec import Param, Unset, finite_vector
 from cyl_locator.paths import config_file
 from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError, MotionRefused
@@ -55,6 +59,11 @@ def parameter_table() -> tuple[Param, ...]:
     """The grasp node's parameters (defaults as in config/grasp.yaml)."""
     return (
         Param("robot_host", "127.0.0.1", "UR controller address (RTDE 30004, dashboard 29999)", read_only=True),
+        Param("watchdog_hz", 10.0, "the controller stops the arm when this node's watchdog kicks come less often "
+              "than this (Hz; a crash, a freeze or a lost link stop it within 1/watchdog_hz)", low=1.0, high=125.0,
+              read_only=True),
+        Param("allow_remote_power_on", False, "whether ~/recover_arm with power_on may power the arm on and release "
+              "its brakes (otherwise only the teach pendant does)", read_only=True),
         Param("rtde_upper_range_registers", False, "use RTDE registers 24-47 (ur_rtde's upper range): needed when "
               "a fieldbus adapter (EtherNet/IP, PROFINET, MODBUS) holds registers 0-23", read_only=True),
         Param("handeye_file", "", "hand-eye calibration (tcp_T_camera); empty: config/handeye.yaml", read_only=True),
@@ -90,6 +99,8 @@ def parameter_table() -> tuple[Param, ...]:
         Param("laser_mode", "ascii", "laser switching: ascii protocol, or the rts / dtr line",
               choices=("ascii", "rts", "dtr"), read_only=True),
         Param("laser_timeout_s", 0.5, "laser answer timeout (s)", low=0.05, high=10.0, read_only=True),
+        Param("laser_max_on_s", 60.0, "the laser is switched off once it has been on this long (s): a measurement "
+              "that hangs does not leave it on", low=1.0, high=3600.0),
         Param("laser_parity", "none", "laser serial parity", choices=("none", "even", "odd"), read_only=True),
         Param("laser_on_command", "LASER ON", "ASCII command switching the laser on", read_only=True),
         Param("laser_off_command", "LASER OFF", "ASCII command switching it off", read_only=True),
@@ -135,7 +146,7 @@ class Grasp(Node):
         self.p = declare(self, parameter_table())
         log_parameters(self, self.p)
         tcp_T_camera, handeye_meta = load_handeye(self.p["handeye_file"] or config_file("handeye.yaml"))
-        self.robot = URClient(self.p["robot_host"], timeout=5.0,
+        self.robot = URClient(self.p["robot_host"], timeout=5.0, watchdog_hz=self.p["watchdog_hz"],
                               upper_range_registers=self.p["rtde_upper_range_registers"])
         self.laser = None
         if self.p["laser_port"]:
@@ -154,7 +165,9 @@ class Grasp(Node):
         measure = self._service(self.p["locator_service"])
         recognize = self._service(self.p["recognizer_service"]) if self.p["recognizer_service"] else None
         log = self.get_logger()
-        self.cycle = PickCycle(ArmSupervisor(self.robot, Arm(tool0_T_tcp=from_pose_vector(self.p["tcp"]))),
+        supervisor = ArmSupervisor(self.robot, Arm(tool0_T_tcp=from_pose_vector(self.p["tcp"])),
+                                   allow_power_on=self.p["allow_remote_power_on"])
+        self.cycle = PickCycle(supervisor,
                                load_rig_from(self.p), tcp_T_camera, self.laser, measure, recognize,
                                CycleEvents(step=self._step, warning=log.warning, error=log.error, face=self._face))
         group = MutuallyExclusiveCallbackGroup()  # one cycle at a time
@@ -164,7 +177,11 @@ class Grasp(Node):
                                 callback_group=group)
         self.create_service(Pick, "~/pick_part", lambda rq, rs: pick_response(self._run(self.cycle.pick), rs),
                             callback_group=group)
+        self.create_service(Recover, "~/recover_arm", lambda rq, rs: recover_response(
+            self._run(lambda s: self.cycle.recover(s, power_on=rq.power_on)), rs), callback_group=group)
         self.create_timer(1.0, self._diagnostics, callback_group=MutuallyExclusiveCallbackGroup())
+        if self.laser is not None:
+            self.create_timer(0.5, self._laser_watch, callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(f"grasp ready: robot {self.p['robot_host']}, hand-eye {handeye_meta or 'file'}, "
                                f"laser {self.p['laser_port'] or 'none'}, dry_run={self.p['dry_run']}, "
                                f"motion_enabled={self.p['motion_enabled']}")
@@ -187,7 +204,7 @@ class Grasp(Node):
             return {"ok": False, "step": err.step, "error": err.reason, "refused": True}
         except CycleError as err:
             self.last_error = str(err)
-            self.cycle.abort(err)
+            self.cycle.abort(err, dry_run=self.p["dry_run"])
             return {"ok": False, "step": err.step, "error": err.reason}
         finally:
             self._busy.release()
@@ -205,6 +222,14 @@ class Grasp(Node):
     def _face(self, base_T_face: np.ndarray) -> None:
         self.pose_pub.publish(face_pose(base_T_face[:3, 3], base_T_face[:3, 2],
                                         Header(stamp=self.get_clock().now().to_msg(), frame_id="base")))
+
+    def _laser_watch(self) -> None:
+        try:
+            if self.laser.off_if_on_longer_than(self.p["laser_max_on_s"]):
+                self.get_logger().error(f"laser switched off: on longer than laser_max_on_s "
+                                        f"({self.p['laser_max_on_s']:g} s)")
+        except LaserError as err:
+            self.get_logger().error(f"laser on longer than laser_max_on_s, and it could not be switched off: {err}")
 
     def _diagnostics(self) -> None:
         values = {"state": self.state_text, "last_cycle_s": f"{self.last_cycle_s:.2f}", "last_error": self.last_error,

@@ -2,14 +2,14 @@
 
 The JSON of ``~/result`` and of the Trigger services stays the contract; these carry the same values typed:
 a locator result as FaceMeasurement (left optical frame, metres), a pick cycle's result as Pick's response
-(base frame). Missing numbers are NaN.
+(base frame), a recovery's as Recover's. Missing numbers are NaN (-1 for the robot's modes).
 """
 
 import math
 
 import numpy as np
 from cyl_locator_interfaces.msg import FaceMeasurement
-from cyl_locator_interfaces.srv import Pick
+from cyl_locator_interfaces.srv import Pick, Recover
 from geometry_msgs.msg import Vector3
 from std_msgs.msg import Header
 
@@ -43,4 +43,13 @@ def pick_response(result: dict, response: Pick.Response) -> Pick.Response:
         response.coarse = result.get("coarse") is not None
         response.cycle_time = float(result["cycle_s"])
         response.dry_run = bool(result["dry_run"])
+    return response
+
+
+def recover_response(result: dict, response: Recover.Response) -> Recover.Response:
+    """A recovery's result (the ``~/recover`` JSON) as Recover's response."""
+    response.success, response.refused = bool(result["ok"]), bool(result.get("refused", False))
+    response.step, response.reason = result.get("step", ""), result.get("error", "")
+    state = result.get("state") or {}
+    response.robot_mode, response.safety_mode = int(state.get("robot_mode", -1)), int(state.get("safety_mode", -1))
     return response

@@ -52,18 +52,24 @@ class Motion:
 class ArmSupervisor:
     """Drives one robot link (a URClient, or anything with its calls; URError on failure).
 
+    Nothing here powers the arm on, releases its brakes or unlocks a stop unasked: a stopped or powered-off
+    robot is refused (:class:`MotionRefused`) until a person restarts it, or :meth:`recover` is asked to
+    (power-on only with ``allow_power_on``, the node's ``allow_remote_power_on``; an emergency stop never).
     ``sleep`` and ``clock`` are injectable so that tests run the cycle without waiting.
     """
 
     def __init__(self, robot: URClient, arm: Arm, sleep: Callable[[float], None] = time.sleep,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, allow_power_on: bool = False) -> None:
         self.robot, self.arm = robot, arm
         self._sleep, self._clock = sleep, clock
+        self.allow_power_on = allow_power_on
 
-    def ready(self, tcp: list[float]) -> None:
-        """Connect (rebuilding after faults), power on, release brakes, start control and set the TCP.
+    def ready(self, tcp: list[float], dry_run: bool = False) -> None:
+        """Connect (rebuilding after faults), check that the arm may move, start control and set the TCP.
 
-        Refused unless the controller reports normal safety and remote control (the teach pendant's choice).
+        Refused (MotionRefused, nothing commanded) unless the robot is running, not stopped, in normal safety
+        and remote control (the teach pendant's choice). A dry run only connects and reads: no control
+        script, no TCP, no check that would refuse (nothing will move).
         """
         step = "robot"
         try:
@@ -71,46 +77,79 @@ class ArmSupervisor:
                 self.robot.kill()  # a link ur_rtde is reconnecting by itself: rebuild instead
             if not self.robot.connected:
                 self.robot.connect(control=False)
+            if dry_run:
+                self.robot.state()
+                return
             state = self.robot.state()
             if state.emergency_stopped:
-                raise CycleError(step, "emergency stop: release it on the robot, then power on")
+                raise MotionRefused(step, "emergency stop: release it on the robot, then power on and release the "
+                                    "brakes on the teach pendant")
             if state.protective_stopped:
-                raise CycleError(step, "protective stop: inspect the cell, then call ~/recover")
+                raise MotionRefused(step, "protective stop: inspect the cell, then call ~/recover")
+            if state.robot_mode != ROBOT_RUNNING:
+                raise MotionRefused(step, f"the robot is not running (robot mode {state.robot_mode}, 7 is running): "
+                                    "power it on and release the brakes on the teach pendant, or call "
+                                    "~/recover_arm with power_on (needs allow_remote_power_on)")
             if state.safety_mode != SAFETY_NORMAL:
-                raise MotionRefused(step, f"the controller's safety mode is {state.safety_mode}, not normal (1): clear "
-                                 "the safety condition on the robot first")
+                raise MotionRefused(step, f"the controller's safety mode is {state.safety_mode}, not normal (1): "
+                                    "clear the safety condition on the robot first")
             if not self.robot.dashboard("isInRemoteControl"):
                 raise MotionRefused(step, "the controller is in local control: switch the teach pendant to remote "
-                                 "control to let this node move the arm")
-            if state.robot_mode != ROBOT_RUNNING:
-                self.robot.dashboard("closeSafetyPopup")
-                self.robot.dashboard("powerOn")
-                self.robot.dashboard("brakeRelease")
-                deadline = self._clock() + RUNNING_WITHIN_S
-                while self.robot.state().robot_mode != ROBOT_RUNNING:
-                    if self._clock() > deadline:
-                        raise CycleError(step, f"robot did not reach RUNNING within {RUNNING_WITHIN_S:.0f} s "
-                                         "after power on")
-                    self._sleep(0.1)
-            if not self.robot.state().program_running:
+                                    "control to let this node move the arm")
+            if not state.program_running:
                 self.robot.start_control()
                 self.robot.control("setTcp", list(tcp))
         except URError as err:
             self.robot.kill()
             raise CycleError(step, str(err)) from None
 
-    def recover(self, tcp: list[float]) -> None:
-        """After a fault: unlock a protective stop, rebuild the link, make the arm ready again."""
+    def recover(self, tcp: list[float], power_on: bool = False) -> None:
+        """A person's restart after a fault: unlock a protective stop, power on if asked and allowed, ready.
+
+        An emergency stop is never cleared from here. ``power_on`` (power on and release the brakes) only
+        with ``allow_power_on``; otherwise a powered-off robot is refused as :meth:`ready` refuses it.
+        """
+        step = "recover"
         try:
             if not self.robot.connected:
                 self.robot.connect(control=False)
-            if self.robot.state().protective_stopped:
+            state = self.robot.state()
+            if state.emergency_stopped:
+                raise MotionRefused(step, "emergency stop: it is never cleared remotely; release it on the robot")
+            if state.protective_stopped:
                 self.robot.dashboard("unlockProtectiveStop")
                 self.robot.dashboard("closeSafetyPopup")
+            if power_on:
+                self.power_on(step)
             self.robot.kill()  # a fresh link: ur_rtde's own reconnect is not trusted after faults
         except URError as err:
-            raise CycleError("recover", str(err)) from None
+            self.robot.kill()
+            raise CycleError(step, str(err)) from None
         self.ready(tcp)
+
+    def power_on(self, step: str) -> None:
+        """Power on and release the brakes when the robot is not running (asked for), wait for RUNNING.
+
+        MotionRefused without ``allow_power_on`` or during an emergency stop; URError when the link fails.
+        """
+        if not self.robot.connected:
+            self.robot.connect(control=False)
+        state = self.robot.state()
+        if state.robot_mode == ROBOT_RUNNING:
+            return
+        if state.emergency_stopped:
+            raise MotionRefused(step, "emergency stop: it is never cleared remotely; release it on the robot")
+        if not self.allow_power_on:
+            raise MotionRefused(step, "remote power-on is not allowed (allow_remote_power_on: false): "
+                                "power on and release the brakes on the teach pendant")
+        self.robot.dashboard("closeSafetyPopup")
+        self.robot.dashboard("powerOn")
+        self.robot.dashboard("brakeRelease")
+        deadline = self._clock() + RUNNING_WITHIN_S
+        while self.robot.state().robot_mode != ROBOT_RUNNING:
+            if self._clock() > deadline:
+                raise CycleError(step, f"robot did not reach RUNNING within {RUNNING_WITHIN_S:.0f} s after power on")
+            self._sleep(0.1)
 
     def state(self, step: str) -> RobotState:
         """The robot's state now (CycleError naming ``step`` when the link fails)."""

@@ -63,6 +63,7 @@ class LaserSwitch:
         self.settings = settings
         self.protocol = protocol or LaserProtocol()
         self.state: bool | None = None
+        self.on_since: float | None = None  # time.monotonic() when it was last switched on (None: off)
         self._port: serial.Serial | None = None
         self._lock = threading.Lock()
 
@@ -70,9 +71,13 @@ class LaserSwitch:
         if self._port is None:
             s = self.settings
             try:
-                self._port = serial.serial_for_url(s.port, baudrate=s.baudrate, parity=PARITIES[s.parity],
-                                                   bytesize=s.bytesize, stopbits=s.stopbits, timeout=s.timeout,
-                                                   write_timeout=s.timeout)
+                port = serial.serial_for_url(s.port, baudrate=s.baudrate, parity=PARITIES[s.parity],
+                                             bytesize=s.bytesize, stopbits=s.stopbits, timeout=s.timeout,
+                                             write_timeout=s.timeout, do_not_open=True)
+                if s.mode != "ascii":  # a port opens with both lines asserted: the relay's laser would flash on
+                    port.rts = port.dtr = False
+                port.open()
+                self._port = port
             except (*PORT_ERRORS, ValueError) as err:
                 raise LaserError(f"cannot open the laser's serial port {s.port}: {err}") from None
             if s.mode == "ascii":
@@ -153,7 +158,7 @@ class LaserSwitch:
                 except PORT_ERRORS as err:
                     self._drop()
                     raise LaserError(f"laser serial port {self.settings.port} lost: {err}") from None
-                self.state = on
+                self._switched(on)
                 return
             command = self.protocol.on if on else self.protocol.off
             answer = self._transact(command)
@@ -165,7 +170,22 @@ class LaserSwitch:
             if state != on:
                 raise LaserError(f"the laser on {self.settings.port} acknowledged {command!r} but reports "
                                  f"{'on' if state else 'off'}")
-            self.state = state
+            self._switched(state)
+
+    def _switched(self, on: bool) -> None:
+        self.state = on
+        if not on:
+            self.on_since = None
+        elif self.on_since is None:
+            self.on_since = time.monotonic()
+
+    def off_if_on_longer_than(self, max_on_s: float) -> bool:
+        """Switch the laser off when it has been on longer than ``max_on_s`` (True if it did); LaserError."""
+        since = self.on_since
+        if since is None or time.monotonic() - since <= max_on_s:
+            return False
+        self.set(False)
+        return True
 
     def close(self) -> None:
         """Close the port (the laser keeps its state)."""

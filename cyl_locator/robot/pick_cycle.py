@@ -157,7 +157,7 @@ class PickCycle:
         """One full cycle: view, measure, validate, pre-grasp, grasp, close, lift, place, release, back."""
         start = self._clock()
         s.check_motion_allowed()
-        self.arm.ready(s.tcp)
+        self.arm.ready(s.tcp, s.dry_run)
         found = self._locate(s)
         self.events.step("validate")
         doubt = self._doubt(found.result, s)
@@ -200,23 +200,28 @@ class PickCycle:
         """Move to the view pose, measure with the laser on, report the face pose in base."""
         start = self._clock()
         s.check_motion_allowed()
-        self.arm.ready(s.tcp)
+        self.arm.ready(s.tcp, s.dry_run)
         found = self._locate(s)
         self.events.step("idle")
         return {"ok": True, "face_pose_base": to_pose_vector(found.base_T_face).tolist(),
                 "camera_result": found.result, "coarse": found.coarse, "time_s": self._clock() - start}
 
-    def recover(self, s: CycleSettings) -> dict:
-        """Explicit recovery after a fault: unlock a protective stop and restart the control script."""
+    def recover(self, s: CycleSettings, power_on: bool = False) -> dict:
+        """A person's recovery after a fault: unlock a protective stop (power on if asked), restart control."""
         s.check_motion_allowed()
-        self.arm.recover(s.tcp)
+        if s.dry_run:
+            raise MotionRefused("recover", "a dry run touches nothing on the robot (dry_run: true)")
+        self.arm.recover(s.tcp, power_on)
         self.events.step("idle")
         return {"ok": True, "state": self.arm.state("recover").__dict__}
 
-    def abort(self, err: CycleError) -> None:
-        """Stop safely after a failed step: stopL, laser off, gripper left as it is; the next move needs a request."""
+    def abort(self, err: CycleError, dry_run: bool = False) -> None:
+        """Stop safely after a failed step: stopL, laser off, gripper left as it is; the next move needs a request.
+
+        After a dry run nothing on the robot is touched (nothing was commanded).
+        """
         self.events.error(f"cycle aborted at {err}")
-        for problem in self.arm.stop():
+        for problem in ([] if dry_run else self.arm.stop()):
             self.events.error(problem)
         if self.laser is not None:
             try:

@@ -21,6 +21,7 @@ from pathlib import Path
 from cyl_locator.paths import config_file
 
 BIN = Path(sys.executable).parent
+SIM_WATCHDOG_HZ = 2.0  # the grasp node's watchdog_hz here; grasp_params may set another
 
 
 class Cell:
@@ -42,8 +43,10 @@ class Cell:
         runtime = str(max_runtime_s)
         try:
             cell_truth = ["--cell-truth", str(truth)] if truth else []
+            # the arm as the cell's operator left it at the teach pendant: powered on, brakes released
             ursim = self._start("ursim", ["cyl-ursim", "--host", robot_host, "--world-file", str(self.world_file),
-                                          "--unlock-delay", "1", "--max-runtime", runtime, *cell_truth],
+                                          "--robot-mode", "running", "--unlock-delay", "1", "--max-runtime", runtime,
+                                          *cell_truth],
                                 ready_line=True)
             self.robot_ports = json.loads(ursim)
             laser = self._start("laser", ["cyl-laser-sim", "--link", str(self.laser_link), "--state-file",
@@ -64,8 +67,10 @@ class Cell:
                 self._start("recognizer", ["recognizer", *ros, "-p", "mode:=on_demand"])
             coarse = "stereo/recognizer/recognize" if recognizer else "''"
             grasp = ["grasp", "--ros-args", "-p", "motion_enabled:=true",  # the simulated cell is ready to move
-                     "-p", f"robot_host:={robot_host}", "-p", f"laser_port:={self.laser_link}",
-                     "-p", f"recognizer_service:={coarse}", *(["-p", f"handeye_file:={handeye}"] if handeye else [])]
+                     # a watchdog that a shared, busy machine's stalls do not run out (a cell PC: 10 Hz)
+                     "-p", f"watchdog_hz:={SIM_WATCHDOG_HZ}", "-p", f"robot_host:={robot_host}",
+                     "-p", f"laser_port:={self.laser_link}", "-p", f"recognizer_service:={coarse}",
+                     *(["-p", f"handeye_file:={handeye}"] if handeye else [])]
             for p in grasp_params:
                 grasp += ["-p", p]
             self._start("grasp", grasp)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cyl_locator.paths import config_file
 from cyl_locator.robot.poses import from_pose_vector, to_pose_vector, transform
 from cyl_locator.sim.cell import Cell
 from cyl_locator.sim.cell_truth import CellTruth
@@ -57,7 +58,9 @@ def calibrate_cell(work: Path, truth_file: Path, truth: CellTruth, board_xy: tup
         cell.robot(cmd="set_board", board=board)
         summaries["collect"] = _run("collect", ["collect", "--robot-host", robot_host, "--board-centre",
                                                 *map(str, to_pose_vector(centre)), "--views", str(views),
-                                                "--distance", str(distance), "--out", str(work / "views")],
+                                                "--distance", str(distance), "--allow-motion",  # the cell is clear
+                                                "--grasp-params", str(config_file("grasp.yaml")),
+                                                "--out", str(work / "views")],
                                     cell.env, 60.0 + 10.0 * views)
         cell.robot(cmd="set_board", board=None)
     summaries["stereo"] = _run("stereo", ["stereo", "--pairs", str(work / "views"), *pattern,

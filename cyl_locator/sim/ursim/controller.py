@@ -17,7 +17,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,7 +40,7 @@ from cyl_locator.sim.ursim.rtde_types import BIT_WORDS, REGISTERS, register, set
 from cyl_locator.sim.ursim.urscript import Program, ScriptError
 
 CMD_MOVEJ, CMD_MOVEL, CMD_SET_TCP, CMD_PROTECTIVE_STOP = 1, 3, 29, 31
-CMD_STOPL, CMD_STOPJ, CMD_STOP_SCRIPT = 33, 34, 255
+CMD_STOPL, CMD_STOPJ, CMD_SET_WATCHDOG, CMD_STOP_SCRIPT = 33, 34, 35, 255
 REALTIME_COMMANDS = {24, 11, 9, 10, 6, 25, 26, 27, 38, 58, 66, 67, 68, 69, 70, 71}
 READY, DONE = 1, 2
 SAFETY_BITS = {"normal": 1 << 0, "protective_stop": (1 << 2) | (1 << 10),
@@ -93,9 +93,12 @@ class Controller:
         self.analog_out = [0.0, 0.0]
         self.analog_types = 0
         self.speed_fraction = 1.0
+        self.remote_control = True  # the teach pendant's choice (cyl-ursim --local-control)
         self.input_ticks: dict[str, int] = {}  # input field -> tick of its last update (for watchdogs)
         self.watchdogs: dict[str, tuple[float, str, int]] = {}  # field -> (min Hz, action, tick set)
         self.ticks = 0
+        self.inputs_in_flight: set[object] = set()  # connections reading or applying an input package now
+        self.inputs_pending: Callable[[], bool] = lambda: False  # unread RTDE input waits (set by the servers)
         self.history: deque[tuple[np.ndarray, np.ndarray]] = deque(
             [(self.arm.q.copy(), self.arm.qd.copy())] * (telemetry.LAG_TICKS + 1), maxlen=telemetry.LAG_TICKS + 1)
         self.emulating = False  # ur_rtde's rtde_control script runs (emulated)
@@ -281,18 +284,31 @@ class Controller:
             if reason:
                 self.log.append(reason)
 
-    def _step_program(self) -> None:
-        """One tick of the interpreted program, and its RTDE watchdogs."""
+    def _watchdog_fired(self) -> bool:
+        """Take a watchdog's action when its field was not updated at its minimum frequency (True if one fired).
+
+        Not while an input package waits to be read or applied: after this process stalled, the kicks that
+        came meanwhile are still queued (a real controller does not stall; its client is judged, not it).
+        """
         for name, (hz, action, since) in self.watchdogs.items():
             last = self.input_ticks.get(name, -1)  # armed by the field's first update after it was set
-            if last >= since and (self.ticks - last) * telemetry.TICK_S > 1.0 / hz:
-                text = f"RTDE watchdog: {name} not updated at {hz:g} Hz"
+            silent = (self.ticks - last) * telemetry.TICK_S
+            if last >= since and silent > 1.0 / hz:
+                if self.inputs_in_flight or self.inputs_pending():
+                    return False
+                text = f"RTDE watchdog: {name} not updated at {hz:g} Hz (silent {1000 * silent:.0f} ms)"
                 if action == "stop":
                     self.stop_program(f"{text}: program stopped")
-                    return
+                    return True
                 if action == "pause":
                     self.pause_program(f"{text}: program paused")
-                    return
+                    return True
+        return False
+
+    def _step_program(self) -> None:
+        """One tick of the interpreted program, and its RTDE watchdogs."""
+        if self._watchdog_fired():
+            return
         try:
             next(self._runner)
         except StopIteration:
@@ -334,6 +350,11 @@ class Controller:
             if self.async_running:
                 self._async_finish()
             self.out_int[o] = DONE
+        elif cmd == CMD_SET_WATCHDOG:  # rtde_set_watchdog on the command register, action "stop"
+            field = f"input_int_register_{o}"
+            if d[0] > 0:  # armed by this command's own update of the register
+                self.watchdogs[field] = (float(d[0]), "stop", self.input_ticks.get(field, self.ticks))
+            self.out_int[o] = DONE
         elif cmd == CMD_STOP_SCRIPT:
             self.stop_program()
         elif cmd == CMD_PROTECTIVE_STOP:
@@ -371,7 +392,7 @@ class Controller:
             if self._runner is not None:
                 self._step_program()
                 return
-            if not self.emulating or self.sync_motion:
+            if not self.emulating or self._watchdog_fired() or self.sync_motion:
                 return
             cmd = self.in_int[self.offset]
             if cmd in REALTIME_COMMANDS:

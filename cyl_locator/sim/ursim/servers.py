@@ -14,6 +14,7 @@ import contextlib
 import json
 import math
 import re
+import select
 import socket
 import struct
 import threading
@@ -137,6 +138,8 @@ class URSim:
         self.streams = 0  # started output streams
         self.snapshots: deque[tuple[int, dict]] = deque(maxlen=SNAPSHOTS)
         self._conns: set[socket.socket] = set()
+        self._rtde_conns: set[socket.socket] = set()
+        controller.inputs_pending = self._inputs_pending
         self._conns_lock = threading.Lock()
         self._claims: dict[str, object] = dict.fromkeys(FIELDBUS[fieldbus], fieldbus) if fieldbus else {}
         self.listeners = {"rtde": Listener(host, rtde_port, self._rtde, self),
@@ -203,10 +206,22 @@ class URSim:
             self._claims = {n: o for n, o in self._claims.items() if o is not owner}
 
     def _rtde(self, conn: socket.socket) -> None:
+        self._rtde_conns.add(conn)
         try:
             self._rtde_session(conn)
         finally:
+            self._rtde_conns.discard(conn)
+            self.controller.inputs_in_flight.discard(conn)
             self._release(conn)
+
+    def _inputs_pending(self) -> bool:
+        """Whether an RTDE connection has bytes nobody has read yet (queued while this process stalled)."""
+        conns = [c for c in list(self._rtde_conns) if c.fileno() >= 0]
+        try:
+            readable, _, _ = select.select(conns, [], [], 0.0)
+        except (OSError, ValueError):
+            return False
+        return bool(readable)
 
     def _rtde_session(self, conn: socket.socket) -> None:
         c = self.controller
@@ -221,55 +236,61 @@ class URSim:
 
         while not self.stopped.is_set():
             size, kind = HEADER.unpack(recv_exact(conn, 3))
-            payload = recv_exact(conn, max(0, size - 3))
-            kind = bytes([kind])
-            v2 = session["protocol"] == 2
-            if kind == b"V":
-                requested = struct.unpack(">H", payload[:2])[0] if len(payload) >= 2 else 0
-                accepted = requested in (1, 2)
-                if accepted:
-                    session["protocol"] = requested
-                send(b"V", bytes([accepted]))
-            elif kind == b"v":
-                send(b"v", struct.pack(">IIII", *c.version))
-            elif kind == b"O":
-                output["streaming"] = False  # a running stream ends; the new recipe gets its own
-                output = {}
-                frequency = struct.unpack(">d", payload[:8])[0] if v2 and len(payload) >= 8 else V1_FREQUENCY
-                names = [n for n in payload[8 if v2 else 0:].decode(errors="replace").split(",") if n]
-                types = [type_of(n, "output") or "NOT_FOUND" for n in names]
-                valid = bool(names) and "NOT_FOUND" not in types and 0.0 < frequency <= TICK_HZ  # NaN fails too
-                session["output_ok"] = valid
-                if valid:
-                    output.update(names=names, types=types, frequency=frequency, format=struct_format(types),
-                                  v2=v2)
-                send(b"O", (bytes([valid]) if v2 else b"") + ",".join(types).encode())
-            elif kind == b"I":
-                names = [n for n in payload.decode(errors="replace").split(",") if n]
-                types = [type_of(n, "input") or "NOT_FOUND" for n in names]
-                if names and "NOT_FOUND" not in types:
-                    types = ["IN_USE" if used else t for t, used in zip(types, self._claim(names, conn), strict=True)]
-                recipe = 0
-                if names and "NOT_FOUND" not in types and "IN_USE" not in types:
-                    recipe = session["next_input"] if v2 else 1
-                    session["next_input"] += v2
-                    inputs[recipe] = (names, struct_format(types))
-                send(b"I", (bytes([recipe]) if v2 else b"") + ",".join(types).encode())
-            elif kind == b"S":
-                send(b"S", bytes([session.get("output_ok", True)]))
-                if "format" in output and not output.get("streaming"):
-                    output["streaming"] = True
-                    threading.Thread(target=self._stream, args=(output, send), daemon=True).start()
-            elif kind == b"P":
-                output["streaming"] = False
-                send(b"P", b"\x01")
-            elif kind == b"U":
-                recipe, body = (payload[0], payload[1:]) if v2 and payload else (1, payload)
-                if recipe in inputs and len(body) >= inputs[recipe][1].size:
-                    names, fmt = inputs[recipe]
-                    c.apply_inputs(dict(zip(names, fmt.unpack(body[:fmt.size]), strict=True)))
-            elif kind == b"M":
-                c.log.append(f"RTDE message: {_text_message(payload, v2)}")
+            if kind == b"U"[0]:  # until it is applied, a watchdog waits for it
+                c.inputs_in_flight.add(conn)
+            try:
+                payload = recv_exact(conn, max(0, size - 3))
+                kind = bytes([kind])
+                v2 = session["protocol"] == 2
+                if kind == b"V":
+                    requested = struct.unpack(">H", payload[:2])[0] if len(payload) >= 2 else 0
+                    accepted = requested in (1, 2)
+                    if accepted:
+                        session["protocol"] = requested
+                    send(b"V", bytes([accepted]))
+                elif kind == b"v":
+                    send(b"v", struct.pack(">IIII", *c.version))
+                elif kind == b"O":
+                    output["streaming"] = False  # a running stream ends; the new recipe gets its own
+                    output = {}
+                    frequency = struct.unpack(">d", payload[:8])[0] if v2 and len(payload) >= 8 else V1_FREQUENCY
+                    names = [n for n in payload[8 if v2 else 0:].decode(errors="replace").split(",") if n]
+                    types = [type_of(n, "output") or "NOT_FOUND" for n in names]
+                    valid = bool(names) and "NOT_FOUND" not in types and 0.0 < frequency <= TICK_HZ  # NaN fails too
+                    session["output_ok"] = valid
+                    if valid:
+                        output.update(names=names, types=types, frequency=frequency, format=struct_format(types),
+                                      v2=v2)
+                    send(b"O", (bytes([valid]) if v2 else b"") + ",".join(types).encode())
+                elif kind == b"I":
+                    names = [n for n in payload.decode(errors="replace").split(",") if n]
+                    types = [type_of(n, "input") or "NOT_FOUND" for n in names]
+                    if names and "NOT_FOUND" not in types:
+                        claimed = self._claim(names, conn)
+                        types = ["IN_USE" if used else t for t, used in zip(types, claimed, strict=True)]
+                    recipe = 0
+                    if names and "NOT_FOUND" not in types and "IN_USE" not in types:
+                        recipe = session["next_input"] if v2 else 1
+                        session["next_input"] += v2
+                        inputs[recipe] = (names, struct_format(types))
+                    send(b"I", (bytes([recipe]) if v2 else b"") + ",".join(types).encode())
+                elif kind == b"S":
+                    send(b"S", bytes([session.get("output_ok", True)]))
+                    if "format" in output and not output.get("streaming"):
+                        output["streaming"] = True
+                        threading.Thread(target=self._stream, args=(output, send), daemon=True).start()
+                elif kind == b"P":
+                    output["streaming"] = False
+                    send(b"P", b"\x01")
+                elif kind == b"U":
+                    recipe, body = (payload[0], payload[1:]) if v2 and payload else (1, payload)
+                    if recipe in inputs and len(body) >= inputs[recipe][1].size:
+                        names, fmt = inputs[recipe]
+                        c.apply_inputs(dict(zip(names, fmt.unpack(body[:fmt.size]), strict=True)))
+                elif kind == b"M":
+                    c.log.append(f"RTDE message: {_text_message(payload, v2)}")
+            finally:
+                c.inputs_in_flight.discard(conn)
             with contextlib.suppress(OSError):  # answer the client's next write at once (no delayed ACK)
                 conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_QUICKACK, 1)
 
