@@ -148,6 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
     co.add_argument("--speed", type=number(above=0.0, at_most=0.5), default=0.25, help="TCP speed (m/s, at most 0.5)")
     co.add_argument("--acceleration", type=number(above=0.0, at_most=2.0), default=1.2,
                     help="TCP acceleration (m/s², at most 2)")
+    co.add_argument("--watchdog-hz", type=number(at_least=1.0, at_most=125.0), default=10.0,
+                    help="the controller stops the arm when this tool's watchdog kicks come less often (Hz)")
     co.add_argument("--namespace", default="/stereo", help="namespace of the camera driver")
     co.add_argument("--settle", type=number(at_least=0.0, at_most=60.0), default=0.3, help="wait after each move (s)")
     co.add_argument("--out", type=Path, required=True, help="output folder")
@@ -456,7 +458,7 @@ def _collect(args: argparse.Namespace) -> int:
     guess, _ = load_handeye(args.handeye_guess or config_file("handeye.yaml"))
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(config_file("fastdds_large_images.xml")))
     arm = Arm(tool0_T_tcp=from_pose_vector(args.tcp))
-    robot = URClient(args.robot_host, timeout=10.0)
+    robot = URClient(args.robot_host, timeout=10.0, watchdog_hz=args.watchdog_hz)
     supervisor = ArmSupervisor(robot, arm, allow_power_on=args.power_on)
     board = from_pose_vector(args.board_centre)
     limits = PickSettings(expected_position=board[:3, 3], expected_normal=board[:3, 2],
