@@ -5,12 +5,13 @@ Each pick renders the scene once from the new arm pose (~3 s), so these tests ta
 
 import json
 import os
+import socket
 import threading
 import time
 
 import numpy as np
 import pytest
-from cyl_locator_interfaces.srv import Pick
+from cyl_locator_interfaces.srv import Pick, Recover
 from ros_processes import Client
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -142,3 +143,27 @@ def test_a_dropped_robot_connection_is_rebuilt(cell):
         c.robot(cmd="set_part", name="bobbin", face_pose=TRUE_FACE)
     assert results[-1][0], results
     assert all(c.alive().values())
+
+
+def pendant(host: str, command: str) -> str:
+    """A dashboard command, as the operator at the teach pendant gives it."""
+    with socket.create_connection((host, 29999), timeout=5) as conn:
+        stream = conn.makefile("rw")
+        stream.readline()
+        stream.write(command + "\n")
+        stream.flush()
+        return stream.readline().strip()
+
+
+def test_a_powered_off_robot_is_refused_until_a_person_powers_it_on(cell):
+    c, client = cell
+    assert pendant(c.robot_host, "power off") == "Powering off"
+    off = c.robot(cmd="state")["robot_mode"]
+    ok, reply = call(client, "pick")
+    assert not ok and reply["refused"] and "the robot is not running" in reply["error"], reply
+    response = client.call(Recover, "/grasp/recover_arm", Recover.Request(power_on=True), timeout=60.0)
+    assert not response.success and response.refused and "remote power-on is not allowed" in response.reason
+    assert c.robot(cmd="state")["robot_mode"] == off  # nothing was switched on
+    assert pendant(c.robot_host, "power on") == "Powering on" and pendant(c.robot_host, "brake release")
+    response = client.call(Recover, "/grasp/recover_arm", Recover.Request(power_on=False), timeout=60.0)
+    assert response.success and (response.robot_mode, response.safety_mode) == (7, 1), response.reason

@@ -156,7 +156,8 @@ def test_stopped_program_refuses_moves(sim):
 
 
 def test_a_frozen_stream_ends_the_call_in_bounded_time(sim):
-    """The client gives up after its 2.5 s read deadline (False) or our timeout kills the worker."""
+    """The client gives up after its 2.5 s read deadline (False), or our timeout (ours, or the watchdog kicker's)
+    resets the link, and a call after it names why."""
     client = ready_client(sim)
     try:
         pose = client.state().tcp_pose
@@ -166,7 +167,7 @@ def test_a_frozen_stream_ends_the_call_in_bounded_time(sim):
             result = client.control("moveL", [pose[0], pose[1], pose[2] - 0.01, *pose[3:]], 0.25, 1.2, timeout=3.0)
         except URError as err:
             result = str(err)
-        assert result is False or "no answer" in result or "died" in result
+        assert result is False or "the link was reset" in result  # timed out, died or gone: the link rebuilt
         assert time.monotonic() - t < 6.0
     finally:
         client.kill()

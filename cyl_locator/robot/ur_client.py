@@ -157,6 +157,7 @@ class URClient:
         self._ids = itertools.count()
         self._control = False  # our control script was started on this link (the arm may move)
         self._kicks = 0  # generation of the kicker thread: a new script's kicker ends the old one
+        self._last_fault = ""  # why the link was last dropped (told to calls that find it down)
 
     @property
     def connected(self) -> bool:
@@ -173,6 +174,7 @@ class URClient:
 
     def _connect(self, control: bool, receive_only: bool) -> None:
         self.kill()
+        self._last_fault = ""
         ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe()
         self._proc = ctx.Process(target=_worker, args=(child,), name="ur-rtde-worker", daemon=True)
@@ -227,7 +229,8 @@ class URClient:
 
     def _request_locked(self, name: str, args: tuple, timeout: float) -> Any:
         if not self.connected:
-            raise URError(f"{name}: not connected to the robot at {self.host}")
+            cause = f" (the link was dropped: {self._last_fault})" if self._last_fault else ""
+            raise URError(f"{name}: not connected to the robot at {self.host}{cause}")
         ident = next(self._ids)
         try:
             self._conn.send((ident, name, args))
@@ -260,7 +263,8 @@ class URClient:
         """After a link fault: stop the arm if our script may be moving it, drop the link; the error to raise."""
         stops = self._halt(worker_alive) if self._control else ""
         self._kill()
-        return URError(f"{message}; {stops + '; ' if stops else ''}the link was reset, reconnect")
+        self._last_fault = f"{message}; {stops + '; ' if stops else ''}the link was reset, reconnect"
+        return URError(self._last_fault)
 
     def _halt(self, worker_alive: bool) -> str:
         """Stop the arm before the link is dropped: the dashboard's stop, then stopL if the worker answers.
