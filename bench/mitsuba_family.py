@@ -41,14 +41,13 @@ from scipy import fft
 from scipy.ndimage import map_coordinates
 
 from cyl_locator.calibration import CameraModel, StereoRig, save_stereo_yaml
-from cyl_locator.sim.family import rotation
+from cyl_locator.sim.family import random_camera, rotation
 from cyl_locator.sim.scene import unit
 from cyl_locator.sim.truth import circle_crossings
 
 mi.set_variant("scalar_rgb")
 
 CACHE = Path(__file__).parent / "cache" / "mitsuba"
-IMAGE_SIZE = (1280, 960)
 DEPTH_RANGE = (0.29, 0.44)  # face centre depth, left optical z (m; the locator's range is 0.25-0.48 m)
 RIM_MARGIN_PX = 5.0
 LASER_TEXELS = 4096
@@ -98,19 +97,8 @@ def transform(rot: np.ndarray, origin: np.ndarray, scale: tuple[float, float, fl
 
 def random_rig(rng: np.random.Generator) -> tuple[StereoRig, dict]:
     """Two 1280 x 960 pinhole cameras with plumb_bob distortion, the right one toed in toward the left."""
-    width, height = IMAGE_SIZE
     focal = rng.uniform(1400.0, 1900.0)
     k1 = rng.uniform(-0.19, 0.04)
-
-    def camera() -> CameraModel:
-        fx = focal * rng.uniform(0.99, 1.01)
-        K = np.array([[fx, 0.0, (width - 1) / 2 + rng.uniform(-20, 20)],
-                      [0.0, fx * rng.uniform(0.998, 1.002), (height - 1) / 2 + rng.uniform(-20, 20)],
-                      [0.0, 0.0, 1.0]])
-        kk1 = k1 + rng.uniform(-0.01, 0.01)
-        dist = np.array([kk1, -0.4 * kk1 + rng.uniform(-0.02, 0.02), rng.uniform(-5e-4, 5e-4),
-                         rng.uniform(-5e-4, 5e-4), rng.uniform(-0.01, 0.01)])
-        return CameraModel(K=K, dist=dist, width=width, height=height)
 
     baseline = rng.uniform(0.080, 0.150)
     toe_in = rng.uniform(0.0, 15.0)
@@ -118,7 +106,8 @@ def random_rig(rng: np.random.Generator) -> tuple[StereoRig, dict]:
     R = rotation(np.array([0.0, 1.0, 0.0]), math.radians(toe_in)) @ rotation(rng.normal(size=3),
                                                                              math.radians(misalignment))
     T = -R @ np.array([baseline, 0.0, 0.0])
-    rig = StereoRig(camera(), camera(), R, T, source="mitsuba family rig")
+    left, right = (random_camera(rng, focal, k1, tangential=5e-4) for _ in range(2))
+    rig = StereoRig(left, right, R, T, source="mitsuba family rig")
     return rig, {"baseline_m": baseline, "focal_px": focal, "toe_in_deg": toe_in, "misalignment_deg": misalignment,
                  "k1": k1}
 

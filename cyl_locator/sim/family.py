@@ -41,29 +41,35 @@ def rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * kx @ kx
 
 
+def random_camera(rng: np.random.Generator, focal: float, k1: float, tangential: float) -> CameraModel:
+    """One 1280 x 960 camera of a random rig, plumb_bob distortion.
+
+    Focal length within 1 % of ``focal`` (px), principal point within 20 px of the centre, k1 within 0.01 of
+    ``k1`` (k2 following it), tangential terms within ±``tangential``.
+    """
+    width, height = IMAGE_SIZE
+    fx = focal * rng.uniform(0.99, 1.01)
+    K = np.array([[fx, 0.0, (width - 1) / 2 + rng.uniform(-20, 20)],
+                  [0.0, fx * rng.uniform(0.998, 1.002), (height - 1) / 2 + rng.uniform(-20, 20)],
+                  [0.0, 0.0, 1.0]])
+    kk1 = k1 + rng.uniform(-0.01, 0.01)
+    dist = np.array([kk1, -0.4 * kk1 + rng.uniform(-0.02, 0.02), rng.uniform(-tangential, tangential),
+                     rng.uniform(-tangential, tangential), rng.uniform(-0.01, 0.01)])
+    return CameraModel(K=K, dist=dist, width=width, height=height)
+
+
 def random_rig(rng: np.random.Generator) -> tuple[StereoRig, dict]:
     """A converging stereo rig of two similar 1280 x 960 cameras with its own lens distortion."""
-    width, height = IMAGE_SIZE
     focal = rng.uniform(1400.0, 1900.0)
     k1 = rng.uniform(-0.25, 0.05)
-
-    def camera() -> CameraModel:
-        fx = focal * rng.uniform(0.99, 1.01)
-        K = np.array([[fx, 0.0, (width - 1) / 2 + rng.uniform(-20, 20)],
-                      [0.0, fx * rng.uniform(0.998, 1.002), (height - 1) / 2 + rng.uniform(-20, 20)],
-                      [0.0, 0.0, 1.0]])
-        kk1 = k1 + rng.uniform(-0.01, 0.01)
-        dist = np.array([kk1, -0.4 * kk1 + rng.uniform(-0.02, 0.02), rng.uniform(-1e-3, 1e-3),
-                         rng.uniform(-1e-3, 1e-3), rng.uniform(-0.01, 0.01)])
-        return CameraModel(K=K, dist=dist, width=width, height=height)
-
     baseline = rng.uniform(0.080, 0.150)
     toe_in = np.deg2rad(rng.uniform(0.0, 12.0))
     centre_right = np.array([baseline, rng.uniform(-0.002, 0.002), rng.uniform(-0.004, 0.004)])
     # the right camera turned toward the left one by the toe-in (about its y axis), plus a small misalignment
     R = rotation(np.array([0.0, 1.0, 0.0]), toe_in) @ rotation(rng.normal(size=3), np.deg2rad(rng.uniform(0, 0.8)))
     T = -R @ centre_right
-    rig = StereoRig(camera(), camera(), R, T, source="randomised family rig")
+    left, right = (random_camera(rng, focal, k1, tangential=1e-3) for _ in range(2))
+    rig = StereoRig(left, right, R, T, source="randomised family rig")
     return rig, {"baseline_m": baseline, "focal_px": focal, "toe_in_deg": float(np.degrees(toe_in)), "k1": k1}
 
 
