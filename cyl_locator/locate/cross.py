@@ -24,6 +24,8 @@ from cyl_locator.locate.lines import Line2D, face_segments, fit_tls, ransac_line
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
 from cyl_locator.locate.stripes import clip_to_image, coarse_lines, stripe_samples
 
+SIMILAR_DIRECTION = 0.9  # |cos| of the angle between a left and a right line that may be one stripe
+
 
 @dataclass
 class Stripe:
@@ -192,7 +194,7 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
               for side in SIDES}
     dirs = np.array([c.line.direction for c in left])
     # every left candidate with every right one of similar direction: a 3-D line (the planes' intersection)
-    li, ri = np.nonzero(np.abs(dirs @ np.array([c.line.direction for c in right]).T) >= 0.9)
+    li, ri = np.nonzero(np.abs(dirs @ np.array([c.line.direction for c in right]).T) >= SIMILAR_DIRECTION)
     n1, n2 = planes["left"][li, :3], planes["right"][ri, :3]
     D = np.cross(n1, n2)
     sine = np.linalg.norm(D, axis=1)
@@ -222,8 +224,7 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
         within = _reaches_junction(found[side], cfg.junction_margin_px / float(rig.camera(side).K[0, 0]))
         good &= within[idx[k], idx[m]] & within[idx[m], idx[k]]
     # the left and right samples of both lines cover the same stretch of them (checked where it matters)
-    origins = (rig.camera_centre("left"), rig.camera_centre("right"))
-    bin_angle = 2.0 * cfg.coarse_step_px / max(float(rig.camera(side).K[0, 0]) for side in SIDES)
+    origins, bin_angle = _overlap_frame(rig, cfg)
     overlap = np.zeros(len(li))
     for row in np.unique(np.concatenate([k[good], m[good]])):
         pair, other = (left[li[row]], right[ri[row]]), (planes["right"][ri[row]], planes["left"][li[row]])
@@ -248,6 +249,12 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     best = near[int(np.argmax(strength[near] * agreement[near]))]
     first, second = k[best], m[best]
     return {"left": [left[li[first]], left[li[second]]], "right": [right[ri[first]], right[ri[second]]]}
+
+
+def _overlap_frame(rig: StereoRig, cfg: LocatorConfig) -> tuple[tuple[np.ndarray, np.ndarray], float]:
+    """The camera centres and the bin angle (radians) :func:`_overlap` measures with."""
+    origins = (rig.camera_centre("left"), rig.camera_centre("right"))
+    return origins, 2.0 * cfg.coarse_step_px / max(float(rig.camera(side).K[0, 0]) for side in SIDES)
 
 
 def _overlap(pair: tuple[Candidate, Candidate], other_planes: tuple[np.ndarray, np.ndarray],
@@ -285,12 +292,11 @@ def lone_stripe_depth(rig: StereoRig, found: dict[str, list[Candidate]], cfg: Lo
     such line's. Nearer than the cross, or with no cross at all, it is a stripe on a face that the cross's
     other line misses.
     """
-    origins = (rig.camera_centre("left"), rig.camera_centre("right"))
-    bin_angle = 2.0 * cfg.coarse_step_px / max(float(rig.camera(side).K[0, 0]) for side in SIDES)
+    origins, bin_angle = _overlap_frame(rig, cfg)
     seen: list[tuple[float, float]] = []  # (mean height, depth)
     for a in found["left"]:
         for b in found["right"]:
-            if abs(a.line.direction @ b.line.direction) < 0.9:
+            if abs(a.line.direction @ b.line.direction) < SIMILAR_DIRECTION:
                 continue
             planes = (backprojected_plane(rig, "right", b.line.homogeneous),
                       backprojected_plane(rig, "left", a.line.homogeneous))
