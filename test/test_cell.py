@@ -5,16 +5,17 @@ Each pick renders the scene once from the new arm pose (~3 s), so these tests ta
 
 import json
 import os
-import socket
 import threading
 import time
 
 import numpy as np
 import pytest
 from cyl_locator_interfaces.srv import Pick, Recover
+from diagnostic_msgs.msg import DiagnosticArray
 from ros_processes import Client
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+from test_ursim import dashboard_replies
 
 from cyl_locator.sim.cell import Cell
 
@@ -145,25 +146,23 @@ def test_a_dropped_robot_connection_is_rebuilt(cell):
     assert all(c.alive().values())
 
 
-def pendant(host: str, command: str) -> str:
-    """A dashboard command, as the operator at the teach pendant gives it."""
-    with socket.create_connection((host, 29999), timeout=5) as conn:
-        stream = conn.makefile("rw")
-        stream.readline()
-        stream.write(command + "\n")
-        stream.flush()
-        return stream.readline().strip()
-
-
 def test_a_powered_off_robot_is_refused_until_a_person_powers_it_on(cell):
     c, client = cell
-    assert pendant(c.robot_host, "power off") == "Powering off"
+    diagnostics = client.subscribe(DiagnosticArray, "/diagnostics")
+    assert dashboard_replies(c.robot_host, c.robot_ports["dashboard"], "power off") == ["Powering off"]
     off = c.robot(cmd="state")["robot_mode"]
+
+    def node_sees_it_off() -> bool:  # the node's state link has caught up with the power-off
+        return any(s.name == "/grasp: pick cell" and any(v.key == "robot_mode" and v.value == str(off)
+                                                        for v in s.values) for m in diagnostics for s in m.status)
+
+    client.spin_until(node_sees_it_off, 15.0, "the grasp node's diagnostics to report the robot powered off")
     ok, reply = call(client, "pick")
-    assert not ok and reply["refused"] and "the robot is not running" in reply["error"], reply
+    assert not ok and reply.get("refused") and "the robot is not running" in reply["error"], reply
     response = client.call(Recover, "/grasp/recover_arm", Recover.Request(power_on=True), timeout=60.0)
     assert not response.success and response.refused and "remote power-on is not allowed" in response.reason
     assert c.robot(cmd="state")["robot_mode"] == off  # nothing was switched on
-    assert pendant(c.robot_host, "power on") == "Powering on" and pendant(c.robot_host, "brake release")
+    assert dashboard_replies(c.robot_host, c.robot_ports["dashboard"], "power on", "brake release") == [
+        "Powering on", "Brake releasing"]  # the operator at the teach pendant
     response = client.call(Recover, "/grasp/recover_arm", Recover.Request(power_on=False), timeout=60.0)
     assert response.success and (response.robot_mode, response.safety_mode) == (7, 1), response.reason

@@ -44,6 +44,19 @@ class Sim:
         return self.proc.wait(timeout=10)
 
 
+def dashboard_replies(host: str, port: int, *commands: str) -> list[str]:
+    """Dashboard commands over one connection, as an operator or a cell PLC gives them: their replies."""
+    with socket.create_connection((host, port), timeout=5) as conn:
+        stream = conn.makefile("rw")
+        stream.readline()  # the greeting
+        replies = []
+        for cmd in commands:
+            stream.write(cmd + "\n")
+            stream.flush()
+            replies.append(stream.readline().strip())
+        return replies
+
+
 @pytest.fixture
 def sim(tmp_path):
     s = Sim(tmp_path, "--unlock-delay", "0.5")

@@ -14,7 +14,7 @@ import pytest
 from ros_processes import Client, spawn, stop
 from rtde_probe import Probe
 from std_srvs.srv import Trigger
-from test_ursim import WATCHDOG_HZ, Sim
+from test_ursim import WATCHDOG_HZ, Sim, dashboard_replies
 
 from cyl_locator.robot.ur_client import URClient, URError
 from cyl_locator.sim.ursim.programs import EXAMPLE_PROGRAMS
@@ -30,15 +30,7 @@ def ur_fields() -> dict[str, list[tuple[str, str]]]:
 
 
 def dashboard(sim: Sim, *commands: str) -> list[str]:
-    with socket.create_connection((sim.host, sim.ports["dashboard"]), timeout=5) as conn:
-        stream = conn.makefile("rw")
-        stream.readline()
-        replies = []
-        for cmd in commands:
-            stream.write(cmd + "\n")
-            stream.flush()
-            replies.append(stream.readline().strip())
-        return replies
+    return dashboard_replies(sim.host, sim.ports["dashboard"], *commands)
 
 
 def send_script(sim: Sim, text: str, port: str = "script_30002") -> None:
