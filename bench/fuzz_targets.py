@@ -374,6 +374,7 @@ def _table(node: str) -> tuple:
     return importlib.import_module(f"cyl_locator.nodes.{node}").parameter_table()
 
 
+DESIGN = ("-p", "use_design_calibration:=true")  # each set's own fault, not the missing calibration files
 STARTUP = ("missing_params_file", "params_file_is_a_folder", "deep_params_file", "binary_params_file",
            "alias_bomb_params_file", "wrong_type_in_params_file", "double_as_text", "double_as_int",
            "double_out_of_range", "double_nan", "missing_value", "bad_remap", "missing_calibration",
@@ -417,7 +418,7 @@ def run_startup(node: str, name: str) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         args = _startup_sets(Path(tmp), node)[name]
         try:
-            proc = subprocess.run([str(BIN / node), "--ros-args", *args], capture_output=True, text=True,
+            proc = subprocess.run([str(BIN / node), "--ros-args", *DESIGN, *args], capture_output=True, text=True,
                                   timeout=30, env=_env(), check=False)
         except subprocess.TimeoutExpired:
             return {"problems": ["still running after 30 s"]}
@@ -439,7 +440,7 @@ class NodeProcess:
         from cyl_locator.nodes.ros_client import RosClient  # noqa: PLC0415
         self.node = node
         self.log = tempfile.TemporaryFile()  # noqa: SIM115 (closed in close())
-        extra = [a for p in params for a in ("-p", p)]
+        extra = [*DESIGN, *(a for p in params for a in ("-p", p))]
         if node == "grasp":  # an address where no controller answers
             extra += ["-p", "robot_host:=127.0.0.254"]
         self.proc = subprocess.Popen([str(BIN / node), "--ros-args", *extra], stdout=self.log,

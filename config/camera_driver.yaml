@@ -4,9 +4,11 @@
     source: sim                 # sim | files | opencv | bag
     trigger: free_run           # free_run (at rate_hz) | on_demand (~/capture only)
     rate_hz: 5.0
-    calibration_file: ""        # stereo.yaml; empty: the package's simulated rig (config/stereo.yaml)
+    max_pair_skew_s: 0.02       # a pair whose two images were exposed further apart is refused (s)
+    calibration_file: ""        # stereo.yaml (cyl-calibrate stereo); empty: refused, except source: sim
     camera_info_left: ""        # or a ROS camera_info pair instead of calibration_file
     camera_info_right: ""
+    use_design_calibration: false  # true: run on the simulated cell's design values without files (warned)
     frame_prefix: ""            # optical frames: <prefix>left_camera_optical_frame, <prefix>right_...
     files_dir: ""               # files source: folder of <scene>/left.png + right.png
     files_loop: true

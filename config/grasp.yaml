@@ -5,10 +5,11 @@
     watchdog_hz: 10.0                  # the controller stops the arm when the node's kicks come less often
     allow_remote_power_on: false       # ~/recover_arm with power_on may power on and release the brakes
     rtde_upper_range_registers: false  # true: RTDE registers 24-47 (a fieldbus adapter holds 0-23)
-    handeye_file: ""                   # empty: config/handeye.yaml (tcp_T_camera)
-    calibration_file: ""               # the stereo rig (for the working point); empty: config/stereo.yaml
+    handeye_file: ""                   # cyl-calibrate handeye (its TCP must equal tcp); empty: refused
+    calibration_file: ""               # the stereo rig (for the working point); empty: refused at start
     camera_info_left: ""               # or a ROS camera_info pair instead of calibration_file
     camera_info_right: ""
+    use_design_calibration: false      # true: run on the simulated cell's design values without files (warned)
     working_distance: 0.35             # face distance from the rig at the view pose
     tcp: [0.0, 0.0, 0.15, 0.0, 0.0, 0.0]          # TCP on the flange, set on the robot
     # view_pose: [x, y, z, rx, ry, rz]            # unset: derived from the expected face pose

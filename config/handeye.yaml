@@ -6,3 +6,4 @@ tcp_T_camera:
 calibration:
   date: '2026-12-12'
   method: drawing values of the camera mount (true only in the exact simulated cell; calibrate a real one)
+  tcp: [0.0, 0.0, 0.15, 0.0, 0.0, 0.0]

@@ -1,9 +1,10 @@
 # recognizer parameters (any node name matches). Units: SI; poses in the left camera optical frame.
 /**:
   ros__parameters:
-    calibration_file: ""        # stereo.yaml; empty: the package's simulated rig (config/stereo.yaml)
+    calibration_file: ""        # stereo.yaml (cyl-calibrate stereo); empty: refused at start
     camera_info_left: ""        # or a ROS camera_info pair instead of calibration_file
     camera_info_right: ""
+    use_design_calibration: false  # true: run on the simulated cell's design values without files (warned)
     calibration_source: file    # file | topics: the rig from left/camera_info + right/camera_info (any ROS stereo driver)
     mode: on_demand             # on_demand | continuous (about 0.3 s per pair)
     recognize_timeout_s: 20.0

@@ -17,16 +17,23 @@ from cyl_locator.nodes.ros_client import RosClient as Client
 from cyl_locator.parameter_spec import Unset
 
 BIN = Path(sys.executable).parent
+CALIBRATED_NODES = ("camera_driver", "locator", "recognizer", "grasp")  # refuse to start without calibration files
 
 
 def spawn(executable: str, namespace: str, *params: str, log: Path, params_file: Path | None = None,
           name: str | None = None) -> subprocess.Popen:
-    """Start a console script with ``--ros-args [-r __node:=<name>] -r __ns:=<namespace> [--params-file F] -p ...``."""
+    """Start a console script with ``--ros-args [-r __node:=<name>] -r __ns:=<namespace> [--params-file F] -p ...``.
+
+    The nodes that need calibration files run on the simulated rig's design values where no file is given
+    (``use_design_calibration:=true``), unless ``params`` set ``use_design_calibration`` themselves.
+    """
     assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     args = [str(BIN / executable), "--ros-args", *(["-r", f"__node:={name}"] if name else []),
             "-r", f"__ns:={namespace}"]
     if params_file is not None:
         args += ["--params-file", str(params_file)]
+    if executable in CALIBRATED_NODES and not any(p.startswith("use_design_calibration:=") for p in params):
+        params = (*params, "use_design_calibration:=true")
     for p in params:
         args += ["-p", p]
     with log.open("w") as handle:  # the child keeps its own copy of the descriptor

@@ -100,7 +100,7 @@ def test_cli_writes_the_file_the_grasp_node_loads(tmp_path):
     robots, boards = views(14, rng)
     pairs = [{"base_T_tcp": to_pose_vector(b).tolist(), "cam_T_target": to_pose_vector(c).tolist()}
              for b, c in zip(robots, boards, strict=True)]
-    (tmp_path / "pairs.yaml").write_text(yaml.safe_dump({"pairs": pairs}))
+    (tmp_path / "pairs.yaml").write_text(yaml.safe_dump({"tcp": [0.0, 0.01, 0.2, 0.0, 0.0, 0.1], "pairs": pairs}))
     code, summary = run_cli("handeye", "--pairs", str(tmp_path / "pairs.yaml"), "--out", str(tmp_path / "out"),
                             "--refine")
     assert code == 0 and summary["ok"] and summary["pairs_used"] == 14
@@ -109,6 +109,7 @@ def test_cli_writes_the_file_the_grasp_node_loads(tmp_path):
     assert np.linalg.norm(x[:3, 3] - TRUE_X[:3, 3]) < 5e-4 and meta["method"] == summary["method"]
     assert np.allclose(summary["tcp_T_camera"]["translation"], x[:3, 3])
     assert meta["residuals"] == summary["methods"][summary["method"]]
+    assert meta["tcp"] == [0.0, 0.01, 0.2, 0.0, 0.0, 0.1]  # the TCP the poses were reported with
     assert (tmp_path / "out" / "report.png").stat().st_size > 10_000
 
 
@@ -125,6 +126,21 @@ def test_cli_bad_input_is_a_clear_error(tmp_path, body, code, words):
     assert status == code and not summary["ok"] and words in summary["error"]
     status, summary = run_cli("handeye", "--pairs", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "o"))
     assert status == 2 and "missing.yaml" in summary["error"]
+
+
+@pytest.mark.parametrize(("tcp", "options", "words"), [
+    (None, [], "does not say which TCP the robot poses were reported with: give --tcp"),
+    ([0.0, 0.0, "x", 0.0, 0.0, 0.0], [], "tcp must be 6 finite numbers"),
+    (None, ["--tcp", "0", "0", "nan", "0", "0", "0"], "--tcp must be 6 finite numbers"),
+])
+def test_cli_needs_the_tcp_the_poses_were_taken_with(tmp_path, tcp, options, words):
+    robots, boards = views(8, np.random.default_rng(5))
+    doc = {"pairs": [{"base_T_tcp": to_pose_vector(b).tolist(), "cam_T_target": to_pose_vector(c).tolist()}
+                     for b, c in zip(robots, boards, strict=True)], **({"tcp": tcp} if tcp else {})}
+    (tmp_path / "pairs.yaml").write_text(yaml.safe_dump(doc))
+    status, summary = run_cli("handeye", "--pairs", str(tmp_path / "pairs.yaml"), *options, "--out", str(tmp_path))
+    assert status == 1 and not summary["ok"] and words in summary["error"], summary
+    assert not (tmp_path / "handeye.yaml").exists()
 
 
 def write_views(folder: Path, rig: object, board: object, count: int, rng: np.random.Generator) -> None:
@@ -158,7 +174,7 @@ def test_cli_from_rendered_board_images_with_reprojection_refinement(tmp_path, s
     write_views(tmp_path, sim_config.rig, board, 12, np.random.default_rng(12))
     code, summary = run_cli("handeye", "--images", str(tmp_path), "--robot-poses", str(tmp_path / "poses.yaml"),
                             "--calib", str(config_file("stereo.yaml")), *options, "--square-size", "0.025",
-                            "--refine", "--out", str(tmp_path / "out"))
+                            "--refine", "--tcp", "0", "0", "0.15", "0", "0", "0", "--out", str(tmp_path / "out"))
     assert code == 0 and summary["ok"], summary
     assert summary["pairs_used"] >= 10 and summary["pairs_used"] + len(summary["images_skipped"]) == 12
     x, _ = load_handeye(tmp_path / "out" / "handeye.yaml")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cyl_locator.calibration import CalibrationError
-from cyl_locator.calibration.handeye_file import load_handeye, save_handeye
+from cyl_locator.calibration.handeye_file import load_handeye, save_handeye, tcp_mismatch
 from cyl_locator.robot.poses import from_pose_vector
 
 
@@ -41,3 +41,17 @@ def test_quaternion_alone_is_enough(tmp_path):
                     "0.7071067811865476]}")
     t, _ = load_handeye(path)
     assert np.allclose(t[:3, :3] @ [1, 0, 0], [0, 1, 0])
+
+
+def test_the_tcp_calibrated_with_is_kept_and_another_one_refused(tmp_path):
+    save_handeye(from_pose_vector([0.03, -0.05, 0.08, 0, 0, 0]), tmp_path / "handeye.yaml", tcp=[0, 0, 0.15, 0, 0, 0])
+    _, meta = load_handeye(tmp_path / "handeye.yaml")
+    assert meta["tcp"] == [0, 0, 0.15, 0, 0, 0]
+    assert tcp_mismatch(meta, [0, 0, 0.15 + 1e-7, 0, 0, 0]) is None  # rounding
+    why = tcp_mismatch(meta, [0, 0, 0.2, 0, 0, 0])
+    assert "calibrated with the TCP [0.0, 0.0, 0.15, 0.0, 0.0, 0.0] but the tcp parameter is [0.0, 0.0, 0.2" in why
+    assert tcp_mismatch({}, [0, 0, 0.2, 0, 0, 0]) is None  # an older file without it: the node warns
+    (tmp_path / "bad.yaml").write_text("tcp_T_camera: {translation: [0, 0, 0.1], rotation_vector: [0, 0, 0]}\n"
+                                       "calibration: {tcp: [0, 0, 0.1]}\n")
+    with pytest.raises(CalibrationError, match=r"calibration\.tcp.*6 numbers"):
+        load_handeye(tmp_path / "bad.yaml")

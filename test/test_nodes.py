@@ -1,6 +1,7 @@
 """camera_driver and locator as separate processes over real DDS, driven by a client in this process."""
 
 import json
+import signal
 import time
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from cyl_locator.capture.image_messages import image_to_array
 from cyl_locator.nodes.image_encoding import array_to_image
 from cyl_locator.nodes.messages import rotation_of, stamp_ns
+from cyl_locator.paths import config_file
 from cyl_locator.robot.laser import LaserSwitch, SerialSettings
 from cyl_locator.sim.laser_controller import LaserControllerSim
 
@@ -310,6 +312,65 @@ def test_start_up_errors_exit_with_a_clear_message(tmp_path, executable, params,
     assert words in log.read_text()
 
 
+def _start_up(tmp_path: Path, executable: str, *params: str, params_file: Path | None = None) -> tuple[int | None, str]:
+    """(exit status, or None while it still runs after its ready line; the log) of a node started alone."""
+    log = tmp_path / f"{executable}.log"
+    proc = spawn(executable, "/t5b", *params, log=log, params_file=params_file)
+    try:
+        deadline = time.monotonic() + 30.0
+        while proc.poll() is None and " ready" not in log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        return proc.poll(), log.read_text()
+    finally:
+        stop(proc)
+
+
+@pytest.mark.parametrize(("executable", "params", "empty"), [
+    ("locator", [], "calibration_file"),
+    ("recognizer", [], "calibration_file"),
+    ("grasp", ["calibration_file:=" + str(config_file("stereo.yaml"))], "handeye_file"),
+    ("grasp", ["handeye_file:=" + str(config_file("handeye.yaml"))], "calibration_file"),
+    ("camera_driver", ["source:=opencv"], "calibration_file"),
+])
+def test_no_calibration_file_is_fatal_outside_the_simulator(tmp_path, executable, params, empty):
+    """Without a calibration (or hand-eye) file a node does not fall back to the simulated cell's values."""
+    status, log = _start_up(tmp_path, executable, *params, "use_design_calibration:=false",
+                            params_file=config_file(f"{executable}.yaml"))
+    fatal = [line for line in log.splitlines() if line.startswith("[FATAL]")]
+    assert status == 2 and len(fatal) == 1, log
+    assert f"no calibration: {empty} is empty" in fatal[0] and "Traceback" not in log
+
+
+@pytest.mark.parametrize(("executable", "params"), [
+    ("locator", []), ("grasp", []),
+    ("camera_driver", ["source:=files", "files_dir:=" + str(Path(__file__).parent / "data" / "field" / "field_a")]),
+])
+def test_design_values_are_used_only_when_asked_and_then_warned(tmp_path, executable, params):
+    status, log = _start_up(tmp_path, executable, *params, "use_design_calibration:=true")
+    assert status is None and " ready" in log, log
+    assert "use_design_calibration: calibration_file is empty, so the design values" in log
+    status, log = _start_up(tmp_path, "camera_driver", "use_design_calibration:=false")  # source: sim needs none
+    assert status is None and " ready" in log and "design values" not in log, log
+
+
+def test_a_hand_eye_file_for_another_tcp_is_refused(tmp_path):
+    status, log = _start_up(tmp_path, "grasp", "tcp:=[0.0, 0.0, 0.2, 0.0, 0.0, 0.0]")  # the design file: 0.15 m
+    fatal = [line for line in log.splitlines() if line.startswith("[FATAL]")]
+    assert status == 2 and len(fatal) == 1, log
+    assert "handeye.yaml: it was calibrated with the TCP [0.0, 0.0, 0.15, 0.0, 0.0, 0.0] but the tcp parameter is " \
+           "[0.0, 0.0, 0.2, 0.0, 0.0, 0.0]" in fatal[0]
+
+
+def test_a_mistyped_parameter_is_warned_with_the_nearest_name(tmp_path):
+    params = tmp_path / "locator.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    measure_timout_s: 3.0\n    zzz_unknown: 1\n")
+    status, log = _start_up(tmp_path, "locator", params_file=params)
+    assert status is None, log
+    assert "unknown parameter 'measure_timout_s' ignored (the node has no such parameter; did you mean " \
+           "'measure_timeout_s'?)" in log
+    assert "unknown parameter 'zzz_unknown' ignored (the node has no such parameter)" in log
+
+
 def test_files_source_replays_pairs_unchanged_then_stops(tmp_path):
     for k in range(2):
         folder = tmp_path / "pairs" / f"scene_{k:03d}"
@@ -351,4 +412,23 @@ def test_simulated_stripes_follow_the_serial_laser_switch(tmp_path):
         stop(driver)
         stop(locator)
         laser.close()
+        controller.close()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_the_grasp_node_switches_the_laser_off_when_it_exits(tmp_path, signum):
+    controller = LaserControllerSim(link=tmp_path / "ttyLASER")
+    log = tmp_path / "grasp.log"
+    grasp = spawn("grasp", "/t8", f"laser_port:={controller.port}", "robot_host:=127.0.0.254", log=log)
+    try:
+        deadline = time.monotonic() + 30.0
+        while " ready" not in log.read_text() and grasp.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert grasp.poll() is None, log.read_text()
+        controller.on = True  # as a cycle in progress left it
+        grasp.send_signal(signum)
+        assert grasp.wait(timeout=30) == 0
+        assert not controller.on, log.read_text()
+    finally:
+        stop(grasp)
         controller.close()

@@ -6,10 +6,12 @@
       translation: [x, y, z]                 # metres, camera origin in the TCP frame
       rotation_vector: [rx, ry, rz]          # radians (axis * angle), as UR pose vectors
       quaternion_xyzw: [x, y, z, w]          # the same rotation; both are checked to agree
-    calibration: {method: ..., date: ..., residuals: {...}}   # optional, kept as metadata
+    calibration: {method: ..., date: ..., residuals: {...},   # optional, kept as metadata
+                  tcp: [x, y, z, rx, ry, rz]}   # the TCP (tool0_T_tcp, UR pose vector) the robot poses had
 
-``tcp_T_camera`` maps camera-frame coordinates to TCP coordinates. Written by ``cyl-calibrate handeye``,
-read by the grasp node.
+``tcp_T_camera`` maps camera-frame coordinates to TCP coordinates, so it holds only with the TCP it was
+calibrated with. Written by ``cyl-calibrate handeye``, read by the grasp node, which refuses a file whose
+``calibration.tcp`` differs from its own ``tcp`` parameter.
 """
 
 from datetime import UTC, datetime
@@ -29,6 +31,7 @@ from cyl_locator.robot.poses import (
 )
 
 AGREEMENT_RAD = 1e-6  # rotation_vector and quaternion_xyzw may differ by rounding only
+TCP_AGREEMENT = 1e-6  # m and rad: a hand-eye file's TCP and the grasp node's differ by rounding only
 
 
 def load_handeye(path: str | Path) -> tuple[np.ndarray, dict]:
@@ -53,12 +56,28 @@ def load_handeye(path: str | Path) -> tuple[np.ndarray, dict]:
         raise h.fail("quaternion_xyzw", f"disagrees with rotation_vector by "
                      f"{np.degrees(angle_between(rotations[0], rotations[1])):.4f}°")
     meta = doc.get("calibration", {}) if isinstance(doc.get("calibration", {}), dict) else {}
+    if "tcp" in meta:
+        meta = {**meta, "tcp": _Fields(source, meta, "calibration.").numbers("tcp", 6).tolist()}
     return transform(rotations[0], translation), meta
 
 
-def save_handeye(tcp_T_camera: np.ndarray, path: str | Path, meta: dict | None = None) -> None:
-    """Write ``handeye.yaml`` (full precision; both rotation forms; metadata with the date)."""
+def tcp_mismatch(meta: dict, tcp: list[float]) -> str | None:
+    """Why a hand-eye file (its ``meta``) does not hold with the TCP ``tcp`` (pose vector, m/rad); None if it does."""
+    recorded = meta.get("tcp")
+    if recorded is None:
+        return None
+    if np.max(np.abs(np.subtract(recorded, tcp))) <= TCP_AGREEMENT:
+        return None
+    return (f"it was calibrated with the TCP {_flow(recorded)} but the tcp parameter is {_flow(tcp)}: the camera "
+            "would be placed wrong by the difference; set tcp to the calibrated TCP or calibrate again")
+
+
+def save_handeye(tcp_T_camera: np.ndarray, path: str | Path, meta: dict | None = None,
+                 tcp: list[float] | None = None) -> None:
+    """Write ``handeye.yaml`` (full precision; both rotation forms; metadata with the date and ``tcp``)."""
     meta = {"date": datetime.now(UTC).isoformat(timespec="seconds"), **(meta or {})}
+    if tcp is not None:
+        meta["tcp"] = [float(v) for v in tcp]
     r = tcp_T_camera[:3, :3]
     text = (
         "# camera optical frame in the TCP frame (eye-in-hand), metres / radians\n"

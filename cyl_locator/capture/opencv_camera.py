@@ -1,9 +1,12 @@
 """Two V4L2/UVC cameras (or one side-by-side stereo device) through OpenCV's VideoCapture.
 
-A device is an index (``0`` for /dev/video0) or a path or URL OpenCV can open. Both devices are
-grabbed first and decoded after, so the two exposures are as close in time as the hardware allows.
+A device is an index (``0`` for /dev/video0) or a path or URL OpenCV can open. A capture first drops the
+frames a V4L2 camera queued before it (V4L2 keeps several buffers: without this, a pair taken on demand may
+show the scene of a second ago, the arm still moving), then grabs both devices and decodes after, so the
+two exposures are as close in time as the hardware allows; the skew between them is measured.
 """
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -27,6 +30,11 @@ OPENCV_PARAMS = (
     Param("opencv.gain", -1.0, "opencv source: CAP_PROP_GAIN (device units, < 0 = default)", low=-1.0,
           high=1e6, read_only=True),
 )
+
+
+MAX_QUEUED = 8  # frames a device may hold queued (V4L2 drivers keep 4 by default), dropped before a capture
+QUEUED_GRAB_S = 0.002  # a grab that returns sooner delivered a frame already queued (a fresh one waits for it)
+PLAUSIBLE_STAMP_S = 10.0  # a device's frame time this close to the monotonic clock is its capture time (V4L2)
 
 
 class DeviceError(OSError):
@@ -54,16 +62,20 @@ CV_LOG_FATAL = 1  # cv::utils::logging::LOG_LEVEL_FATAL
 
 
 class OpenCVStereo:
-    """Opens the devices on construction (DeviceError when one is missing); ``grab`` returns one pair."""
+    """Opens the devices on construction (DeviceError when one is missing); ``grab`` returns one pair.
 
-    def __init__(self, settings: DeviceSettings) -> None:
+    ``open_device`` opens one device (OpenCV's VideoCapture; tests give a stand-in for a V4L2 camera).
+    """
+
+    def __init__(self, settings: DeviceSettings, open_device: Callable[[int | str], Any] | None = None) -> None:
         self.settings = settings
+        self.skew_s = 0.0  # between the last pair's two grabs (s; 0 for one side-by-side device)
         specs = [settings.left] if settings.side_by_side else [settings.left, settings.right]
         self._caps: list[cv2.VideoCapture] = []
         for spec in specs:
             level = cv2.setLogLevel(CV_LOG_FATAL)  # a missing device is our one error, not OpenCV's three lines
             try:
-                cap = cv2.VideoCapture(_device(spec))
+                cap = (open_device or cv2.VideoCapture)(_device(spec))
             finally:
                 cv2.setLogLevel(level)
             if not cap.isOpened():
@@ -75,16 +87,27 @@ class OpenCVStereo:
                                 (cv2.CAP_PROP_GAIN, settings.gain)):
                 if value > 0:
                     cap.set(prop, value)
+            cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)  # fewer queued frames where the backend allows it
             self._caps.append(cap)
 
-    def grab(self) -> tuple[np.ndarray, np.ndarray]:
-        """One stereo pair (left, right); DeviceError when a device stops delivering frames."""
+    def grab(self, on_grabbed: Callable[[], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """One stereo pair (left, right) exposed after the call; DeviceError when a device stops delivering.
+
+        ``on_grabbed`` runs once both frames are grabbed, before they are decoded (to stamp the capture).
+        """
         if not self._caps:
             raise DeviceError("the cameras are closed")
         specs = [self.settings.left] if self.settings.side_by_side else [self.settings.left, self.settings.right]
         for cap, spec in zip(self._caps, specs, strict=True):
+            self._drop_queued(cap, spec)
+        times = []
+        for cap, spec in zip(self._caps, specs, strict=True):
             if not cap.grab():
                 raise DeviceError(f"video device {spec!r} delivered no frame (unplugged or stalled?)")
+            times.append(time.monotonic())
+        self.skew_s = self._skew(times)
+        if on_grabbed is not None:
+            on_grabbed()
         frames = []
         for cap, spec in zip(self._caps, specs, strict=True):
             ok, frame = cap.retrieve()
@@ -98,6 +121,34 @@ class OpenCVStereo:
             half = frame.shape[1] // 2
             return frame[:, :half].copy(), frame[:, half:].copy()
         return frames[0], frames[1]
+
+    @staticmethod
+    def _drop_queued(cap: Any, spec: str) -> None:
+        """Grab and drop what a camera (V4L2) queued, until a grab waited for a new frame (at most MAX_QUEUED).
+
+        A video file or stream of another backend is left as it is: its frames come without waiting.
+        """
+        if cap.getBackendName() != "V4L2":
+            return
+        for _ in range(MAX_QUEUED):
+            start = time.monotonic()
+            if not cap.grab():
+                raise DeviceError(f"video device {spec!r} delivered no frame (unplugged or stalled?)")
+            if time.monotonic() - start >= QUEUED_GRAB_S:
+                return
+
+    def _skew(self, grabbed: list[float]) -> float:
+        """Seconds between the two grabbed frames.
+
+        By the devices' frame times where they give them (V4L2: the buffer's monotonic time), else by when
+        each grab returned.
+        """
+        if len(grabbed) < 2:
+            return 0.0
+        stamps = [cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0 for cap in self._caps]
+        if all(abs(t - g) < PLAUSIBLE_STAMP_S for t, g in zip(stamps, grabbed, strict=True)):
+            return abs(stamps[0] - stamps[1])
+        return abs(grabbed[0] - grabbed[1])
 
     def close(self) -> None:
         """Release the devices."""
@@ -119,9 +170,10 @@ class OpenCVSource:
             height=values["opencv.height"], exposure=values["opencv.exposure"], gain=values["opencv.gain"]))
 
     def capture(self, now: Callable[[], Any]) -> Shot:
-        """One pair (DeviceError when a device fails)."""
-        left, right = self._cams.grab()
-        return Shot(left, right, now())
+        """One pair, stamped once both devices grabbed it (DeviceError when a device fails)."""
+        stamp = []
+        left, right = self._cams.grab(on_grabbed=lambda: stamp.append(now()))
+        return Shot(left, right, stamp[0], skew_s=self._cams.skew_s)
 
     def configure(self, values: dict[str, Any], changed: set[str]) -> str | None:
         """Nothing changes at run time (the device parameters are read-only)."""

@@ -25,6 +25,7 @@ class Shot:
     truth: tuple[np.ndarray, np.ndarray] | None = None
     recorded_ns: int | None = None
     infos: tuple[dict, dict] | None = None
+    skew_s: float = 0.0  # between the two images' exposures, where the source measures it (s)
 
 
 class PairSource(Protocol):

@@ -119,6 +119,10 @@ def build_parser() -> argparse.ArgumentParser:
     he.add_argument("--robot-poses", type=Path,
                     help="YAML: poses: [[x,y,z,rx,ry,rz], ...], the TCP pose in base at each image (sorted order)")
     he.add_argument("--calib", type=Path, help="stereo.yaml whose left camera took the images (intrinsics)")
+    he.add_argument("--tcp", type=float, nargs=6, metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
+                    help="the TCP on the flange (UR pose vector, m/rad) the robot poses were reported with, written "
+                    "into handeye.yaml (the grasp node refuses the file with another tcp); default: the 'tcp' of "
+                    "the --pairs or --robot-poses file (cyl-calibrate collect records it)")
     _board_options(he)
     he.add_argument("--out", type=Path, required=True, help="output folder")
     co = sub.add_parser("collect", help="move the arm around the board and capture a stereo pair at each pose",
@@ -181,6 +185,24 @@ def _load_pairs(path: Path) -> tuple[list[np.ndarray], list[np.ndarray]]:
         except (KeyError, TypeError, ValueError) as err:
             raise HandEyeError(f"{path}: pair {k}: needs base_T_tcp and cam_T_target as 6 numbers ({err})") from None
     return robots, boards
+
+
+def _recorded_tcp(args: argparse.Namespace) -> list[float]:
+    """The TCP the robot poses were reported with: --tcp, else the poses file's ``tcp`` (HandEyeError if neither)."""
+    path = args.pairs if args.pairs is not None else args.robot_poses
+    if args.tcp is not None:
+        tcp, where = args.tcp, "--tcp"
+    else:
+        doc = read_yaml(path)
+        tcp, where = (doc.get("tcp") if isinstance(doc, dict) else None), f"{path}: tcp"
+        if tcp is None:
+            raise HandEyeError(f"{path} does not say which TCP the robot poses were reported with: give --tcp X Y Z "
+                               "RX RY RZ (the TCP set on the robot while the poses were taken)")
+    try:
+        from_pose_vector(tcp)  # six finite numbers
+    except (TypeError, ValueError) as err:
+        raise HandEyeError(f"{where} must be 6 finite numbers (x, y, z, rx, ry, rz): {err}") from None
+    return [float(v) for v in tcp]
 
 
 def _report(out: Path, results: dict, chosen_name: str) -> None:
@@ -248,6 +270,7 @@ def _handeye(args: argparse.Namespace) -> int:
             robots, corners, extra = _load_image_views(args)
             boards = board_poses(corners, extra["object_points"], extra["k"], extra["d"])
         results = solve(robots, boards)
+        tcp = _recorded_tcp(args)
     except (OSError, YamlError, HandEyeError, CalibrationError, BoardError, ValueError) as err:
         _emit({"ok": False, "error": str(err)})
         return EXIT_USAGE if isinstance(err, OSError | YamlError) else EXIT_FAILED
@@ -269,7 +292,7 @@ def _handeye(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     save_handeye(chosen.tcp_T_camera, args.out / "handeye.yaml",
                  meta={"method": chosen.method, "views": len(robots), "residuals": methods[chosen.method],
-                       "source": str(args.pairs)})
+                       "source": str(args.pairs)}, tcp=tcp)
     _report(args.out, results, chosen.method)
     x = chosen.tcp_T_camera
     _emit({"ok": True, "method": chosen.method, "pairs_used": len(robots), "methods": methods,
@@ -508,7 +531,7 @@ def _collect(args: argparse.Namespace) -> int:
             signal.signal(signum, handler)
         ros.close()
         robot.close()
-    (args.out / "poses.yaml").write_text(yaml.safe_dump({"poses": poses}))
+    (args.out / "poses.yaml").write_text(yaml.safe_dump({"tcp": list(args.tcp), "poses": poses}))
     _emit({"ok": True, "views": len(poses), "out": str(args.out)})
     return EXIT_OK
 

@@ -4,7 +4,8 @@ Topics (relative, meant for a namespace such as ``/stereo``): ``left/image_raw``
 (sensor_msgs/Image), ``left/camera_info``, ``right/camera_info``; one stamp for all four of a capture;
 frames ``<frame_prefix>left_camera_optical_frame`` / ``...right...``. In ``sim`` mode also
 ``~/ground_truth`` (geometry_msgs/PoseStamped, the true face pose, same stamp). Service ``~/capture``
-(std_srvs/Trigger) captures and publishes one pair (any trigger mode).
+(std_srvs/Trigger) captures and publishes one pair (any trigger mode); its answer, ``captured pair stamped
+SEC.NANOSEC``, names the pair by its stamp, unique per capture, which the measuring nodes wait for.
 """
 
 import threading
@@ -20,7 +21,7 @@ from std_srvs.srv import Trigger
 
 from cyl_locator.capture.sources import SOURCES, open_source, source_parameters
 from cyl_locator.nodes.image_encoding import array_to_image
-from cyl_locator.nodes.messages import camera_info, camera_info_message, face_pose
+from cyl_locator.nodes.messages import camera_info, camera_info_message, face_pose, stamp_ns
 from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
@@ -38,6 +39,9 @@ def parameter_table() -> tuple[Param, ...]:
         Param("source", "sim", "where pairs come from", choices=SOURCES, read_only=True),
         Param("trigger", "free_run", "free_run: capture at rate_hz; on_demand: only on ~/capture", choices=TRIGGERS),
         Param("rate_hz", 5.0, "capture rate in free_run (Hz)", low=0.1, high=60.0),
+        Param("max_pair_skew_s", 0.02, "a pair whose two images were exposed further apart is refused (s; as the "
+              "source measures it: the opencv source's frame times; hardware-triggered cameras: ~0; free-running "
+              "ones: up to a frame period)", low=0.0, high=10.0),
         *CALIBRATION_PARAMS,
         Param("frame_prefix", "", "prefix of the optical frame ids (e.g. 'cell1_')", read_only=True),
         *source_parameters(),
@@ -51,7 +55,7 @@ class CameraDriver(Node):
         super().__init__("camera_driver", **kwargs)
         self.p = declare(self, parameter_table(), self._on_change)
         log_parameters(self, self.p)
-        self.rig = load_rig_from(self.p)
+        self.rig = load_rig_from(self.p, self.get_logger().warning, simulated=self.p["source"] == "sim")
         prefix = self.p["frame_prefix"]
         self.frames = {side: f"{prefix}{side}_camera_optical_frame" for side in ("left", "right")}
         self._infos = {side: camera_info(self.rig, side, Header()) for side in ("left", "right")}  # rectification once
@@ -59,6 +63,7 @@ class CameraDriver(Node):
                                    lambda text: self.get_logger().warning(text, throttle_duration_sec=5.0))
         self._capture_lock = threading.Lock()
         self.captured = 0
+        self._last_stamp_ns = -1  # every capture gets its own stamp, which names it (also under a paused sim clock)
         self._subscribed_since: float | None = None  # monotonic time both image topics were first seen subscribed
         self.pub = {side: self.create_publisher(Image, f"{side}/image_raw", 5) for side in ("left", "right")}
         self.info_pub = {side: self.create_publisher(CameraInfo, f"{side}/camera_info", 5)
@@ -129,8 +134,14 @@ class CameraDriver(Node):
             shot = self._source.capture(lambda: self.get_clock().now().to_msg())
             if shot is None:
                 return None
+            if shot.skew_s > self.p["max_pair_skew_s"]:
+                raise OSError(f"left and right images exposed {1000 * shot.skew_s:.1f} ms apart (max_pair_skew_s "
+                              f"{1000 * self.p['max_pair_skew_s']:g} ms): pair refused")
             if shot.recorded_ns is not None:
-                shot.stamp = Time(sec=shot.recorded_ns // 1_000_000_000, nanosec=shot.recorded_ns % 1_000_000_000)
+                shot.stamp = _time(shot.recorded_ns)
+            elif stamp_ns(shot.stamp) <= self._last_stamp_ns:
+                shot.stamp = _time(self._last_stamp_ns + 1)
+            self._last_stamp_ns = stamp_ns(shot.stamp)
             for k, (side, image) in enumerate((("left", shot.left), ("right", shot.right))):
                 header = Header(stamp=shot.stamp, frame_id=self.frames[side])
                 info = self._infos[side] if shot.infos is None else camera_info_message(shot.infos[k])
@@ -146,6 +157,11 @@ class CameraDriver(Node):
     def close(self) -> None:
         """Release the source's devices and links."""
         self._source.close()
+
+
+def _time(ns: int) -> Time:
+    """A ROS time of ``ns`` nanoseconds."""
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def main(args: list[str] | None = None) -> int:

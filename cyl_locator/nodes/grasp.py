@@ -30,15 +30,14 @@ from rclpy.node import Node
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
-from cyl_locator.calibration.handeye_file import load_handeye
+from cyl_locator.calibration.handeye_file import load_handeye, tcp_mismatch
 from cyl_locator.nodes.measuring_node import publish_status
 from cyl_locator.nodes.messages import face_pose
 from cyl_locator.nodes.parameters import declare, log_parameters
-from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
+from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, CalibrationRefusedError, file_or_design, load_rig_from
 from cyl_locator.nodes.runner import run
 from cyl_locator.nodes.typed import pick_response, recover_response
 from cyl_locator.parameter_spec import Param, Unset, finite_vector
-from cyl_locator.paths import config_file
 from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError, MotionRefused
 from cyl_locator.robot.laser import LaserError, LaserProtocol, LaserSwitch, SerialSettings
 from cyl_locator.robot.pick_cycle import CycleEvents, CycleSettings, PickCycle, ServiceError
@@ -66,7 +65,8 @@ def parameter_table() -> tuple[Param, ...]:
               "its brakes (otherwise only the teach pendant does)", read_only=True),
         Param("rtde_upper_range_registers", False, "use RTDE registers 24-47 (ur_rtde's upper range): needed when "
               "a fieldbus adapter (EtherNet/IP, PROFINET, MODBUS) holds registers 0-23", read_only=True),
-        Param("handeye_file", "", "hand-eye calibration (tcp_T_camera); empty: config/handeye.yaml", read_only=True),
+        Param("handeye_file", "", "hand-eye calibration (tcp_T_camera, cyl-calibrate handeye); its TCP must be the tcp "
+              "parameter; empty: refused at start (see use_design_calibration)", read_only=True),
         *CALIBRATION_PARAMS,
         Param("working_distance", 0.35, "face distance from the rig at the view pose (m)", low=0.2, high=0.6),
         Param("tcp", [0.0, 0.0, 0.15, 0.0, 0.0, 0.0], "TCP on the flange (pose vector, m/rad); set on the robot",
@@ -145,7 +145,15 @@ class Grasp(Node):
         super().__init__("grasp", **kwargs)
         self.p = declare(self, parameter_table())
         log_parameters(self, self.p)
-        tcp_T_camera, handeye_meta = load_handeye(self.p["handeye_file"] or config_file("handeye.yaml"))
+        warn = self.get_logger().warning
+        handeye_path = file_or_design(self.p, "handeye_file", "handeye.yaml", warn)
+        tcp_T_camera, handeye_meta = load_handeye(handeye_path)
+        mismatch = tcp_mismatch(handeye_meta, self.p["tcp"])
+        if mismatch:
+            raise CalibrationRefusedError(f"hand-eye file {handeye_path}: {mismatch}")
+        if "tcp" not in handeye_meta:
+            warn(f"hand-eye file {handeye_path} does not record the TCP it was calibrated with: it is taken to be "
+                 f"the tcp parameter {list(self.p['tcp'])} (cyl-calibrate handeye records it)")
         self.robot = URClient(self.p["robot_host"], timeout=5.0, watchdog_hz=self.p["watchdog_hz"],
                               upper_range_registers=self.p["rtde_upper_range_registers"])
         self.laser = None
@@ -168,7 +176,7 @@ class Grasp(Node):
         supervisor = ArmSupervisor(self.robot, Arm(tool0_T_tcp=from_pose_vector(self.p["tcp"])),
                                    allow_power_on=self.p["allow_remote_power_on"])
         self.cycle = PickCycle(supervisor,
-                               load_rig_from(self.p), tcp_T_camera, self.laser, measure, recognize,
+                               load_rig_from(self.p, warn), tcp_T_camera, self.laser, measure, recognize,
                                CycleEvents(step=self._step, warning=log.warning, error=log.error, face=self._face))
         group = MutuallyExclusiveCallbackGroup()  # one cycle at a time
         for name, action in (("~/pick", self.cycle.pick), ("~/measure_in_base", self.cycle.measure_in_base),

@@ -65,7 +65,8 @@ class MeasuringNode(Node):
         self.p = declare(self, table)
         log_parameters(self, self.p)
         from_topics = self.p["calibration_source"] == "topics"
-        self.rig: StereoRig | None = None if from_topics else load_rig_from(self.p)
+        self.rig: StereoRig | None = None if from_topics else load_rig_from(
+            self.p, self.get_logger().warning)
         self.camera_infos = CameraInfoRig(self, image_qos(self.p)) if from_topics else None
         self.processed, self.failures, self.undecodable, self.lossy, self.last_error = 0, 0, 0, 0, ""
         self.pairs: PairWorker | None = None

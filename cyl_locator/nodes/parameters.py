@@ -5,6 +5,7 @@ set-parameters callback that :func:`declare` installs, both at start-up (overrid
 command line) and on every change, so a bad value is refused with a clear reason.
 """
 
+import difflib
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -44,6 +45,8 @@ def _unset_as_none(p: Param, value: Any) -> Any:
 def declare(node: Node, table: Sequence[Param], on_change: Callable[[dict[str, Any]], str | None] | None = None
             ) -> dict[str, Any]:
     """Declare every parameter of ``table`` and return the effective values (ParameterError when refused).
+
+    Values given for parameters the table does not have are warned about (:func:`warn_unknown_parameters`).
 
     Optional parameters (default :class:`Unset`) hold an empty array of their type in ROS while unset, so
     ``ros2 param get/dump`` answer; in the returned dict they are None.
@@ -102,9 +105,26 @@ def declare(node: Node, table: Sequence[Param], on_change: Callable[[dict[str, A
 
     node.add_pre_set_parameters_callback(empty_means_unset)
     node.add_on_set_parameters_callback(callback)
+    warn_unknown_parameters(node)
     return values
 
 
 def log_parameters(node: Node, values: dict[str, Any]) -> None:
     """Print the effective parameters once at start-up."""
     node.get_logger().info("parameters: " + ", ".join(f"{k}={v!r}" for k, v in sorted(values.items())))
+
+
+def warn_unknown_parameters(node: Node) -> list[str]:
+    """Warn about every parameter given (parameter file or ``-p``) that the node did not declare; their names.
+
+    ROS ignores such a value silently, so a mistyped name would leave the default in force. The warning names
+    the nearest declared parameter. QoS overrides (``qos_overrides.*``) belong to rclpy and are left alone.
+    """
+    given = getattr(node, "_parameter_overrides", {})  # rclpy keeps the overrides only privately
+    declared = sorted(node.list_parameters([], 0).names)
+    unknown = sorted(n for n in given if not node.has_parameter(n) and not n.startswith("qos_overrides."))
+    for name in unknown:
+        near = difflib.get_close_matches(name, declared, n=1, cutoff=0.6)
+        node.get_logger().warning(f"unknown parameter {name!r} ignored (the node has no such parameter"
+                                  + (f"; did you mean {near[0]!r}?)" if near else ")"))
+    return unknown

@@ -112,7 +112,7 @@ class Recognizer(MeasuringNode):
         return self._publish(header, result, "")
 
     def wait_for_reply(self, timeout_s: float) -> tuple[dict | None, str]:
-        """The result of a pair, or with ``use_point_cloud`` of a cloud, captured after this call."""
+        """The result of a fresh pair, or with ``use_point_cloud`` of a cloud that arrived after this call."""
         if self.pairs is not None:
             return super().wait_for_reply(timeout_s)
         waiter = self._cloud_waiters.add()
@@ -122,8 +122,8 @@ class Recognizer(MeasuringNode):
         return None, f"no point cloud on {self.resolve_topic_name('points')} within {timeout_s} s"
 
     def _on_cloud(self, msg: PointCloud2) -> None:
-        stamp = stamp_ns(msg.header.stamp)
-        if self.p["mode"] != "continuous" and not self._cloud_waiters.wanted(stamp):
+        stamp, arrived = stamp_ns(msg.header.stamp), time.monotonic_ns()
+        if self.p["mode"] != "continuous" and not self._cloud_waiters.wanted(stamp, arrived):
             return
         header = Header(stamp=msg.header.stamp, frame_id=msg.header.frame_id)
         start = time.perf_counter()
@@ -136,7 +136,7 @@ class Recognizer(MeasuringNode):
             objects = [from_match(m) for m in matches]
             reply = self._publish(header, Recognition(objects, len(seg.clusters), len(points),
                                                       {"3d": 1000 * (time.perf_counter() - start)}), "")
-        self._cloud_waiters.deliver(stamp, reply)
+        self._cloud_waiters.deliver(stamp, arrived, reply)
 
     def _publish(self, header: Header, result: Recognition | None, error: str) -> dict:
         """Publish one recognition (or its failure) and return its JSON."""

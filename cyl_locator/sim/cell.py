@@ -2,7 +2,8 @@
 
 With ``recognizer`` the recognizer runs too and the grasp node searches coarse to fine; without, it does not.
 With ``truth`` (a cell_truth.json) the arm and the cameras are that cell's true ones, and the product's nodes
-get only the given ``stereo`` and ``handeye`` files (default: the package's nominal ones). Without
+get only the given ``stereo`` and ``handeye`` files (default: the package's design values, through
+``use_design_calibration``). Without
 ``pickers`` only the simulators and the camera driver run (for collecting calibration views).
 
 Every ROS process gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, the given ROS_DOMAIN_ID and the loopback
@@ -54,7 +55,9 @@ class Cell:
             self.laser_ports = json.loads(laser)
             self._control = socket.create_connection((robot_host, self.robot_ports["control"]), timeout=10)
             self._control_stream = self._control.makefile("rw")
-            ros = ["--ros-args", "-r", "__ns:=/stereo", *(["-p", f"calibration_file:={stereo}"] if stereo else [])]
+            # without cyl-calibrate's files, the simulated cell's design values, said so (a real cell refuses)
+            ros = ["--ros-args", "-r", "__ns:=/stereo", "-p",
+                   f"calibration_file:={stereo}" if stereo else "use_design_calibration:=true"]
             self._start("driver", ["camera_driver", *ros, "-p", "trigger:=on_demand", "-p",
                                    f"sim.robot_host:={robot_host}", "-p", f"sim.world_file:={self.world_file}",
                                    "-p", f"sim.laser_state_file:={self.work / 'laser.json'}",
@@ -70,7 +73,9 @@ class Cell:
                      # a watchdog that a shared, busy machine's stalls do not run out (a cell PC: 10 Hz)
                      "-p", f"watchdog_hz:={SIM_WATCHDOG_HZ}", "-p", f"robot_host:={robot_host}",
                      "-p", f"laser_port:={self.laser_link}", "-p", f"recognizer_service:={coarse}",
-                     *(["-p", f"handeye_file:={handeye}"] if handeye else [])]
+                     *(["-p", f"calibration_file:={stereo}"] if stereo else []),
+                     *(["-p", f"handeye_file:={handeye}"] if handeye else []),
+                     *(["-p", "use_design_calibration:=true"] if not (stereo and handeye) else [])]
             for p in grasp_params:
                 grasp += ["-p", p]
             self._start("grasp", grasp)
