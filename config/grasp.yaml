@@ -27,6 +27,11 @@
     workspace_max: [0.8, 0.8, 0.9]
     gripper_output: 0
     gripper_wait_s: 0.3
+    grip_sensor: none                  # none | standard_digital_input | tool_digital_input | standard_analog_input | tool_analog_input: wire your own
+    grip_sensor_input: 0               # its input number (standard digital 0-7, the others 0-1)
+    grip_sensor_holding_level: true    # a digital sensor reads this while holding a part
+    grip_sensor_threshold: 4.0         # an analog sensor's threshold (V or mA, as the input is configured)
+    grip_sensor_holding_above: true    # holding above the threshold (false: below)
     settle_s: 0.3
     laser_port: ""                     # e.g. /dev/ttyUSB0; empty: no laser control
     laser_baudrate: 9600

@@ -49,6 +49,10 @@ class StandInRobot:
         self.drift_during_call = False
         self.remote_control = True
         self.digital_out = [False] * 8
+        self.part_under_jaws = True  # closing the gripper (output 0) grips a part
+        self.slips_on_lift = False  # a held part falls out during the next move
+        self.holding = False
+        self.sensor_reads = 0
         self.moves: list[np.ndarray] = []
         self.calls: list[str] = []
 
@@ -70,7 +74,13 @@ class StandInRobot:
         return RobotState(tcp_pose=to_pose_vector(self.arm.tcp(self.q)).tolist(), q=self.q.tolist(),
                           robot_mode=self.robot_mode, safety_mode=safety, protective_stopped=self.protective_stopped,
                           emergency_stopped=self.emergency_stopped, runtime_state=2, digital_out=list(self.digital_out),
+                          digital_in_bits=self.holding << 16 | self.holding << 3,  # tool input 0, standard 3
+                          standard_analog_in=[5.0 if self.holding else 2.5, 0.0],
                           program_running=self.program_running, steady=True, link_ok=True)
+
+    def tool_analog_in(self) -> list[float]:
+        self.sensor_reads += 1
+        return [5.0 if self.holding else 2.5, 0.0]
 
     def dashboard(self, method: str, *args) -> object:
         self.calls.append(method)
@@ -84,6 +94,8 @@ class StandInRobot:
 
     def io(self, method: str, output: int, value: bool) -> bool:
         self.digital_out[output] = value
+        if output == 0:
+            self.holding = value and self.part_under_jaws
         self.calls.append(f"{method}({output}, {value})")
         return True
 
@@ -96,6 +108,7 @@ class StandInRobot:
                 return True
             self.q = self.arm.solve(target, self.q)
             self.moves.append(target)
+            self.holding = self.holding and not self.slips_on_lift
             return True
         if method == "getAsyncOperationProgress":
             return -1
@@ -442,3 +455,70 @@ def test_a_gripper_output_must_be_reported_changed(stuck):
     else:
         supervisor.gripper(True, 0, 0.0)
         assert robot.digital_out[0]
+
+
+SENSORS = {"tool_digital_input": {"grip_sensor": "tool_digital_input"},
+           "standard_digital_input": {"grip_sensor": "standard_digital_input", "grip_sensor_input": 3},
+           "standard_analog_input": {"grip_sensor": "standard_analog_input", "grip_sensor_threshold": 4.0},
+           "tool_analog_input": {"grip_sensor": "tool_analog_input", "grip_sensor_threshold": 4.0}}
+
+
+def test_without_a_grip_sensor_the_grasp_is_never_confirmed(cell):
+    cycle, _, _, _, steps, _ = cell
+    reply = cycle.pick(defaults())
+    assert reply["ok"] and reply["grasp_confirmed"] is False and "confirm grasp" not in steps
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_a_grip_sensor_confirms_the_grasp(cell, sensor):
+    cycle, _, _, _, steps, _ = cell
+    reply = cycle.pick(defaults(**SENSORS[sensor]))
+    assert reply["ok"] and reply["grasp_confirmed"] is True
+    assert steps[steps.index("close gripper"):steps.index("above place")] == [
+        "close gripper", "confirm grasp", "lift", "check grasp"]
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_a_missed_grasp_opens_the_gripper_and_retreats_along_the_approach(cell, sensor):
+    cycle, robot, _, _, steps, warnings = cell
+    robot.part_under_jaws = False
+    with pytest.raises(CycleError) as err:
+        cycle.pick(defaults(**SENSORS[sensor]))
+    name = {"tool_digital_input": "tool digital input 0", "standard_digital_input": "standard digital input 3",
+            "standard_analog_input": "standard analog input 0", "tool_analog_input": "tool analog input 0"}[sensor]
+    assert err.value.step == "confirm grasp"
+    assert err.value.reason == f"the grip sensor ({name}) did not report a part within 0.5 s: missed grasp"
+    assert steps[-4:] == ["close gripper", "confirm grasp", "open gripper", "retreat"]
+    outputs = [c for c in robot.calls if c.startswith("setStandardDigitalOut")]
+    assert outputs == ["setStandardDigitalOut(0, True)", "setStandardDigitalOut(0, False)"]
+    pre_grasp, grasp = robot.moves[-3], robot.moves[-2]
+    assert len(robot.moves) == 4 and np.allclose(robot.moves[-1], pre_grasp)  # view, pre-grasp, grasp, back up
+    assert robot.moves[-1][2, 3] - grasp[2, 3] == pytest.approx(defaults().approach_m + defaults().grasp_depth_m)
+    assert not robot.digital_out[0] and any("missed grasp" in w for w in warnings)
+
+
+def test_a_part_slipping_out_during_the_lift_stops_the_cycle_with_the_gripper_closed(cell):
+    cycle, robot, _, _, steps, _ = cell
+    robot.slips_on_lift = True
+    with pytest.raises(CycleError) as err:
+        cycle.pick(defaults(**SENSORS["tool_digital_input"]))
+    assert (err.value.step, err.value.reason) == ("lift", "the part slipped out of the gripper during the lift")
+    assert steps[-2:] == ["lift", "check grasp"] and len(robot.moves) == 4  # nothing after the lift
+    cycle.abort(err.value)
+    assert robot.calls[-2:] == ["stopL", "kill"] and robot.digital_out[0]  # left closed where it stopped
+
+
+def test_a_dry_run_with_a_grip_sensor_reads_nothing_and_confirms_nothing(cell):
+    cycle, robot, _, _, steps, _ = cell
+    robot.connect()
+    robot.q = robot.arm.solve(cycle.view_pose(defaults()), HOME)
+    reply = cycle.pick(defaults(dry_run=True, **SENSORS["tool_analog_input"]))
+    assert reply["ok"] and reply["grasp_confirmed"] is False and robot.sensor_reads == 0
+    assert "confirm grasp" not in steps and touched(robot) == []
+
+
+def test_a_grip_sensor_naming_no_input_is_refused_before_anything_moves(cell):
+    cycle, robot, _, _, _, _ = cell
+    with pytest.raises(MotionRefused, match=re.escape("grip_sensor_input 3 is not a tool digital input (0-1)")):
+        cycle.pick(defaults(grip_sensor="tool_digital_input", grip_sensor_input=3))
+    assert touched(robot) == []

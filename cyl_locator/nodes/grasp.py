@@ -40,8 +40,16 @@ from cyl_locator.nodes.typed import pick_response, recover_response
 from cyl_locator.parameter_spec import Param, Unset, finite_vector
 from cyl_locator.paths import config_file
 from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError, MotionRefused
+from cyl_locator.robot.grip_sensor import GRIP_SENSORS
 from cyl_locator.robot.laser import LaserError, LaserProtocol, LaserSwitch, SerialSettings
-from cyl_locator.robot.pick_cycle import CycleEvents, CycleSettings, PickCycle, ServiceError
+from cyl_locator.robot.pick_cycle import (
+    CycleEvents,
+    CycleSettings,
+    GraspMissed,
+    PartSlipped,
+    PickCycle,
+    ServiceError,
+)
 from cyl_locator.robot.poses import from_pose_vector
 from cyl_locator.robot.ur_client import URClient, URError
 from cyl_locator.robot.ur_kinematics import Arm
@@ -93,6 +101,17 @@ def parameter_table() -> tuple[Param, ...]:
         Param("workspace_max", [0.8, 0.8, 0.9], "workspace box, upper corner (base, m)", check=finite_vector(3)),
         Param("gripper_output", 0, "standard digital output closing the gripper", low=0, high=7),
         Param("gripper_wait_s", 0.3, "time for the gripper to close or open (s)", low=0.0, high=5.0),
+        Param("grip_sensor", "none", "the robot input telling that the gripper holds a part, read after closing "
+              "(a miss opens the gripper and retreats) and after the lift (a slip stops the arm); none: no "
+              "sensor, a grasp is never confirmed (grasp_confirmed false)", choices=GRIP_SENSORS),
+        Param("grip_sensor_input", 0, "the grip sensor's input number (standard digital 0-7; tool digital, "
+              "standard or tool analog 0-1)", low=0, high=7),
+        Param("grip_sensor_holding_level", True, "what a digital grip sensor reads while holding a part "
+              "(true: high)"),
+        Param("grip_sensor_threshold", 4.0, "an analog grip sensor's threshold, in the input's unit (V or mA, as "
+              "the input is configured on the robot)", low=-30.0, high=30.0),
+        Param("grip_sensor_holding_above", True, "an analog grip sensor holds a part above the threshold (false: "
+              "below it)"),
         Param("settle_s", 0.3, "wait after the arm stopped before measuring (s)", low=0.0, high=5.0),
         Param("laser_port", "", "serial port of the laser switch (empty: no laser control)", read_only=True),
         Param("laser_baudrate", 9600, "laser serial baud rate", low=300, high=921600, read_only=True),
@@ -158,6 +177,7 @@ class Grasp(Node):
                                                     parity=self.p["laser_parity"], timeout=self.p["laser_timeout_s"],
                                                     mode=self.p["laser_mode"]), protocol)
         self.state_text, self.last_cycle_s, self.last_error = "idle", float("nan"), ""
+        self.missed_grasps = self.slipped_parts = 0
         self._busy = threading.Lock()
         self.pose_pub = self.create_publisher(PoseStamped, "~/object_pose", 10)
         self.state_pub = self.create_publisher(String, "~/state", 10)
@@ -171,11 +191,12 @@ class Grasp(Node):
                                load_rig_from(self.p), tcp_T_camera, self.laser, measure, recognize,
                                CycleEvents(step=self._step, warning=log.warning, error=log.error, face=self._face))
         group = MutuallyExclusiveCallbackGroup()  # one cycle at a time
-        for name, action in (("~/pick", self.cycle.pick), ("~/measure_in_base", self.cycle.measure_in_base),
-                             ("~/recover", self.cycle.recover)):
-            self.create_service(Trigger, name, lambda rq, rs, action=action: self._serve(rs, action),
+        for name, answer in (("~/pick", self._pick_answer), ("~/measure_in_base",
+                                                                  lambda: self._run(self.cycle.measure_in_base)),
+                             ("~/recover", lambda: self._run(self.cycle.recover))):
+            self.create_service(Trigger, name, lambda rq, rs, answer=answer: self._serve(rs, answer()),
                                 callback_group=group)
-        self.create_service(Pick, "~/pick_part", lambda rq, rs: pick_response(self._run(self.cycle.pick), rs),
+        self.create_service(Pick, "~/pick_part", lambda rq, rs: pick_response(self._pick_answer(), rs),
                             callback_group=group)
         self.create_service(Recover, "~/recover_arm", lambda rq, rs: recover_response(
             self._run(lambda s: self.cycle.recover(s, power_on=rq.power_on)), rs), callback_group=group)
@@ -183,12 +204,28 @@ class Grasp(Node):
         if self.laser is not None:
             self.create_timer(0.5, self._laser_watch, callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(f"grasp ready: robot {self.p['robot_host']}, hand-eye {handeye_meta or 'file'}, "
-                               f"laser {self.p['laser_port'] or 'none'}, dry_run={self.p['dry_run']}, "
+                               f"laser {self.p['laser_port'] or 'none'}, grip sensor {self._grip_sensor_text()}, "
+                               f"dry_run={self.p['dry_run']}, "
                                f"motion_enabled={self.p['motion_enabled']}")
 
     def _service(self, name: str) -> "TriggerService":
         """A Trigger service as the cycle calls it."""
         return TriggerService(self.create_client(Trigger, name, callback_group=MutuallyExclusiveCallbackGroup()))
+
+    def _pick_answer(self) -> dict:
+        """A pick's answer: the cycle's, or why it failed (``grasp_confirmed`` false)."""
+        return {"grasp_confirmed": False, **self._run(self._pick)}
+
+    def _pick(self, s: CycleSettings) -> dict:
+        """One pick cycle, its missed grasps and slips counted."""
+        try:
+            return self.cycle.pick(s)
+        except GraspMissed:
+            self.missed_grasps += 1
+            raise
+        except PartSlipped:
+            self.slipped_parts += 1
+            raise
 
     def _run(self, action) -> dict:
         """One action with the cell to itself: its result, or the failed step and why (after a safe stop)."""
@@ -209,8 +246,8 @@ class Grasp(Node):
         finally:
             self._busy.release()
 
-    def _serve(self, response: Trigger.Response, action) -> Trigger.Response:
-        result = self._run(action)
+    @staticmethod
+    def _serve(response: Trigger.Response, result: dict) -> Trigger.Response:
         response.success, response.message = bool(result["ok"]), json.dumps(result)
         return response
 
@@ -234,7 +271,9 @@ class Grasp(Node):
     def _diagnostics(self) -> None:
         values = {"state": self.state_text, "last_cycle_s": f"{self.last_cycle_s:.2f}", "last_error": self.last_error,
                   "robot_link": "up" if self.robot.connected else "down",
-                  "laser": "none" if self.laser is None else LASER_STATES[self.laser.state]}
+                  "laser": "none" if self.laser is None else LASER_STATES[self.laser.state],
+                  "grip_sensor": self._grip_sensor_text(), "missed_grasps": self.missed_grasps,
+                  "slipped_parts": self.slipped_parts}
         if self.robot.connected:
             try:
                 state = self.robot.state()
@@ -244,6 +283,13 @@ class Grasp(Node):
                 values["robot_link"] = f"error: {err}"
         level = DiagnosticStatus.WARN if self.state_text.startswith("fault") else DiagnosticStatus.OK
         publish_status(self, self.diag_pub, "pick cell", self.p["robot_host"], level, self.state_text, values)
+
+    def _grip_sensor_text(self) -> str:
+        """The grip sensor setting as people read it, or why it is not valid."""
+        try:
+            return CycleSettings.from_values(self.p).sensor().describe()
+        except MotionRefused as err:
+            return f"invalid: {err.reason}"
 
     def close(self) -> None:
         """Laser off, robot link closed."""

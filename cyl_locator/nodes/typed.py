@@ -37,6 +37,7 @@ def pick_response(result: dict, response: Pick.Response) -> Pick.Response:
     response.success = bool(result["ok"])
     response.step, response.reason = result.get("step", ""), result.get("error", "")
     response.part = result.get("part") or ""
+    response.grasp_confirmed = bool(result.get("grasp_confirmed", False))
     if result["ok"]:
         base_T_face = from_pose_vector(result["face_pose_base"])
         response.face_pose = face_pose(base_T_face[:3, 3], base_T_face[:3, 2], Header()).pose

@@ -4,8 +4,8 @@ Every call reads the robot's own state back: a linear move is watched until it f
 emergency stop, a stopped program or a missed deadline end it with a reason) and the TCP is checked to
 have arrived within 1 mm. The state and the control link are separate RTDE connections that may disagree
 for a few packages, so an arrival or the reason a program stopped is read for up to LINK_LAG_S. A gripper
-output must be reported changed. Poses are base_T_tcp transforms (base frame, metres). Any doubt is a
-:class:`CycleError` naming the step.
+output must be reported changed; a grip sensor (:class:`GripSensor`) is read for whether it holds a part.
+Poses are base_T_tcp transforms (base frame, metres). Any doubt is a :class:`CycleError` naming the step.
 """
 
 import time
@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cyl_locator.robot.grip_sensor import GripSensor
 from cyl_locator.robot.pick import PickRefused, PickSettings, check_motion
 from cyl_locator.robot.poses import from_pose_vector, to_pose_vector
 from cyl_locator.robot.ur_client import RobotState, URClient, URError
@@ -221,6 +222,20 @@ class ArmSupervisor:
             changed, _ = self._read_until(lambda s: s.digital_out[output] == close, GRIPPER_CONFIRM_S)
             if not changed:
                 raise CycleError(step, f"the gripper output did not change within {GRIPPER_CONFIRM_S} s")
+        except URError as err:
+            raise CycleError(step, str(err)) from None
+
+    def holding(self, step: str, sensor: GripSensor, within_s: float) -> bool:
+        """Whether the grip sensor reports a part within ``within_s`` (s; read until it does)."""
+        try:
+            deadline = self._clock() + within_s
+            while True:
+                tool = self.robot.tool_analog_in() if sensor.kind == "tool_analog_input" else None
+                if sensor.holding(sensor.reading(self.robot.state(), tool)):
+                    return True
+                if self._clock() > deadline:
+                    return False
+                self._sleep(POLL_S)
         except URError as err:
             raise CycleError(step, str(err)) from None
 

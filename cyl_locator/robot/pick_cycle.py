@@ -19,6 +19,7 @@ import numpy as np
 
 from cyl_locator.calibration import StereoRig
 from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError, Motion, MotionRefused
+from cyl_locator.robot.grip_sensor import GripSensor, GripSensorError
 from cyl_locator.robot.laser import LaserError, LaserSwitch
 from cyl_locator.robot.pick import (
     PickRefused,
@@ -32,6 +33,8 @@ from cyl_locator.robot.pick import (
     tcp_seeing,
 )
 from cyl_locator.robot.poses import face_transform, from_pose_vector, to_pose_vector
+
+GRIP_SENSE_S = 0.5  # the grip sensor must report the part this soon after the jaws closed, and after the lift
 
 
 class ServiceError(RuntimeError):
@@ -56,6 +59,14 @@ class CoarseMiss(CycleError):  # noqa: N818 (an outcome)
     """The recognizer found no part in the search range from one overview pose: another one may."""
 
 
+class GraspMissed(CycleError):  # noqa: N818 (an outcome)
+    """The grip sensor reported no part after closing: the gripper was opened and the arm retreated."""
+
+
+class PartSlipped(CycleError):  # noqa: N818 (an outcome)
+    """The grip sensor lost the part during the lift."""
+
+
 @dataclass(frozen=True)
 class CycleSettings:
     """The grasp node's parameters the cycle uses, by the same names (base frame, metres, degrees, seconds)."""
@@ -78,6 +89,11 @@ class CycleSettings:
     workspace_max: list[float]
     gripper_output: int
     gripper_wait_s: float
+    grip_sensor: str
+    grip_sensor_input: int
+    grip_sensor_holding_level: bool
+    grip_sensor_threshold: float
+    grip_sensor_holding_above: bool
     settle_s: float
     measure_timeout_s: float
     recognize_timeout_s: float
@@ -109,6 +125,14 @@ class CycleSettings:
         if not (self.motion_enabled or self.dry_run):
             raise MotionRefused("robot", "motion is disabled (motion_enabled: false): enable it once the cell is "
                              "ready for this node to move the arm, or use dry_run")
+
+    def sensor(self) -> GripSensor:
+        """The grip sensor; MotionRefused when its setting names no input of the robot."""
+        try:
+            return GripSensor(self.grip_sensor, self.grip_sensor_input, self.grip_sensor_holding_level,
+                              self.grip_sensor_threshold, self.grip_sensor_holding_above)
+        except GripSensorError as err:
+            raise MotionRefused("grip sensor", str(err)) from None
 
     def motion(self) -> Motion:
         """How the arm moves."""
@@ -154,9 +178,14 @@ class PickCycle:
 
     # ---- actions ----------------------------------------------------------------------------------------
     def pick(self, s: CycleSettings) -> dict:
-        """One full cycle: view, measure, validate, pre-grasp, grasp, close, lift, place, release, back."""
+        """One full cycle: view, measure, validate, pre-grasp, grasp, close, lift, place, release, back.
+
+        With a grip sensor the grasp is confirmed after closing (else: open, retreat, :class:`GraspMissed`)
+        and after the lift (else :class:`PartSlipped`); ``grasp_confirmed`` says whether it was.
+        """
         start = self._clock()
         s.check_motion_allowed()
+        sensor = s.sensor()
         self.arm.ready(s.tcp, s.dry_run)
         found = self._locate(s)
         self.events.step("validate")
@@ -185,7 +214,11 @@ class PickCycle:
         self.arm.check(route, s.pick())
         self._go(route[:2], s)
         self._grip(True, s)
-        self._go(route[2:5], s)
+        confirmed = self._confirm_grasp(sensor, waypoints["pre_grasp"], s)
+        self._go(route[2:3], s)
+        if confirmed:
+            self._check_held(sensor)
+        self._go(route[3:5], s)
         self._grip(False, s)
         self._go(route[5:], s)
         cycle_s = self._clock() - start
@@ -194,7 +227,7 @@ class PickCycle:
         return {"ok": True, "part": result.get("part"), "face_pose_base": to_pose_vector(found.base_T_face).tolist(),
                 "commanded": {name: to_pose_vector(t).tolist() for name, t in route},
                 "camera_result": {k: result[k] for k in ("position", "normal", "radius", "stamp") if k in result},
-                "coarse": found.coarse, "cycle_s": cycle_s, "dry_run": s.dry_run}
+                "coarse": found.coarse, "cycle_s": cycle_s, "dry_run": s.dry_run, "grasp_confirmed": confirmed}
 
     def measure_in_base(self, s: CycleSettings) -> dict:
         """Move to the view pose, measure with the laser on, report the face pose in base."""
@@ -218,7 +251,8 @@ class PickCycle:
     def abort(self, err: CycleError, dry_run: bool = False) -> None:
         """Stop safely after a failed step: stopL, laser off, gripper left as it is; the next move needs a request.
 
-        After a dry run nothing on the robot is touched (nothing was commanded).
+        After a dry run nothing on the robot is touched (nothing was commanded). After a slip the gripper
+        stays closed where the lift ended: opening it there could drop what it still holds; a person looks.
         """
         self.events.error(f"cycle aborted at {err}")
         for problem in ([] if dry_run else self.arm.stop()):
@@ -264,6 +298,33 @@ class PickCycle:
         self.events.step("close gripper" if close else "open gripper")
         if not s.dry_run:
             self.arm.gripper(close, s.gripper_output, s.gripper_wait_s)
+
+    def _confirm_grasp(self, sensor: GripSensor, retreat: np.ndarray, s: CycleSettings) -> bool:
+        """Whether the grip sensor reports the part after closing (False without one, or in a dry run).
+
+        If it does not within GRIP_SENSE_S: the gripper opens, the arm moves back along the approach to
+        ``retreat`` (the pre-grasp pose, base_T_tcp) and :class:`GraspMissed` says so.
+        """
+        if not sensor.configured or s.dry_run:
+            return False
+        step = "confirm grasp"
+        self.events.step(step)
+        if self.arm.holding(step, sensor, GRIP_SENSE_S):
+            return True
+        missed = f"the grip sensor ({sensor.name()}) did not report a part within {GRIP_SENSE_S} s: missed grasp"
+        self.events.warning(f"{missed}: opening the gripper and retreating")
+        try:
+            self._grip(False, s)
+            self._go([("retreat", retreat)], s)
+        except CycleError as err:
+            raise CycleError(err.step, f"{missed}; then {err.reason}") from None
+        raise GraspMissed(step, missed)
+
+    def _check_held(self, sensor: GripSensor) -> None:
+        """:class:`PartSlipped` unless the grip sensor still reports the part (after the lift)."""
+        self.events.step("check grasp")
+        if not self.arm.holding("lift", sensor, GRIP_SENSE_S):
+            raise PartSlipped("lift", "the part slipped out of the gripper during the lift")
 
     def _call(self, service: Service, step: str, timeout: float) -> tuple[dict, np.ndarray]:
         """A service call made while the arm stands still: (answer JSON, base_T_tcp at the call).

@@ -24,11 +24,14 @@ from typing import Any
 
 import numpy as np
 
+from cyl_locator.robot.rtde_outputs import read_outputs
+
 DASHBOARD_PORT = 29999
 STOP_TIMEOUT_S = 1.0  # for each stop after a fault (the dashboard's, then stopL; both answer in milliseconds)
 BLOCKING_MOTIONS = ("moveL", "moveJ")  # made asynchronous and waited for by the client
 MOTION_POLL_S = 0.02
 KICK_S = 0.02  # watchdog kicks at least this often
+TOOL_ANALOG_FIELDS = ("tool_analog_input0", "tool_analog_input1")
 
 
 class URError(RuntimeError):
@@ -47,6 +50,8 @@ class RobotState:
     emergency_stopped: bool
     runtime_state: int
     digital_out: list[bool]
+    digital_in_bits: int  # actual_digital_input_bits: standard 0-7, configurable 8-15, tool 16-17
+    standard_analog_in: list[float]  # standard analog inputs 0 and 1 (V or mA, as each is configured)
     program_running: bool
     steady: bool
     link_ok: bool  # every interface's socket is up (ur_rtde's own reconnects are not trusted)
@@ -57,6 +62,8 @@ def _state(rx: Any, ctl: Any, io_bits: int = 8) -> dict:
             "safety_mode": rx.getSafetyMode(), "protective_stopped": rx.isProtectiveStopped(),
             "emergency_stopped": rx.isEmergencyStopped(), "runtime_state": rx.getRuntimeState(),
             "digital_out": [bool(rx.getDigitalOutState(i)) for i in range(io_bits)],
+            "digital_in_bits": int(rx.getActualDigitalInputBits()),
+            "standard_analog_in": [rx.getStandardAnalogInput0(), rx.getStandardAnalogInput1()],
             "program_running": bool(ctl.isProgramRunning()) if ctl is not None else False,
             "steady": float(np.linalg.norm(rx.getActualTCPSpeed())) < 1e-4,
             "link_ok": bool(rx.isConnected()) and (ctl is None or bool(ctl.isConnected()))}
@@ -309,6 +316,17 @@ class URClient:
     def state(self) -> RobotState:
         """The robot's state now."""
         return RobotState(**self._request("state", (), self.timeout))
+
+    def tool_analog_in(self) -> list[float]:
+        """The tool's analog inputs 0 and 1 (V or mA), read over a connection of their own (ur_rtde has no getter).
+
+        Needs no worker: the one-shot reader is bounded by ``timeout`` itself.
+        """
+        try:
+            values = read_outputs(self.host, TOOL_ANALOG_FIELDS, self.timeout)
+        except OSError as err:
+            raise URError(f"tool analog inputs: {err}") from None
+        return [float(values[name]) for name in TOOL_ANALOG_FIELDS]
 
     def tcp_pose(self) -> list[float]:
         """The actual TCP pose vector in base (works with ``receive_only``)."""
