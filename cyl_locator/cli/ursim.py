@@ -10,10 +10,20 @@ from pathlib import Path
 
 from cyl_locator.calibration import CalibrationError
 from cyl_locator.cli.arguments import JsonArgumentParser
+from cyl_locator.robot.grip_sensor import INPUTS
 from cyl_locator.sim.cell_truth import load_truth
 from cyl_locator.sim.ursim.arm_motion import ROBOT_MODE
-from cyl_locator.sim.ursim.controller import Controller
+from cyl_locator.sim.ursim.controller import SENSOR_EMPTY_V, SENSOR_HOLDING_V, SENSOR_OPEN_V, Controller
 from cyl_locator.sim.ursim.servers import FIELDBUS, URSim
+
+
+def grip_sensor(text: str) -> tuple[str, int]:
+    """``KIND:N`` of --grip-sensor as (kind, input number)."""
+    kind, _, number = text.partition(":")
+    if kind not in INPUTS or not number.isdigit() or int(number) >= INPUTS[kind]:
+        raise argparse.ArgumentTypeError(f"{text!r} is not KIND:N with KIND one of {', '.join(INPUTS)} and N one "
+                                         "of its inputs")
+    return kind, int(number)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,13 +33,15 @@ def build_parser() -> argparse.ArgumentParser:
         description="Simulated UR5e (e-Series) controller: RTDE (30004, protocol 1 and 2, the e-Series field "
         "table), dashboard (29999, with programs from --programs) and script ports (30001-30003: ur_rtde's "
         "control script emulated, other URScript interpreted), a UR5e moving at the commanded speeds scaled by "
-        "the speed slider, a gripper on digital output 0 and a part to grasp. Starts at the home pose "
+        "the speed slider, a gripper on digital output 0 (its part sensor on an input with --grip-sensor) and a part "
+        "to grasp. Starts at the home pose "
         "q = [0, -90, 90, -90, -90, 0] deg. Prints one JSON line with the ports. Control port (JSON lines): "
         "{\"cmd\": \"state\"}, {\"cmd\": \"set_part\", \"name\": N, "
         "\"face_pose\": [x, y, z, rx, ry, rz]}, {\"cmd\": \"set_board\", \"board\": {\"pose\": [...], \"cols\": 9, "
         "\"rows\": 6, \"square\": 0.03} or null}, {\"cmd\": \"fault\", \"name\": protective_stop | emergency_stop | "
         "program_stopped | drop_connections | freeze_stream (\"seconds\") | stall_clock (\"seconds\") | "
-        "refuse_connections (\"on\")}, "
+        "refuse_connections (\"on\") | slip (\"when\": now | lift: the held part drops now or once the TCP "
+        "rises)}, "
         "{\"cmd\": \"clear\"}.",
     )
     parser.add_argument("--host", default="127.0.0.1",
@@ -56,6 +68,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "0-23, bits 0-63), which RTDE clients then get as IN_USE")
     parser.add_argument("--programs", type=Path,
                         help="the controller's programs folder: URScript files the dashboard can load and play")
+    parser.add_argument("--grip-sensor", type=grip_sensor, metavar="KIND:N",
+                        help="wire the gripper's part sensor to an input: standard_digital_input:0-7 or "
+                        "tool_digital_input:0-1 (high while holding a part), standard_analog_input:0-1 or "
+                        f"tool_analog_input:0-1 ({SENSOR_OPEN_V:g} V open, {SENSOR_EMPTY_V:g} V closed on nothing, "
+                        f"{SENSOR_HOLDING_V:g} V on a part); default: nothing wired")
     parser.add_argument("--max-runtime", type=float, default=1200.0,
                         help="exit by itself after this many seconds (default 1200)")
     return parser
@@ -84,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     controller = Controller(version=version, robot_mode=args.robot_mode, tcp=args.tcp, world_file=args.world_file,
                             unlock_delay_s=args.unlock_delay, truth=truth)
     controller.remote_control = not args.local_control
+    controller.gripper.sensor = args.grip_sensor
     try:
         sim = URSim(controller, args.host, args.rtde_port, args.dashboard_port, tuple(args.script_ports),
                     args.control_port, args.fieldbus, args.programs)

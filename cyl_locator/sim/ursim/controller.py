@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from cyl_locator.calibration.boards import board_from_spec
+from cyl_locator.robot.grip_sensor import TOOL_DIGITAL_BIT
 from cyl_locator.robot.poses import from_pose_vector, inverse, to_pose_vector
 from cyl_locator.sim.cell_truth import CellTruth
 from cyl_locator.sim.ursim import telemetry
@@ -49,6 +50,8 @@ UPPER_RANGE = 24  # first register of ur_rtde's upper range
 PAYLOAD_KG, HELD_PART_KG = 1.0, 1.0  # the gripper, and a part it holds
 PAYLOAD_COG = np.array([0.0, 0.0, 0.06])  # m in tool0
 MESSAGES = 100  # program messages (textmsg, popups, errors) kept
+SENSOR_OPEN_V, SENSOR_EMPTY_V, SENSOR_HOLDING_V = 0.5, 2.5, 5.0  # analog grip sensor: open, closed empty, on a part
+SLIP_RISE_M = 0.005  # a part set to slip on the lift falls once the TCP rose this far above where it was gripped
 
 
 @dataclass
@@ -56,7 +59,9 @@ class Gripper:
     """A parallel gripper on standard digital output ``channel`` (high = closed) and the part it may hold.
 
     Closing succeeds when the TCP is on the part's axis within ``lateral_tolerance`` (m), at a depth of
-    0..``max_depth`` below the face, and pointing into the face within ``angle_tolerance_deg``.
+    0..``max_depth`` below the face, and pointing into the face within ``angle_tolerance_deg``. A part
+    sensor may be wired to one input (``sensor``): a digital one is high while holding, an analog one
+    reads SENSOR_OPEN_V open, SENSOR_EMPTY_V closed on nothing, SENSOR_HOLDING_V on a part.
     """
 
     channel: int = 0
@@ -66,7 +71,10 @@ class Gripper:
     closed: bool = False
     holding: bool = False
     tcp_T_face: np.ndarray | None = None
+    base_T_gripped: np.ndarray | None = None  # the face where it was gripped (a slipping part falls back there)
+    gripped_z: float = 0.0  # true TCP height (m, base) where it was gripped, or the slip was armed
     last_grasp: dict = field(default_factory=dict)
+    sensor: tuple[str, int] | None = None  # the input wired to the part sensor (kind, number), or none
 
 
 class Controller:
@@ -118,7 +126,7 @@ class Controller:
         self.base_T_face: np.ndarray | None = None
         self.board: dict | None = None
         self.world_file = Path(world_file) if world_file else None
-        self.faults = {"freeze_until": 0.0, "stall_until": 0.0, "refuse": False}
+        self.faults = {"freeze_until": 0.0, "stall_until": 0.0, "refuse": False, "slip_on_lift": False}
         self._at_rest = True
         self.drop_generation = 0  # servers close their connections when this changes
         self._outputs: dict | None = None
@@ -153,6 +161,22 @@ class Controller:
     def payload(self) -> tuple[float, np.ndarray]:
         """Payload mass (kg) and centre of mass in tool0 (m): the gripper, and the part it holds."""
         return PAYLOAD_KG + (HELD_PART_KG if self.gripper.holding else 0.0), PAYLOAD_COG
+
+    def digital_input_bits(self) -> int:
+        """RTDE actual_digital_input_bits: only a digital grip sensor is wired (high while holding a part)."""
+        g = self.gripper
+        if g.sensor is None or not g.holding or g.sensor[0].endswith("analog_input"):
+            return 0
+        kind, n = g.sensor
+        return 1 << (n + (TOOL_DIGITAL_BIT if kind == "tool_digital_input" else 0))
+
+    def analog_inputs(self, where: str) -> list[float]:
+        """The "standard" or "tool" analog inputs 0 and 1 (V): an analog grip sensor's, else 0 (nothing wired)."""
+        values = [0.0, 0.0]
+        g = self.gripper
+        if g.sensor is not None and g.sensor[0] == f"{where}_analog_input":
+            values[g.sensor[1]] = SENSOR_HOLDING_V if g.holding else SENSOR_EMPTY_V if g.closed else SENSOR_OPEN_V
+        return values
 
     def tcp_offset(self) -> list[float]:
         """The TCP on the flange as a pose vector (m, rad), as RTDE's tcp_offset reports it."""
@@ -387,6 +411,8 @@ class Controller:
                     self._async_finish()
             if self.gripper.holding:
                 self.base_T_face = self.arm.true_tcp() @ self.gripper.tcp_T_face
+                if self.faults["slip_on_lift"] and self.arm.true_tcp()[2, 3] > self.gripper.gripped_z + SLIP_RISE_M:
+                    self.drop_part("slipped out during the lift (fault injection)")
             if self.runtime_state != RUNTIME_PLAYING:
                 return
             if self._runner is not None:
@@ -423,7 +449,7 @@ class Controller:
         with self.lock:
             if self.arm.safety_mode != SAFETY_MODE["protective_stop"]:
                 self.arm.safety_mode = SAFETY_MODE["normal"]
-            self.faults.update(freeze_until=0.0, stall_until=0.0, refuse=False)
+            self.faults.update(freeze_until=0.0, stall_until=0.0, refuse=False, slip_on_lift=False)
 
     # ---- gripper and part -------------------------------------------------------------------------------
     def set_part(self, name: str, face_pose: list[float] | None) -> None:
@@ -449,6 +475,26 @@ class Controller:
             self.board = board
             self.write_world()
 
+    def slip(self, on_lift: bool) -> None:
+        """Fault: the held part drops out of the gripper now, or (``on_lift``) once the TCP next rises."""
+        with self.lock:
+            if on_lift:
+                self.faults["slip_on_lift"] = True
+                self.gripper.gripped_z = float(self.arm.true_tcp()[2, 3])
+            elif self.gripper.holding:
+                self.drop_part("slipped out (fault injection)")
+
+    def drop_part(self, reason: str) -> None:
+        """The held part falls straight down, standing as it stood where it was gripped; the jaws stay closed."""
+        g = self.gripper
+        fallen = g.base_T_gripped.copy()
+        fallen[:2, 3] = self.base_T_face[:2, 3]
+        g.holding, self.base_T_face = False, fallen
+        g.last_grasp = {**g.last_grasp, "dropped": reason}
+        self.faults["slip_on_lift"] = False
+        self.log.append(f"part {reason}")
+        self.write_world()
+
     def _close_gripper(self) -> None:
         g = self.gripper
         g.closed = True
@@ -465,7 +511,8 @@ class Controller:
                         "tcp_pose": self.arm.tcp_pose().tolist(),
                         "true_tcp_pose": to_pose_vector(self.arm.true_tcp()).tolist()}
         if ok:
-            g.holding, g.tcp_T_face = True, tcp_T_face
+            g.holding, g.tcp_T_face, g.base_T_gripped = True, tcp_T_face, self.base_T_face.copy()
+            g.gripped_z = float(self.arm.true_tcp()[2, 3])
         self.write_world()
 
     def _open_gripper(self) -> None:
@@ -479,6 +526,7 @@ class Controller:
             return {"part": self.part_name, "board": self.board,
                     "face_pose": to_pose_vector(self.base_T_face).tolist() if self.base_T_face is not None else None,
                     "gripper_closed": self.gripper.closed, "holding": self.gripper.holding,
+                    "grip_sensor": None if self.gripper.sensor is None else ":".join(map(str, self.gripper.sensor)),
                     "last_grasp": self.gripper.last_grasp, "tcp_pose": self.arm.tcp_pose().tolist(),
                     "true_tcp_pose": to_pose_vector(self.arm.true_tcp()).tolist(),
                     "q": self.arm.q.tolist(), "robot_mode": self.arm.robot_mode, "safety_mode": self.arm.safety_mode,

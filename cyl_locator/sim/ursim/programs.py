@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from cyl_locator.robot.grip_sensor import TOOL_DIGITAL_BIT
 from cyl_locator.robot.poses import from_pose_vector, to_pose_vector
 from cyl_locator.robot.ur_kinematics import UnreachableError
 from cyl_locator.sim.ursim.rtde_types import BIT_REGISTERS, REGISTERS, set_bit
@@ -106,9 +107,19 @@ class ControllerHost:
         self.c.set_digital_out(n, bool(value))
 
     def digital_in(self, n: int) -> bool:
-        """get_standard_digital_in (nothing is wired: all low)."""
+        """get_standard_digital_in (only a grip sensor is wired)."""
         _check(n, 8, "standard digital input")
-        return False
+        return bool(self.c.digital_input_bits() >> n & 1)
+
+    def tool_digital_in(self, n: int) -> bool:
+        """get_tool_digital_in."""
+        _check(n, 2, "tool digital input")
+        return bool(self.c.digital_input_bits() >> (TOOL_DIGITAL_BIT + n) & 1)
+
+    def analog_in(self, where: str, n: int) -> float:
+        """get_standard_analog_in (``where`` "standard") / get_tool_analog_in ("tool"), V."""
+        _check(n, 2, f"{where} analog input")
+        return self.c.analog_inputs(where)[n]
 
     def message(self, text: str, kind: str) -> None:
         """Textmsg and popup go to the controller's log."""

@@ -428,6 +428,11 @@ class URSim:
                 c.faults["stall_until"] = time.monotonic() + seconds
             elif name == "refuse_connections":
                 c.faults["refuse"] = bool(request.get("on", True))
+            elif name == "slip":
+                when = request.get("when", "now")
+                if when not in ("now", "lift"):
+                    raise ValueError(f"slip when must be now or lift, got {when!r}")
+                c.slip(on_lift=when == "lift")
             else:
                 raise ValueError(f"unknown fault {name!r}")
             return {"ok": True}

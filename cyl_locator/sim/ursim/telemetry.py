@@ -3,7 +3,8 @@
 ``target_*`` is the planned trajectory; ``actual_*`` follows it ``LAG_TICKS`` behind, as a real joint
 controller's tracking lag. Torques and currents come from :mod:`dynamics`; the force/torque sensor, the
 currents and the controller's execution time carry noise of a real arm's size. Fields the simulation has
-nothing behind (Euromap67, encoders, analog inputs with nothing wired) read what an unwired controller reads.
+nothing behind (Euromap67, encoders, inputs with nothing wired) read what an unwired controller reads; a grip
+sensor (``cyl-ursim --grip-sensor``) shows on its input.
 """
 
 from __future__ import annotations
@@ -76,6 +77,7 @@ def outputs(c: Controller) -> Snapshot:
     playing = c.runtime_state == RUNTIME_PLAYING
     speed_scaling = c.speed_fraction if playing else 0.0
     digital = c.digital_out
+    standard_in, tool_in = c.analog_inputs("standard"), c.analog_inputs("tool")
     values = {
         "timestamp": c.ticks * TICK_S,
         "target_q": list(q), "target_qd": list(qd), "target_qdd": list(qdd),
@@ -87,7 +89,7 @@ def outputs(c: Controller) -> Snapshot:
         "actual_TCP_pose": list(pose_a), "actual_TCP_speed": list(speed_a),
         "actual_TCP_force": list(force), "target_TCP_pose": list(pose_t),
         "target_TCP_speed": list(speed_t),
-        "actual_digital_input_bits": 0, "joint_temperatures": TEMPERATURES,
+        "actual_digital_input_bits": c.digital_input_bits(), "joint_temperatures": TEMPERATURES,
         "actual_execution_time": float(0.32 + abs(rng.normal(0.0, 0.04))),
         "robot_mode": mode, "joint_mode": [joint_mode] * 6, "safety_mode": arm.safety_mode,
         "safety_status": arm.safety_mode, "actual_tool_accelerometer": list(accel),
@@ -100,12 +102,14 @@ def outputs(c: Controller) -> Snapshot:
         "actual_digital_output_bits": digital, "runtime_state": c.runtime_state,
         "elbow_position": list(elbow), "elbow_velocity": list(_speed(frames_a[:2], elbow, qd_act)[:3]),
         "robot_status_bits": c.robot_status_bits(), "safety_status_bits": c.safety_status_bits(),
-        "analog_io_types": c.analog_types << 2, "standard_analog_input0": 0.0, "standard_analog_input1": 0.0,
+        "analog_io_types": c.analog_types << 2,
+        "standard_analog_input0": standard_in[0], "standard_analog_input1": standard_in[1],
         "standard_analog_output0": c.analog_out[0], "standard_analog_output1": c.analog_out[1],
         "io_current": 0.03 + 0.11 * bin(digital & 0xFFFF).count("1"),
         "euromap67_input_bits": 0, "euromap67_output_bits": 0, "euromap67_24V_voltage": 0.0,
         "euromap67_24V_current": 0.0,
-        "tool_mode": joint_mode, "tool_analog_input_types": 0, "tool_analog_input0": 0.0, "tool_analog_input1": 0.0,
+        "tool_mode": joint_mode, "tool_analog_input_types": 0,
+        "tool_analog_input0": tool_in[0], "tool_analog_input1": tool_in[1],
         "tool_output_voltage": 0, "tool_output_current": 0.0, "tool_temperature": 32.4 if powered else 24.0,
         "tcp_force_scalar": float(np.linalg.norm(force[:3])),
         "tool_output_mode": 0, "tool_digital_output0_mode": 1, "tool_digital_output1_mode": 1,

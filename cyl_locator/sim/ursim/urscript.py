@@ -57,6 +57,12 @@ class Host(Protocol):
     def digital_in(self, n: int) -> bool:
         """A standard digital input."""
 
+    def tool_digital_in(self, n: int) -> bool:
+        """A tool digital input."""
+
+    def analog_in(self, where: str, n: int) -> float:
+        """A "standard" or "tool" analog input (V)."""
+
     def message(self, text: str, kind: str) -> None:
         """Log (kind "textmsg") or show (kind "popup") a message."""
 
@@ -734,6 +740,9 @@ _builtin("halt", _halt)
 _builtin("set_standard_digital_out", lambda run, n, b: run.host.set_digital_out(_int(n), _bool(b)))
 _builtin("get_standard_digital_out", lambda run, n: run.host.digital_out(_int(n)))
 _builtin("get_standard_digital_in", lambda run, n: run.host.digital_in(_int(n)))
+_builtin("get_tool_digital_in", lambda run, n: run.host.tool_digital_in(_int(n)))
+_builtin("get_standard_analog_in", lambda run, n: run.host.analog_in("standard", _int(n)))
+_builtin("get_tool_analog_in", lambda run, n: run.host.analog_in("tool", _int(n)))
 _registers("integer", "int", _int)
 _registers("float", "float", _float)
 _registers("boolean", "bool", _bool)
