@@ -49,6 +49,7 @@ def test_a_full_pick_cycle_grasps_and_places_the_part(cell):
     world = c.robot(cmd="state")
     assert world["last_grasp"]["success"] and world["last_grasp"]["lateral_error_m"] < 5e-4
     assert not world["holding"] and abs(world["face_pose"][0] - (-0.25)) < 0.002  # released at the place pose
+    assert reply["grasp_confirmed"] is True  # the simulated cell's grip sensor (tool digital input 0) saw the part
     assert all(c.alive().values())
 
 
@@ -60,6 +61,7 @@ def test_the_typed_pick_service_runs_the_same_cycle(cell):
     face = response.face_pose.position
     assert np.linalg.norm(np.array([face.x, face.y, face.z]) - TRUE_FACE[:3]) < 2e-4
     assert response.part == "bobbin" and not response.coarse and not response.dry_run and response.cycle_time > 1.0
+    assert response.grasp_confirmed
     assert c.robot(cmd="state")["last_grasp"]["success"]
 
 
@@ -166,3 +168,58 @@ def test_a_powered_off_robot_is_refused_until_a_person_powers_it_on(cell):
         "Powering on", "Brake releasing"]  # the operator at the teach pendant
     response = client.call(Recover, "/grasp/recover_arm", Recover.Request(power_on=False), timeout=60.0)
     assert response.success and (response.robot_mode, response.safety_mode) == (7, 1), response.reason
+
+
+def pick_cell_values(diagnostics: list) -> dict[str, str]:
+    """The grasp node's latest pick cell diagnostics ({} before the first)."""
+    statuses = [s for m in diagnostics for s in m.status if s.name == "/grasp: pick cell"]
+    return {v.key: v.value for v in statuses[-1].values} if statuses else {}
+
+
+def test_a_part_moved_off_the_gripper_axis_is_a_missed_grasp_the_arm_retreats_from(cell):
+    c, client = cell
+    diagnostics = client.subscribe(DiagnosticArray, "/diagnostics")
+    client.spin_until(lambda: pick_cell_values(diagnostics), 15.0, "the grasp node's diagnostics")
+    before = pick_cell_values(diagnostics)
+    assert before["grip_sensor"] == "tool digital input 0, high when holding"
+    c.robot(cmd="set_part", name="bobbin", face_pose=TRUE_FACE)
+    bumped = list(TRUE_FACE)
+    bumped[0] += 0.01  # measured, then bumped 10 mm aside while the arm approaches: the jaws close beside it
+
+    def bump(msg: String) -> None:
+        if msg.data == "pre_grasp":
+            c.robot(cmd="set_part", name="bobbin", face_pose=bumped)
+
+    client.node.create_subscription(String, "/grasp/state", bump, 10)
+    ok, reply = call(client, "pick")
+    assert not ok and reply["step"] == "confirm grasp" and reply["grasp_confirmed"] is False, reply
+    assert reply["error"] == ("the grip sensor (tool digital input 0) did not report a part within 0.5 s: "
+                              "missed grasp")
+    world = c.robot(cmd="state")
+    assert not world["last_grasp"]["success"] and not world["gripper_closed"] and not world["holding"]
+    retreat = np.array(TRUE_FACE[:3]) + np.array([0.0, 0.0, 0.08])  # the pre-grasp pose, approach_m above the face
+    assert np.linalg.norm(np.array(world["tcp_pose"][:3]) - retreat) < 0.002, world["tcp_pose"]
+    assert np.allclose(world["face_pose"][:3], bumped[:3])  # the part was left where it stood
+    client.spin_until(lambda: int(pick_cell_values(diagnostics)["missed_grasps"]) == int(before["missed_grasps"]) + 1,
+                      15.0, "the missed grasp counted in /diagnostics")
+    assert all(c.alive().values())
+
+
+def test_a_part_slipping_out_during_the_lift_stops_the_arm_and_is_counted(cell):
+    c, client = cell
+    diagnostics = client.subscribe(DiagnosticArray, "/diagnostics")
+    client.spin_until(lambda: pick_cell_values(diagnostics), 15.0, "the grasp node's diagnostics")
+    slipped = int(pick_cell_values(diagnostics)["slipped_parts"])
+    c.robot(cmd="set_part", name="bobbin", face_pose=TRUE_FACE)
+    assert c.robot(cmd="fault", name="slip", when="lift")["ok"]
+    ok, reply = call(client, "pick")
+    assert not ok and (reply["step"], reply["error"]) == ("lift", "the part slipped out of the gripper during the "
+                                                                  "lift"), reply
+    world = c.robot(cmd="state")
+    assert world["gripper_closed"] and not world["holding"]  # left closed where the lift ended
+    assert abs(world["face_pose"][2] - TRUE_FACE[2]) < 1e-6  # the part fell back onto the table
+    client.spin_until(lambda: int(pick_cell_values(diagnostics)["slipped_parts"]) == slipped + 1, 15.0,
+                      "the slip counted in /diagnostics")
+    c.robot(cmd="set_part", name="bobbin", face_pose=TRUE_FACE)
+    ok, reply = call(client, "pick")  # the next pick opens the gripper before it moves
+    assert ok and reply["grasp_confirmed"], reply

@@ -522,3 +522,17 @@ def test_a_grip_sensor_naming_no_input_is_refused_before_anything_moves(cell):
     with pytest.raises(MotionRefused, match=re.escape("grip_sensor_input 3 is not a tool digital input (0-1)")):
         cycle.pick(defaults(grip_sensor="tool_digital_input", grip_sensor_input=3))
     assert touched(robot) == []
+
+
+def test_the_pick_after_a_slip_opens_the_gripper_before_it_moves(cell):
+    cycle, robot, _, _, steps, _ = cell
+    robot.slips_on_lift = True
+    with pytest.raises(CycleError):
+        cycle.pick(defaults(**SENSORS["tool_digital_input"]))
+    cycle.abort(CycleError("lift", "the part slipped out of the gripper during the lift"))
+    robot.slips_on_lift = False
+    steps.clear()
+    moves = len(robot.moves)
+    reply = cycle.pick(defaults(**SENSORS["tool_digital_input"]))
+    assert reply["ok"] and reply["grasp_confirmed"]
+    assert steps[:2] == ["open gripper", "move to view pose"] and len(robot.moves) == moves + 8

@@ -155,7 +155,7 @@ def _cycles(args: argparse.Namespace, truth: CellTruth, truth_file: Path, calibr
                 world = cell.robot(cmd="state")
                 row = {"cycle": k + 1, "part": part, "true_face": true_face, "ok": bool(response.success),
                        "cycle_s": time.monotonic() - start, "error": reply.get("error", ""),
-                       "step": reply.get("step", "")}
+                       "step": reply.get("step", ""), "grasp_confirmed": bool(reply.get("grasp_confirmed"))}
                 if response.success:
                     seen = {(m.header.stamp.sec, m.header.stamp.nanosec): m.pose.position for m in truths}
                     row.update(_cycle_errors(reply, from_pose_vector(true_face), world["last_grasp"], seen))

@@ -187,6 +187,8 @@ class PickCycle:
         s.check_motion_allowed()
         sensor = s.sensor()
         self.arm.ready(s.tcp, s.dry_run)
+        if not s.dry_run and self.arm.state("open gripper").digital_out[s.gripper_output]:
+            self._grip(False, s)  # left closed by a failed cycle (a slip): never approach a part with closed jaws
         found = self._locate(s)
         self.events.step("validate")
         doubt = self._doubt(found.result, s)

@@ -3,7 +3,8 @@
 With ``recognizer`` the recognizer runs too and the grasp node searches coarse to fine; without, it does not.
 With ``truth`` (a cell_truth.json) the arm and the cameras are that cell's true ones, and the product's nodes
 get only the given ``stereo`` and ``handeye`` files (default: the package's nominal ones). Without
-``pickers`` only the simulators and the camera driver run (for collecting calibration views).
+``pickers`` only the simulators and the camera driver run (for collecting calibration views). The
+gripper's part sensor is on tool digital input 0 (SIM_GRIP_SENSOR), and the grasp node reads it there.
 
 Every ROS process gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, the given ROS_DOMAIN_ID and the loopback
 Fast DDS profile; the robot listens on its own loopback address. ``close`` stops everything it started.
@@ -22,6 +23,7 @@ from cyl_locator.paths import config_file
 
 BIN = Path(sys.executable).parent
 SIM_WATCHDOG_HZ = 2.0  # the grasp node's watchdog_hz here; grasp_params may set another
+SIM_GRIP_SENSOR = ("tool_digital_input", 0)  # the gripper's part sensor, wired in cyl-ursim and set in the grasp node
 
 
 class Cell:
@@ -46,7 +48,7 @@ class Cell:
             # the arm as the cell's operator left it at the teach pendant: powered on, brakes released
             ursim = self._start("ursim", ["cyl-ursim", "--host", robot_host, "--world-file", str(self.world_file),
                                           "--robot-mode", "running", "--unlock-delay", "1", "--max-runtime", runtime,
-                                          *cell_truth],
+                                          "--grip-sensor", f"{SIM_GRIP_SENSOR[0]}:{SIM_GRIP_SENSOR[1]}", *cell_truth],
                                 ready_line=True)
             self.robot_ports = json.loads(ursim)
             laser = self._start("laser", ["cyl-laser-sim", "--link", str(self.laser_link), "--state-file",
@@ -70,6 +72,7 @@ class Cell:
                      # a watchdog that a shared, busy machine's stalls do not run out (a cell PC: 10 Hz)
                      "-p", f"watchdog_hz:={SIM_WATCHDOG_HZ}", "-p", f"robot_host:={robot_host}",
                      "-p", f"laser_port:={self.laser_link}", "-p", f"recognizer_service:={coarse}",
+                     "-p", f"grip_sensor:={SIM_GRIP_SENSOR[0]}", "-p", f"grip_sensor_input:={SIM_GRIP_SENSOR[1]}",
                      *(["-p", f"handeye_file:={handeye}"] if handeye else [])]
             for p in grasp_params:
                 grasp += ["-p", p]
