@@ -190,8 +190,11 @@ def test_a_part_moved_off_the_gripper_axis_is_a_missed_grasp_the_arm_retreats_fr
         if msg.data == "pre_grasp":
             c.robot(cmd="set_part", name="bobbin", face_pose=bumped)
 
-    client.node.create_subscription(String, "/grasp/state", bump, 10)
-    ok, reply = call(client, "pick")
+    bumper = client.node.create_subscription(String, "/grasp/state", bump, 10)
+    try:
+        ok, reply = call(client, "pick")
+    finally:
+        client.node.destroy_subscription(bumper)
     assert not ok and reply["step"] == "confirm grasp" and reply["grasp_confirmed"] is False, reply
     assert reply["error"] == ("the grip sensor (tool digital input 0) did not report a part within 0.5 s: "
                               "missed grasp")

@@ -90,13 +90,19 @@ class SimSource:
             if self._truth is not None:
                 world["base_T_camera"] = from_pose_vector(world["true_tcp_pose"]) @ self._truth.tcp_T_camera
             else:
-                world["base_T_camera"] = (from_pose_vector(self._robot.tcp_pose())
+                world["base_T_camera"] = (from_pose_vector(self._tcp_pose())
                                           @ from_pose_vector(self._values["sim.tcp_T_camera"]))
         except URError as err:
             raise OSError(f"cannot read the simulated robot: {err}") from None
         except (ValueError, KeyError, TypeError) as err:
             raise OSError(f"world file {path}: unusable ({err})") from None
         return world
+
+    def _tcp_pose(self) -> list[float]:
+        """The TCP over RTDE, the link rebuilt when it is down: ur_rtde's own reconnect keeps the stale pose."""
+        if not self._robot.connected or not self._robot.state().link_ok:
+            self._robot.connect(receive_only=True)
+        return self._robot.tcp_pose()
 
     def _board_images(self, spec: dict, base_T_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Both images of the world's calibration board seen from ``base_T_camera``."""
