@@ -17,7 +17,7 @@ from cyl_locator.calibration.handeye_file import load_handeye
 from cyl_locator.paths import config_file
 from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError, MotionRefused
 from cyl_locator.robot.laser import LaserError
-from cyl_locator.robot.pick_cycle import CycleEvents, CycleSettings, PickCycle, ServiceError
+from cyl_locator.robot.pick_cycle import CycleEvents, CycleSettings, GraspMissed, PickCycle, ServiceError
 from cyl_locator.robot.poses import face_transform, from_pose_vector, inverse, to_pose_vector
 from cyl_locator.robot.ur_client import RobotState, URError
 from cyl_locator.robot.ur_kinematics import Arm
@@ -536,3 +536,14 @@ def test_the_pick_after_a_slip_opens_the_gripper_before_it_moves(cell):
     reply = cycle.pick(defaults(**SENSORS["tool_digital_input"]))
     assert reply["ok"] and reply["grasp_confirmed"]
     assert steps[:2] == ["open gripper", "move to view pose"] and len(robot.moves) == moves + 8
+
+
+def test_a_missed_grasp_whose_retreat_is_stopped_says_both(cell):
+    cycle, robot, _, _, _, _ = cell
+    robot.part_under_jaws = False
+    robot.protective_stop_at = "3"  # the fourth move: the retreat
+    with pytest.raises(GraspMissed) as err:
+        cycle.pick(defaults(**SENSORS["tool_digital_input"]))
+    assert err.value.step == "retreat"
+    assert err.value.reason.endswith("missed grasp; then protective or emergency stop during the move")
+    assert not robot.digital_out[0]  # opened before the retreat

@@ -6,7 +6,9 @@ Services: ``~/pick`` (std_srvs/Trigger, one full cycle; the JSON result in ``mes
 ``~/recover_arm`` (cyl_locator_interfaces/Recover, the same, typed; with ``power_on`` it also powers the
 arm on and releases its brakes, only with ``allow_remote_power_on``). Nothing else powers the arm on,
 releases its brakes or unlocks a stop: a pick on a stopped robot is refused. Every motion runs under the
-controller's RTDE watchdog (``watchdog_hz``): if this node stops kicking it, the arm stops.
+controller's RTDE watchdog (``watchdog_hz``): if this node stops kicking it, the arm stops. With a grip
+sensor (``grip_sensor``) a missed grasp opens the gripper and retreats, a slip during the lift stops the
+arm; every pick answer says ``grasp_confirmed``.
 Coarse to fine: when the locator finds no part at the view pose, or one outside the detection range, the
 recognizer (``recognizer_service``) looks from the overview pose and the rig moves over what it found.
 Topics: ``~/object_pose`` (geometry_msgs/PoseStamped, frame ``base``: the UR controller's base),

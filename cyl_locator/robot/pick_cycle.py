@@ -319,7 +319,7 @@ class PickCycle:
             self._grip(False, s)
             self._go([("retreat", retreat)], s)
         except CycleError as err:
-            raise CycleError(err.step, f"{missed}; then {err.reason}") from None
+            raise GraspMissed(err.step, f"{missed}; then {err.reason}") from None
         raise GraspMissed(step, missed)
 
     def _check_held(self, sensor: GripSensor) -> None:
