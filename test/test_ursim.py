@@ -18,7 +18,7 @@ BIN = Path(sys.executable).parent
 WATCHDOG_HZ = 2.0  # test clients' watchdog: loose enough for a busy machine (the grasp node's default is 10)
 # a fresh loopback address per simulator (and per pytest-xdist worker): no port clashes
 _WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw"))
-_HOSTS = iter(f"127.0.0.{k}" for k in range(20 + 40 * _WORKER, 60 + 40 * _WORKER))
+_HOSTS = iter(f"127.0.0.{k}" for k in range(20 + 80 * _WORKER, 100 + 80 * _WORKER))
 
 
 class Sim:
