@@ -150,16 +150,9 @@ def test_a_dropped_robot_connection_is_rebuilt(cell):
 
 def test_a_powered_off_robot_is_refused_until_a_person_powers_it_on(cell):
     c, client = cell
-    diagnostics = client.subscribe(DiagnosticArray, "/diagnostics")
     assert dashboard_replies(c.robot_host, c.robot_ports["dashboard"], "power off") == ["Powering off"]
     off = c.robot(cmd="state")["robot_mode"]
-
-    def node_sees_it_off() -> bool:  # the node's state link has caught up with the power-off
-        return any(s.name == "/grasp: pick cell" and any(v.key == "robot_mode" and v.value == str(off)
-                                                        for v in s.values) for m in diagnostics for s in m.status)
-
-    client.spin_until(node_sees_it_off, 15.0, "the grasp node's diagnostics to report the robot powered off")
-    ok, reply = call(client, "pick")
+    ok, reply = call(client, "pick")  # at once: the node's state stream may not show the power-off yet
     assert not ok and reply.get("refused") and "the robot is not running" in reply["error"], reply
     response = client.call(Recover, "/grasp/recover_arm", Recover.Request(power_on=True), timeout=60.0)
     assert not response.success and response.refused and "remote power-on is not allowed" in response.reason

@@ -48,6 +48,7 @@ class StandInRobot:
         self.robot_mode = 7  # running; 3 power off, 5 idle (powered, brakes on)
         self.drift_during_call = False
         self.remote_control = True
+        self.dashboard_mode = ""  # what the dashboard says when the state stream has not caught up ('' agrees)
         self.digital_out = [False] * 8
         self.part_under_jaws = True  # closing the gripper (output 0) grips a part
         self.slips_on_lift = False  # a held part falls out during the next move
@@ -86,6 +87,8 @@ class StandInRobot:
         self.calls.append(method)
         if method == "isInRemoteControl":
             return self.remote_control
+        if method == "robotmode":  # the dashboard answers at once, the state stream may lag behind it
+            return f"Robotmode: {self.dashboard_mode or ('RUNNING' if self.robot_mode == 7 else 'POWER_OFF')}"
         if method == "unlockProtectiveStop":
             self.protective_stopped = False
         if method == "brakeRelease" and not self.emergency_stopped:
@@ -326,6 +329,15 @@ def test_a_pick_after_a_stop_or_power_off_is_refused_and_the_robot_left_as_it_is
         with pytest.raises(MotionRefused, match=re.escape(words)):
             action(defaults())
     assert touched(robot) == [] and robot.robot_mode == {"power_off": 3, "idle": 5}.get(fault, 7)
+
+
+def test_a_pick_right_after_a_power_off_is_refused_before_the_state_stream_shows_it(cell):
+    cycle, robot, _, _, _, _ = cell
+    robot.dashboard_mode = "POWER_OFF"  # the state stream still says running
+    with pytest.raises(MotionRefused, match=re.escape("the robot is not running (the dashboard says "
+                                                      "'Robotmode: POWER_OFF'): power it on")):
+        cycle.pick(defaults())
+    assert touched(robot) == [] and robot.moves == []
 
 
 def test_power_on_only_through_recover_when_allowed_and_never_out_of_an_emergency_stop(cell):

@@ -50,6 +50,12 @@ class Motion:
     timeout_margin_s: float
 
 
+def _not_running(why: str) -> str:
+    """The refusal of a robot that is not running, with what to do."""
+    return (f"the robot is not running ({why}): power it on and release the brakes on the teach pendant, or call "
+            "~/recover_arm with power_on (needs allow_remote_power_on)")
+
+
 class ArmSupervisor:
     """Drives one robot link (a URClient, or anything with its calls; URError on failure).
 
@@ -88,9 +94,10 @@ class ArmSupervisor:
             if state.protective_stopped:
                 raise MotionRefused(step, "protective stop: inspect the cell, then call ~/recover")
             if state.robot_mode != ROBOT_RUNNING:
-                raise MotionRefused(step, f"the robot is not running (robot mode {state.robot_mode}, 7 is running): "
-                                    "power it on and release the brakes on the teach pendant, or call "
-                                    "~/recover_arm with power_on (needs allow_remote_power_on)")
+                raise MotionRefused(step, _not_running(f"robot mode {state.robot_mode}, 7 is running"))
+            mode = str(self.robot.dashboard("robotmode"))  # answers at once; the state stream may lag a power-off
+            if not mode.strip().upper().endswith("RUNNING"):
+                raise MotionRefused(step, _not_running(f"the dashboard says {mode.strip()!r}"))
             if state.safety_mode != SAFETY_NORMAL:
                 raise MotionRefused(step, f"the controller's safety mode is {state.safety_mode}, not normal (1): "
                                     "clear the safety condition on the robot first")
