@@ -188,7 +188,11 @@ class PickCycle:
         sensor = s.sensor()
         self.arm.ready(s.tcp, s.dry_run)
         if not s.dry_run and self.arm.state("open gripper").digital_out[s.gripper_output]:
-            self._grip(False, s)  # left closed by a failed cycle (a slip): never approach a part with closed jaws
+            # left closed by a failed cycle (a slip): never approach a part with closed jaws, never drop one
+            if sensor.configured and self.arm.holding("open gripper", sensor, 0.0):
+                raise MotionRefused("open gripper", f"the gripper is closed and its sensor ({sensor.name()}) "
+                                    "reports a part: take it out by hand, then pick again")
+            self._grip(False, s)
         found = self._locate(s)
         self.events.step("validate")
         doubt = self._doubt(found.result, s)
