@@ -553,7 +553,7 @@ def test_the_pick_after_a_slip_opens_the_gripper_before_it_moves(cell):
 def test_a_closed_gripper_that_still_holds_a_part_is_not_opened(cell):
     cycle, robot, _, _, _, _ = cell
     robot.digital_out[0], robot.holding = True, True  # a cycle stopped with a part in the jaws
-    with pytest.raises(MotionRefused, match="the gripper is closed and its sensor .* reports a part: take it out"):
+    with pytest.raises(MotionRefused, match=r"the gripper is closed and its sensor .* reports a part: take it out"):
         cycle.pick(defaults(**SENSORS["tool_digital_input"]))
     assert robot.digital_out[0] and robot.moves == []
 
