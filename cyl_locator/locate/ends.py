@@ -13,6 +13,7 @@ is sharp (ρ → 0) the stripe simply stops; the last sample of each trace then 
 Pixels are distorted image pixels; 3-D points are in the left camera optical frame (metres).
 """
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -129,37 +130,10 @@ def trace_ends(image: np.ndarray, rig: StereoRig, side: str, ends: list[tuple[Li
     profiles, offsets = sample_along(image, pts_all, nrm_all, half_window_px)
     profiles = profiles.reshape(len(specs), n_col, -1)
     profiles -= profiles.min(axis=2, keepdims=True)  # height above the profile's floor
-    k = profiles.shape[2]
-    index = np.arange(k, dtype=float)
-    centre_index = (k - 1) / 2.0
     n_in = max(1, round(inside_px / step_px))
     run_level = np.median(profiles[:, :n_in].max(axis=2), axis=1)
     threshold = np.maximum(min_height_dn, min_fraction * run_level)
-    position = np.full(len(specs), centre_index)  # predicted peak index of each trace
-    slope = np.zeros(len(specs))
-    misses = np.zeros(len(specs), dtype=int)
-    found = np.full((len(specs), n_col), np.nan)
-    height = np.zeros((len(specs), n_col))
-    track = np.zeros((len(specs), n_col))  # the centre followed, or predicted where the stripe is missed
-    tops = np.zeros((len(specs), n_col))
-    rows = np.arange(len(specs))
-    for j in range(n_col):
-        prof = profiles[:, j]
-        near = np.abs(index[None, :] - (position + slope)[:, None]) <= track_px
-        peak = np.argmax(np.where(near, prof, -1.0), axis=1)
-        top = prof[rows, peak]
-        window = np.clip(3.5 - np.abs(index[None, :] - peak[:, None]), 0.0, 1.0)
-        weights = prof * window
-        centroid = (weights @ index) / np.maximum(weights.sum(axis=1), 1e-12)
-        ok = (top >= threshold) & (misses < max_misses) & (peak > 1) & (peak < k - 2)
-        found[ok, j] = centroid[ok]
-        height[ok, j] = top[ok]
-        track[:, j] = np.where(ok, centroid, position + slope)
-        tops[:, j] = top
-        if j > 0:
-            slope = np.where(ok, 0.5 * slope + 0.5 * (centroid - position), slope)
-        position = np.where(ok, centroid, position + slope)
-        misses = np.where(ok, 0, misses + 1)
+    found, height, track, tops = _follow(profiles, threshold, track_px, max_misses)
     out = []
     step = offsets[1] - offsets[0]
     for e in range(len(specs)):
@@ -172,6 +146,55 @@ def trace_ends(image: np.ndarray, rig: StereoRig, side: str, ends: list[tuple[Li
         out.append((pts[e][cols] + off[:, None] * nrm[e][cols], height[e, cols], pts[e] + along[:, None] * nrm[e],
                     tops[e]))
     return out
+
+
+CENTROID_WEIGHTS = ((-3, 0.5), (-2, 1.0), (-1, 1.0), (0, 1.0), (1, 1.0), (2, 1.0), (3, 0.5))  # ±3.5 px, soft edges
+
+
+def _follow(profiles: np.ndarray, threshold: np.ndarray, track_px: float, max_misses: int,
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Follow each trace's peak column by column: (found, height, track, tops), each (traces, columns).
+
+    ``profiles`` (traces, columns, K) are heights above the floor; from the middle index, each column's
+    peak is sought within ±``track_px`` of the linear prediction, its centre is the centroid over ±3.5
+    samples; a column counts when its peak reaches ``threshold`` (per trace) away from the profile ends,
+    and a trace stops after ``max_misses`` misses in a row. ``found``: the centre (NaN where missed);
+    ``track``: the centre, or the prediction where missed; ``tops``: each column's peak height. The loop
+    is sequential (each column's prediction follows the last), so it runs on Python floats: a few traces
+    of some tens of columns, where array calls would cost more than the arithmetic.
+    """
+    n_trace, n_col, k = profiles.shape
+    found = np.full((n_trace, n_col), np.nan)
+    height = np.zeros((n_trace, n_col))
+    track = np.zeros((n_trace, n_col))
+    tops = np.zeros((n_trace, n_col))
+    for e, trace in enumerate(profiles.tolist()):
+        position, slope, misses, level = (k - 1) / 2.0, 0.0, 0, float(threshold[e])
+        for j, prof in enumerate(trace):
+            predicted = position + slope
+            lo, hi = max(math.ceil(predicted - track_px), 0), min(math.floor(predicted + track_px), k - 1)
+            peak = 0
+            if lo <= hi:
+                peak = max(range(lo, hi + 1), key=prof.__getitem__)  # the first of equal maxima, as argmax
+            top = prof[peak]
+            total = moment = 0.0
+            for d, w in CENTROID_WEIGHTS:
+                i = peak + d
+                if 0 <= i < k:
+                    total += w * prof[i]
+                    moment += w * prof[i] * i
+            centroid = moment / max(total, 1e-12)
+            ok = top >= level and misses < max_misses and 1 < peak < k - 2
+            tops[e, j] = top
+            if ok:
+                found[e, j], height[e, j], track[e, j] = centroid, top, centroid
+                if j > 0:
+                    slope = 0.5 * slope + 0.5 * (centroid - position)
+                position, misses = centroid, 0
+            else:
+                track[e, j] = predicted
+                position, misses = predicted, misses + 1
+    return found, height, track, tops
 
 
 def _match(rig: StereoRig, left: np.ndarray, right: np.ndarray, max_gap_px: float = 3.0) -> np.ndarray:
