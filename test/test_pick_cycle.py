@@ -7,6 +7,8 @@ ur_rtde client, DDS and the rendered cell are in test_cell.py and test_cell_coar
 """
 
 import re
+import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -49,6 +51,7 @@ class StandInRobot:
         self.drift_during_call = False
         self.remote_control = True
         self.dashboard_mode = ""  # what the dashboard says when the state stream has not caught up ('' agrees)
+        self.controller_time = time.monotonic  # the controller's clock (s)
         self.digital_out = [False] * 8
         self.part_under_jaws = True  # closing the gripper (output 0) grips a part
         self.slips_on_lift = False  # a held part falls out during the next move
@@ -77,7 +80,8 @@ class StandInRobot:
                           emergency_stopped=self.emergency_stopped, runtime_state=2, digital_out=list(self.digital_out),
                           digital_in_bits=self.holding << 16 | self.holding << 3,  # tool input 0, standard 3
                           standard_analog_in=[5.0 if self.holding else 2.5, 0.0],
-                          program_running=self.program_running, steady=True, link_ok=True)
+                          program_running=self.program_running, steady=True, link_ok=True,
+                          timestamp=self.controller_time())
 
     def tool_analog_in(self) -> list[float]:
         self.sensor_reads += 1
@@ -413,6 +417,42 @@ def test_a_move_is_done_when_the_state_reports_the_target_within_half_a_second(l
         with pytest.raises(CycleError, match=re.escape(words)):
             supervisor.move("approach", target, motion)
         assert now[0] > 0.5  # it waited for the state to catch up
+
+
+class SlowRobot(StandInRobot):
+    """A move that takes ``move_s`` of our clock, on a controller whose clock runs at ``rate`` of ours."""
+
+    def __init__(self, arm: Arm, now: list[float], move_s: float, rate: float) -> None:
+        super().__init__(arm)
+        self.now, self.move_s, self.ends = now, move_s, None
+        self.controller_time = lambda: rate * now[0]
+
+    def control(self, method: str, *args):
+        if method == "moveL":
+            self.ends = self.now[0] + self.move_s
+        if method == "getAsyncOperationProgress" and self.ends is not None and self.now[0] < self.ends:
+            return 1
+        return super().control(method, *args)
+
+
+@pytest.mark.parametrize(("move_s", "rate", "done"), [(10.0, 1.0, False), (10.0, 0.25, True), (30.0, 0.0, False),
+                                                     (20.0, 0.25, True), (60.0, 0.25, False)])
+def test_a_move_is_timed_by_the_controllers_clock_with_a_backstop_on_ours(move_s, rate, done):
+    """1 cm at 0.05 m/s with the shipped 5 s margin: 6.2 s planned; a starved simulator's clock at a quarter."""
+    arm = Arm(tool0_T_tcp=from_pose_vector(defaults().tcp))
+    now = [0.0]
+    robot = SlowRobot(arm, now, move_s, rate)
+    robot.connect()
+    robot.start_control()
+    supervisor = ArmSupervisor(robot, arm, sleep=lambda s: now.__setitem__(0, now[0] + s), clock=lambda: now[0])
+    target = from_pose_vector(robot.state().tcp_pose)
+    target[0, 3] += 0.01
+    motion = replace(defaults().motion(), speed=0.05)
+    if done:
+        supervisor.move("approach", target, motion)
+    else:
+        with pytest.raises(CycleError, match=r"approach: the move did not finish in time \(6\.2 s planned"):
+            supervisor.move("approach", target, motion)
 
 
 class StoppingRobot(StandInRobot):

@@ -27,6 +27,7 @@ GRIPPER_CONFIRM_S = 2.0  # the robot must report the changed output within this 
 ARRIVAL_TOLERANCE_M = 0.001
 LINK_LAG_S = 0.5  # how long the state link may lag the control link (s)
 RUNNING_WITHIN_S = 15.0  # after power on and brake release
+MOVE_BACKSTOP_S = 10.0  # a move also ends at twice its time plus this much by our clock (the controller's stopped)
 
 
 class CycleError(RuntimeError):
@@ -171,14 +172,21 @@ class ArmSupervisor:
         return from_pose_vector(self.state(step).tcp_pose)
 
     def move(self, step: str, target: np.ndarray, motion: Motion) -> None:
-        """A linear move to base_T_tcp ``target``, watched until it finished and arrived."""
+        """A linear move to base_T_tcp ``target``, watched until it finished and arrived.
+
+        Its time is the planned one plus ``timeout_margin_s``, by the controller's clock (a real one keeps
+        time; a starved simulator's runs slow), and at most twice that plus MOVE_BACKSTOP_S by this
+        process's clock (a controller whose time stopped).
+        """
         try:
-            start = np.array(self.robot.state().tcp_pose)
+            first = self.robot.state()
+            start = np.array(first.tcp_pose)
             goal = to_pose_vector(target)
             if not self.robot.control("moveL", goal.tolist(), motion.speed, motion.acceleration, True):
                 raise CycleError(step, "the robot refused the move (program stopped or protective stop)")
             length = float(np.linalg.norm(goal[:3] - start[:3]))
-            deadline = self._clock() + length / motion.speed + 1.0 + motion.timeout_margin_s
+            budget = length / motion.speed + 1.0 + motion.timeout_margin_s
+            backstop = self._clock() + 2.0 * budget + MOVE_BACKSTOP_S
             self._sleep(POLL_S)
             while True:
                 state = self.robot.state()
@@ -188,8 +196,9 @@ class ArmSupervisor:
                     raise CycleError(step, self._why_stopped())
                 if self.robot.control("getAsyncOperationProgress") < 0:
                     break
-                if self._clock() > deadline:
-                    raise CycleError(step, "the move did not finish in time")
+                if state.timestamp - first.timestamp > budget or self._clock() > backstop:
+                    raise CycleError(step, f"the move did not finish in time ({budget:.1f} s planned with the margin; "
+                                     f"{state.timestamp - first.timestamp:.1f} s passed on the controller)")
                 self._sleep(POLL_S)
             self._arrived(step, target)
         except URError as err:

@@ -55,6 +55,7 @@ class RobotState:
     program_running: bool
     steady: bool
     link_ok: bool  # every interface's socket is up (ur_rtde's own reconnects are not trusted)
+    timestamp: float  # the controller's time (s since it started): how long its motions have had
 
 
 def _state(rx: Any, ctl: Any, io_bits: int = 8) -> dict:
@@ -66,7 +67,8 @@ def _state(rx: Any, ctl: Any, io_bits: int = 8) -> dict:
             "standard_analog_in": [rx.getStandardAnalogInput0(), rx.getStandardAnalogInput1()],
             "program_running": bool(ctl.isProgramRunning()) if ctl is not None else False,
             "steady": float(np.linalg.norm(rx.getActualTCPSpeed())) < 1e-4,
-            "link_ok": bool(rx.isConnected()) and (ctl is None or bool(ctl.isConnected()))}
+            "link_ok": bool(rx.isConnected()) and (ctl is None or bool(ctl.isConnected())),
+            "timestamp": float(rx.getTimestamp())}
 
 
 def _worker(conn: Connection) -> None:  # pragma: no cover - runs in the child process
