@@ -150,8 +150,8 @@ def parameter_table() -> tuple[Param, ...]:
               "picked (m)", low=0.001, high=1.0),
         Param("search_tilt_deg", 30.0, "coarse search range: largest normal tilt from the expected one (deg)",
               low=0.1, high=90.0),
-        Param("move_timeout_margin_s", 5.0, "a move may take this much longer than planned before it is stopped",
-              low=0.5, high=60.0),
+        Param("move_timeout_margin_s", 5.0, "a move may take this much longer than planned before it is stopped "
+              "(s of the controller's clock, RTDE timestamp)", low=0.5, high=60.0),
         Param("dry_run", False, "compute, validate and publish everything, but never move the arm"),
         Param("motion_enabled", False, "whether this node may move the arm at all (~/pick, ~/measure_in_base, "
               "~/recover are refused while false; a dry run moves nothing and is allowed); also needed: the "
