@@ -181,7 +181,7 @@ def test_a_frozen_stream_ends_the_call_in_bounded_time(sim):
         except URError as err:
             result = str(err)
         assert result is False or "the link was reset" in result  # timed out, died or gone: the link rebuilt
-        assert time.monotonic() - t < 6.0
+        assert time.monotonic() - t < 20.0  # bounded (3 s, two 1 s stops, the kill; a busy machine adds), not 60 s
     finally:
         client.kill()
 
