@@ -14,7 +14,6 @@ import cv2
 import numpy as np
 import pytest
 import rclpy
-from builtin_interfaces.msg import Time
 from rclpy.parameter import Parameter
 from ros_processes import Client, spawn, stop
 from sensor_msgs.msg import Image
@@ -26,20 +25,16 @@ from cyl_locator.capture.opencv_camera import DeviceSettings, OpenCVStereo
 from cyl_locator.image_io import read_image
 from cyl_locator.nodes.camera_driver import CameraDriver
 from cyl_locator.nodes.image_encoding import array_to_image
-from cyl_locator.nodes.messages import stamp_ns
-from cyl_locator.nodes.pair_worker import captured_stamp
+from cyl_locator.nodes.messages import capture_answer, captured_stamp, stamp_ns, stamp_time
 
 FIELD = Path(__file__).parent / "data" / "field" / "field_a"
 HOUR_AGO_NS = time.time_ns() - 3600 * 1_000_000_000  # the camera PC's clock, an hour behind the locator's
 
 
-def _time(ns: int) -> Time:
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
 def test_the_capture_answer_names_the_stamp():
     assert captured_stamp("captured pair stamped 1798082845.071229613") == 1798082845_071229613
     assert captured_stamp("captured pair stamped 12.000000005") == 12_000_000_005
+    assert capture_answer(12_000_000_005) == "captured pair stamped 12.000000005"  # the driver's side
     assert captured_stamp("ok") is None  # another driver's Trigger: the first pair arriving after the answer
 
 
@@ -60,7 +55,7 @@ def test_the_pair_of_the_capture_is_measured_never_one_from_before(tmp_path, mod
 
     def publish(images: list[np.ndarray], ns: int) -> None:
         for side, image in zip(("left", "right"), images, strict=True):
-            header = Header(stamp=_time(ns), frame_id=f"{side}_camera_optical_frame")
+            header = Header(stamp=stamp_time(ns), frame_id=f"{side}_camera_optical_frame")
             pubs[side].publish(array_to_image(image, header=header))
 
     def capture(request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -71,7 +66,7 @@ def test_the_pair_of_the_capture_is_measured_never_one_from_before(tmp_path, mod
         publish(good, stamp)  # before the answer, as the camera driver publishes
         if order == "stale pair after":  # an older pair that was late on the way
             publish(dark, stamp - 100_000_000)
-        response.success, response.message = True, f"captured pair stamped {stamp // 10**9}.{stamp % 10**9:09d}"
+        response.success, response.message = True, capture_answer(stamp)
         return response
 
     client.node.create_service(Trigger, "/fp/camera_driver/capture", capture)

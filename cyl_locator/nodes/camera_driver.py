@@ -21,7 +21,14 @@ from std_srvs.srv import Trigger
 
 from cyl_locator.capture.sources import SOURCES, open_source, source_parameters
 from cyl_locator.nodes.image_encoding import array_to_image
-from cyl_locator.nodes.messages import camera_info, camera_info_message, face_pose, stamp_ns
+from cyl_locator.nodes.messages import (
+    camera_info,
+    camera_info_message,
+    capture_answer,
+    face_pose,
+    stamp_ns,
+    stamp_time,
+)
 from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
@@ -125,7 +132,7 @@ class CameraDriver(Node):
         if stamp is None:
             response.success, response.message = False, "no more pairs: the source played every pair once"
         else:
-            response.success, response.message = True, f"captured pair stamped {stamp.sec}.{stamp.nanosec:09d}"
+            response.success, response.message = True, capture_answer(stamp_ns(stamp))
         return response
 
     def capture(self) -> Time | None:
@@ -138,9 +145,9 @@ class CameraDriver(Node):
                 raise OSError(f"left and right images exposed {1000 * shot.skew_s:.1f} ms apart (max_pair_skew_s "
                               f"{1000 * self.p['max_pair_skew_s']:g} ms): pair refused")
             if shot.recorded_ns is not None:
-                shot.stamp = _time(shot.recorded_ns)
+                shot.stamp = stamp_time(shot.recorded_ns)
             elif stamp_ns(shot.stamp) <= self._last_stamp_ns:
-                shot.stamp = _time(self._last_stamp_ns + 1)
+                shot.stamp = stamp_time(self._last_stamp_ns + 1)
             self._last_stamp_ns = stamp_ns(shot.stamp)
             for k, (side, image) in enumerate((("left", shot.left), ("right", shot.right))):
                 header = Header(stamp=shot.stamp, frame_id=self.frames[side])
@@ -157,11 +164,6 @@ class CameraDriver(Node):
     def close(self) -> None:
         """Release the source's devices and links."""
         self._source.close()
-
-
-def _time(ns: int) -> Time:
-    """A ROS time of ``ns`` nanoseconds."""
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,5 +1,7 @@
 """Conversions between core types and ROS messages: camera info, poses, markers, stamps, point clouds."""
 
+import re
+
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Vector3
@@ -10,10 +12,33 @@ from visualization_msgs.msg import Marker, MarkerArray
 from cyl_locator.calibration import StereoRig
 from cyl_locator.robot.poses import face_transform, from_quaternion_xyzw, quaternion_xyzw
 
+CAPTURED = re.compile(r"captured pair stamped (\d+)\.(\d{9})")  # the camera driver's ~/capture answer
+
 
 def stamp_ns(stamp: Time) -> int:
     """A header stamp in integer nanoseconds."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def stamp_time(ns: int) -> Time:
+    """The header stamp of ``ns`` integer nanoseconds."""
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def stamp_text(ns: int) -> str:
+    """A stamp as SEC.NANOSEC."""
+    return f"{ns // 1_000_000_000}.{ns % 1_000_000_000:09d}"
+
+
+def capture_answer(ns: int) -> str:
+    """The camera driver's ``~/capture`` answer naming the pair it captured by its stamp."""
+    return f"captured pair stamped {stamp_text(ns)}"
+
+
+def captured_stamp(message: str) -> int | None:
+    """The stamp (ns) a :func:`capture_answer` names; None for another driver's answer."""
+    match = CAPTURED.search(message)
+    return int(match[1]) * 1_000_000_000 + int(match[2]) if match else None
 
 
 def camera_info(rig: StereoRig, side: str, header: Header) -> CameraInfo:

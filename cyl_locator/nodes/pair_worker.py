@@ -7,7 +7,6 @@ compared between machines: the pair of the capture it asked the driver for (the 
 capture's stamp, which both images carry), or without a capture service the first pair arriving after it.
 """
 
-import re
 import threading
 import time
 from collections import deque
@@ -22,12 +21,11 @@ from sensor_msgs.msg import CompressedImage, Image
 from std_srvs.srv import Trigger
 
 from cyl_locator.capture.stereo_sync import Frame, StereoPairer
-from cyl_locator.nodes.messages import stamp_ns
+from cyl_locator.nodes.messages import captured_stamp, stamp_ns, stamp_text
 from cyl_locator.parameter_spec import Param
 
 PENDING_PAIRS = 2  # pairs waiting for the worker; older ones are dropped (and counted) when it lags
 RECENT_PAIRS = 2  # pairs (on demand, unprocessed) and results kept for a capture answer that comes after them
-CAPTURED_STAMP = re.compile(r"captured pair stamped (\d+)\.(\d{9})")  # camera_driver's ~/capture answer
 CAPTURE_RETRY_S = 2.0  # on demand: capture again when the requested pair was not processed within this time
 QOS_CHOICES = ("sensor_data", "reliable")
 TRANSPORTS = {"raw": (Image, "image_raw"), "compressed": (CompressedImage, "image_raw/compressed")}
@@ -131,12 +129,6 @@ class Waiters:
         with self._lock:
             if waiter in self._waiting:
                 self._waiting.remove(waiter)
-
-
-def captured_stamp(message: str) -> int | None:
-    """The stamp (ns) a camera_driver ``~/capture`` answer names; None for another driver's answer."""
-    match = CAPTURED_STAMP.search(message)
-    return int(match[1]) * 1_000_000_000 + int(match[2]) if match else None
 
 
 class PairWorker:
@@ -283,9 +275,8 @@ class PairWorker:
             return (f"no synchronised pair within {timeout_s} s: left and right stamps differ by "
                     f"{mismatch / 1e6:.1f} ms ({dict(self.pairer.dropped)} dropped)")
         if waiter.since_stamp_ns is not None:
-            since = waiter.since_stamp_ns
-            return (f"no pair of the camera driver's capture (stamped {since // 1_000_000_000}."
-                    f"{since % 1_000_000_000:09d}) or later was received and processed within {timeout_s} s "
+            return (f"no pair of the camera driver's capture (stamped {stamp_text(waiter.since_stamp_ns)}) or "
+                    f"later was received and processed within {timeout_s} s "
                     f"({dict(self.pairer.dropped, busy=self.busy_drops)} dropped)")
         return f"no fresh stereo pair processed within {timeout_s} s"
 

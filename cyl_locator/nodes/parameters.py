@@ -114,8 +114,8 @@ def log_parameters(node: Node, values: dict[str, Any]) -> None:
     node.get_logger().info("parameters: " + ", ".join(f"{k}={v!r}" for k, v in sorted(values.items())))
 
 
-def warn_unknown_parameters(node: Node) -> list[str]:
-    """Warn about every parameter given (parameter file or ``-p``) that the node did not declare; their names.
+def warn_unknown_parameters(node: Node) -> None:
+    """Warn about every parameter given (parameter file or ``-p``) that the node did not declare.
 
     ROS ignores such a value silently, so a mistyped name would leave the default in force. The warning names
     the nearest declared parameter. QoS overrides (``qos_overrides.*``) belong to rclpy and are left alone.
@@ -127,4 +127,3 @@ def warn_unknown_parameters(node: Node) -> list[str]:
         near = difflib.get_close_matches(name, declared, n=1, cutoff=0.6)
         node.get_logger().warning(f"unknown parameter {name!r} ignored (the node has no such parameter"
                                   + (f"; did you mean {near[0]!r}?)" if near else ")"))
-    return unknown

@@ -243,15 +243,12 @@ class ArmSupervisor:
 
     def holding(self, step: str, sensor: GripSensor, within_s: float) -> bool:
         """Whether the grip sensor reports a part within ``within_s`` (s; read until it does)."""
+        def holds(state: RobotState) -> bool:
+            tool = self.robot.tool_analog_in() if sensor.kind == "tool_analog_input" else None
+            return sensor.holding(sensor.reading(state, tool))
+
         try:
-            deadline = self._clock() + within_s
-            while True:
-                tool = self.robot.tool_analog_in() if sensor.kind == "tool_analog_input" else None
-                if sensor.holding(sensor.reading(self.robot.state(), tool)):
-                    return True
-                if self._clock() > deadline:
-                    return False
-                self._sleep(POLL_S)
+            return self._read_until(holds, within_s)[0]
         except URError as err:
             raise CycleError(step, str(err)) from None
 
