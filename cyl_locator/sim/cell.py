@@ -25,6 +25,9 @@ from cyl_locator.paths import config_file
 BIN = Path(sys.executable).parent
 SIM_WATCHDOG_HZ = 2.0  # the grasp node's watchdog_hz here; grasp_params may set another
 SIM_GRIP_SENSOR = ("tool_digital_input", 0)  # the gripper's part sensor, wired in cyl-ursim and set in the grasp node
+# the camera's exposure, set as a cell engineer sets it: the stripes unsaturated on the part at the view pose. At
+# the source's default 0.45 they saturate there (stripe_saturated), and one pair in six scores below 0.5
+SIM_EXPOSURE = 0.3
 
 
 class Cell:
@@ -63,7 +66,7 @@ class Cell:
             self._start("driver", ["camera_driver", *ros, "-p", "trigger:=on_demand", "-p",
                                    f"sim.robot_host:={robot_host}", "-p", f"sim.world_file:={self.world_file}",
                                    "-p", f"sim.laser_state_file:={self.work / 'laser.json'}",
-                                   "-p", f"sim.part:={part}",
+                                   "-p", f"sim.part:={part}", "-p", f"sim.exposure:={SIM_EXPOSURE}",
                                    *(["-p", f"sim.cell_truth:={truth}"] if truth else [])])
             if not pickers:
                 return
