@@ -8,10 +8,19 @@ import pytest
 from cyl_locator.calibration import load_rig
 from cyl_locator.calibration.handeye_file import load_handeye
 from cyl_locator.paths import config_file
-from cyl_locator.robot.poses import face_transform, from_pose_vector, transform
+from cyl_locator.robot.pick import PickSettings, plan, target_frame, tcp_seeing
+from cyl_locator.robot.poses import (
+    face_transform,
+    from_pose_vector,
+    inverse,
+    rotation_matrix,
+    to_pose_vector,
+    transform,
+)
 from cyl_locator.sim.cell_truth import Tolerances, draw, handeye_error, load_truth, save_truth, stereo_error
-from cyl_locator.sim.grasp_budget import split
+from cyl_locator.sim.grasp_budget import lateral, parts, split
 from cyl_locator.sim.ursim.arm_motion import ROBOT_MODE, RUNTIME_PLAYING, SimArm
+from cyl_locator.sim.ursim.controller import Controller
 
 TCP = from_pose_vector([0.0, 0.0, 0.15, 0.0, 0.0, 0.0])
 NOMINAL_RIG = load_rig(config_file("stereo.yaml"))
@@ -89,8 +98,63 @@ def test_the_grasp_error_splits_into_measurement_calibration_and_execution():
     measured_position = true_position + view_camera[:3, :3].T @ (1e-4 * y_axis + 5e-4 * n)  # 0.1 mm across, 0.5 along
     measured_normal = view_camera[:3, :3].T @ n
     measured_face = view_camera @ face_transform(measured_position, measured_normal)
-    tcp = transform(face[:3, :3], face[:3, 3] - 0.01 * n + 2e-4 * x_axis + 1e-4 * y_axis + 3e-5 * x_axis)
-    parts = split(face, measured_face, measured_position, measured_normal, true_position, tcp)
-    assert parts["calibration_error_mm"] == pytest.approx(0.2, abs=1e-6)
-    assert parts["measurement_error_mm"] == pytest.approx(0.1, abs=1e-6)  # the 0.5 mm along the axis is no error
-    assert parts["execution_error_mm"] == pytest.approx(0.03, abs=1e-6)
+    reported = transform(face[:3, :3], measured_face[:3, 3] - 0.01 * n)  # sent 10 mm deep along the normal
+    tcp = transform(face[:3, :3], reported[:3, 3] + 3e-5 * x_axis)  # the arm 0.03 mm off where it says it is
+    budget = split(face, measured_face, measured_position, measured_normal, true_position, tcp, reported)
+    assert budget["calibration_error_mm"] == pytest.approx(0.2, abs=1e-6)
+    assert budget["measurement_error_mm"] == pytest.approx(0.1, abs=1e-6)  # the 0.5 mm along the axis is no error
+    assert budget["execution_error_mm"] == pytest.approx(0.03, abs=1e-6)
+
+
+def settle(arm: SimArm, pose: np.ndarray) -> None:
+    """Move the simulated arm linearly to a base_T_tcp and wait until it stops."""
+    assert arm.command("movel", to_pose_vector(pose), 0.25, 1.2) == ""
+    while arm.moving:
+        arm.step(0.002)
+
+
+def test_the_budget_parts_are_their_causes_and_add_up_to_what_the_gripper_measures():
+    """One grasp on the simulated controller, arm and gripper; each part against its own cause, their sum
+    against the gripper's lateral error (which nothing in the budget computes)."""
+    truth = draw(4, parts=("bobbin",))
+    controller = Controller(robot_mode="running", tcp=to_pose_vector(TCP), truth=truth)
+    arm = controller.arm
+    arm.runtime_state = RUNTIME_PLAYING
+    face = from_pose_vector([-0.447, -0.253, 0.12, 0.01, -0.02, 0.3])  # the true face
+    mount = transform(rotation_matrix(np.radians([0.01, -0.01, 0.0])), [3e-4, -2e-4, 1e-4])
+    handeye = truth.tcp_T_camera @ mount  # calibrated: 0.37 mm and 0.014° off the true mount
+    view = tcp_seeing(NOMINAL_RIG, handeye, target_frame(face[:3, 3], np.array([0.0, 0.0, 1.0])), 0.35)
+    settle(arm, view)
+    reported_view, camera = from_pose_vector(arm.tcp_pose()), arm.true_tcp() @ truth.tcp_T_camera
+    true_position = (inverse(camera) @ face)[:3, 3]
+    locator_error = np.array([2e-4, -1e-4, 5e-4])  # in the left optical frame
+    measured_position, measured_normal = true_position + locator_error, camera[:3, :3].T @ face[:3, 2]
+    measured_face = reported_view @ handeye @ face_transform(measured_position, measured_normal)  # B = V X M
+    settings = PickSettings(expected_position=face[:3, 3], expected_normal=np.array([0.0, 0.0, 1.0]))
+    settle(arm, plan(measured_face, view, settings)["grasp"])
+    controller.set_part("bobbin", to_pose_vector(face).tolist())
+    controller.set_digital_out(controller.gripper.channel, True)
+    grasp = controller.gripper.last_grasp
+    assert grasp["success"], grasp
+    true_tcp, reported_tcp = from_pose_vector(grasp["true_tcp_pose"]), from_pose_vector(grasp["tcp_pose"])
+    vectors = parts(face, measured_face, measured_position, measured_normal, true_position, true_tcp, reported_tcp)
+
+    n = face[:3, 2]
+    believed_camera = reported_view @ handeye
+    causes = {  # each from where it arises in the simulation
+        "measurement": lateral(believed_camera[:3, :3] @ locator_error, n),
+        "calibration": lateral(((believed_camera - camera) @ np.append(true_position, 1.0))[:3], n),
+        "execution": lateral(arm.true_tcp()[:3, 3] - from_pose_vector(arm.tcp_pose())[:3, 3], n)  # the arm
+        + lateral(-settings.grasp_depth * measured_face[:3, 2], n),  # sent grasp_depth along the measured normal
+    }
+    for name, cause in causes.items():
+        assert np.linalg.norm(cause) > 2e-5, name  # every part is there to be seen (> 0.02 mm)
+        assert np.linalg.norm(vectors[name] - cause) < 1e-7, (name, vectors[name], cause)
+    # the gripper measures across its own axis, the budget across the part's: they differ by at most twice
+    # the TCP's distance from the face times the angle between the axes
+    reach = float(np.linalg.norm(face[:3, 3] - true_tcp[:3, 3]))
+    tolerance = 2 * reach * np.radians(grasp["angle_deg"]) + 1e-7
+    assert 1000 * tolerance < 0.02  # 0.02 mm: well below each part
+    assert abs(np.linalg.norm(sum(vectors.values())) - grasp["lateral_error_m"]) < tolerance
+    assert split(face, measured_face, measured_position, measured_normal, true_position, true_tcp,
+                 reported_tcp) == {f"{k}_error_mm": 1000 * np.linalg.norm(v) for k, v in vectors.items()}

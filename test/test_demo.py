@@ -55,7 +55,9 @@ def test_the_report_is_the_calibration_budget_and_the_cycles(demo):
         assert cycle["ok"] and cycle["grasped"], cycle
         assert cycle["grasp_error_mm"] < 1.0 and cycle["grasp_error_deg"] < 0.2
         parts = [cycle[k] for k in ("measurement_error_mm", "calibration_error_mm", "execution_error_mm")]
-        assert cycle["grasp_error_mm"] <= sum(parts) + 0.01  # the parts add up (as vectors) to the lateral error
+        # a bound only (the triangle inequality); each part against its cause and their vector sum against the
+        # gripper: test_cell_truth.test_the_budget_parts_are_their_causes_and_add_up_to_what_the_gripper_measures
+        assert cycle["grasp_error_mm"] <= sum(parts) + 0.01
     assert (out / "report.png").stat().st_size > 10_000 and (out / "report.md").exists()
 
 

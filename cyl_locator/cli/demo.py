@@ -184,9 +184,10 @@ def _cycle_errors(reply: dict, truth: np.ndarray, grasp: dict, seen: dict) -> di
         row["robot_error_mm"] = 1000 * float(np.linalg.norm(np.subtract(true_tcp[:3], reported_tcp[:3])))
     stamp = camera.get("stamp") or {}
     true_position = seen.get((stamp.get("sec"), stamp.get("nanosec")))
-    if true_position is not None and true_tcp is not None:
+    if true_position is not None and true_tcp is not None and reported_tcp is not None:
         row.update(split(truth, from_pose_vector(measured), np.array(camera["position"]), np.array(camera["normal"]),
-                         np.array([true_position.x, true_position.y, true_position.z]), from_pose_vector(true_tcp)))
+                         np.array([true_position.x, true_position.y, true_position.z]), from_pose_vector(true_tcp),
+                         from_pose_vector(reported_tcp)))
     return row
 
 
