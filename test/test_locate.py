@@ -1,5 +1,6 @@
 """The locator pipeline on rendered scenes with ground truth: accuracy, formats, self-checks, failures."""
 
+import re
 from dataclasses import replace
 
 import cv2
@@ -90,6 +91,7 @@ def bad(sim_config, renderer):
     ("laser_off", "no laser found"),
     ("one_line", "one laser line only"),
     ("no_part", "no part"),
+    ("overexposed", "saturated image: "),  # the exposure to fix, not a pose from clipped stripes
     ("outside_laser_cross", "one laser line only found on the face"),
 ])
 def test_bad_cases_that_must_fail(bad, sim_config, cfg, case, reason):
@@ -98,15 +100,26 @@ def test_bad_cases_that_must_fail(bad, sim_config, cfg, case, reason):
     assert not result.ok and reason in result.error, result.error
 
 
-@pytest.mark.parametrize("case", ["overexposed", "too_tilted", "partly_out_of_view"])
-def test_bad_cases_fail_or_are_right_to_a_millimetre(bad, sim_config, cfg, case):
-    scene, left, right = bad[case]
+def test_a_face_tilted_beyond_the_detection_range_is_refused_with_its_measured_tilt(bad, sim_config, cfg):
+    scene, left, right = bad["too_tilted"]
+    tilt = ground_truth(scene, sim_config.rig)["tilt_deg"]
+    assert tilt > cfg.max_tilt_deg + 5
     result = locate(sim_config.rig, left, right, cfg)
-    if result.ok:
-        _, _, angle = pose_errors(result, ground_truth(scene, sim_config.rig))
-        assert np.linalg.norm(result.position - scene.pose.centre) < 1e-3 and angle < 1.0
-    else:
-        assert result.error
+    assert not result.ok
+    refused = re.fullmatch(rf"outside detection range: face tilted ([0-9.]+)° \(limit {cfg.max_tilt_deg}°\)",
+                           result.error)
+    assert refused and abs(float(refused[1]) - tilt) < 1.0, (result.error, tilt)  # measured, not just refused
+
+
+def test_a_face_partly_out_of_view_is_located_as_accurately_as_one_in_view(bad, sim_config, cfg):
+    scene, left, right = bad["partly_out_of_view"]
+    truth = ground_truth(scene, sim_config.rig)
+    assert not truth["in_view"]["left"]  # the rim leaves the left image; the laser cross stays on the face
+    result = locate(sim_config.rig, left, right, cfg)
+    assert result.ok, result.error
+    plane, radial, angle = pose_errors(result, truth)
+    assert plane < 0.08e-3 and radial < 0.2e-3 and angle < 0.3, (plane, radial, angle)  # the in-range bounds
+    assert result.part == scene.part.name
 
 
 def test_degenerate_stripe_along_the_baseline_is_refused(sim_config, renderer, cfg):
