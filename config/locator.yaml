@@ -17,6 +17,7 @@
     image_transport: raw        # raw | compressed: <side>/image_raw/compressed (PNG lossless; JPEG lossy, warned)
     part: ""                    # part expected; empty: the table entry nearest the measured radius, or none
     parts_file: ""              # empty: config/parts.yaml
+    laser_channel: gray         # gray | red | green | blue: colour images measured on their grey or the laser's channel
     min_score: 0.0
     publish_debug_image: true
     skew_gap_warn_m: 0.0001

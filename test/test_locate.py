@@ -6,12 +6,14 @@ from dataclasses import replace
 import cv2
 import numpy as np
 import pytest
+from conftest import scaled_rig
 
 from cyl_locator.calibration import StereoRig, load_camera_info_pair, save_camera_info_pair
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.pipeline import locate
-from cyl_locator.sim.render import expose_pair
+from cyl_locator.sim.render import Renderer, expose, expose_pair
 from cyl_locator.sim.scenarios import BAD_CASES, bad_scene, random_scene
+from cyl_locator.sim.scene import load_sim_config
 from cyl_locator.sim.truth import ground_truth
 
 
@@ -149,3 +151,47 @@ def test_colour_and_16_bit_images_are_accepted(scenes, sim_config, cfg):
     for pair in (colour, deep):
         result = locate(sim_config.rig, *pair, cfg)
         assert result.ok and pose_errors(result, truth)[1] < 0.12e-3
+
+
+
+def green_grid(shape: tuple[int, int], amplitude: float) -> np.ndarray:
+    """Thin bright lines 45 px apart at 30° and 120°: laser-like light of another colour."""
+    v, u = np.mgrid[0:shape[0], 0:shape[1]].astype(float)
+    grid = np.zeros(shape)
+    for angle in np.radians([30.0, 120.0]):
+        d = (u * np.cos(angle) + v * np.sin(angle)) % 45.0
+        grid += np.exp(-0.5 * (np.minimum(d, 45.0 - d) / 1.5) ** 2)
+    return amplitude * grid
+
+
+@pytest.fixture(scope="module")
+def red_laser_pair(sim_config):
+    """A colour (BGR) pair of a 640 x 480 rig: the red laser in red only, the room light and the parts' texture
+    in all three channels, a green grid (weaker than the laser) in green."""
+    config = load_sim_config(rig=scaled_rig(sim_config.rig, 0.5))
+    scene = random_scene(config, np.random.default_rng(77), seed=500, part="cloth_roll")
+    rendered = Renderer(config.rig, 2).render(scene)
+    dark = scene.with_(laser=replace(scene.laser, on=False))
+    pair = []
+    for k, side in enumerate(("left", "right")):
+        red = expose(rendered[side], scene, np.random.default_rng([scene.seed, k, 0]))
+        blue, green = (expose(rendered[side], dark, np.random.default_rng([scene.seed, k, c])) for c in (1, 2))
+        green = np.clip(green + green_grid(green.shape, 60.0), 0, 255).astype(np.uint8)
+        pair.append(np.dstack([blue, green, red]))
+    return config.rig, scene, pair
+
+
+def test_a_red_laser_is_measured_on_its_own_channel(red_laser_pair):
+    rig, scene, pair = red_laser_pair
+    truth = ground_truth(scene, rig)
+    result = locate(rig, *pair, LocatorConfig(laser_channel="red"))
+    assert result.ok, result.error
+    plane, radial, angle = pose_errors(result, truth)
+    assert plane < 0.08e-3 and radial < 0.2e-3 and angle < 0.3, (plane, radial, angle)
+    for channel in ("gray", "green", "blue"):  # the grid outshines the red laser in grey; green and blue lack it
+        wrong = locate(rig, *pair, LocatorConfig(laser_channel=channel))
+        assert not wrong.ok or np.linalg.norm(wrong.position - scene.pose.centre) > 1e-3, channel
+    mono = [im[..., 2].copy() for im in pair]  # a mono image is its only channel, whatever laser_channel says
+    assert locate(rig, *mono, LocatorConfig(laser_channel="green")).position == pytest.approx(result.position)
+    with pytest.raises(ValueError, match="laser_channel must be one of gray, red, green, blue"):
+        LocatorConfig(laser_channel="infrared")

@@ -15,7 +15,7 @@ from cyl_locator.capture.bag import BagError, BagPair, BagPairs
 from cyl_locator.capture.image_messages import EncodingError, to_bgr_or_mono
 from cyl_locator.cli.arguments import EXIT_FAILED, EXIT_OK, EXIT_USAGE, JsonArgumentParser
 from cyl_locator.image_io import ImageError, read_image
-from cyl_locator.locate.config import LocatorConfig, load_part_models
+from cyl_locator.locate.config import LASER_CHANNELS, LocatorConfig, load_part_models
 from cyl_locator.locate.overlay import draw
 from cyl_locator.locate.pipeline import FRAME_ID, LocateResult, locate
 
@@ -52,6 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--part", help="part-table entry expected (default: the entry nearest the measured radius, "
                         "or none)")
     parser.add_argument("--parts", type=Path, help="part table (default: the package's config/parts.yaml)")
+    parser.add_argument("--laser-channel", choices=LASER_CHANNELS, default="gray",
+                        help="colour images: measure the stripes on their grey (default) or on the laser's own "
+                        "colour channel; mono images as they are")
     return parser
 
 
@@ -163,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("give one of: --left and --right, --dir, --bag")
     try:
         rig = load_rig(args.calib) if args.calib else load_rig(*args.camera_info) if args.camera_info else None
-        cfg = LocatorConfig(parts=load_part_models(args.parts)) if args.parts else LocatorConfig()
+        cfg = LocatorConfig(parts=load_part_models(args.parts), laser_channel=args.laser_channel)
     except (CalibrationError, OSError, KeyError, TypeError, ValueError) as err:
         _emit({"ok": False, "error": f"calibration or part table unusable: {err}"})
         return EXIT_USAGE

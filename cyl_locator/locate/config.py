@@ -6,6 +6,8 @@ from pathlib import Path
 from cyl_locator.locate.rim import RimModel
 from cyl_locator.parts import load_parts
 
+LASER_CHANNELS = ("gray", "red", "green", "blue")  # laser_channel's choices
+
 
 def load_part_models(path: str | Path | None = None) -> dict[str, RimModel]:
     """Rim models (outer radius, fillet radius) of the parts in the part table (``config/parts.yaml``)."""
@@ -16,6 +18,8 @@ def load_part_models(path: str | Path | None = None) -> dict[str, RimModel]:
 class LocatorConfig:
     """Thresholds of the pipeline stages; the defaults suit a 1280x960 rig at 0.25-0.48 m."""
 
+    laser_channel: str = "gray"             # of a colour image, what the stripes are measured on: its grey
+                                            # (luminance) or the laser's own colour channel; mono: as it is
     min_stripe_height_dn: float = 18.0      # stripe peak above the local background
     min_relative_stripe_height: float = 0.3  # ... and at least this share of the stripe's typical (upper
                                             # quartile) height on the face: fainter ridges along it are texture
@@ -87,3 +91,7 @@ class LocatorConfig:
     rim_table_support: float = 0.8          # ... or it explains this share of the fit's samples
     part_radius_tolerance: float = 0.06     # relative: a measured radius this close to a table entry is that part
     parts: dict[str, RimModel] = field(default_factory=load_part_models)
+
+    def __post_init__(self) -> None:
+        if self.laser_channel not in LASER_CHANNELS:
+            raise ValueError(f"laser_channel must be one of {', '.join(LASER_CHANNELS)}, got {self.laser_channel!r}")

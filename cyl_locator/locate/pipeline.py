@@ -81,6 +81,7 @@ class LocateResult:
 
 
 SENSOR_DEPTHS = (8, 10, 12, 14, 16)
+BGR_INDEX = {"blue": 0, "green": 1, "red": 2}  # a colour image's channels, in OpenCV's order
 
 
 def bit_depth(*images: np.ndarray) -> int:
@@ -93,16 +94,18 @@ def bit_depth(*images: np.ndarray) -> int:
     return next(d for d in SENSOR_DEPTHS if top < 2**d)
 
 
-def gray8(image: np.ndarray, name: str = "the", depth: int | None = None) -> np.ndarray:
+def gray8(image: np.ndarray, name: str = "the", depth: int | None = None, channel: str = "gray") -> np.ndarray:
     """An 8-bit grey image of a mono or BGR, 8- or 16-bit image; LocateFailure if unusable.
 
-    16-bit images are scaled from their sensor ``depth`` (bits; default: :func:`bit_depth` of the image)
-    to 8 bits, rounding: a 12-bit image's 4095 is 255.
+    Of a BGR image ``channel`` keeps one colour ("red", "green", "blue"), or "gray" its luminance; a mono
+    image is its only channel. 16-bit images are scaled from their sensor ``depth`` (bits; default:
+    :func:`bit_depth` of the image) to 8 bits, rounding: a 12-bit image's 4095 is 255.
     """
     if image is None or image.size == 0:
         raise LocateFailure(f"{name} image is empty or unreadable")
     if image.ndim == 3:
-        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if channel == "gray" else \
+            np.ascontiguousarray(image[..., BGR_INDEX[channel]])
     if image.dtype == np.uint16:
         shift = (depth or bit_depth(image)) - 8
         if shift > 0:
@@ -498,10 +501,11 @@ def _lap(start: float, stages: dict[str, float] | None = None) -> float:
 
 def prepare_images(rig: StereoRig, left: np.ndarray, right: np.ndarray, cfg: LocatorConfig,
                    quality: dict) -> dict[str, np.ndarray]:
-    """8-bit grey images of the right size, not saturated beyond ``max_saturated_fraction``."""
+    """8-bit images of the laser's channel, the right size, saturated at most ``max_saturated_fraction``."""
     depth = bit_depth(left, right)
     quality["image_bits"] = depth
-    images = {"left": gray8(left, "left", depth), "right": gray8(right, "right", depth)}
+    images = {side: gray8(image, side, depth, cfg.laser_channel) for side, image in zip(SIDES, (left, right),
+                                                                                          strict=True)}
     for side in SIDES:
         try:
             rig.check_image_size(side, images[side].shape, image=f"the {side} image")

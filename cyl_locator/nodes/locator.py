@@ -19,7 +19,7 @@ import statistics
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -32,7 +32,7 @@ from std_msgs.msg import Header, String
 from visualization_msgs.msg import MarkerArray
 
 from cyl_locator.calibration import StereoRig
-from cyl_locator.locate.config import LocatorConfig, load_part_models
+from cyl_locator.locate.config import LASER_CHANNELS, LocatorConfig, load_part_models
 from cyl_locator.locate.light_planes import OnlineLightPlanes
 from cyl_locator.locate.overlay import draw
 from cyl_locator.locate.pipeline import LocateResult, locate
@@ -60,6 +60,9 @@ def parameter_table() -> tuple[Param, ...]:
         *pairing_parameters(),
         Param("part", "", "part-table entry expected (empty: the entry nearest the measured radius, or none)"),
         Param("parts_file", "", "part table (empty: the package's config/parts.yaml)", read_only=True),
+        Param("laser_channel", "gray", "what the stripes are measured on in colour images: gray their luminance; "
+              "red, green or blue the laser's own channel (a coloured laser on a colour camera, other light "
+              "in the others); mono images as they are", choices=LASER_CHANNELS),
         Param("min_score", 0.0, "results with a lower quality score are reported as failures", low=0.0, high=1.0),
         Param("publish_debug_image", True, "publish ~/debug_image (only drawn while someone subscribes)"),
         Param("skew_gap_warn_m", 1.0e-4, "diagnostics warn when the running median of the stripe lines' skew "
@@ -109,8 +112,8 @@ class Locator(MeasuringNode):
         else:
             with self._online_lock:
                 online = self.online.planes()
-            result = locate(self.rig, images[0], images[1], self.cfg, part=self.p["part"] or None,
-                            light_planes=online)
+            cfg = replace(self.cfg, laser_channel=self.p["laser_channel"])
+            result = locate(self.rig, images[0], images[1], cfg, part=self.p["part"] or None, light_planes=online)
         reply = result.to_json()
         if result.ok:
             problem = self._doubt(result)
