@@ -1,4 +1,6 @@
 import struct
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +17,10 @@ from cyl_locator.recognition.cloud_io import (
     write_pcd,
     write_ply,
 )
+
+CLOUDS = Path(__file__).parent / "data" / "clouds"
+sys.path.insert(0, str(CLOUDS))
+import open3d_pcd  # noqa: E402
 
 FORMATS = [
     ("pcd", "ascii"),
@@ -483,7 +489,8 @@ def test_lzf_rejects_corrupt_streams():
 
 
 def test_lzf_agrees_with_liblzf():
-    lzf = pytest.importorskip("lzf")  # python-lzf, liblzf's C code: only where it is installed
+    import lzf  # noqa: PLC0415 (python-lzf, liblzf's C code: a test requirement, missing fails this test only)
+
     rng = np.random.default_rng(3)
     scan = np.linspace(0.0, 1.0, 30_000, dtype=np.float32) + rng.normal(0, 1e-4, 30_000).astype(np.float32)
     for data in [
@@ -496,6 +503,14 @@ def test_lzf_agrees_with_liblzf():
         assert lzf.decompress(lzf_compress(data), len(data)) == data
         theirs = lzf.compress(data, 2 * len(data) + 16)
         assert lzf_decompress(theirs, len(data)) == data
+
+
+def test_a_binary_compressed_pcd_written_by_open3d_is_read():
+    """Our LZF reader on another writer's file (test/data/clouds/open3d_pcd.py says how it was made)."""
+    points, normals, colors = open3d_pcd.cloud_values()
+    cloud = read_pcd(CLOUDS / "open3d_binary_compressed.pcd")
+    assert np.array_equal(cloud.points, f32(points)) and np.array_equal(cloud.normals, f32(normals))
+    assert np.array_equal(cloud.colors, colors) and cloud.width is None
 
 
 # ------------------------------------------------------------------------------------------------- bad input
