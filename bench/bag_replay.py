@@ -2,7 +2,8 @@
 
 20 simulator pairs as PNG folders and as rosbag2 recordings (MCAP and sqlite3, raw Image and PNG
 CompressedImage, written by rosbags); each run is a whole cyl-locate process (start-up included), three
-times, median. One OpenCV / BLAS thread. Writes bench/results/bag_replay.md and bag_replay.json.
+times, median. One OpenCV / BLAS thread. Writes bench/results/bag_replay.md and bag_replay.json (the rows
+under ``"inputs"``).
 """
 
 import json
@@ -16,6 +17,16 @@ from pathlib import Path
 
 from cyl_locator.sim.bag_writer import write_bag
 
+sys.path.insert(0, str(Path(__file__).parent))
+import provenance
+
+MEASURES = ("bench/bag_replay.py", "cyl_locator/cli/locate.py", "cyl_locator/cli/arguments.py",
+            "cyl_locator/cli/sim.py", "cyl_locator/capture/", "cyl_locator/locate/", "cyl_locator/calibration/",
+            "cyl_locator/image_io.py", "cyl_locator/parts.py", "cyl_locator/sim/bag_writer.py",
+            "cyl_locator/sim/__init__.py", "cyl_locator/sim/render.py", "cyl_locator/sim/scene.py",
+            "cyl_locator/sim/scenarios.py", "cyl_locator/sim/laser.py", "cyl_locator/sim/geometry.py",
+            "cyl_locator/sim/texture.py", "cyl_locator/sim/truth.py", "cyl_locator/recognition/part_model.py",
+            "config/parts.yaml", "config/sim.yaml", "config/stereo.yaml")
 BIN = Path(sys.executable).parent
 RESULTS = Path(__file__).parent / "results"
 PAIRS, REPEATS = 20, 3
@@ -35,6 +46,7 @@ def timed(args: list[str]) -> tuple[float, list[dict]]:
 
 def main() -> int:
     """Run every input, write the table."""
+    prov = provenance.record(__file__, MEASURES)
     with tempfile.TemporaryDirectory(prefix="cyl_bag_bench_") as tmp:
         work = Path(tmp)
         subprocess.run([str(BIN / "cyl-sim"), "--out", str(work / "sim"), "--n", str(PAIRS), "--seed", "21"],
@@ -55,8 +67,9 @@ def main() -> int:
                 rows.append({"input": f"--bag {storage}, {'Image' if fmt is None else 'CompressedImage (PNG)'}",
                              "seconds": seconds, "pairs": len(lines), "ok": sum(r["ok"] for r in lines),
                              "same_poses": same, "bag_mb": sum(f.stat().st_size for f in bag.iterdir()) / 2**20})
-    lines = ["# cyl-locate --bag against --dir", "", f"`python bench/bag_replay.py`: {PAIRS} simulator pairs, each "
-             f"run a whole cyl-locate process (start-up included), median of {REPEATS}; one BLAS thread.", "",
+    lines = ["# cyl-locate --bag against --dir", "", *provenance.markdown(prov), "",
+             f"`python bench/bag_replay.py`: {PAIRS} simulator pairs, each run a whole cyl-locate process (start-up "
+             f"included), median of {REPEATS}; one BLAS thread.", "",
              "| input | pairs | located | same poses as --dir (1e-9 m) | bag MB | time s | per pair ms | vs --dir |",
              "|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -66,7 +79,7 @@ def main() -> int:
                      f"{100 * (r['seconds'] / base - 1):+.1f} % |")
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "bag_replay.md").write_text("\n".join(lines) + "\n")
-    (RESULTS / "bag_replay.json").write_text(json.dumps(rows, indent=1) + "\n")
+    provenance.write_json(RESULTS / "bag_replay.json", {"inputs": rows, "provenance": prov})
     print("\n".join(lines))
     return 0
 

@@ -11,7 +11,11 @@ the turned rig are measured with the calibration made before; the skew gap is wh
 ``/diagnostics`` monitor sees, the lateral error across the part axis is what the grasp error becomes
 (the rest of the chain is unchanged and adds about its calibrated-cell median). One OpenCV thread.
 
-Writes bench/results/cell.md, cell.json and cell_drift.png. ``--cells``/``--picks`` shorten it.
+Writes bench/results/cell.md, cell.json and cell_drift.png. ``make bench`` runs one cell of 5 picks (2 coarse
+to fine) and the drift study on 2 scenes at 0, 0.05 and 0.2° (about 5 minutes); ``--full`` runs 5 cells of 10
+picks (3 coarse to fine) and 4 scenes at every drift angle (about 25 minutes); ``--cells``, ``--picks``,
+``--far`` and ``--drift-scenes`` set each. ``--rewrite`` re-renders cell.md and the plot from cell.json without
+measuring (the file keeps the measured run's commit and date and is marked re-rendered).
 """
 
 import argparse
@@ -42,11 +46,23 @@ from cyl_locator.sim.scenarios import random_scene
 from cyl_locator.sim.scene import load_sim_config
 from cyl_locator.sim.truth import ground_truth
 
+sys.path.insert(0, str(Path(__file__).parent))
+import provenance
+
+MEASURES = ("bench/cell.py", "cyl_locator/robot/", "cyl_locator/nodes/", "cyl_locator/sim/", "cyl_locator/calibration/",
+            "cyl_locator/locate/", "cyl_locator/recognition/", "cyl_locator/capture/", "cyl_locator/cli/demo.py",
+            "cyl_locator/cli/calibrate.py", "cyl_locator/cli/ursim.py", "cyl_locator/cli/laser_sim.py",
+            "cyl_locator/cli/arguments.py", "cyl_locator/parts.py", "cyl_locator/paths.py",
+            "cyl_locator/parameter_spec.py", "cyl_locator/yaml_io.py", "cyl_locator/image_io.py",
+            "cyl_locator_interfaces/", "config/")
 RESULTS = Path(__file__).parent / "results"
 BIN = Path(sys.executable).parent
 TARGETS = {"grasp_median_mm": 0.3, "grasp_max_mm": 1.0, "grasp_max_deg": 0.2, "handeye_mm": 0.5,
            "handeye_deg": 0.1}
 DRIFT_DEG = (0.0, 0.02, 0.05, 0.1, 0.15, 0.2)
+QUICK_DRIFT_DEG = (0.0, 0.05, 0.2)
+QUICK = {"cells": 1, "picks": 5, "far": 2, "drift_scenes": 2}  # make bench; --full: 5, 10, 3, 4
+FULL = {"cells": 5, "picks": 10, "far": 3, "drift_scenes": 4}
 AXES = {"x (pitch: vertical disparity)": (1.0, 0.0, 0.0), "y (vergence: depth)": (0.0, 1.0, 0.0),
         "z (roll about the optical axis)": (0.0, 0.0, 1.0)}
 
@@ -61,7 +77,7 @@ def run_cell(seed: int, picks: int, far: int, work: Path) -> dict:
                                "--robot-host", f"127.0.0.{40 + seed}"], check=False, env=env, stdout=log,
                               stderr=subprocess.STDOUT, timeout=3600)
     report = json.loads((out / "report.json").read_text()) if (out / "report.json").exists() else {}
-    return {"seed": seed, "exit": done.returncode, "out": str(out), **report}
+    return {"seed": seed, "exit": done.returncode, "out": str(out), "picks": picks, "far": far, **report}
 
 
 def drifted(rig: StereoRig, axis: tuple[float, float, float], angle_deg: float) -> StereoRig:
@@ -70,7 +86,7 @@ def drifted(rig: StereoRig, axis: tuple[float, float, float], angle_deg: float) 
     return replace(rig, R=turn @ rig.R, T=turn @ rig.T)
 
 
-def drift(cell_out: Path, scenes: int) -> list[dict]:
+def drift(cell_out: Path, scenes: int, angles: tuple[float, ...]) -> list[dict]:
     """Skew gap and lateral error per drift axis and angle, measured with the cell's own calibration."""
     truth = load_truth(cell_out / "truth" / "cell_truth.json")
     calibrated = load_rig(cell_out / "calibration" / "stereo" / "stereo.yaml")
@@ -80,7 +96,7 @@ def drift(cell_out: Path, scenes: int) -> list[dict]:
     cfg = LocatorConfig()
     rows = []
     for axis_name, axis in AXES.items():
-        for angle in DRIFT_DEG:
+        for angle in angles:
             if angle == 0.0 and rows:  # no drift: the same for every axis
                 rows.append({**rows[0], "axis": axis_name})
                 continue
@@ -121,11 +137,12 @@ def _from(angle: float | None, happens: str, never: str) -> str:
     return f"{happens} from {angle:.2f}°" if angle is not None else f"{never} up to {DRIFT_DEG[-1]}°"
 
 
-def write(cells: list[dict], drift_rows: list[dict], warn_m: float, seconds: float) -> None:
+def write(cells: list[dict], drift_rows: list[dict], warn_m: float, seconds: float, prov: dict) -> None:
     """cell.md, cell.json and cell_drift.png."""
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "cell.json").write_text(json.dumps({"cells": cells, "drift": drift_rows, "seconds": seconds},
-                                                  indent=2))
+    provenance.write_json(RESULTS / "cell.json", {"cells": cells, "drift": drift_rows, "seconds": seconds,
+                                                  "provenance": prov}, indent=2)
+    far = {cell.get("far") for cell in cells}
+    far_text = f"last {far.pop()} picks" if len(far) == 1 and None not in far else "last picks"
     cycles = [c for cell in cells for c in cell.get("cycles", [])]
     picked = [c for c in cycles if c.get("ok")]
     grasp = [c["grasp_error_mm"] for c in picked]
@@ -136,10 +153,13 @@ def write(cells: list[dict], drift_rows: list[dict], warn_m: float, seconds: flo
              "±2°, arm DH lengths 0.2 mm and angles 0.01° (1σ) of which the controller's own calibration leaves "
              "30 %, repeatability 0.01 mm per axis, table ±1.5 mm, part lengths ±0.5 mm). Each is calibrated "
              "by `cyl-demo` as the README tells an engineer to (`cyl-calibrate collect` over RTDE, 20 board "
-             "views; `stereo`; `handeye --refine`), then picks with only those files; the last 3 picks of each "
+             "views; `stereo`; `handeye --refine`), then picks with only those files; the "
+             f"{far_text} of each "
              "are placed 50-80 mm off, out of the laser's reach, and found coarse to fine. Errors are against "
              "the cell's truth; the grasp error is the true TCP's lateral offset from the true part axis.", "",
-             f"Run: {time.strftime('%Y-%m-%d')}, {seconds / 60:.0f} min, one OpenCV thread.", "",
+             *provenance.markdown(prov), "",
+             (f"{seconds / 60:.0f} min" if np.isfinite(seconds) else "Duration not recorded") + ", one OpenCV "
+             "thread.", "",
              "## Targets", "", "| target | measured | holds |", "|---|---|---|"]
     he = [c["calibration"]["handeye_error"] for c in cells if "calibration" in c]
     checks = [
@@ -233,29 +253,37 @@ def _plot_drift(rows: list[dict], warn_m: float) -> None:
 def main() -> int:
     """Entry point: ``python bench/cell.py``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cells", type=int, default=5)
-    parser.add_argument("--picks", type=int, default=10)
-    parser.add_argument("--far", type=int, default=3)
-    parser.add_argument("--drift-scenes", type=int, default=4, help="scenes per drift angle (0: no drift study)")
+    parser.add_argument("--full", action="store_true", help="5 cells of 10 picks, 4 scenes at every drift angle")
+    parser.add_argument("--cells", type=int, help=f"cells (default {QUICK['cells']})")
+    parser.add_argument("--picks", type=int, help=f"picks per cell (default {QUICK['picks']})")
+    parser.add_argument("--far", type=int, help=f"of them coarse to fine (default {QUICK['far']})")
+    parser.add_argument("--drift-scenes", type=int, help=f"scenes per drift angle (default {QUICK['drift_scenes']}; "
+                        "0: no drift study)")
     parser.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "cyl_bench_cell")
-    parser.add_argument("--rewrite", action="store_true", help="only rewrite cell.md and the plot from cell.json")
+    parser.add_argument("--rewrite", action="store_true", help="only re-render cell.md and the plot from cell.json")
     args = parser.parse_args()
     warn_m = next(p.default for p in parameter_table() if p.name == "skew_gap_warn_m")
     if args.rewrite:
         saved = json.loads((RESULTS / "cell.json").read_text())
-        write(saved["cells"], saved["drift"], warn_m, saved.get("seconds", float("nan")))
+        drift_rows = [{k: np.nan if v is None else v for k, v in r.items()} for r in saved["drift"]]  # JSON null
+        seconds = saved.get("seconds")
+        write(saved["cells"], drift_rows, warn_m, np.nan if seconds is None else seconds,
+              provenance.rerendered(saved.get("provenance"), __file__, MEASURES))
         return 0
+    sizes = {key: FULL[key] if args.full else QUICK[key] if getattr(args, key) is None else getattr(args, key)
+             for key in QUICK}
+    prov = provenance.record(__file__, MEASURES)
     cv2.setNumThreads(1)
     args.work.mkdir(parents=True, exist_ok=True)
     start = time.monotonic()
     cells = []
-    for seed in range(1, args.cells + 1):
-        cells.append(run_cell(seed, args.picks, args.far, args.work))
+    for seed in range(1, sizes["cells"] + 1):
+        cells.append(run_cell(seed, sizes["picks"], sizes["far"], args.work))
         print(f"cell {seed}: exit {cells[-1]['exit']}", flush=True)
     drift_rows = []
-    if args.drift_scenes and "calibration" in cells[0]:
-        drift_rows = drift(Path(cells[0]["out"]), args.drift_scenes)
-    write(cells, drift_rows, warn_m, time.monotonic() - start)
+    if sizes["drift_scenes"] and "calibration" in cells[0]:
+        drift_rows = drift(Path(cells[0]["out"]), sizes["drift_scenes"], DRIFT_DEG if args.full else QUICK_DRIFT_DEG)
+    write(cells, drift_rows, warn_m, time.monotonic() - start, prov)
     print(f"wrote {RESULTS / 'cell.md'}")
     return 0
 

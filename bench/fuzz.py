@@ -7,7 +7,7 @@ or 2, prints exactly one JSON object per result line on stdout, shows no Python 
 under the memory cap. The running parts (cyl-ursim's sockets, the laser's serial line, the nodes'
 start-up and run-time parameters and services) are attacked through bench/fuzz_targets.py, whose
 verdict (the target survived, refused with a reason, in bounded time, without a traceback) counts too.
-``python bench/fuzz.py`` writes bench/results/fuzz.md and fuzz.json;
+``python bench/fuzz.py`` writes bench/results/fuzz.md and fuzz.json (the cases under ``"cases"``);
 ``--sample N`` runs every N-th case of each class only (what ``make test`` runs); exit 1 if any case fails.
 """
 
@@ -27,6 +27,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).parent))
+import provenance
+
+MEASURES = ("bench/fuzz.py", "bench/fuzz_targets.py", "cyl_locator/", "cyl_locator_interfaces/", "config/",
+            "setup.py", "setup.cfg")
 BIN = Path(sys.executable).parent
 RESULTS = Path(__file__).parent / "results"
 TARGETS = Path(__file__).parent / "fuzz_targets.py"
@@ -408,9 +413,10 @@ def render_pair(work: Path) -> tuple[tuple[Path, Path], Path]:
     return (scene / "left.png", scene / "right.png"), work / "sim" / "stereo.yaml"
 
 
-def report(results: list[dict], seconds: float) -> str:
+def report(results: list[dict], seconds: float, prov: dict) -> str:
     """The Markdown table of the results, by class and by tool."""
     lines = ["# Fuzz: hostile input against the command-line tools and the running parts", "",
+             *provenance.markdown(prov), "",
              f"`python bench/fuzz.py`: {len(results)} cases in {seconds:.0f} s. A case passes when it ends by "
              f"itself within {TIME_CAP_S:.0f} s with exit 0, 1 or 2, prints one JSON object per result, shows no "
              f"traceback and peaks under {MEMORY_CAP_MB:.0f} MB (with its children). Cases on a running part "
@@ -444,6 +450,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sample", type=int, default=1,
                         help="run every N-th case of each class only, its first included (and write no results)")
     args = parser.parse_args(argv)
+    prov = provenance.record(__file__, MEASURES)
     start = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="cyl_fuzz_") as tmp:
         work = Path(tmp)
@@ -457,11 +464,11 @@ def main(argv: list[str] | None = None) -> int:
             flag = "ok" if not results[-1]["problems"] else "FAIL " + ", ".join(results[-1]["problems"])
             print(f"[{k + 1}/{len(selected)}] {case.kind} ({case.tool or case.command[0]}): {case.name}: {flag}",
                   file=sys.stderr, flush=True)
-    text = report(results, time.monotonic() - start)
+    text = report(results, time.monotonic() - start, prov)
     if args.sample == 1:
         RESULTS.mkdir(exist_ok=True)
         (RESULTS / "fuzz.md").write_text(text)
-        (RESULTS / "fuzz.json").write_text(json.dumps(results, indent=1) + "\n")
+        provenance.write_json(RESULTS / "fuzz.json", {"cases": results, "provenance": prov})
     print(text)
     return 1 if any(r["problems"] for r in results) else 0
 

@@ -30,6 +30,11 @@ from cyl_locator.recognition.part_views import DepthCamera, part_templates
 from cyl_locator.recognition.recognize import Settings, coarse_align, recognize
 from cyl_locator.sim.tabletop import depth_cloud, random_scene
 
+sys.path.insert(0, str(Path(__file__).parent))
+import provenance
+
+MEASURES = ("bench/icp_open3d.py", "cyl_locator/recognition/", "cyl_locator/robot/poses.py", "cyl_locator/parts.py",
+            "cyl_locator/sim/tabletop.py", "config/parts.yaml")
 RESULTS = Path(__file__).parent / "results"
 SCENES = 15
 MAX_CORR, ITERATIONS = 0.008, 30
@@ -44,6 +49,7 @@ def errors(transform: np.ndarray, sensor_T_part: np.ndarray, placed) -> tuple[fl
 
 def main() -> int:
     """Build the cases, run both ICPs, write the table."""
+    prov = provenance.record(__file__, MEASURES)
     o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
     parts = load_parts()
     camera = DepthCamera()
@@ -78,7 +84,7 @@ def main() -> int:
                     (f"Open3D {o3d.__version__} registration_icp", np.asarray(theirs.transformation),
                      theirs.fitness, theirs.inlier_rmse, 1000 * (t2 - t1))):
                 rows[key].append((fitness, 1000 * rmse, *errors(transform, template.sensor_T_part, placed), ms))
-    lines = ["# ICP: ours against Open3D's", "",
+    lines = ["# ICP: ours against Open3D's", "", *provenance.markdown(prov), "",
              f"{len(next(iter(rows.values())))} clusters (parts recognised in {SCENES} simulated tabletop scenes, "
              f"depth camera), each from the same coarse start, point-to-plane, {1000 * MAX_CORR:.0f} mm "
              f"correspondences, {ITERATIONS} iterations, one core. `PYTHONPATH=. python bench/icp_open3d.py` "

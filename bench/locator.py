@@ -9,11 +9,15 @@ family (bench/mitsuba_family.py: the shipped test/data/mitsuba scenes and any re
 bench/cache/mitsuba) and the field pairs (``../shared/field_pairs``, where present). The locator gets the
 rendering rig and the package's part table (config/parts.yaml), nothing else the renderer knows. One OpenCV
 thread. Writes bench/results/locator.md, locator.json and PNG plots, naming the commit measured.
+
+``make bench`` runs a quarter to a third of each family (20 + 10 default scenes, 25 + 15 randomised, each bad
+case once, every pair another renderer made): about 6 minutes. ``--full`` runs the sets above (about 20
+minutes).
 """
 
+import argparse
 import json
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -36,12 +40,22 @@ from cyl_locator.sim.scene import load_sim_config
 from cyl_locator.sim.truth import ground_truth
 
 sys.path.insert(0, str(Path(__file__).parent))
+import provenance
 from peers import pointwise, sgbm
 
+MEASURES = ("bench/locator.py", "bench/peers.py", "cyl_locator/locate/", "cyl_locator/calibration/__init__.py",
+            "cyl_locator/calibration/rig.py", "cyl_locator/calibration/distortion.py",
+            "cyl_locator/calibration/files.py", "cyl_locator/calibration/errors.py",
+            "cyl_locator/calibration/laser_planes.py", "cyl_locator/parts.py", "cyl_locator/sim/__init__.py",
+            "cyl_locator/sim/render.py", "cyl_locator/sim/scene.py", "cyl_locator/sim/scenarios.py",
+            "cyl_locator/sim/family.py", "cyl_locator/sim/laser.py", "cyl_locator/sim/geometry.py",
+            "cyl_locator/sim/texture.py", "cyl_locator/sim/truth.py", "cyl_locator/recognition/part_model.py",
+            "config/parts.yaml", "config/sim.yaml", "config/stereo.yaml", "test/data/mitsuba/")
 RESULTS = Path(__file__).parent / "results"
 DEFAULT_SETS = (("in-range ±35 mm / ±10°", 60, 0.035, 10.0), ("wide ±50 mm / ±15°", 30, 0.050, 15.0))
 RANDOMIZED = ("randomised, in range ±35 mm / ±10°", 100)
 HELD_OUT = ("randomised, held-out seeds", 50)
+QUICK = {"in-range ±35 mm / ±10°": 20, "wide ±50 mm / ±15°": 10, RANDOMIZED[0]: 25, HELD_OUT[0]: 15}
 ROOT = Path(__file__).resolve().parents[1]
 EXTERNAL = (("Mitsuba 3 family", (ROOT / "test" / "data" / "mitsuba", Path(__file__).parent / "cache" / "mitsuba")),
             ("field pairs", (ROOT.parent / "shared" / "field_pairs",)))
@@ -69,14 +83,6 @@ def stats(values: list[float]) -> str:
         return "–"
     v = np.array(values)
     return f"{np.median(v):.3f} / {np.percentile(v, 95):.3f} / {v.max():.3f}"
-
-
-def commit() -> str:
-    """The measured commit (and "+ changes" when the work tree differs from it)."""
-    def git(*args: str) -> str:
-        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=False).stdout.strip()
-    head = git("rev-parse", "--short", "HEAD") or "unknown"
-    return head + (" + uncommitted changes" if git("status", "--porcelain", "--untracked-files=no") else "")
 
 
 def external_pairs(roots: tuple[Path, ...]) -> list[tuple[str, Path, Path]]:
@@ -137,7 +143,14 @@ def measure(rig, scene, truth: dict, left: np.ndarray, right: np.ndarray, cfg: L
 
 def main() -> int:
     """Render, measure, score and write the results."""
-    measured = commit()  # before anything runs: the code this process imported
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--full", action="store_true", help="every scene of every set (about 20 minutes)")
+    full = parser.parse_args().full
+    prov = provenance.record(__file__, MEASURES)  # before anything runs: the code this process imported
+
+    def size(name: str, count: int) -> int:
+        return count if full else QUICK[name]
+
     cv2.setNumThreads(1)
     config = load_sim_config()
     rig = config.rig
@@ -146,7 +159,7 @@ def main() -> int:
     records = []
     rng = np.random.default_rng(20261212)
     for set_name, count, offset, tilt in DEFAULT_SETS:
-        for _ in range(count):
+        for _ in range(size(set_name, count)):
             scene = random_scene(config, rng, seed=len(records) + 1, max_offset=offset, max_tilt_deg=tilt)
             left, right = expose_pair(renderer.render(scene), scene)
             truth = ground_truth(scene, rig)
@@ -158,7 +171,7 @@ def main() -> int:
             _progress(rec, len(records))
     for (set_name, count), seed, first in ((RANDOMIZED, 20261217, 5000), (HELD_OUT, 20261223, 90000)):
         rng = np.random.default_rng(seed)
-        for k in range(count):
+        for k in range(size(set_name, count)):
             drawn = randomized_scene(rng, seed=first + k, table=config.parts)
             scene, scene_rig = drawn.scene, drawn.rig
             left, right = expose_pair(Renderer(scene_rig, scene.sensor.supersample).render(scene), scene)
@@ -177,7 +190,7 @@ def main() -> int:
             records.append(rec)
             _progress(rec, len(records))
     bad = []
-    for k, case in enumerate(BAD_CASES * 2):
+    for k, case in enumerate(BAD_CASES * (2 if full else 1)):
         scene = bad_scene(config, case, rng, seed=1000 + k)
         left, right = expose_pair(renderer.render(scene), scene)
         result = locate(rig, left, right, cfg)
@@ -186,10 +199,10 @@ def main() -> int:
             entry.update(errors(result.position, result.normal, ground_truth(scene, rig)))
             entry["method"] = result.quality["method"]
         bad.append(entry)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "locator.json").write_text(json.dumps({"commit": measured, "scenes": records, "bad": bad}, indent=1)
-                                          + "\n")
-    write_table(records, bad, measured)
+    measured = (prov["commit"] or "unknown")[:7] + ("" if prov["clean"] else " + uncommitted changes")
+    provenance.write_json(RESULTS / "locator.json", {"commit": measured, "scenes": records, "bad": bad,
+                                                     "provenance": prov})
+    write_table(records, bad, prov)
     write_plots(records)
     return 0
 
@@ -335,11 +348,10 @@ def _side_by_side(records: list[dict]) -> list[str]:
     return lines
 
 
-def write_table(records: list[dict], bad: list[dict], measured: str) -> None:
+def write_table(records: list[dict], bad: list[dict], prov: dict) -> None:
     """bench/results/locator.md."""
-    lines = ["# Locator benchmark", "", f"Commit measured: {measured}.", "",
-             f"Machine: {platform.machine()}, {platform.processor() or 'unknown CPU'}, one core "
-             f"(cv2.setNumThreads(1)); Python {platform.python_version()}, NumPy {np.__version__}, "
+    lines = ["# Locator benchmark", "", *provenance.markdown(prov), "",
+             f"One core (cv2.setNumThreads(1)), {platform.machine()}; NumPy {np.__version__}, "
              f"OpenCV {cv2.__version__}, SciPy {scipy.__version__}.", "",
              "Errors against the simulator's ground truth: median / 95th percentile / max. Plane error = distance "
              "along the true normal, radial = in the face plane, centre = 3-D; times per pair. `laser`: the "

@@ -45,7 +45,13 @@ from cyl_locator.sim.family import random_camera, rotation
 from cyl_locator.sim.scene import unit
 from cyl_locator.sim.truth import circle_crossings
 
+sys.path.insert(0, str(Path(__file__).parent))
+import provenance
+
 mi.set_variant("scalar_rgb")
+MEASURES = ("bench/mitsuba_family.py", "cyl_locator/sim/family.py", "cyl_locator/sim/scene.py",
+            "cyl_locator/sim/truth.py", "cyl_locator/cli/locate.py", "cyl_locator/locate/", "cyl_locator/calibration/",
+            "cyl_locator/parts.py", "config/parts.yaml")  # the --locate table: the locator on the family
 
 CACHE = Path(__file__).parent / "cache" / "mitsuba"
 DEPTH_RANGE = (0.29, 0.44)  # face centre depth, left optical z (m; the locator's range is 0.25-0.48 m)
@@ -1115,13 +1121,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--each", nargs="+", default=[], metavar="TAG[+TAG]",
                         help="instead of --n: one scene per tag set, the first seed from S on with those conditions")
     parser.add_argument("--locate", type=Path, metavar="TABLE.md",
-                        help="run cyl-locate on every scene and write the error table here")
+                        help="run cyl-locate on every scene and write the error table (with its provenance) here")
     args = parser.parse_args(argv)
+    prov = provenance.record(__file__, MEASURES)
     seeds = pick_seeds(args.seed, args.n, [set(tags.split("+")) for tags in args.each])
     folders = render_family(args.out, seeds, args.spp)
     if args.locate:
         table = error_table([locate_errors(folder) for folder in folders])
-        args.locate.write_text(table)
+        args.locate.write_text("\n".join(provenance.markdown(prov)) + "\n\n" + table)
         print(table)
     return 0
 

@@ -6,7 +6,9 @@ turn as the node does until one sees a part in the search range; each part stand
 from its expected spot in six directions. A part counts as found when the object the node would take has
 the right class and lies within 5 mm; it is in reach of the fine measurement when that object, whatever
 its class, lies inside the detection range (35 mm, 10°) around the truth. One core. Writes
-bench/results/overview.md, overview.json and overview.png.
+bench/results/overview.md, overview.json (the rows under ``"placements"``) and overview.png.
+
+``make bench`` tries three of the six directions (36 placements, about 3 minutes); ``--full`` all six.
 """
 
 import os
@@ -14,7 +16,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import json
+import argparse
 import sys
 from pathlib import Path
 
@@ -33,6 +35,15 @@ from cyl_locator.robot.poses import from_pose_vector
 from cyl_locator.sim.camera import SimCamera, SimSettings, settings_in_world
 from cyl_locator.sim.scene import load_sim_config
 
+sys.path.insert(0, str(Path(__file__).parent))
+import provenance
+
+MEASURES = ("bench/overview.py", "cyl_locator/recognition/", "cyl_locator/robot/pick.py", "cyl_locator/robot/poses.py",
+            "cyl_locator/robot/ur_kinematics.py", "cyl_locator/nodes/grasp.py", "cyl_locator/calibration/",
+            "cyl_locator/parts.py", "cyl_locator/sim/__init__.py", "cyl_locator/sim/camera.py",
+            "cyl_locator/sim/render.py", "cyl_locator/sim/scene.py", "cyl_locator/sim/laser.py",
+            "cyl_locator/sim/geometry.py", "cyl_locator/sim/texture.py", "cyl_locator/sim/truth.py",
+            "config/handeye.yaml", "config/parts.yaml", "config/sim.yaml", "config/stereo.yaml")
 RESULTS = Path(__file__).parent / "results"
 EXPECTED_XY = np.array([-0.45, -0.25])  # the grasp node's default expected face position (base, m)
 OFFSETS_M = (0.05, 0.07, 0.09, 0.11)
@@ -44,7 +55,7 @@ FOUND_WITHIN_M = 0.005
 DETECTION_RANGE = (0.035, 10.0)  # m, deg: the grasp node's max_offset_m and max_tilt_deg defaults
 
 
-def run() -> list[dict]:
+def run(directions: tuple[int, ...]) -> list[dict]:
     """One row per part, offset and direction: the grasp node's search over its overview poses in turn."""
     cv2.setNumThreads(1)
     config = load_sim_config()
@@ -57,7 +68,7 @@ def run() -> list[dict]:
             expected, np.array([0.0, 0.0, 1.0]), TILT_DEG, azimuth)), DISTANCE) @ tcp_T_camera
             for azimuth in AZIMUTHS_DEG]
         for offset in OFFSETS_M:
-            for direction in DIRECTIONS_DEG:
+            for direction in directions:
                 a = np.radians(direction)
                 xy = EXPECTED_XY + offset * np.array([np.cos(a), np.sin(a)])
                 base_T_face = from_pose_vector([*xy, part.length, 0.0, 0.0, 0.3])
@@ -94,16 +105,17 @@ def _recognise(recognizer, config, name: str, part, base_T_camera: np.ndarray, b
     return row
 
 
-def report(rows: list[dict]) -> None:
+def report(rows: list[dict], prov: dict) -> None:
     """Table by part and offset, the position errors of the finds, and a plot of the found share."""
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "overview.json").write_text(json.dumps(rows, indent=1))
+    provenance.write_json(RESULTS / "overview.json", {"placements": rows, "provenance": prov})
+    directions = sorted({r["direction_deg"] for r in rows})
     parts = sorted({r["part"] for r in rows})
-    lines = ["# Coarse search from the overview pose", "",
+    lines = ["# Coarse search from the overview pose", "", *provenance.markdown(prov), "",
              f"The cell's camera at the grasp node's default overviews ({DISTANCE} m, tilted {TILT_DEG:.0f}° "
              f"toward the robot, then turned by {AZIMUTHS_DEG[1]:.0f}°, tried in turn), the part standing "
              f"{', '.join(f'{1000 * o:.0f}' for o in OFFSETS_M)} mm off its expected "
-             f"spot in {len(DIRECTIONS_DEG)} directions. Cells: found (right class within {1000 * FOUND_WITHIN_M:.0f} "
+             f"spot in {len(directions)} directions ({', '.join(f'{d}°' for d in directions)} from base +x). "
+             f"Cells: found (right class within {1000 * FOUND_WITHIN_M:.0f} "
              "mm) and, in brackets, in reach of the fine measurement (nearest object inside the detection range, "
              f"{1000 * DETECTION_RANGE[0]:.0f} mm / {DETECTION_RANGE[1]:.0f}°). `python bench/overview.py`.", "",
              "| part | " + " | ".join(f"{1000 * o:.0f} mm" for o in OFFSETS_M) + " | error mm (median / max) |",
@@ -138,7 +150,11 @@ def report(rows: list[dict]) -> None:
 
 def main() -> int:
     """Run and write the report."""
-    report(run())
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--full", action="store_true", help="all six directions (72 placements)")
+    full = parser.parse_args().full
+    prov = provenance.record(__file__, MEASURES)
+    report(run(DIRECTIONS_DEG if full else DIRECTIONS_DEG[::2]), prov)
     print((RESULTS / "overview.md").read_text())
     return 0
 

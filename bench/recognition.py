@@ -4,7 +4,7 @@
 seen from 25° off the table normal; occlusion where it happens). For each scene: the stereo pair (laser off)
 through the full recogniser (2-D, 3-D and fused results), and the 3-D branch alone on an RGB-D-like depth
 cloud of the same scene. One core. Writes bench/results/recognition.md, recognition.json and
-recognition_errors.png.
+recognition_errors.png. ``make bench`` runs the first 30 scenes (about 2 minutes), ``--full`` all 60.
 """
 
 import os
@@ -12,7 +12,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import json
+import argparse
 import platform
 import sys
 import time
@@ -33,8 +33,15 @@ from cyl_locator.recognition.recognize import recognize
 from cyl_locator.sim.tabletop import depth_cloud, random_scene
 from cyl_locator.sim.tabletop_render import render_tabletop
 
+sys.path.insert(0, str(Path(__file__).parent))
+import provenance
+
+MEASURES = ("bench/recognition.py", "cyl_locator/recognition/", "cyl_locator/robot/poses.py",
+            "cyl_locator/calibration/", "cyl_locator/parts.py", "cyl_locator/sim/__init__.py",
+            "cyl_locator/sim/tabletop.py", "cyl_locator/sim/tabletop_render.py", "cyl_locator/sim/sensor.py",
+            "cyl_locator/sim/texture.py", "cyl_locator/sim/scene.py", "config/parts.yaml", "config/stereo.yaml")
 RESULTS = Path(__file__).parent / "results"
-SCENES = int(os.environ.get("BENCH_SCENES", "60"))
+SCENES, QUICK_SCENES = 60, 30
 MATCH_RADIUS = 0.03  # m: a result within this of a part's face centre is about that part
 BRANCHES = ("2d", "3d", "fused", "rgbd")
 
@@ -69,6 +76,10 @@ def in_view(rig, placed, margin_px: float = 5.0) -> bool:
 
 def main() -> int:
     """Render, recognise, score and write the results."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--full", action="store_true", help=f"all {SCENES} scenes")
+    scenes = SCENES if parser.parse_args().full else QUICK_SCENES
+    prov = provenance.record(__file__, MEASURES)
     cv2.setNumThreads(1)
     rig = load_rig(config_file("stereo.yaml"))
     parts = load_parts()
@@ -76,7 +87,7 @@ def main() -> int:
     camera = DepthCamera()
     rng = np.random.default_rng(20261212)
     records = []
-    for k in range(SCENES):
+    for k in range(scenes):
         scene, names = random_scene(parts, rng, n_parts=int(rng.integers(2, 5)), n_clutter=int(rng.integers(0, 4)),
                                     spread=0.14)
         left, right = render_tabletop(rig, scene, rng)
@@ -109,11 +120,10 @@ def main() -> int:
                                       "rgbd": pose_error(match.scene_T_part[:3, 3], match.scene_T_part[:3, 2],
                                                          scene.parts[i])})
         records.append(rec)
-        print(f"[{k + 1:2d}/{SCENES}] {len(names)} parts, {len(rec['found'])} found, {rec['false']} false, "
+        print(f"[{k + 1:2d}/{scenes}] {len(names)} parts, {len(rec['found'])} found, {rec['false']} false, "
               f"{rec['time_ms']:.0f} ms", file=sys.stderr)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "recognition.json").write_text(json.dumps({"scenes": records}, indent=1) + "\n")
-    write_table(records)
+    provenance.write_json(RESULTS / "recognition.json", {"scenes": records, "provenance": prov})
+    write_table(records, prov)
     write_plot(records)
     return 0
 
@@ -126,7 +136,7 @@ def stats(values: list[float]) -> str:
     return f"{np.median(v):.2f} / {np.percentile(v, 95):.2f} / {v.max():.2f}"
 
 
-def write_table(records: list[dict]) -> None:
+def write_table(records: list[dict], prov: dict) -> None:
     """bench/results/recognition.md."""
     total = sum(len(r["parts"]) for r in records)
     found = [f for r in records for f in r["found"]]
@@ -140,7 +150,7 @@ def write_table(records: list[dict]) -> None:
         return sum(f[name_key] == f["part"] and r["in_view"][f["index"]] for r in records for f in r[key])
 
     lines = [
-        "# Coarse recognition benchmark", "",
+        "# Coarse recognition benchmark", "", *provenance.markdown(prov), "",
         f"{len(records)} simulated tabletop scenes, {total} parts (2-4 per scene of {{unwinding_disk, cloth_roll, "
         f"bobbin}}, {sum(r['clutter'] for r in records)} clutter balls), 25° oblique view at ~0.75 m; "
         f"{platform.processor() or platform.machine()}, one core. `python bench/recognition.py`.", "",

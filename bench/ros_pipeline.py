@@ -33,6 +33,21 @@ from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import CameraInfo  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).parent))
+import provenance  # noqa: E402
+
+MEASURES = ("bench/ros_pipeline.py", "cyl_locator/nodes/__init__.py", "cyl_locator/nodes/camera_driver.py",
+            "cyl_locator/nodes/locator.py", "cyl_locator/nodes/camera_info_topics.py",
+            "cyl_locator/nodes/image_encoding.py", "cyl_locator/nodes/measuring_node.py",
+            "cyl_locator/nodes/messages.py", "cyl_locator/nodes/pair_worker.py", "cyl_locator/nodes/parameters.py",
+            "cyl_locator/nodes/rig_parameters.py", "cyl_locator/nodes/runner.py", "cyl_locator/nodes/typed.py",
+            "cyl_locator/capture/", "cyl_locator/locate/", "cyl_locator/calibration/", "cyl_locator/parts.py",
+            "cyl_locator/parameter_spec.py", "cyl_locator/image_io.py", "cyl_locator/cli/sim.py",
+            "cyl_locator/sim/__init__.py", "cyl_locator/sim/camera_source.py", "cyl_locator/sim/render.py",
+            "cyl_locator/sim/scene.py", "cyl_locator/sim/scenarios.py", "cyl_locator/sim/laser.py",
+            "cyl_locator/sim/geometry.py", "cyl_locator/sim/texture.py", "cyl_locator/sim/truth.py",
+            "cyl_locator/recognition/part_model.py", "cyl_locator_interfaces/", "config/fastdds_localhost.xml",
+            "config/parts.yaml", "config/sim.yaml", "config/stereo.yaml")
 RESULTS = Path(__file__).parent / "results"
 BIN = Path(sys.executable).parent
 RATE_HZ, DURATION_S, WARMUP_S, SCENES = 10.0, 60.0, 8.0, 10
@@ -50,6 +65,7 @@ def proc_sample(pid: int) -> tuple[float, float]:
 
 def main() -> int:
     """Render the pairs, run the graph, measure, write the results."""
+    prov = provenance.record(__file__, MEASURES)
     work = Path(tempfile.mkdtemp(prefix="cyl_ros_bench_"))
     subprocess.run([BIN / "cyl-sim", "--out", str(work), "--n", str(SCENES), "--seed", "5"], check=True,
                    stdout=subprocess.DEVNULL)
@@ -121,10 +137,10 @@ def main() -> int:
     }
     last_diag = {kv.key: kv.value for _, d in diags[-1:] for s in d.status if "locator" in s.name for kv in s.values}
     record["locator_diagnostics_at_end"] = last_diag
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "ros_pipeline.json").write_text(json.dumps(record, indent=2))
+    record["provenance"] = prov
+    provenance.write_json(RESULTS / "ros_pipeline.json", record, indent=2)
     lines = [
-        "# ROS pipeline benchmark", "",
+        "# ROS pipeline benchmark", "", *provenance.markdown(prov), "",
         f"camera_driver (files source, {SCENES} pre-rendered 1280x960 pairs looped) at {RATE_HZ:.0f} Hz -> locator "
         f"(continuous) -> a subscriber process, {DURATION_S:.0f} s after {WARMUP_S:.0f} s warm-up; "
         f"{record['machine']}; Fast DDS with config/fastdds_localhost.xml.", "",

@@ -19,6 +19,15 @@ from cyl_locator.sim.render import Renderer, expose_pair
 from cyl_locator.sim.scenarios import random_scene
 from cyl_locator.sim.scene import load_sim_config
 
+sys.path.insert(0, str(Path(__file__).parent))
+import provenance
+
+MEASURES = ("bench/sim_render.py", "cyl_locator/sim/__init__.py", "cyl_locator/sim/render.py",
+            "cyl_locator/sim/scene.py", "cyl_locator/sim/scenarios.py", "cyl_locator/sim/laser.py",
+            "cyl_locator/sim/geometry.py", "cyl_locator/sim/texture.py", "cyl_locator/sim/truth.py",
+            "cyl_locator/recognition/part_model.py", "cyl_locator/calibration/rig.py",
+            "cyl_locator/calibration/distortion.py", "cyl_locator/parts.py", "config/sim.yaml", "config/stereo.yaml",
+            "config/parts.yaml")
 OUT = Path(__file__).parent / "results" / "sim_render.md"
 
 
@@ -45,6 +54,7 @@ def stripe_offsets(image: np.ndarray, rig, side: str, scene, line: int) -> np.nd
 
 def main() -> int:
     """Run the benchmark and write the table."""
+    prov = provenance.record(__file__, MEASURES)
     cv2.setNumThreads(1)
     config = load_sim_config()
     rig = config.rig
@@ -74,8 +84,10 @@ def main() -> int:
     lines = [
         "# Simulator benchmark",
         "",
-        f"Machine: {platform.machine()}, {platform.processor() or 'unknown CPU'}, Python {platform.python_version()},"
-        f" NumPy {np.__version__}, OpenCV {cv2.__version__}, SciPy {scipy.__version__}; one OpenCV thread.",
+        *provenance.markdown(prov),
+        "",
+        f"{platform.machine()}, NumPy {np.__version__}, OpenCV {cv2.__version__}, SciPy {scipy.__version__}; one "
+        "OpenCV thread.",
         "",
         "| quantity | value |",
         "|---|---|",

@@ -3,7 +3,8 @@
 One cyl-ursim process; one RTDE client (protocol 2) records ``timestamp`` and ``actual_q`` for 5 s at 125 and
 500 Hz while 0, 1 or 2 other processes burn a core each (this machine has 2). Counted: timestamps that repeat
 or go back (must be 0), steps off the frequency's grid (must be 0), the share of consecutive packages, the
-largest gap, and the simulator's CPU. Writes bench/results/ursim_clock.md and ursim_clock.json.
+largest gap, and the simulator's CPU. Writes bench/results/ursim_clock.md and ursim_clock.json (the rows under
+``"runs"``).
 """
 
 import json
@@ -20,6 +21,11 @@ import numpy as np
 
 from cyl_locator.sim.ursim.servers import HEADER, TICK_HZ, TICK_S, recv_exact
 
+sys.path.insert(0, str(Path(__file__).parent))
+import provenance
+
+MEASURES = ("bench/ursim_clock.py", "cyl_locator/sim/ursim/", "cyl_locator/cli/ursim.py", "cyl_locator/robot/",
+            "cyl_locator/sim/cell_truth.py")
 BIN = Path(sys.executable).parent
 RESULTS = Path(__file__).parent / "results"
 SECONDS = 5.0
@@ -65,6 +71,7 @@ def cpu_seconds(pid: int) -> float:
 
 def main() -> int:
     """Every load and frequency; the table."""
+    prov = provenance.record(__file__, MEASURES)
     sim = subprocess.Popen([str(BIN / "cyl-ursim"), "--host", HOST, "--robot-mode", "running", "--max-runtime", "300"],
                            stdout=subprocess.PIPE, text=True)
     rows = []
@@ -90,7 +97,7 @@ def main() -> int:
     finally:
         sim.terminate()
         sim.wait(timeout=10)
-    lines = ["# cyl-ursim's controller clock under load", "",
+    lines = ["# cyl-ursim's controller clock under load", "", *provenance.markdown(prov), "",
              f"`python bench/ursim_clock.py`: one RTDE client records {SECONDS:.0f} s of `timestamp` per frequency "
              "while 0-2 other processes burn a core each (2 cores here).", "",
              "| burning processes | Hz | packages | repeated or back | off the grid | consecutive | largest gap ms "
@@ -100,7 +107,7 @@ def main() -> int:
               for r in rows]
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "ursim_clock.md").write_text("\n".join(lines) + "\n")
-    (RESULTS / "ursim_clock.json").write_text(json.dumps(rows, indent=1))
+    provenance.write_json(RESULTS / "ursim_clock.json", {"runs": rows, "provenance": prov})
     print("\n".join(lines))
     return 0 if all(r["repeated_or_back"] == 0 and r["off_grid"] == 0 for r in rows) else 1
 
