@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEMO_OUT ?= demo_output
 
-.PHONY: venv test lint demo bench fuzz clean
+.PHONY: venv test lint demo bench bench-full docs fuzz clean
 
 venv: $(STAMP)
 
@@ -44,15 +44,25 @@ demo: venv
 	@echo "demo: cyl-locate results above, overlays in $(DEMO_OUT)/overlays/ and $(DEMO_OUT)/bad/overlays/"
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(BIN)/cyl-demo --cycles 10 --far 3 --out $(DEMO_OUT)/cell
 
+# About 20 minutes on two cores; the locator, recognition, overview and cell benches run part of their sets
+# (bench-full: all of them, --full, about 55 minutes). Then doc/benchmarks.md from the results.
 bench: venv
 	$(BIN)/python bench/sim_render.py
-	$(BIN)/python bench/locator.py
+	$(BIN)/python bench/locator.py $(FULL)
 	$(BIN)/python bench/ros_pipeline.py
-	$(BIN)/python bench/recognition.py
-	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(BIN)/python bench/cell.py
+	$(BIN)/python bench/recognition.py $(FULL)
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(BIN)/python bench/cell.py $(FULL)
 	$(BIN)/python bench/bag_replay.py
 	$(BIN)/python bench/ursim_clock.py
-	$(BIN)/python bench/overview.py
+	$(BIN)/python bench/overview.py $(FULL)
+	$(BIN)/python tools/benchmark_docs.py
+
+bench-full:
+	$(MAKE) bench FULL=--full
+
+docs: venv
+	$(BIN)/python tools/parameter_docs.py
+	$(BIN)/python tools/benchmark_docs.py
 
 fuzz: venv
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python bench/fuzz.py

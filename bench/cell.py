@@ -1,4 +1,4 @@
-"""Calibrated-cell benchmark: 5 simulated cells, each calibrated with cyl-calibrate, then 10 picks; and drift.
+"""Calibrated-cell benchmark: simulated cells, each calibrated with cyl-calibrate, then picks; and drift.
 
 Each cell (``cyl-demo --cell-seed S``) deviates from the nominal files by its own hidden amount (rig
 intrinsics and extrinsics, camera mount, arm kinematics and repeatability, table and part heights). The

@@ -13,6 +13,7 @@ from cyl_locator.parameter_spec import Unset
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tools"))
+import benchmark_docs  # noqa: E402
 import parameter_docs  # noqa: E402
 
 
@@ -47,6 +48,23 @@ def test_a_changed_description_makes_the_doc_stale(monkeypatch):
     monkeypatch.setattr(parameter_docs, "table", lambda node: tuple(
         p if p.name != "rate_hz" else type(p)(p.name, p.default, "changed", p.low, p.high) for p in original(node)))
     assert parameter_docs.render(text) != text
+
+
+def test_doc_benchmarks_holds_the_figures_of_the_results_files():
+    result = subprocess.run([sys.executable, str(REPO / "tools" / "benchmark_docs.py"), "--check"],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    text = benchmark_docs.DOC.read_text()
+    assert all(f"<!-- results: {name} -->" in text for name in benchmark_docs.PIECES)
+
+
+def test_a_changed_results_file_makes_the_benchmark_doc_stale(tmp_path, monkeypatch):
+    for path in benchmark_docs.provenance.RESULTS.glob("*.md"):
+        (tmp_path / path.name).write_text(path.read_text().replace("|---|", "|---|\n| changed |", 1))
+    text = benchmark_docs.DOC.read_text()
+    original = benchmark_docs.figures
+    monkeypatch.setattr(benchmark_docs, "figures", lambda name: original(name, tmp_path))
+    assert benchmark_docs.render(text) != text
 
 
 def test_the_readme_is_short():
