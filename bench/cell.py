@@ -12,7 +12,7 @@ the turned rig are measured with the calibration made before; the skew gap is wh
 (the rest of the chain is unchanged and adds about its calibrated-cell median). One OpenCV thread.
 
 Writes bench/results/cell.md, cell.json and cell_drift.png. ``make bench`` runs one cell of 5 picks (2 coarse
-to fine) and the drift study on 2 scenes at 0, 0.05 and 0.2° (about 5 minutes); ``--full`` runs 5 cells of 10
+to fine) and the drift study on 2 scenes at 0, 0.05 and 0.2° (about 4 minutes); ``--full`` runs 5 cells of 10
 picks (3 coarse to fine) and 4 scenes at every drift angle (about 25 minutes); ``--cells``, ``--picks``,
 ``--far`` and ``--drift-scenes`` set each. ``--rewrite`` re-renders cell.md and the plot from cell.json without
 measuring (the file keeps the measured run's commit and date and is marked re-rendered).

@@ -85,11 +85,13 @@ def write_json(path: Path, data: dict, indent: int = 1) -> None:
 
 def sentence(prov: dict | None) -> str:
     """One line for a reader: which commit, when, on what, and whether re-rendered since."""
-    if not prov or not prov.get("commit"):
-        return "Commit measured: not recorded."
-    tree = "work tree clean" if prov["clean"] else f"uncommitted changes: {', '.join(prov['changed'])}"
-    text = (f"Measured at commit {prov['commit'][:10]} ({tree}) on {prov['date'][:10]}; {prov['cpu']}, "
-            f"{prov['cores']} cores; Python {prov['python']}.")
+    prov = prov or {}
+    if prov.get("commit"):
+        tree = "work tree clean" if prov["clean"] else f"uncommitted changes: {', '.join(prov['changed'])}"
+        text = (f"Measured at commit {prov['commit'][:10]} ({tree}) on {prov['date'][:10]}; {prov['cpu']}, "
+                f"{prov['cores']} cores; Python {prov['python']}.")
+    else:
+        text = "Commit measured: not recorded."
     again = prov.get("rerendered")
     if again:
         text += f" Re-rendered without measuring at {(again['commit'] or 'no commit')[:10]} on {again['date'][:10]}."
