@@ -607,3 +607,31 @@ def test_a_missed_grasp_whose_retreat_is_stopped_says_both(cell):
     assert err.value.step == "retreat"
     assert err.value.reason.endswith("missed grasp; then protective or emergency stop during the move")
     assert not robot.digital_out[0]  # opened before the retreat
+
+
+def test_a_picks_time_budget_says_what_each_step_took():
+    arm = Arm(tool0_T_tcp=from_pose_vector(defaults().tcp))
+    robot, laser = StandInRobot(arm), StandInLaser()
+    scene = Scene(robot, laser, face_transform([-0.447, -0.252, 0.12], [0.0, 0.0, 1.0]))
+    now = [100.0]  # the cycle's clock: only the settle and the measurement take time here
+
+    def measure(timeout: float) -> dict:
+        now[0] += 0.4  # the call: capture and transport, then 50 ms of the locator's own
+        return {**scene.measure(timeout), "time_ms": 50.0}
+
+    def sleep(seconds: float) -> None:
+        now[0] += seconds
+
+    cycle = PickCycle(ArmSupervisor(robot, arm, sleep=lambda s: None), RIG, TCP_T_CAMERA, laser,
+                      StandInService(measure, scene, "measure"), None, sleep=sleep, clock=lambda: now[0])
+    reply = cycle.pick(defaults(settle_s=0.25))
+    budget = reply["time_budget"]
+    assert [name for name, _ in budget["steps"]] == [
+        "move to view pose", "laser on", "settle", "measure", "validate", "pre_grasp", "grasp", "close gripper",
+        "lift", "above place", "place", "open gripper", "leave place", "back to view"]
+    steps = dict(budget["steps"])
+    assert steps["settle"] == pytest.approx(0.25) and steps["measure"] == pytest.approx(0.4)
+    kinds = budget["by_kind"]
+    assert kinds["settle"] == pytest.approx(0.25) and kinds["locate"] == pytest.approx(0.05)
+    assert kinds["capture"] == pytest.approx(0.35)
+    assert sum(kinds.values()) == pytest.approx(reply["cycle_s"]) == pytest.approx(0.65)

@@ -155,7 +155,8 @@ def _cycles(args: argparse.Namespace, truth: CellTruth, truth_file: Path, calibr
                 world = cell.robot(cmd="state")
                 row = {"cycle": k + 1, "part": part, "true_face": true_face, "ok": bool(response.success),
                        "cycle_s": time.monotonic() - start, "error": reply.get("error", ""),
-                       "step": reply.get("step", ""), "grasp_confirmed": bool(reply.get("grasp_confirmed"))}
+                       "step": reply.get("step", ""), "grasp_confirmed": bool(reply.get("grasp_confirmed")),
+                       "time_budget_s": (reply.get("time_budget") or {}).get("by_kind", {})}
                 if response.success:
                     seen = {(m.header.stamp.sec, m.header.stamp.nanosec): m.pose.position for m in truths}
                     row.update(_cycle_errors(reply, from_pose_vector(true_face), world["last_grasp"], seen))
@@ -204,6 +205,22 @@ def _row_text(r: dict) -> str:
     return f"{head}  FAILED at {r['step']}: {r['error']}  {r['cycle_s']:.1f} s"
 
 
+def _time_budget_lines(good: list[dict]) -> list[str]:
+    """report.md's "where the time goes": the median seconds of each kind of step over the picks that succeeded."""
+    kinds = sorted({k for r in good for k in r["time_budget_s"]},
+                   key=lambda k: -_median([r["time_budget_s"].get(k, 0.0) for r in good]))
+    if not kinds:
+        return []
+    cycle = _median([r["cycle_s"] for r in good])
+    lines = [f"Where the time goes (median over the {len(good)} picks; cycle {cycle:.1f} s as the caller waited, "
+             "the steps as the grasp node timed them):", "", "| step kind | median (s) | share of the cycle |",
+             "|---|---|---|"]
+    for k in kinds:
+        median = _median([r["time_budget_s"].get(k, 0.0) for r in good])
+        lines.append(f"| {k} | {median:.2f} | {100 * median / cycle:.0f} % |")
+    return lines
+
+
 def _report(out: Path, report: dict) -> None:
     """report.json (the contract), report.md and report.png (cycle errors and the grasp error's budget)."""
     import matplotlib  # noqa: PLC0415
@@ -233,6 +250,7 @@ def _report(out: Path, report: dict) -> None:
         lines.append(f"| {r['cycle']} | {r['part']} | {t} | {coarse} | {m} | {cell(r, 'position_error_mm', 3)} | "
                      f"{cell(r, 'normal_error_deg', 2)} | {cell(r, 'grasp_error_mm', 3)} | "
                      f"{cell(r, 'grasp_error_deg', 3)} | {parts} | {r['cycle_s']:.1f} | {result} |")
+    lines += ["", *_time_budget_lines([r for r in rows if r["ok"]])]
     (out / "report.md").write_text("\n".join(lines) + "\n")
     good = [r for r in rows if "grasp_error_mm" in r]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))

@@ -10,6 +10,7 @@ Frames: ``base`` -> TCP -> left camera optical frame (``tcp_T_camera``); poses a
 """
 
 import dataclasses
+import itertools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, fields
@@ -35,6 +36,13 @@ from cyl_locator.robot.pick import (
 from cyl_locator.robot.poses import face_transform, from_pose_vector, to_pose_vector
 
 GRIP_SENSE_S = 0.5  # the grip sensor must report the part this soon after the jaws closed, and after the lift
+# what each step of a cycle is spent on (a step not named here: "other"); "measure" is split into capture and locate
+STEP_KINDS = {"move": ("move over the part", "re-centre", "re-measure", "pre_grasp", "grasp",
+                       "lift", "back to view", "retreat"),
+              "place": ("above place", "place", "leave place"),
+              "settle": ("settle",), "laser": ("laser on", "laser off"),
+              "grip": ("open gripper", "close gripper", "confirm grasp", "check grasp"),
+              "recognize": ("recognize",), "validate": ("validate",)}
 
 
 class ServiceError(RuntimeError):
@@ -175,6 +183,8 @@ class PickCycle:
         self._measure_service, self._recognize_service = measure, recognize
         self.events = events
         self._sleep, self._clock = sleep, clock
+        self._timeline: list[tuple[str, float]] = []  # (step, start) of the cycle running, from the clock
+        self._locate_s = 0.0  # the locator's own time in this cycle's measurements (s)
 
     # ---- actions ----------------------------------------------------------------------------------------
     def pick(self, s: CycleSettings) -> dict:
@@ -182,8 +192,10 @@ class PickCycle:
 
         With a grip sensor the grasp is confirmed after closing (else: open, retreat, :class:`GraspMissed`)
         and after the lift (else :class:`PartSlipped`); ``grasp_confirmed`` says whether it was.
+        ``time_budget`` says where the cycle's time went (:meth:`time_budget`).
         """
         start = self._clock()
+        self._restart_timeline()
         s.check_motion_allowed()
         sensor = s.sensor()
         self.arm.ready(s.tcp, s.dry_run)
@@ -194,7 +206,7 @@ class PickCycle:
                                     "reports a part: take it out by hand, then pick again")
             self._grip(False, s)
         found = self._locate(s)
-        self.events.step("validate")
+        self._begin("validate")
         doubt = self._doubt(found.result, s)
         if doubt:  # once more, centred on what was measured; picked only if that one is trusted
             try:
@@ -204,7 +216,7 @@ class PickCycle:
             self.events.warning(f"{doubt}: measuring once more, centred on it")
             again = self._measure_over(found.base_T_face, found.settings, "re-measure", s)
             found = dataclasses.replace(again, settings=found.settings, coarse=found.coarse)  # planned as before
-            self.events.step("validate")
+            self._begin("validate")
             doubt = self._doubt(found.result, s)
             if doubt:
                 raise CycleError("validate", f"{doubt} (measured twice); not picked")
@@ -228,22 +240,26 @@ class PickCycle:
         self._grip(False, s)
         self._go(route[5:], s)
         cycle_s = self._clock() - start
-        self.events.step("idle")
+        self._begin("idle")
+        budget = self.time_budget()
         result = found.result
         return {"ok": True, "part": result.get("part"), "face_pose_base": to_pose_vector(found.base_T_face).tolist(),
                 "commanded": {name: to_pose_vector(t).tolist() for name, t in route},
                 "camera_result": {k: result[k] for k in ("position", "normal", "radius", "stamp") if k in result},
-                "coarse": found.coarse, "cycle_s": cycle_s, "dry_run": s.dry_run, "grasp_confirmed": confirmed}
+                "coarse": found.coarse, "cycle_s": cycle_s, "dry_run": s.dry_run, "grasp_confirmed": confirmed,
+                "time_budget": budget}
 
     def measure_in_base(self, s: CycleSettings) -> dict:
         """Move to the view pose, measure with the laser on, report the face pose in base."""
         start = self._clock()
+        self._restart_timeline()
         s.check_motion_allowed()
         self.arm.ready(s.tcp, s.dry_run)
         found = self._locate(s)
-        self.events.step("idle")
+        self._begin("idle")
         return {"ok": True, "face_pose_base": to_pose_vector(found.base_T_face).tolist(),
-                "camera_result": found.result, "coarse": found.coarse, "time_s": self._clock() - start}
+                "camera_result": found.result, "coarse": found.coarse, "time_s": self._clock() - start,
+                "time_budget": self.time_budget()}
 
     def recover(self, s: CycleSettings, power_on: bool = False) -> dict:
         """A person's recovery after a fault: unlock a protective stop (power on if asked), restart control."""
@@ -251,7 +267,7 @@ class PickCycle:
         if s.dry_run:
             raise MotionRefused("recover", "a dry run touches nothing on the robot (dry_run: true)")
         self.arm.recover(s.tcp, power_on)
-        self.events.step("idle")
+        self._begin("idle")
         return {"ok": True, "state": self.arm.state("recover").__dict__}
 
     def abort(self, err: CycleError, dry_run: bool = False) -> None:
@@ -268,7 +284,7 @@ class PickCycle:
                 self.laser.set(False)
             except LaserError as laser_err:
                 self.events.error(f"laser could not be switched off: {laser_err}")
-        self.events.step(f"fault at {err.step}: {err.reason}")
+        self._begin(f"fault at {err.step}: {err.reason}")
 
     # ---- poses ------------------------------------------------------------------------------------------
     def view_pose(self, s: CycleSettings) -> np.ndarray:
@@ -293,15 +309,43 @@ class PickCycle:
                 for azimuth in s.overview_azimuths_deg]
 
     # ---- steps ------------------------------------------------------------------------------------------
+    def _begin(self, step: str, publish: bool = True) -> None:
+        """A step starts (reported on ``events.step`` unless ``publish`` is false): timed until the next one."""
+        self._timeline.append((step, self._clock()))
+        if publish:
+            self.events.step(step)
+
+    def _restart_timeline(self) -> None:
+        self._timeline, self._locate_s = [], 0.0
+
+    def time_budget(self) -> dict:
+        """Where the cycle's time went so far (s): ``steps`` in order, ``by_kind`` summed per :data:`STEP_KINDS`.
+
+        The measurement is split into ``capture`` (the service call without the locator's own time: the
+        capture, its transport, the wait) and ``locate`` (the locator's pipeline time it reported).
+        """
+        marks = [*self._timeline, ("end", self._clock())]
+        steps = [(name, end - start) for (name, start), (_, end) in itertools.pairwise(marks) if name != "idle"]
+        kind_of = {name: kind for kind, names in STEP_KINDS.items() for name in names}
+        by_kind: dict[str, float] = {}
+        for name, seconds in steps:
+            kind = "capture" if name == "measure" else kind_of.get(name) or (
+                "move" if name.startswith("move to") else "other")  # the overview poses are numbered
+            by_kind[kind] = by_kind.get(kind, 0.0) + seconds
+        if "capture" in by_kind:
+            by_kind["locate"] = min(self._locate_s, by_kind["capture"])
+            by_kind["capture"] -= by_kind["locate"]
+        return {"steps": [[name, seconds] for name, seconds in steps], "by_kind": by_kind}
+
     def _go(self, route: list[tuple[str, np.ndarray]], s: CycleSettings) -> None:
         """Each named linear move in turn (a dry run only reports the steps)."""
         for name, target in route:
-            self.events.step(name)
+            self._begin(name)
             if not s.dry_run:
                 self.arm.move(name, target, s.motion())
 
     def _grip(self, close: bool, s: CycleSettings) -> None:
-        self.events.step("close gripper" if close else "open gripper")
+        self._begin("close gripper" if close else "open gripper")
         if not s.dry_run:
             self.arm.gripper(close, s.gripper_output, s.gripper_wait_s)
 
@@ -314,7 +358,7 @@ class PickCycle:
         if not sensor.configured or s.dry_run:
             return False
         step = "confirm grasp"
-        self.events.step(step)
+        self._begin(step)
         if self.arm.holding(step, sensor, GRIP_SENSE_S):
             return True
         missed = f"the grip sensor ({sensor.name()}) did not report a part within {GRIP_SENSE_S} s: missed grasp"
@@ -328,7 +372,7 @@ class PickCycle:
 
     def _check_held(self, sensor: GripSensor) -> None:
         """:class:`PartSlipped` unless the grip sensor still reports the part (after the lift)."""
-        self.events.step("check grasp")
+        self._begin("check grasp")
         if not self.arm.holding("lift", sensor, GRIP_SENSE_S):
             raise PartSlipped("lift", "the part slipped out of the gripper during the lift")
 
@@ -358,12 +402,14 @@ class PickCycle:
 
     def _laser_measure(self, s: CycleSettings) -> tuple[np.ndarray, dict]:
         """base_T_face from a fresh measurement at the current (still) TCP pose, the laser on meanwhile."""
-        self.events.step("laser on")
+        self._begin("laser on")
         self._laser(True)
         try:
+            self._begin("settle", publish=False)
             self._sleep(s.settle_s)
-            self.events.step("measure")
+            self._begin("measure")
             result, base_T_tcp = self._call(self._measure_service, "measure", s.measure_timeout_s)
+            self._locate_s += float(result.get("time_ms") or 0.0) / 1000.0
             if not result.get("ok"):
                 raise MeasurementRefused("measure", f"measurement refused: {result.get('error', 'no reason given')}")
             camera_T_face = face_transform(np.array(result["position"]), np.array(result["normal"]))
@@ -441,7 +487,7 @@ class PickCycle:
                 self.events.warning(misses[-1])
                 continue
             self._go([(f"move to {name}", overview)], s)
-            self.events.step("recognize")
+            self._begin("recognize")
             try:
                 return self._recognize(why, s)
             except CoarseMiss as miss:
