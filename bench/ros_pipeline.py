@@ -1,6 +1,6 @@
-"""ROS pipeline benchmark: camera_driver (files source, 10 Hz, 1280x960) -> locator -> a subscriber process.
+"""ROS pipeline benchmark: camera_driver (files source, 10 and 30 Hz, 1280x960) -> locator -> a subscriber process.
 
-Measures end-to-end latency (capture stamp -> pose received here), pairs measured vs published, and CPU
+A run per rate. Measures end-to-end latency (capture stamp -> pose received here), pairs measured vs published, and CPU
 and memory of both nodes at the start and the end of a 60 s run. Run by ``make bench``; writes
 bench/results/ros_pipeline.md, ros_pipeline.json and ros_pipeline.png. All traffic stays on loopback
 in a domain of its own.
@@ -50,7 +50,7 @@ MEASURES = ("bench/ros_pipeline.py", "cyl_locator/nodes/__init__.py", "cyl_locat
             "config/parts.yaml", "config/sim.yaml", "config/stereo.yaml")
 RESULTS = Path(__file__).parent / "results"
 BIN = Path(sys.executable).parent
-RATE_HZ, DURATION_S, WARMUP_S, SCENES = 10.0, 60.0, 8.0, 10
+RATES_HZ, DURATION_S, WARMUP_S, SCENES = (10.0, 30.0), 60.0, 8.0, 10  # the first rate's record is the file's top level
 TICK = os.sysconf("SC_CLK_TCK")
 
 
@@ -63,16 +63,12 @@ def proc_sample(pid: int) -> tuple[float, float]:
     return cpu, rss_kb / 1024
 
 
-def main() -> int:
-    """Render the pairs, run the graph, measure, write the results."""
-    prov = provenance.record(__file__, MEASURES)
-    work = Path(tempfile.mkdtemp(prefix="cyl_ros_bench_"))
-    subprocess.run([BIN / "cyl-sim", "--out", str(work), "--n", str(SCENES), "--seed", "5"], check=True,
-                   stdout=subprocess.DEVNULL)
+def run(work: Path, rate_hz: float) -> tuple[dict, dict]:
+    """Run the graph at ``rate_hz`` on the pairs in ``work``: (the record, the series for the plots)."""
     ns = "/bench"
     common = ["--ros-args", "-r", f"__ns:={ns}"]
     driver = subprocess.Popen([BIN / "camera_driver", *common, "-p", "source:=files", "-p", f"files_dir:={work}",
-                               "-p", f"rate_hz:={RATE_HZ}", "-p", f"calibration_file:={work / 'stereo.yaml'}"],
+                               "-p", f"rate_hz:={rate_hz}", "-p", f"calibration_file:={work / 'stereo.yaml'}"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     locator = subprocess.Popen([BIN / "locator", *common, "-p", f"calibration_file:={work / 'stereo.yaml'}"],
                                stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
@@ -123,7 +119,7 @@ def main() -> int:
         return 100 * (part[-1][k][0] - part[0][k][0]) / (part[-1][0] - part[0][0])
 
     record = {
-        "rate_hz": RATE_HZ, "duration_s": DURATION_S, "published": published, "poses": measured,
+        "rate_hz": rate_hz, "duration_s": DURATION_S, "published": published, "poses": measured,
         "measured": len(window_results), "lost": lost,
         "failures": len(failures), "failure_reasons": sorted(set(failures)),
         "pipeline_ms": {"median": float(np.median([r["time_ms"] for r in window_results])),
@@ -135,45 +131,71 @@ def main() -> int:
                     "rss_mib_start": first[0][2][1], "rss_mib_end": last[-1][2][1]},
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
     }
-    last_diag = {kv.key: kv.value for _, d in diags[-1:] for s in d.status if "locator" in s.name for kv in s.values}
-    record["locator_diagnostics_at_end"] = last_diag
-    record["provenance"] = prov
+    record["locator_diagnostics_at_end"] = {kv.key: kv.value for _, d in diags[-1:] for s in d.status
+                                            if "locator" in s.name for kv in s.values}
+    series = {"latency": lat, "times": np.array([t for t, _ in latency if t >= t0]) - t0,
+              "samples": samples, "t0": t0}
+    return record, series
+
+
+def table(records: list[dict]) -> list[str]:
+    """The Markdown table of the runs, a column per rate."""
+    def row(label: str, cell) -> str:
+        return f"| {label} | " + " | ".join(cell(r) for r in records) + " |"
+
+    lines = ["| measure | " + " | ".join(f"{r['rate_hz']:.0f} Hz" for r in records) + " |",
+             "|---|" + "---|" * len(records),
+             row("pairs published / measured / lost (dropped by the locator)",
+                 lambda r: f"{r['published']} / {r['measured']} / {r['lost']}"),
+             row("poses received", lambda r: f"{r['poses']}"),
+             row("failed measurements (the scenes' own failures)", lambda r: f"{r['failures']}"),
+             row("pipeline time in the node (ms) median / p95",
+                 lambda r: f"{r['pipeline_ms']['median']:.1f} / {r['pipeline_ms']['p95']:.1f}"),
+             row("latency capture stamp -> pose received (ms) median / p95 / max",
+                 lambda r: f"{r['latency_ms']['median']:.1f} / {r['latency_ms']['p95']:.1f} / "
+                           f"{r['latency_ms']['max']:.1f}")]
+    for name in ("driver", "locator"):
+        lines.append(row(f"{name} CPU % (first / last 10 s)",
+                         lambda r, n=name: f"{r[n]['cpu_percent_start']:.0f} / {r[n]['cpu_percent_end']:.0f}"))
+        lines.append(row(f"{name} resident memory MiB (start / end)",
+                         lambda r, n=name: f"{r[n]['rss_mib_start']:.1f} / {r[n]['rss_mib_end']:.1f}"))
+    return lines
+
+
+def main() -> int:
+    """Render the pairs, run the graph at each rate, measure, write the results."""
+    prov = provenance.record(__file__, MEASURES)
+    work = Path(tempfile.mkdtemp(prefix="cyl_ros_bench_"))
+    subprocess.run([BIN / "cyl-sim", "--out", str(work), "--n", str(SCENES), "--seed", "5"], check=True,
+                   stdout=subprocess.DEVNULL)
+    runs = [run(work, rate) for rate in RATES_HZ]
+    records = [r for r, _ in runs]
+    record = {**records[0], "at_other_rates": records[1:], "provenance": prov}
     provenance.write_json(RESULTS / "ros_pipeline.json", record, indent=2)
     lines = [
         "# ROS pipeline benchmark", "", *provenance.markdown(prov), "",
-        f"camera_driver (files source, {SCENES} pre-rendered 1280x960 pairs looped) at {RATE_HZ:.0f} Hz -> locator "
-        f"(continuous) -> a subscriber process, {DURATION_S:.0f} s after {WARMUP_S:.0f} s warm-up; "
-        f"{record['machine']}; Fast DDS with config/fastdds_localhost.xml.", "",
-        "| measure | value |", "|---|---|",
-        f"| pairs published / measured / lost (dropped by the locator) | {published} / {len(window_results)} / "
-        f"{lost} |",
-        f"| poses received | {measured} |",
-        f"| failed measurements (the scenes' own failures) | {len(failures)} |",
-        f"| pipeline time in the node (ms) median / p95 | {record['pipeline_ms']['median']:.1f} / "
-        f"{record['pipeline_ms']['p95']:.1f} |",
-        f"| latency capture stamp -> pose received (ms) median / p95 / max | {record['latency_ms']['median']:.1f} / "
-        f"{record['latency_ms']['p95']:.1f} / {record['latency_ms']['max']:.1f} |",
-    ]
-    for name in ("driver", "locator"):
-        r = record[name]
-        lines.append(f"| {name} CPU % (first / last 10 s) | {r['cpu_percent_start']:.0f} / "
-                     f"{r['cpu_percent_end']:.0f} |")
-        lines.append(f"| {name} resident memory MiB (start / end) | {r['rss_mib_start']:.1f} / "
-                     f"{r['rss_mib_end']:.1f} |")
-    lines += ["", "Locator diagnostics at the end: " + ", ".join(f"{k}={v}" for k, v in last_diag.items()), ""]
+        f"camera_driver (files source, {SCENES} pre-rendered 1280x960 pairs looped) at "
+        f"{' and '.join(f'{r:.0f}' for r in RATES_HZ)} Hz (a run each) -> locator (continuous) -> a subscriber "
+        f"process, {DURATION_S:.0f} s after {WARMUP_S:.0f} s warm-up; {record['machine']}; Fast DDS with "
+        "config/fastdds_localhost.xml.", "", *table(records), ""]
+    for r in records:
+        lines += [f"Locator diagnostics at the end of the {r['rate_hz']:.0f} Hz run: "
+                  + ", ".join(f"{k}={v}" for k, v in r["locator_diagnostics_at_end"].items()), ""]
     (RESULTS / "ros_pipeline.md").write_text("\n".join(lines))
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    axes[0].hist(lat, bins=40)
+    for r, series in runs:
+        label = f"{r['rate_hz']:.0f} Hz"
+        axes[0].hist(series["latency"], bins=40, alpha=0.6, label=label)
+        axes[1].plot(series["times"], series["latency"], ".", ms=2, label=label)
+        st = np.array([s[0] for s in series["samples"]]) - series["t0"]
+        axes[2].plot(st, [s[1][1] for s in series["samples"]], label=f"camera_driver, {label}")
+        axes[2].plot(st, [s[2][1] for s in series["samples"]], label=f"locator, {label}")
     axes[0].set(xlabel="latency (ms)", ylabel="poses", title="capture stamp -> pose received")
-    times = np.array([t for t, _ in latency if t >= t0]) - t0
-    axes[1].plot(times, lat, ".", ms=2)
     axes[1].set(xlabel="time (s)", ylabel="latency (ms)", title="latency over the run")
-    st = np.array([s[0] for s in samples]) - t0
-    axes[2].plot(st, [s[1][1] for s in samples], label="camera_driver")
-    axes[2].plot(st, [s[2][1] for s in samples], label="locator")
     axes[2].set(xlabel="time (s)", ylabel="resident memory (MiB)", title="memory")
-    axes[2].legend()
+    for ax in axes:
+        ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(RESULTS / "ros_pipeline.png", dpi=90)
     print("\n".join(lines))
