@@ -24,7 +24,7 @@ from cyl_locator.capture.stereo_sync import Frame, StereoPairer
 from cyl_locator.nodes.messages import captured_stamp, stamp_ns, stamp_text
 from cyl_locator.parameter_spec import Param
 
-PENDING_PAIRS = 2  # pairs waiting for the worker; older ones are dropped (and counted) when it lags
+PENDING_PAIRS = 1  # pairs waiting for the worker: a newer one sets an older aside (counted), the freshest is next
 RECENT_PAIRS = 2  # pairs (on demand, unprocessed) and results kept for a capture answer that comes after them
 CAPTURE_RETRY_S = 2.0  # on demand: capture again when the requested pair was not processed within this time
 QOS_CHOICES = ("sensor_data", "reliable")
