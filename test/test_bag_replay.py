@@ -98,8 +98,10 @@ def test_replay_through_the_camera_driver_gives_the_same_poses_and_loses_no_pair
         results = client.subscribe(String, f"{ns}/locator/result")
         client.spin_until(lambda: client.node.count_publishers(f"{ns}/locator/result"), 30.0, "the locator")
         started = time.time_ns()
+        # a tenth of the recorded rate: a pair a second, slower than the locator on a busy machine, which would
+        # set a pair aside for a newer one (freshest first); this is about the replay losing none
         driver = spawn("camera_driver", ns, "source:=bag", f"bag_path:={bag}", calib, f"bag_restamp:={restamp}",
-                       log=tmp_path / "driver.log")
+                       "bag_rate:=0.1", log=tmp_path / "driver.log")
         client.spin_until(lambda: len(results) >= 3, 60.0, "a result for each recorded pair")
         replies = [json.loads(m.data) for m in results]
         assert len(replies) == 3 and all(r["ok"] for r in replies), replies  # none lost, none twice
