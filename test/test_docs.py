@@ -34,12 +34,15 @@ def test_the_shipped_yaml_sets_every_parameter_to_its_default(node):
     assert shipped == defaults
 
 
-def test_doc_nodes_holds_the_generated_tables():
-    result = subprocess.run([sys.executable, str(REPO / "tools" / "parameter_docs.py"), "--check"],
-                            capture_output=True, text=True, timeout=120)
+@pytest.mark.parametrize(("tool", "kind", "names"), [
+    (parameter_docs, "parameters", parameter_docs.NODES),  # doc/nodes.md: each node's parameter table
+    (benchmark_docs, "results", tuple(benchmark_docs.PIECES)),  # doc/benchmarks.md: the results files' figures
+])
+def test_a_generated_doc_holds_what_its_tool_writes(tool, kind, names):
+    result = subprocess.run([sys.executable, tool.__file__, "--check"], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
-    text = parameter_docs.DOC.read_text()
-    assert all(f"<!-- parameters: {node} -->" in text for node in parameter_docs.NODES)
+    text = tool.DOC.read_text()
+    assert all(f"<!-- {kind}: {name} -->" in text for name in names)
 
 
 def test_a_changed_description_makes_the_doc_stale(monkeypatch):
@@ -49,13 +52,6 @@ def test_a_changed_description_makes_the_doc_stale(monkeypatch):
         p if p.name != "rate_hz" else type(p)(p.name, p.default, "changed", p.low, p.high) for p in original(node)))
     assert parameter_docs.render(text) != text
 
-
-def test_doc_benchmarks_holds_the_figures_of_the_results_files():
-    result = subprocess.run([sys.executable, str(REPO / "tools" / "benchmark_docs.py"), "--check"],
-                            capture_output=True, text=True, timeout=120)
-    assert result.returncode == 0, result.stderr
-    text = benchmark_docs.DOC.read_text()
-    assert all(f"<!-- results: {name} -->" in text for name in benchmark_docs.PIECES)
 
 
 def test_a_changed_results_file_makes_the_benchmark_doc_stale(tmp_path, monkeypatch):

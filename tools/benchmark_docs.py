@@ -6,17 +6,16 @@ bench wrote them. ``--check`` only says whether the file is current (exit 1 if n
 document cannot say what the results files do not. ``make bench`` and ``make docs`` run it.
 """
 
-import argparse
-import re
 import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "bench"))
+import doc_sections  # noqa: E402
 import provenance  # noqa: E402
 
 DOC = REPO / "doc" / "benchmarks.md"
-SECTION = re.compile(r"(<!-- results: ([\w-]+) -->\n)(.*?)(<!-- end results -->)", re.S)
+SECTION = doc_sections.section_pattern("results")
 # per section: the results file and its pieces, (the line to look after, how the piece's first line starts); a
 # piece runs to the next blank line
 PIECES = {
@@ -72,25 +71,12 @@ def figures(name: str, results: Path = provenance.RESULTS) -> str:
 
 def render(text: str) -> str:
     """``text`` with every section between its markers regenerated."""
-    def fill(match: re.Match) -> str:
-        return match.group(1) + figures(match.group(2)) + match.group(4)
-    return SECTION.sub(fill, text)
+    return doc_sections.render(text, SECTION, figures)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Rewrite doc/benchmarks.md, or with ``--check`` say whether it is current."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--check", action="store_true", help="do not write; exit 1 if the file is out of date")
-    args = parser.parse_args(argv)
-    text = DOC.read_text(encoding="utf-8")
-    new = render(text)
-    if args.check:
-        if new != text:
-            print(f"{DOC} is out of date: run python tools/benchmark_docs.py", file=sys.stderr)
-            return 1
-        return 0
-    DOC.write_text(new, encoding="utf-8")
-    return 0
+    return doc_sections.main(argv, DOC, render, __doc__.splitlines()[0], "python tools/benchmark_docs.py")
 
 
 if __name__ == "__main__":

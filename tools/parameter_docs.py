@@ -5,17 +5,17 @@
 run the check, so the document, the code and config/*.yaml cannot drift apart.
 """
 
-import argparse
 import importlib
-import re
 import sys
 from pathlib import Path
+
+import doc_sections
 
 from cyl_locator.parameter_spec import Param, Unset
 
 NODES = ("camera_driver", "locator", "recognizer", "grasp")
 DOC = Path(__file__).resolve().parents[1] / "doc" / "nodes.md"
-SECTION = re.compile(r"(<!-- parameters: (\w+) -->\n)(.*?)(<!-- end parameters -->)", re.S)
+SECTION = doc_sections.section_pattern("parameters")
 
 
 def table(node: str) -> tuple[Param, ...]:
@@ -50,25 +50,12 @@ def markdown(node: str) -> str:
 
 def render(text: str) -> str:
     """``text`` with every node's table between its markers regenerated."""
-    def fill(match: re.Match) -> str:
-        return match.group(1) + markdown(match.group(2)) + match.group(4)
-    return SECTION.sub(fill, text)
+    return doc_sections.render(text, SECTION, markdown)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Rewrite doc/nodes.md, or with ``--check`` say whether it is current."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--check", action="store_true", help="do not write; exit 1 if the file is out of date")
-    args = parser.parse_args(argv)
-    text = DOC.read_text(encoding="utf-8")
-    new = render(text)
-    if args.check:
-        if new != text:
-            print(f"{DOC} is out of date: run python tools/parameter_docs.py", file=sys.stderr)
-            return 1
-        return 0
-    DOC.write_text(new, encoding="utf-8")
-    return 0
+    return doc_sections.main(argv, DOC, render, __doc__.splitlines()[0], "python tools/parameter_docs.py")
 
 
 if __name__ == "__main__":
