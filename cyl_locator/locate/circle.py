@@ -8,12 +8,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cyl_locator.locate.spatial import cross3
+
 
 def plane_basis(normal: np.ndarray) -> np.ndarray:
     """Rows e1, e2 spanning the plane normal to ``normal`` (e1 as close to the camera x axis as possible)."""
     e1 = np.array([1.0, 0.0, 0.0]) - normal * normal[0]
     e1 /= np.linalg.norm(e1)
-    return np.stack([e1, np.cross(normal, e1)])
+    return np.stack([e1, cross3(normal, e1)])
 
 
 def hyper_fit(points: np.ndarray) -> tuple[np.ndarray, float]:

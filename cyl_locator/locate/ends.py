@@ -305,49 +305,78 @@ def _kept(trace: Trace, inside: int, keep_fraction: float) -> int:
     return int(weak[0]) if len(weak) else len(s)
 
 
-def fade(trace: Trace, inside: int, step_px: float, floor_columns: int = 12,
-         iterations: int = 10) -> tuple[np.ndarray, float] | None:
-    """Where the stripe fades along its track: the pixel and its σ (px); None if it does not fade in reach.
+def fades(traces: list[Trace], inside: int, step_px: float, floor_columns: int = 12,
+          iterations: int = 10) -> list[tuple[np.ndarray, float] | None]:
+    """Where each stripe fades along its track: the pixel and its σ (px); None if it does not fade in reach.
 
     The peak height along the track is fitted with a blurred step, B + L/2 erfc((s - s0) / (√2 w)), from
     the run's inside through its first sustained drop below half its level and ``floor_columns`` beyond,
     by robust Gauss-Newton; s0 (sub-pixel) is where it has faded to half. A stripe stopping at a sharp
-    edge stops there; over a rounded edge it dims over the fillet (a bound on the flat face's end).
+    edge stops there; over a rounded edge it dims over the fillet (a bound on the flat face's end). All
+    traces are fitted together, each stopping when its s0 settles.
     """
-    y = trace.track_height
-    level = float(np.median(y[: max(1, inside)]))
-    low = y < 0.5 * level
-    run = np.flatnonzero(low[:-2] & low[1:-1] & low[2:])
-    run = run[run >= inside // 2]
-    if not len(run) or level <= 0:
-        return None
-    j0 = int(run[0])
-    n = min(len(y), j0 + floor_columns)
-    if n - j0 < 4:
-        return None
-    s, y = np.arange(n) * step_px, y[:n]
-    p = np.array([float(np.median(y[j0:n])), level, j0 * step_px, 1.5 * step_px])  # B, L, s0, w
+    out: list[tuple[np.ndarray, float] | None] = [None] * len(traces)
+    rows = []  # (trace index, samples used, first low column, level)
+    for i, trace in enumerate(traces):
+        y = trace.track_height
+        level = float(np.median(y[: max(1, inside)]))
+        low = y < 0.5 * level
+        run = np.flatnonzero(low[:-2] & low[1:-1] & low[2:])
+        run = run[run >= inside // 2]
+        if not len(run) or level <= 0:
+            continue
+        j0 = int(run[0])
+        n = min(len(y), j0 + floor_columns)
+        if n - j0 >= 4:
+            rows.append((i, n, j0, level))
+    if not rows:
+        return out
+    count = np.array([n for _, n, _, _ in rows])
+    width = int(count.max())
+    valid = np.arange(width) < count[:, None]
+    y = np.zeros((len(rows), width))
+    for r, (i, n, _, _) in enumerate(rows):
+        y[r, :n] = traces[i].track_height[:n]
+    level = np.array([lv for _, _, _, lv in rows])
+    s = np.broadcast_to(np.arange(width) * step_px, y.shape)
+    p = np.array([[float(np.median(y[r, j0:n])), lv, j0 * step_px, 1.5 * step_px]
+                  for r, (_, n, j0, lv) in enumerate(rows)])  # B, L, s0, w
+    lo = np.stack([-level, -level, np.full(len(rows), -2 * step_px), np.full(len(rows), -step_px)], axis=1)
+    hi = -lo
+    mid = (count - 1) // 2, count // 2  # the median's two middle samples
+    active = np.ones(len(rows), bool)
+    H = np.zeros((len(rows), 4, 4))
+    res = np.zeros_like(y)
+    w = np.zeros_like(y)
     for _ in range(iterations):
-        z = (s - p[2]) / (np.sqrt(2.0) * p[3])
+        a = np.flatnonzero(active)
+        z = (s[a] - p[a, 2:3]) / (np.sqrt(2.0) * p[a, 3:4])
         e = 0.5 * erfc(z)
         g = np.exp(-z * z) / np.sqrt(np.pi)  # -d erfc/dz / 2
-        res = y - (p[0] + p[1] * e)
-        J = np.stack([np.ones(n), e, p[1] * g / (np.sqrt(2.0) * p[3]), p[1] * g * z / p[3]], axis=1)
-        scale = max(1.4826 * float(np.median(np.abs(res))), 1e-3 * level)
-        w = np.minimum(1.0, 2.0 * scale / np.maximum(np.abs(res), 1e-12))
-        H = J.T @ (w[:, None] * J) + 1e-9 * np.eye(4)
-        step = np.linalg.solve(H, J.T @ (w * res))
-        p += np.clip(step, [-level, -level, -2 * step_px, -step_px], [level, level, 2 * step_px, step_px])
-        p[3] = min(max(p[3], 0.3), 20.0)
-        if abs(step[2]) < 1e-3:
+        res[a] = y[a] - (p[a, :1] + p[a, 1:2] * e)
+        J = np.stack([np.ones_like(e), e, p[a, 1:2] * g / (np.sqrt(2.0) * p[a, 3:4]), p[a, 1:2] * g * z / p[a, 3:4]],
+                     axis=2)
+        ordered = np.sort(np.where(valid[a], np.abs(res[a]), np.inf), axis=1)
+        median = 0.5 * (ordered[np.arange(len(a)), mid[0][a]] + ordered[np.arange(len(a)), mid[1][a]])
+        scale = np.maximum(1.4826 * median, 1e-3 * level[a])
+        w[a] = np.where(valid[a], np.minimum(1.0, 2.0 * scale[:, None] / np.maximum(np.abs(res[a]), 1e-12)), 0.0)
+        H[a] = np.einsum("tni,tn,tnj->tij", J, w[a], J) + 1e-9 * np.eye(4)
+        step = np.linalg.solve(H[a], np.einsum("tni,tn->ti", J, w[a] * res[a])[..., None])[..., 0]
+        p[a] += np.clip(step, lo[a], hi[a])
+        p[a, 3] = np.clip(p[a, 3], 0.3, 20.0)
+        active[a[np.abs(step[:, 2]) < 1e-3]] = False
+        if not active.any():
             break
-    if not 0.0 <= p[2] <= s[-1] or p[1] <= 0:
-        return None
-    sigma2 = float((w * res**2).sum() / max(w.sum() - 4, 1.0))
-    s0_sigma = float(np.sqrt(max(np.linalg.inv(H)[2, 2] * sigma2, 0.0)))
-    k = min(int(p[2] / step_px), n - 2)
-    t = p[2] / step_px - k
-    return trace.track[k] + t * (trace.track[k + 1] - trace.track[k]), s0_sigma
+    sigma2 = (w * res**2).sum(axis=1) / np.maximum(w.sum(axis=1) - 4, 1.0)
+    s0_var = np.linalg.inv(H)[:, 2, 2] * sigma2
+    for r, (i, n, _, _) in enumerate(rows):
+        if not 0.0 <= p[r, 2] <= (n - 1) * step_px or p[r, 1] <= 0:
+            continue
+        track = traces[i].track
+        k = min(int(p[r, 2] / step_px), n - 2)
+        t = p[r, 2] / step_px - k
+        out[i] = track[k] + t * (track[k + 1] - track[k]), float(np.sqrt(max(s0_var[r], 0.0)))
+    return out
 
 
 def profile_points(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: list[Trace],
@@ -363,7 +392,7 @@ def profile_points(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: 
     count (traced every ``step_px``). A ray within ``min_cos`` of the plane (the camera nearly in it) gives
     nothing; the others are weighted by how steeply they cross it. The profile is cut at a jump of
     ``jump_m`` (the stripe's continuation on the background, in line with it in the image), above the face
-    or ``max_fillet`` + 4 mm below it. Where the stripe fades (:func:`fade`; on the light plane, else on the
+    or ``max_fillet`` + 4 mm below it. Where the stripe fades (:func:`fades`; on the light plane, else on the
     face plane) is the end's extent: the flat face ends there at the latest.
     """
     uv, h, outer, camera, end, weight = [], [], [], [], [], []
@@ -379,6 +408,7 @@ def profile_points(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: 
         weight.append(wts)
 
     trimmed = []
+    faded_all = fades(traces, inside, step_px)
     for k, tr in enumerate(traces):
         n = _kept(tr, inside, keep_fraction)
         trimmed.append(replace(tr, pixels=tr.pixels[:n], strength=tr.strength[:n]))
@@ -386,7 +416,7 @@ def profile_points(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: 
             continue
         cam = SIDES.index(tr.side)
         lp = light[tr.stripe]
-        faded = fade(tr, inside, step_px)
+        faded = faded_all[k]
         fade_px = max(faded[1], 0.2) if faded is not None and len(tr.pixels) == n else 1.0
         origin, rays = rig.rays(tr.side, tr.pixels[:n] if faded is None else np.vstack([tr.pixels[:n], faded[0]]))
         X, cos = lp.intersect_rays(origin, rays) if lp is not None else (None, np.zeros(len(rays)))

@@ -20,7 +20,7 @@ from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.laser_planes import LaserPlane, fit_plane, plane_from_normal
 from cyl_locator.calibration.rig import SIDES
 from cyl_locator.locate.cross import Candidate, same_image_line
-from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, intersect_planes, rays_on_plane
+from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, cross3, rays_on_plane
 
 SOURCES = ("calibration", "frame", "online")
 
@@ -33,23 +33,27 @@ class LightPlane:
     source: str
 
 
-def plane_through_line(line: Line3D, points: np.ndarray) -> LaserPlane:
-    """The plane containing ``line`` that fits ``points`` (N, 3) best (least squares); residual = their RMS.
-
-    Only the points' offsets across the line count: the normal is the direction normal to the line in
-    which they spread least.
-    """
+def _across(line: Line3D) -> np.ndarray:
+    """Two unit vectors (2, 3) normal to the line and to each other."""
     d = line.direction
-    helper = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(d, helper)
+    e1 = cross3(d, np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0]))
     e1 /= np.linalg.norm(e1)
-    e2 = np.cross(d, e1)
-    rel = np.asarray(points, dtype=float) - line.point
-    ab = np.stack([rel @ e1, rel @ e2], axis=1)
-    _, vecs = np.linalg.eigh(ab.T @ ab)
-    normal = vecs[0, 0] * e1 + vecs[1, 0] * e2
-    rms = float(np.sqrt(np.mean((ab @ vecs[:, 0]) ** 2)))
-    return plane_from_normal(normal, line.point, rms, len(ab))
+    return np.stack([e1, cross3(d, e1)])
+
+
+def planes_through_line(line: Line3D, point_sets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """For each point set (N_k, 3) the plane containing ``line`` that fits it best (least squares).
+
+    Returns the planes' unit normals (K, 3) and their RMS residuals (K,) (m). Only the points' offsets
+    across the line count: the normal is the direction normal to the line in which they spread least.
+    """
+    across = _across(line)
+    ab = (np.concatenate(point_sets) - line.point) @ across.T
+    sets = np.split(ab, np.cumsum([len(p) for p in point_sets])[:-1])
+    _, vecs = np.linalg.eigh(np.array([s.T @ s for s in sets]))
+    least = vecs[:, :, 0]  # the eigenvector of the smallest spread, per set
+    rms = np.array([np.sqrt(np.mean((s @ v) ** 2)) for s, v in zip(sets, least, strict=True)])
+    return least @ across, rms
 
 
 def assign(planes: tuple[LaserPlane, ...], segments: list[np.ndarray], tolerance_m: float) -> list[LaserPlane | None]:
@@ -82,8 +86,8 @@ def background_planes(rig: StereoRig, found: dict[str, list[Candidate]], chosen:
             left, right = found["left"][a], found["right"][b]
             if abs(left.line.direction @ right.line.direction) < 0.9:
                 continue
-            if not np.all(np.isfinite(intersect_planes(planes["left"][a], planes["right"][b]).point)):
-                continue
+            if not np.linalg.norm(cross3(planes["left"][a][:3], planes["right"][b][:3])) > 1e-12:
+                continue  # the planes meet in no line
             # each camera's samples on the line they make with the other camera's plane
             pts = np.concatenate([rays_on_plane(planes["right"][b], rig.camera_centre("left"), left.rays),
                                   rays_on_plane(planes["left"][a], rig.camera_centre("right"), right.rays)])
@@ -91,17 +95,18 @@ def background_planes(rig: StereoRig, found: dict[str, list[Candidate]], chosen:
                 behind.append(pts)
     out: list[LaserPlane | None] = []
     for line in lines3:
-        options = []
-        for pts in behind:
-            fitted = plane_through_line(line, pts)
-            if fitted.residual_m <= tolerance_m:
-                options.append((len(pts), fitted, pts))
-        if not options:
+        if not behind:
             out.append(None)
             continue
-        _, best, _ = max(options, key=lambda o: o[0])
-        pts = np.concatenate([p for _, f, p in options if abs(f.normal @ best.normal) > np.cos(np.deg2rad(0.5))])
-        out.append(plane_through_line(line, pts))
+        normals, rms = planes_through_line(line, behind)
+        fits = np.flatnonzero(rms <= tolerance_m)
+        if not len(fits):
+            out.append(None)
+            continue
+        best = fits[int(np.argmax([len(behind[k]) for k in fits]))]  # the first of equal counts, as max()
+        same = [k for k in fits if abs(normals[k] @ normals[best]) > np.cos(np.deg2rad(0.5))]
+        normal, residual = planes_through_line(line, [np.concatenate([behind[k] for k in same])])
+        out.append(plane_from_normal(normal[0], line.point, float(residual[0]), sum(len(behind[k]) for k in same)))
     return out
 
 
@@ -173,7 +178,7 @@ class OnlineLightPlanes:
         pts = np.concatenate(segments)
         plane = fit_plane(pts)
         d = segments[-1][1] - segments[-1][0]
-        across = np.cross(plane.normal, d / np.linalg.norm(d))
+        across = cross3(plane.normal, d / np.linalg.norm(d))
         if float(np.ptp(pts @ across)) < self.min_spread_m or plane.residual_m > self.max_residual_m:
             return None
         return plane

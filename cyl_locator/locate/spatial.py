@@ -10,6 +10,13 @@ import numpy as np
 from cyl_locator.calibration import StereoRig
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The cross product of two 3-vectors: ``np.cross``'s arithmetic without its overhead (small vectors)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def backprojected_plane(rig: StereoRig, side: str, line_homogeneous: np.ndarray) -> np.ndarray:
     """Plane through a camera centre and an image line given on normalised coordinates (unit normal)."""
     if side == "left":
@@ -42,7 +49,7 @@ class Line3D:
 def intersect_planes(p1: np.ndarray, p2: np.ndarray) -> Line3D:
     """Line where two planes meet; the point is the one closest to the left camera centre."""
     n1, n2 = p1[:3], p2[:3]
-    direction = np.cross(n1, n2)
+    direction = cross3(n1, n2)
     sine = float(np.linalg.norm(direction))
     direction = direction / sine if sine > 0 else direction
     # closest point to the origin on both planes: solve [n1; n2; d] X = [-d1, -d2, 0]
@@ -75,7 +82,7 @@ def face_plane(a: Line3D, b: Line3D) -> FacePlane:
 
     The normal is oriented toward the left camera (outward from the face seen by the cameras).
     """
-    normal = np.cross(a.direction, b.direction)
+    normal = cross3(a.direction, b.direction)
     sine = float(np.linalg.norm(normal))
     normal = normal / sine
     w = a.point - b.point

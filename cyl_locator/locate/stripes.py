@@ -60,21 +60,20 @@ def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, ca
         pts, response = pts[strongest], response[strongest]
     pts = pts.astype(float)
     rho, theta = found[:candidates, 0, 0], found[:candidates, 0, 1]
-    near = np.abs(np.outer(np.cos(theta), pts[:, 0]) + np.outer(np.sin(theta), pts[:, 1]) - rho[:, None]) < 1.5
-    votes, score = near.sum(axis=1), near @ response
+    near = np.abs(np.stack([np.cos(theta), np.sin(theta)], axis=1) @ pts.T - rho[:, None]) < 1.5
+    votes, score = np.count_nonzero(near, axis=1), near @ response
+    centres = (near @ pts) / np.maximum(votes, 1)[:, None]
+    same_cos = np.cos(np.deg2rad(same_angle_deg))
     chosen: list[tuple[np.ndarray, np.ndarray, float]] = []
     for k in np.argsort(-score):
         if votes[k] < min_votes:
             continue
-        line_pts = pts[near[k]]
-        centre = line_pts.mean(axis=0)
-        _, _, vt = np.linalg.svd(line_pts - centre, full_matrices=False)
-        direction = vt[0]
-        normal = np.array([-direction[1], direction[0]])
-        if any(abs(direction @ d) > np.cos(np.deg2rad(same_angle_deg))
-               and abs((centre * COARSE_SCALE - p) @ normal) < same_offset_px for p, d, _ in chosen):
+        _, _, vt = np.linalg.svd(pts[near[k]] - centres[k], full_matrices=False)
+        c, d = centres[k] * COARSE_SCALE, vt[0]
+        normal = np.array([-d[1], d[0]])
+        if any(abs(d @ other) > same_cos and abs((c - p) @ normal) < same_offset_px for p, other, _ in chosen):
             continue
-        chosen.append((centre * COARSE_SCALE, direction, float(score[k])))
+        chosen.append((c, d, float(score[k])))
         if len(chosen) == max_lines:
             break
     return chosen
