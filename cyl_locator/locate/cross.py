@@ -98,7 +98,7 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
             rest = np.abs(line.distance(xy)) > separation  # not this stripe's scatter
             xy, strength = xy[rest], strength[rest]
     # each line sampled again along its whole length: the whole stripe, wherever the coarse line strayed
-    paths = [_image_path(cam, line, cfg.coarse_step_px, margin) for line in lines]
+    paths = _image_paths(cam, lines, cfg.coarse_step_px, margin)
     out = []
     again = _sample(image, cam, [p for p, _ in paths], [n for _, n in paths], margin, cfg)
     for line, (sampled, heights) in zip(lines, again, strict=True):
@@ -140,27 +140,47 @@ def _sample(image: np.ndarray, cam: CameraModel, points: list[np.ndarray], norma
 
 
 def _image_path(cam: CameraModel, line: Line2D, step_px: float, half_width: float,
-                span: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel points every ``step_px`` along a normalised line through the lens distortion, and normals.
+                span: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel points every ``step_px`` along a normalised line, inside the image, and their normals.
 
-    Inside the image, across its whole width or over ``span`` (normalised positions along the line).
+    ``span`` is the stretch of normalised positions along the line; the points follow the lens distortion.
     """
+    return _image_paths(cam, [line], step_px, half_width, [span])[0]
+
+
+def _image_paths(cam: CameraModel, lines: list[Line2D], step_px: float, half_width: float,
+                 spans: list[tuple[float, float]] | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`_image_path` of several lines at once; without ``spans``, across the image's whole width."""
     f = float(cam.K[0, 0])
-    if span is None:  # the image's extent along the line, from its corners' normalised coordinates
+    if spans is None:  # the image's extent along each line, from its corners' normalised coordinates
         corners = cam.normalised(np.array([[0, 0], [cam.width - 1, 0], [0, cam.height - 1],
                                            [cam.width - 1, cam.height - 1]], float))
-        reach = float(np.abs(line.position(corners)).max())
-        span = (-reach, reach)
-    u = np.arange(span[0], span[1], step_px / f)
-    if len(u) < 2:
-        return np.zeros((0, 2)), np.zeros((0, 2))
-    px = cam.pixels(line.point + u[:, None] * line.direction)
-    tangent = np.gradient(px, axis=0)  # dense enough: neighbour differences follow the distortion
+        spans = [(-reach, reach) for reach in (float(np.abs(line.position(corners)).max()) for line in lines)]
+    u = [np.arange(lo, hi, step_px / f) for lo, hi in spans]
+    if not lines or not any(len(v) >= 2 for v in u):
+        return [(np.zeros((0, 2)), np.zeros((0, 2))) for _ in lines]
+    px = cam.pixels(np.concatenate([line.point + v[:, None] * line.direction
+                                    for line, v in zip(lines, u, strict=True)]))
+    # neighbour differences (dense enough: they follow the distortion), one-sided at each path's ends
+    start = np.cumsum([0] + [len(v) for v in u])
+    tangent = np.empty_like(px)
+    tangent[1:-1] = (px[2:] - px[:-2]) / 2.0
+    first, last = start[:-1], start[1:] - 1
+    ok = last > first
+    tangent[first[ok]] = px[first[ok] + 1] - px[first[ok]]
+    tangent[last[ok]] = px[last[ok]] - px[last[ok] - 1]
     tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
     normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
     edge = half_width + 2
     inside = np.all((px >= edge) & (px <= [cam.width - edge - 1, cam.height - edge - 1]), axis=1)
-    return px[inside], normal[inside]
+    out = []
+    for a, b in zip(first, last + 1, strict=True):
+        if b - a < 2:
+            out.append((np.zeros((0, 2)), np.zeros((0, 2))))
+            continue
+        keep = inside[a:b]
+        out.append((px[a:b][keep], normal[a:b][keep]))
+    return out
 
 
 def _same_line(line: Line2D, other: Line2D, samples: np.ndarray, pixel: float) -> bool:

@@ -759,36 +759,37 @@ def _residuals(params: np.ndarray, pts: EdgePoints, extents: list[Extent], has_b
     e_r = rel / r[:, None]
     outer = pts.outer
     d = np.where(outer, r - a, b - r)
-    sd_o, dd_o, dr_o = _edge_profile(d, pts.h, rho)
-    sd_i, dd_i, dr_i = _edge_profile(d, pts.h, rho_b)
-    sd = np.where(outer, sd_o, sd_i)
-    by_d = np.where(outer, dd_o, dd_i)
+    sd, by_d, dr_o = _edge_profile(d, pts.h, rho)
+    dr_i = np.zeros_like(dr_o)
+    if not outer.all():  # the bore's points on the bore's edge
+        sd_i, dd_i, dr_i = _edge_profile(d, pts.h, rho_b)
+        sd, by_d = np.where(outer, sd, sd_i), np.where(outer, by_d, dd_i)
     sign = np.where(outer, 1.0, -1.0)  # ∂d/∂r
-    jac = np.zeros((len(r) + len(extents), 6))
-    jac[: len(r), :2] = -(by_d * sign)[:, None] * e_r
-    jac[: len(r), 2] = np.where(outer, -by_d, 0.0)
-    jac[: len(r), 3] = np.where(outer, dr_o, 0.0)
+    n = len(r)
+    jac = np.zeros((n + len(extents), 6))
+    jac[:n, :2] = -(by_d * sign)[:, None] * e_r
+    jac[:n, 2] = np.where(outer, -by_d, 0.0)
+    jac[:n, 3] = np.where(outer, dr_o, 0.0)
     if has_bore:
-        jac[: len(r), 4] = np.where(outer, 0.0, by_d)
-        jac[: len(r), 5] = np.where(outer, 0.0, dr_i)
-    ext = np.zeros(len(extents))
-    for k, extent in enumerate(extents):
-        is_outer, margin = extent.outer, extent.margin
-        rel_e = extent.uv - c
-        r_e = float(np.linalg.norm(rel_e))
-        e_e = rel_e / max(r_e, 1e-12)
-        row = len(r) + k
-        if is_outer and sharp:  # a sharp edge ends the stripe: the trace's last sample is on it
-            ext[k] = a - r_e
-            jac[row, :2], jac[row, 2] = e_e, 1.0
-        elif is_outer:  # the flat face cannot end beyond the trace's last sample: a <= r_e + margin
-            ext[k] = max(0.0, a - r_e - margin)
-            if ext[k] > 0:
-                jac[row, :2], jac[row, 2] = e_e, 1.0
-        elif has_bore:  # nor the bore's flat edge inside it: b >= r_e - margin
-            ext[k] = max(0.0, r_e - margin - b)
-            if ext[k] > 0:
-                jac[row, :2], jac[row, 4] = -e_e, -1.0
+        jac[:n, 4] = np.where(outer, 0.0, by_d)
+        jac[:n, 5] = np.where(outer, 0.0, dr_i)
+    if not extents:
+        return sd, jac
+    rel_e = np.array([e.uv for e in extents]) - c
+    is_outer = np.array([e.outer for e in extents])
+    margin = np.array([e.margin for e in extents])
+    r_e = np.linalg.norm(rel_e, axis=1)
+    e_e = rel_e / np.maximum(r_e, 1e-12)[:, None]
+    # a sharp edge ends the stripe (the trace's last sample is on it); else the flat face cannot end beyond the
+    # trace's last sample: a <= r_e + margin
+    ext = np.where(is_outer, a - r_e if sharp else np.maximum(0.0, a - r_e - margin), 0.0)
+    if has_bore:  # nor the bore's flat edge inside it: b >= r_e - margin
+        ext = np.where(is_outer, ext, np.maximum(0.0, r_e - margin - b))
+    rows = jac[n:]
+    outer_rows = is_outer & ((ext > 0) | sharp)
+    rows[outer_rows, :2], rows[outer_rows, 2] = e_e[outer_rows], 1.0
+    bore_rows = ~is_outer & (ext > 0)
+    rows[bore_rows, :2], rows[bore_rows, 4] = -e_e[bore_rows], -1.0
     return np.concatenate([sd, ext]), jac
 
 

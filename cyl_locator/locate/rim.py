@@ -49,13 +49,18 @@ class RimSamples:
 
 
 def contour_points(plane: FacePlane, basis: np.ndarray, centre: np.ndarray, model: RimModel,
-                   camera: np.ndarray, azimuths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Predicted 3-D contour points (N, 3) at azimuths and whether each lies on the hidden-side rim."""
+                   camera: np.ndarray, azimuths: np.ndarray, radius: np.ndarray | None = None,
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted 3-D contour points (N, 3) at azimuths and whether each lies on the hidden-side rim.
+
+    ``radius`` (N,) replaces the model's outer radius per azimuth (m).
+    """
+    radius = model.radius if radius is None else radius
     e_rho = np.cos(azimuths)[:, None] * basis[0] + np.sin(azimuths)[:, None] * basis[1]
     origin = plane.point + centre[0] * basis[0] + centre[1] * basis[1]
     phi = np.full(len(azimuths), np.pi / 2)
     for _ in range(3):
-        p = origin + ((model.radius - model.fillet + model.fillet * np.sin(phi))[:, None] * e_rho
+        p = origin + ((radius - model.fillet + model.fillet * np.sin(phi))[:, None] * e_rho
                       + (model.fillet * (np.cos(phi) - 1))[:, None] * plane.normal)
         d = p - camera
         d /= np.linalg.norm(d, axis=1, keepdims=True)
@@ -88,15 +93,17 @@ def find_rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, ba
         diff = np.angle(np.exp(1j * (azimuths[:, None] - exclude_azimuths[None, :])))
         allowed = np.all(np.abs(diff) > exclude_halfwidth, axis=1)
     azimuths = azimuths[allowed]
-    bigger = RimModel(model.radius + 1e-3, model.fillet)
+    n = len(azimuths)
+    # the contour and the contour 1 mm larger, for the image shift per metre of radius
+    radius = np.repeat([model.radius, model.radius + 1e-3], n)
     found = {}
     for side in SIDES:
         cam = rig.camera(side)
         camera = rig.camera_centre(side)
-        pts, usable = contour_points(plane, basis, centre, model, camera, azimuths)
-        px = rig.project(side, pts)
-        centre_px = rig.project(side, (plane.point + centre @ basis)[None])[0]
-        outward = rig.project(side, contour_points(plane, basis, centre, bigger, camera, azimuths)[0]) - px
+        pts, usable = contour_points(plane, basis, centre, model, camera, np.tile(azimuths, 2), radius)
+        projected = rig.project(side, np.vstack([pts, plane.point + centre @ basis]))
+        px, centre_px, usable = projected[:n], projected[-1], usable[:n]
+        outward = projected[n:-1] - px
         px_per_m = np.linalg.norm(outward, axis=1) / 1e-3  # image shift of the contour per metre of radius
         normal = outward / np.maximum(np.linalg.norm(outward, axis=1, keepdims=True), 1e-12)
         normal *= np.sign(np.einsum("ij,ij->i", normal, px - centre_px))[:, None]
