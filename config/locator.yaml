@@ -20,5 +20,7 @@
     laser_channel: gray         # gray | red | green | blue: colour images measured on their grey or the laser's channel
     min_score: 0.0
     publish_debug_image: true
+    debug_image_scale: 0.5      # of the two full images side by side
+    debug_image_qos: reliable   # reliable | sensor_data (best effort)
     skew_gap_warn_m: 0.0001
     diagnostics_period_s: 1.0

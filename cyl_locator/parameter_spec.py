@@ -41,6 +41,19 @@ class Param:
         return self.check(value) if self.check else None
 
 
+def value_text(value: Any) -> str:
+    """A parameter value as ROS tools and YAML spell it: ``true``/``false``, quoted strings, ``[a, b]``."""
+    if value is None or isinstance(value, Unset):
+        return "unset"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, Sequence):  # lists, tuples, the array.array rclpy gives for a numeric array
+        return "[" + ", ".join(value_text(v) for v in value) + "]"
+    return str(value)
+
+
 def finite_vector(length: int) -> Callable[[object], str | None]:
     """A check: unset, or ``length`` finite numbers."""
     def check(value: object) -> str | None:

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from cyl_locator_interfaces.srv import Pick, Recover
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from ros_processes import Client
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -37,6 +38,18 @@ def cell(tmp_path_factory):
     client.close()
     c.close()
 
+
+
+def test_the_state_is_sent_at_start_and_latched_for_a_late_subscriber(cell):
+    _, client = cell  # the module's first test: no cycle has run since the node started
+    late = []
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    subscription = client.node.create_subscription(String, "/grasp/state", late.append, latched)
+    try:
+        client.spin_until(lambda: late, 10.0, "the last state on /grasp/state")
+    finally:
+        client.node.destroy_subscription(subscription)
+    assert [m.data for m in late] == ["idle"]
 
 
 def test_a_full_pick_cycle_grasps_and_places_the_part(cell):
@@ -154,6 +167,8 @@ def test_a_powered_off_robot_is_refused_until_a_person_powers_it_on(cell):
     off = c.robot(cmd="state")["robot_mode"]
     ok, reply = call(client, "pick")  # at once: the node's state stream may not show the power-off yet
     assert not ok and reply.get("refused") and "the robot is not running" in reply["error"], reply
+    response = client.call(Pick, "/grasp/pick_part", Pick.Request(), timeout=60.0)
+    assert not response.success and response.refused and "the robot is not running" in response.reason
     response = client.call(Recover, "/grasp/recover_arm", Recover.Request(power_on=True), timeout=60.0)
     assert not response.success and response.refused and "remote power-on is not allowed" in response.reason
     assert c.robot(cmd="state")["robot_mode"] == off  # nothing was switched on

@@ -1,13 +1,20 @@
 """The locator on image_transport's compressed images (PNG lossless, 8 and 16 bit; JPEG lossy and warned about).
 
 A stand-in driver (vendor_driver.py) publishes sensor_msgs/CompressedImage on <side>/image_raw/compressed;
-the locator runs with ``image_transport:=compressed`` and the package's rig (the simulator's).
+the locator runs with ``image_transport:=compressed`` and the package's rig (the simulator's). Last, our own
+camera_driver's PNG images (``publish_compressed``) from a files source.
 """
 
+import json
+
+import cv2
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.qos import qos_profile_sensor_data
 from ros_processes import Client, spawn, stop
+from sensor_msgs.msg import CompressedImage
+from std_srvs.srv import Trigger
 from vendor_driver import VendorDriver
 
 from cyl_locator.locate.config import LocatorConfig
@@ -58,3 +65,28 @@ def test_sixteen_bit_png_keeps_its_depth(driver, scene, sim_config):
     reply = vendor.publish_until_result(left, right, None)
     raw = locate(sim_config.rig, left, right, LocatorConfig())
     assert reply["ok"] and np.abs(np.array(reply["position"]) - raw.position).max() < 1e-9, reply
+
+
+def test_the_camera_drivers_png_images_give_the_raw_images_answer(scene, sim_config, tmp_path):
+    left, right, _ = scene
+    folder = tmp_path / "pairs" / "scene_000"
+    folder.mkdir(parents=True)
+    for side, image in (("left", left), ("right", right)):
+        cv2.imwrite(str(folder / f"{side}.png"), image)
+    driver = spawn("camera_driver", "/pngd", "source:=files", f"files_dir:={tmp_path / 'pairs'}", "trigger:=on_demand",
+                   "publish_compressed:=true", log=tmp_path / "driver.log")
+    locator = spawn("locator", "/pngd", "image_transport:=compressed", "mode:=on_demand", log=tmp_path / "locator.log")
+    client = Client("png_driver_client")
+    try:
+        compressed = client.subscribe(CompressedImage, "/pngd/right/image_raw/compressed", qos_profile_sensor_data)
+        response = client.call(Trigger, "/pngd/locator/measure", Trigger.Request(), timeout=40.0)
+        reply = json.loads(response.message)
+        raw = locate(sim_config.rig, left, right, LocatorConfig())
+        assert response.success and np.abs(np.array(reply["position"]) - raw.position).max() < 1e-9, reply
+        client.spin_until(lambda: compressed, 10.0, "the right image on image_raw/compressed")
+        assert compressed[0].format == "mono8; png compressed "
+        assert np.array_equal(cv2.imdecode(np.frombuffer(compressed[0].data, np.uint8), cv2.IMREAD_UNCHANGED), right)
+    finally:
+        client.close()
+        stop(locator)
+        stop(driver)

@@ -1,6 +1,8 @@
 """camera_driver and locator as separate processes over real DDS, driven by a client in this process."""
 
+import importlib
 import json
+import re
 import signal
 import time
 from pathlib import Path
@@ -18,7 +20,7 @@ from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 from rclpy.duration import Duration
 from rclpy.qos import qos_profile_sensor_data
 from ros_processes import Client, spawn, stop
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
@@ -26,6 +28,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from cyl_locator.capture.image_messages import image_to_array
 from cyl_locator.nodes.image_encoding import array_to_image
 from cyl_locator.nodes.messages import rotation_of, stamp_ns
+from cyl_locator.nodes.runner import usage
 from cyl_locator.paths import config_file
 from cyl_locator.robot.laser import LaserSwitch, SerialSettings
 from cyl_locator.sim.laser_controller import LaserControllerSim
@@ -112,10 +115,18 @@ def test_pose_topic_carries_the_face_frame(cell):
 def test_debug_image_and_markers_show_the_fit(cell):
     client = cell["client"]
     overlays = client.subscribe(Image, "/t1/locator/debug_image")
+    jpegs = client.subscribe(CompressedImage, "/t1/locator/debug_image/compressed")
     markers = client.subscribe(MarkerArray, "/t1/locator/markers")
-    client.spin_until(lambda: overlays and markers, 20.0, "a debug image and markers from /t1/locator")
-    overlay = overlays[0]
-    assert (overlay.encoding, overlay.width, overlay.height) == ("bgr8", 2 * 1280, 960)
+
+    def same_pair() -> tuple | None:
+        return next(((o, j) for o in overlays for j in jpegs if o.header.stamp == j.header.stamp), None)
+
+    client.spin_until(lambda: same_pair() and markers, 20.0, "debug images of one pair and markers from /t1/locator")
+    overlay, jpeg = same_pair()
+    assert (overlay.encoding, overlay.width, overlay.height) == ("bgr8", 1280, 480)  # debug_image_scale 0.5
+    assert jpeg.format == "bgr8; jpeg compressed bgr8" and len(jpeg.data) < len(overlay.data) / 5
+    decoded = cv2.imdecode(np.frombuffer(jpeg.data, np.uint8), cv2.IMREAD_COLOR)
+    assert np.abs(decoded.astype(float) - image_to_array(overlay)).mean() < 3.0  # the same overlay, lossy
     disk, arrow = markers[-1].markers
     assert disk.type == Marker.CYLINDER and abs(disk.scale.x - 2 * 0.055) < 6e-4
     assert arrow.type == Marker.ARROW and disk.header.frame_id == "left_camera_optical_frame"
@@ -141,9 +152,15 @@ def test_laser_off_is_a_failure_with_the_reason(cell):
     assert client.set_parameters("/t1/camera_driver", sim__laser_on=False)[0].successful
     try:
         ok, reply, _ = measure(client, "/t1")
+        typed = client.call(Measure, "/t1/locator/measure_face", Measure.Request(), timeout=30.0)
     finally:
         assert client.set_parameters("/t1/camera_driver", sim__laser_on=True)[0].successful
     assert not ok and "no laser found" in reply["error"]
+    m = typed.measurement  # no face: NaN where a pose and a normal would be, not an identity pose
+    assert not typed.success and not m.ok and "no laser found" in m.error
+    pose = [m.pose.position.x, m.pose.position.y, m.pose.position.z, m.pose.orientation.x, m.pose.orientation.y,
+            m.pose.orientation.z, m.pose.orientation.w, m.normal.x, m.normal.y, m.normal.z, m.radius, m.score]
+    assert np.isnan(pose).all(), pose
 
 
 def test_no_part_under_the_laser_is_a_failure_with_the_reason(cell):
@@ -188,6 +205,30 @@ def test_a_bad_runtime_parameter_is_refused_with_the_reason(cell):
     assert not result.successful and "non-zero" in result.reason
     result = cell["client"].set_parameters("/t1/locator", mode="sometimes")[0]
     assert not result.successful and "continuous" in result.reason
+    result = cell["client"].set_parameters("/t1/locator", part="no_such_part")[0]  # checked as at start-up
+    assert not result.successful and "not in the part table" in result.reason
+    result = cell["client"].set_parameters("/t1/locator", capture_service="other/capture")[0]  # read once
+    assert not result.successful and "read-only" in result.reason, result.reason
+    assert measure(cell["client"], "/t1")[0]  # nothing of them was taken
+
+
+def test_the_diagnostics_period_changes_at_once(cell):
+    client = cell["client"]
+    diags = client.subscribe(DiagnosticArray, "/diagnostics")
+
+    def wait(seconds: float) -> None:
+        began = time.monotonic()
+        client.spin_until(lambda: time.monotonic() - began > seconds, seconds + 1.0, f"{seconds} s")
+
+    assert client.set_parameters("/t1/locator", diagnostics_period_s=0.2)[0].successful
+    try:
+        wait(0.5)
+        start = len(diags)
+        wait(4.0)
+        count = sum("locator" in s.name for d in diags[start:] for s in d.status)
+    finally:
+        assert client.set_parameters("/t1/locator", diagnostics_period_s=1.0)[0].successful
+    assert count >= 9, count  # 20 in 4 s at 0.2 s; at the old 1 s period at most 5
 
 
 def test_a_runtime_parameter_change_takes_effect(cell):
@@ -432,3 +473,12 @@ def test_the_grasp_node_switches_the_laser_off_when_it_exits(tmp_path, signum):
     finally:
         stop(grasp)
         controller.close()
+
+
+@pytest.mark.parametrize("node", ["camera_driver", "locator", "recognizer", "grasp"])
+def test_help_spells_values_and_text_as_ros_tools_do(node):
+    module = importlib.import_module(f"cyl_locator.nodes.{node}")
+    text = usage(node, module.__doc__, module.parameter_table())
+    assert "``" not in text and ":func:" not in text and "= ''" not in text, text
+    assert not re.search(r" = (True|False|None)\b", text), text
+    assert re.search(r" = (true|false)\b", text) and re.search(r' = "', text)

@@ -71,7 +71,7 @@ def test_installed_executables_start(workspace):
         result = sourced(workspace, exe, "--help", timeout=120)
         assert result.returncode == 0 and "usage" in result.stdout.lower(), result.stderr
         if name in ("camera_driver", "locator", "recognizer"):  # nodes list their parameters
-            assert f"ros2 run cyl_locator {name}" in result.stdout and "calibration_file = ''" in result.stdout
+            assert f"ros2 run cyl_locator {name}" in result.stdout and 'calibration_file = ""' in result.stdout
     # the installed copy finds its configuration in share/, not in the source tree
     probe = ("import cyl_locator, cyl_locator.paths as p, cyl_locator_interfaces as i; print(cyl_locator.__file__); "
              "print(p.config_dir()); print(i.__file__)")

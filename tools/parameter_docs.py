@@ -11,7 +11,7 @@ from pathlib import Path
 
 import doc_sections
 
-from cyl_locator.parameter_spec import Param, Unset
+from cyl_locator.parameter_spec import Param, Unset, value_text
 
 NODES = ("camera_driver", "locator", "recognizer", "grasp")
 DOC = Path(__file__).resolve().parents[1] / "doc" / "nodes.md"
@@ -24,11 +24,7 @@ def table(node: str) -> tuple[Param, ...]:
 
 
 def _default(p: Param) -> str:
-    if isinstance(p.default, Unset):
-        return "unset (`[]`)"
-    if isinstance(p.default, str):
-        return f'`"{p.default}"`' if p.default == "" else f"`{p.default}`"
-    return f"`{str(p.default).lower() if isinstance(p.default, bool) else p.default}`"
+    return "unset (`[]`)" if isinstance(p.default, Unset) else f"`{value_text(p.default)}`"
 
 
 def _allowed(p: Param) -> str:

@@ -2,6 +2,7 @@
 
 Topics (relative, meant for a namespace such as ``/stereo``): ``left/image_raw``, ``right/image_raw``
 (sensor_msgs/Image), ``left/camera_info``, ``right/camera_info``; one stamp for all four of a capture;
+with ``publish_compressed`` also ``<side>/image_raw/compressed`` (PNG);
 frames ``<frame_prefix>left_camera_optical_frame`` / ``...right...``. In ``sim`` mode also
 ``~/ground_truth`` (geometry_msgs/PoseStamped, the true face pose, same stamp). Service ``~/capture``
 (std_srvs/Trigger) captures and publishes one pair (any trigger mode); its answer, ``captured pair stamped
@@ -15,12 +16,12 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from cyl_locator.capture.sources import SOURCES, open_source, source_parameters
-from cyl_locator.nodes.image_encoding import array_to_image
+from cyl_locator.nodes.image_encoding import array_to_compressed, array_to_image
 from cyl_locator.nodes.messages import (
     camera_info,
     camera_info_message,
@@ -51,6 +52,9 @@ def parameter_table() -> tuple[Param, ...]:
               "ones: up to a frame period)", low=0.0, high=10.0),
         *CALIBRATION_PARAMS,
         Param("frame_prefix", "", "prefix of the optical frame ids (e.g. 'cell1_')", read_only=True),
+        Param("publish_compressed", False, "also publish <side>/image_raw/compressed (sensor_msgs/CompressedImage, "
+              "PNG: lossless, 16 bits kept; image_transport's compressed transport, encoded only while subscribed)",
+              read_only=True),
         *source_parameters(),
     )
 
@@ -75,6 +79,8 @@ class CameraDriver(Node):
         self.pub = {side: self.create_publisher(Image, f"{side}/image_raw", 5) for side in ("left", "right")}
         self.info_pub = {side: self.create_publisher(CameraInfo, f"{side}/camera_info", 5)
                          for side in ("left", "right")}
+        self.png_pub = {side: self.create_publisher(CompressedImage, f"{side}/image_raw/compressed", 5)
+                        for side in ("left", "right")} if self.p["publish_compressed"] else {}
         self.truth_pub = self.create_publisher(PoseStamped, "~/ground_truth", 5) \
             if self._source.has_ground_truth else None
         self.create_service(Trigger, "~/capture", self._on_capture, callback_group=MutuallyExclusiveCallbackGroup())
@@ -89,7 +95,7 @@ class CameraDriver(Node):
         reason = self._source.configure(new, set(changed))
         if reason:
             return reason
-        if {"trigger", "rate_hz", "bag_rate"} & set(changed):
+        if {"trigger", "rate_hz", "bag_rate", "bag_loop"} & set(changed):  # a played bag looped: free run again
             self._set_timer(new["trigger"], new["rate_hz"])
         return None
 
@@ -155,6 +161,8 @@ class CameraDriver(Node):
                 info.header = header
                 self.info_pub[side].publish(info)
                 self.pub[side].publish(array_to_image(image, header=header))
+                if side in self.png_pub and self.png_pub[side].get_subscription_count():
+                    self.png_pub[side].publish(array_to_compressed(image, "png", header=header))
             if shot.truth is not None:
                 header = Header(stamp=shot.stamp, frame_id=self.frames["left"])
                 self.truth_pub.publish(face_pose(shot.truth[0], shot.truth[1], header))

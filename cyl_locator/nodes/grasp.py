@@ -12,9 +12,9 @@ arm; every pick answer says ``grasp_confirmed``.
 Coarse to fine: when the locator finds no part at the view pose, or one outside the detection range, the
 recognizer (``recognizer_service``) looks from the overview pose and the rig moves over what it found.
 Topics: ``~/object_pose`` (geometry_msgs/PoseStamped, frame ``base``: the UR controller's base),
-``~/state`` (std_msgs/String, the current step), ``/diagnostics``. Frames: ``base`` -> ``tool0`` (flange)
--> TCP (``tcp`` parameter) -> left camera optical frame (hand-eye file). Metres, radians; UR pose vectors
-are [x, y, z, rx, ry, rz].
+``~/state`` (std_msgs/String, the current step; transient local: a late transient-local subscriber gets
+the last), ``/diagnostics``. Frames: ``base`` -> ``tool0`` (flange) -> TCP (``tcp`` parameter) -> left
+camera optical frame (hand-eye file). Metres, radians; UR pose vectors are [x, y, z, rx, ry, rz].
 """
 
 import contextlib
@@ -29,6 +29,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.client import Client
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
@@ -39,7 +40,7 @@ from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, CalibrationRefusedError, file_or_design, load_rig_from
 from cyl_locator.nodes.runner import run
 from cyl_locator.nodes.typed import pick_response, recover_response
-from cyl_locator.parameter_spec import Param, Unset, finite_vector
+from cyl_locator.parameter_spec import Param, Unset, finite_vector, value_text
 from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError, MotionRefused
 from cyl_locator.robot.grip_sensor import GRIP_SENSORS
 from cyl_locator.robot.laser import LaserError, LaserProtocol, LaserSwitch, SerialSettings
@@ -57,6 +58,7 @@ from cyl_locator.robot.ur_kinematics import Arm
 
 LASER_STATES = {None: "unknown", True: "on", False: "off"}
 SERVICE_WAIT_S = 5.0  # for a service to appear before a call
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)  # ~/state: the last one kept
 
 
 def _angles(value: object) -> str | None:
@@ -130,7 +132,7 @@ def parameter_table() -> tuple[Param, ...]:
         Param("laser_state_on", "ON", "answer to the query while on", read_only=True),
         Param("laser_state_off", "OFF", "answer to the query while off", read_only=True),
         Param("laser_line_ending", "\\r\\n", "line ending of commands, with escapes (\\r, \\n)", read_only=True),
-        Param("locator_service", "stereo/locator/measure", "the locator's measure service"),
+        Param("locator_service", "stereo/locator/measure", "the locator's measure service", read_only=True),
         Param("measure_timeout_s", 20.0, "how long a measurement may take (s)", low=1.0, high=300.0),
         Param("recognizer_service", "stereo/recognizer/recognize", "the coarse recognizer's service, used when the "
               "part cannot be measured at the view pose (not found, or out of the detection range); empty: no "
@@ -190,7 +192,8 @@ class Grasp(Node):
         self.missed_grasps = self.slipped_parts = 0
         self._busy = threading.Lock()
         self.pose_pub = self.create_publisher(PoseStamped, "~/object_pose", 10)
-        self.state_pub = self.create_publisher(String, "~/state", 10)
+        self.state_pub = self.create_publisher(String, "~/state", LATCHED)  # a late subscriber gets the last
+        self.state_pub.publish(String(data=self.state_text))
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         measure = self._service(self.p["locator_service"])
         recognize = self._service(self.p["recognizer_service"]) if self.p["recognizer_service"] else None
@@ -213,10 +216,11 @@ class Grasp(Node):
         self.create_timer(1.0, self._diagnostics, callback_group=MutuallyExclusiveCallbackGroup())
         if self.laser is not None:
             self.create_timer(0.5, self._laser_watch, callback_group=MutuallyExclusiveCallbackGroup())
-        self.get_logger().info(f"grasp ready: robot {self.p['robot_host']}, hand-eye {handeye_meta or 'file'}, "
+        handeye = "".join(f", {k}: {value_text(v)}" for k, v in handeye_meta.items())
+        self.get_logger().info(f"grasp ready: robot {self.p['robot_host']}, hand-eye {handeye_path}{handeye}, "
                                f"laser {self.p['laser_port'] or 'none'}, grip sensor {self._grip_sensor_text()}, "
-                               f"dry_run={self.p['dry_run']}, "
-                               f"motion_enabled={self.p['motion_enabled']}")
+                               f"dry_run={value_text(self.p['dry_run'])}, "
+                               f"motion_enabled={value_text(self.p['motion_enabled'])}")
 
     def _service(self, name: str) -> "TriggerService":
         """A Trigger service as the cycle calls it."""
@@ -240,7 +244,7 @@ class Grasp(Node):
     def _run(self, action) -> dict:
         """One action with the cell to itself: its result, or the failed step and why (after a safe stop)."""
         if not self._busy.acquire(blocking=False):
-            return {"ok": False, "error": "a cycle is running"}
+            return {"ok": False, "error": "a cycle is running", "refused": True}
         try:
             result = action(CycleSettings.from_values(self.p))
             self.last_cycle_s = result.get("cycle_s", self.last_cycle_s)

@@ -4,7 +4,8 @@ Subscribes ``left/image_raw`` and ``right/image_raw`` (sensor-data QoS by defaul
 (geometry_msgs/PoseStamped in the left optical frame: origin at the face centre, z along the outward
 normal, x = the camera x axis projected onto the face), ``~/result`` (std_msgs/String, the JSON of every
 measurement, failures included) and the same typed as ``~/measurement`` (cyl_locator_interfaces/
-FaceMeasurement), ``~/debug_image`` (overlay, when subscribed), ``~/markers`` (RViz) and ``/diagnostics``.
+FaceMeasurement), ``~/debug_image`` and ``~/debug_image/compressed`` (the overlay, scaled, JPEG; each
+when subscribed), ``~/markers`` (RViz) and ``/diagnostics``.
 Service ``~/measure`` (std_srvs/Trigger, the JSON in ``message``) measures on a pair captured after the
 request; ``~/measure_face`` (cyl_locator_interfaces/Measure) does the same, typed.
 The pipeline runs on a worker thread, so services and subscriptions stay responsive. Each accepted
@@ -21,13 +22,15 @@ import time
 from collections import deque
 from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 from builtin_interfaces.msg import Time
 from cyl_locator_interfaces.msg import FaceMeasurement
 from cyl_locator_interfaces.srv import Measure
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
-from sensor_msgs.msg import Image
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header, String
 from visualization_msgs.msg import MarkerArray
 
@@ -36,7 +39,7 @@ from cyl_locator.locate.config import LASER_CHANNELS, LocatorConfig, load_part_m
 from cyl_locator.locate.light_planes import OnlineLightPlanes
 from cyl_locator.locate.overlay import draw
 from cyl_locator.locate.pipeline import LocateResult, locate
-from cyl_locator.nodes.image_encoding import array_to_image
+from cyl_locator.nodes.image_encoding import array_to_compressed, array_to_image
 from cyl_locator.nodes.measuring_node import MeasuringNode, mode_parameter, stamped
 from cyl_locator.nodes.messages import face_markers, face_pose, stamp_ns
 from cyl_locator.nodes.pair_worker import pairing_parameters
@@ -64,7 +67,12 @@ def parameter_table() -> tuple[Param, ...]:
               "red, green or blue the laser's own channel (a coloured laser on a colour camera, other light "
               "in the others); mono images as they are", choices=LASER_CHANNELS),
         Param("min_score", 0.0, "results with a lower quality score are reported as failures", low=0.0, high=1.0),
-        Param("publish_debug_image", True, "publish ~/debug_image (only drawn while someone subscribes)"),
+        Param("publish_debug_image", True, "publish ~/debug_image and ~/debug_image/compressed (JPEG; each "
+              "only while someone subscribes)"),
+        Param("debug_image_scale", 0.5, "size of the debug image against the two full images side by side "
+              "(1.0: full size, 7.4 MB a 1280x960 pair; 0.5: a quarter of that)", low=0.05, high=1.0),
+        Param("debug_image_qos", "reliable", "QoS of the debug images: reliable, or sensor_data (best effort, "
+              "for a viewer on a slow link)", choices=("reliable", "sensor_data"), read_only=True),
         Param("skew_gap_warn_m", 1.0e-4, "diagnostics warn when the running median of the stripe lines' skew "
               "gap exceeds this (m): the stereo extrinsics may have drifted", low=0.0, high=0.01),
         Param("diagnostics_period_s", 1.0, "period of /diagnostics (s)", low=0.1, high=60.0),
@@ -88,22 +96,34 @@ class Locator(MeasuringNode):
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__("locator", parameter_table(), "measure_timeout_s", **kwargs)
-        parts = load_part_models(self.p["parts_file"] or None)
-        self.cfg = LocatorConfig(parts=parts)
-        if self.p["part"] and self.p["part"] not in parts:
-            raise ValueError(f"part {self.p['part']!r} is not in the part table ({', '.join(parts)})")
+        self.cfg = LocatorConfig(parts=load_part_models(self.p["parts_file"] or None))
+        problem = self._part_problem(self.p["part"])
+        if problem:
+            raise ValueError(problem)
         self.history = History()
         self.online = OnlineLightPlanes()  # the light planes refined from accepted measurements
         self._online_lock = threading.Lock()
         self.pose_pub = self.create_publisher(PoseStamped, "~/pose", 10)
         self.result_pub = self.create_publisher(String, "~/result", 10)
-        self.debug_pub = self.create_publisher(Image, "~/debug_image", 2)
+        debug_qos = qos_profile_sensor_data if self.p["debug_image_qos"] == "sensor_data" else 2
+        self.debug_pub = self.create_publisher(Image, "~/debug_image", debug_qos)
+        self.debug_jpeg_pub = self.create_publisher(CompressedImage, "~/debug_image/compressed", debug_qos)
         self.marker_pub = self.create_publisher(MarkerArray, "~/markers", 2)
         self.measurement_pub = self.create_publisher(FaceMeasurement, "~/measurement", 10)
         self.serve(Measure, "~/measure_face", self._measure_reply)
         self.start("~/measure")
         self.get_logger().info(f"locator ready: mode={self.p['mode']}, "
                                f"rig {self.rig.source if self.rig else 'from left/camera_info, right/camera_info'}")
+
+    def _part_problem(self, part: str) -> str | None:
+        """Why ``part`` is refused (not in the part table), or None."""
+        if part and part not in self.cfg.parts:
+            return f"part {part!r} is not in the part table ({', '.join(self.cfg.parts)})"
+        return None
+
+    def check_change(self, changed: dict) -> str | None:
+        """A run-time ``part`` is checked against the part table as at start-up."""
+        return (self._part_problem(changed["part"]) if "part" in changed else None) or super().check_change(changed)
 
     def process(self, header: Header, images: list[np.ndarray] | None, error: str) -> dict:
         """Locate on one pair, publish the result (and the pose when good); the result JSON."""
@@ -129,9 +149,23 @@ class Locator(MeasuringNode):
             self.marker_pub.publish(face_markers(result.position, result.normal, result.radius, header))
         self.result_pub.publish(String(data=json.dumps(reply)))
         self.measurement_pub.publish(face_measurement(reply, header))
-        if images is not None and self.p["publish_debug_image"] and self.debug_pub.get_subscription_count():
-            self.debug_pub.publish(array_to_image(draw(self.rig, images[0], images[1], result), header=header))
+        if images is not None and self.p["publish_debug_image"]:
+            self._publish_debug_image(images, result, header)
         return reply
+
+    def _publish_debug_image(self, images: list[np.ndarray], result: LocateResult, header: Header) -> None:
+        """The overlay at ``debug_image_scale``, raw and as JPEG, to whichever has subscribers."""
+        raw, jpeg = self.debug_pub.get_subscription_count(), self.debug_jpeg_pub.get_subscription_count()
+        if not raw and not jpeg:
+            return
+        overlay = draw(self.rig, images[0], images[1], result)
+        scale = self.p["debug_image_scale"]
+        if scale < 1.0:
+            overlay = cv2.resize(overlay, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        if raw:
+            self.debug_pub.publish(array_to_image(overlay, header=header))
+        if jpeg:
+            self.debug_jpeg_pub.publish(array_to_compressed(overlay, "jpeg", header=header))
 
     def use_rig(self, rig: StereoRig) -> None:
         """A changed calibration: the light planes refined under the old one are dropped."""

@@ -62,7 +62,8 @@ class MeasuringNode(Node):
 
     def __init__(self, name: str, table: tuple[Param, ...], timeout_parameter: str, **kwargs: object) -> None:
         super().__init__(name, **kwargs)
-        self.p = declare(self, table)
+        self._diagnostics_timer = None
+        self.p = declare(self, table, self.check_change)
         log_parameters(self, self.p)
         from_topics = self.p["calibration_source"] == "topics"
         self.rig: StereoRig | None = None if from_topics else load_rig_from(
@@ -79,11 +80,20 @@ class MeasuringNode(Node):
         Called once the node can answer, so that a discovered service is a ready one.
         """
         self.serve(Trigger, service, self._trigger_reply)
-        self.create_timer(self.p["diagnostics_period_s"], self._publish_diagnostics,
-                          callback_group=MutuallyExclusiveCallbackGroup())
+        self._diagnostics_timer = self.create_timer(self.p["diagnostics_period_s"], self._publish_diagnostics,
+                                                    callback_group=MutuallyExclusiveCallbackGroup())
         if pairs:
             self.pairs = PairWorker(self, self.p, self._on_pair, lambda: self.p["mode"] == "continuous",
                                     self.get_name())
+
+    def check_change(self, changed: dict[str, Any]) -> str | None:
+        """Refuse a run-time change start-up would refuse (the reason), else apply what is not read per use.
+
+        Subclasses check their own parameters first, then call this.
+        """
+        if "diagnostics_period_s" in changed and self._diagnostics_timer is not None:
+            self._diagnostics_timer.timer_period_ns = round(changed["diagnostics_period_s"] * 1e9)
+        return None
 
     def serve(self, srv_type: type, name: str, fill: Callable[[Any, dict | None, str], None]) -> None:
         """A service answering with the result of data captured after the request.

@@ -36,7 +36,7 @@ def pairing_parameters(capture_default: str = "camera_driver/capture") -> tuple[
     return (
         Param("capture_service", capture_default, "a request calls this Trigger service for a fresh pair "
               "(relative to the namespace; on demand it waits for it, in continuous mode only if it is there; "
-              "empty: do not call, take the first pair arriving after the request)"),
+              "empty: do not call, take the first pair arriving after the request)", read_only=True),
         Param("approximate_sync", False, "pair images whose stamps differ by up to the tolerance (else: identical)",
               read_only=True),
         Param("approximate_sync_tolerance_seconds", 0.01, "largest stamp difference of an approximate pair (s)",

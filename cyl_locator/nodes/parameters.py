@@ -14,7 +14,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from cyl_locator.parameter_spec import Param, Unset
+from cyl_locator.parameter_spec import Param, Unset, value_text
 
 ROS_TYPES = {Unset.DOUBLE_ARRAY: Parameter.Type.DOUBLE_ARRAY}
 ARRAYS = (Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY, Parameter.Type.INTEGER_ARRAY,
@@ -111,7 +111,7 @@ def declare(node: Node, table: Sequence[Param], on_change: Callable[[dict[str, A
 
 def log_parameters(node: Node, values: dict[str, Any]) -> None:
     """Print the effective parameters once at start-up."""
-    node.get_logger().info("parameters: " + ", ".join(f"{k}={v!r}" for k, v in sorted(values.items())))
+    node.get_logger().info("parameters: " + ", ".join(f"{k}={value_text(v)}" for k, v in sorted(values.items())))
 
 
 def warn_unknown_parameters(node: Node) -> None:

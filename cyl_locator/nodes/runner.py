@@ -6,6 +6,7 @@ that arrives while the node starts, leaving a process that ignores SIGTERM.
 
 import gc
 import os
+import re
 import signal
 import sys
 import threading
@@ -20,7 +21,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from cyl_locator.calibration import CalibrationError
 from cyl_locator.nodes.parameters import ParameterError
-from cyl_locator.parameter_spec import Param, Unset
+from cyl_locator.parameter_spec import Param, value_text
 from cyl_locator.paths import config_file
 
 RCLError = rclpy_implementation.RCLError
@@ -30,12 +31,16 @@ STARTUP_ERRORS = (CalibrationError, ParameterError, OSError, ValueError)
 def usage(executable: str, doc: str, table: Sequence[Param]) -> str:
     """The ``--help`` text: what the node does and every parameter with its default."""
     lines = [f"usage: ros2 run cyl_locator {executable} [--ros-args -r __ns:=/NS -p NAME:=VALUE "
-             "--params-file FILE ...]", "", doc.strip(), "", "parameters:"]
+             "--params-file FILE ...]", "", plain_text(doc.strip()), "", "parameters:"]
     for p in table:
-        default = "(unset)" if isinstance(p.default, Unset) else repr(p.default)
-        lines.append(f"  {p.name} = {default}{'  [read-only]' if p.read_only else ''}")
+        lines.append(f"  {p.name} = {value_text(p.default)}{'  [read-only]' if p.read_only else ''}")
         lines.append(f"      {p.text()}")
     return "\n".join(lines)
+
+
+def plain_text(doc: str) -> str:
+    """A docstring for a terminal: reST literals (````x````) and roles (``:func:`x```) as plain text."""
+    return re.sub(r"``([^`]+)``", r"\1", re.sub(r":\w+:`~?([^`]+)`", r"\1", doc))
 
 
 def _warnings_to_debug_log(node: Node) -> None:

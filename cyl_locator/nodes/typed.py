@@ -10,7 +10,7 @@ import math
 import numpy as np
 from cyl_locator_interfaces.msg import FaceMeasurement
 from cyl_locator_interfaces.srv import Pick, Recover
-from geometry_msgs.msg import Vector3
+from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
 from std_msgs.msg import Header
 
 from cyl_locator.nodes.messages import face_pose
@@ -29,12 +29,16 @@ def face_measurement(reply: dict, header: Header) -> FaceMeasurement:
     if reply["ok"]:
         msg.pose = face_pose(np.array(reply["position"]), np.array(reply["normal"]), header).pose
         msg.normal = Vector3(x=reply["normal"][0], y=reply["normal"][1], z=reply["normal"][2])
+    else:  # no face: NaN, not an identity pose or a zero normal a client could take for one
+        msg.pose = Pose(position=Point(x=math.nan, y=math.nan, z=math.nan),
+                        orientation=Quaternion(x=math.nan, y=math.nan, z=math.nan, w=math.nan))
+        msg.normal = Vector3(x=math.nan, y=math.nan, z=math.nan)
     return msg
 
 
 def pick_response(result: dict, response: Pick.Response) -> Pick.Response:
     """A pick cycle's result (the ``~/pick`` JSON) as Pick's response."""
-    response.success = bool(result["ok"])
+    response.success, response.refused = bool(result["ok"]), bool(result.get("refused", False))
     response.step, response.reason = result.get("step", ""), result.get("error", "")
     response.part = result.get("part") or ""
     response.grasp_confirmed = bool(result.get("grasp_confirmed", False))
