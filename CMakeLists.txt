@@ -2,7 +2,7 @@
 # launch files. colcon finds only this top-level package in the repository, so this package builds the
 # interface package cyl_locator_interfaces (a CMake project and ament package of its own) beside itself;
 # both install into this package's prefix. setup.py is kept for the pip-installed development venv.
-cmake_minimum_required(VERSION 3.16)
+cmake_minimum_required(VERSION 3.19)  # file(CHMOD)
 project(cyl_locator)
 
 find_package(ament_cmake REQUIRED)
@@ -23,6 +23,9 @@ foreach(_entry IN LISTS _scripts)
   string(REGEX MATCH "^([^=]+)=([^:]+):(.+)$" _ "${_entry}")
   set(_script "${CMAKE_CURRENT_BINARY_DIR}/scripts/${CMAKE_MATCH_1}")
   file(WRITE "${_script}" "#!${Python3_EXECUTABLE}\nimport sys\n\nfrom ${CMAKE_MATCH_2} import ${CMAKE_MATCH_3}\n\nsys.exit(${CMAKE_MATCH_3}())\n")
+  # executable where it is written: --symlink-install links lib/cyl_locator/<name> to this very file
+  file(CHMOD "${_script}" PERMISSIONS OWNER_READ OWNER_WRITE OWNER_EXECUTE GROUP_READ GROUP_EXECUTE WORLD_READ
+       WORLD_EXECUTE)
   install(PROGRAMS "${_script}" DESTINATION lib/${PROJECT_NAME})
 endforeach()
 

@@ -6,12 +6,12 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEMO_OUT ?= demo_output
 
-.PHONY: venv test lint demo bench bench-full docs fuzz clean
+.PHONY: venv test lint demo bench bench-full docs fuzz clean fallback-tf2-msgs
 
 venv: $(STAMP)
 
 INTERFACES := $(wildcard cyl_locator_interfaces/*.txt cyl_locator_interfaces/*.xml cyl_locator_interfaces/msg/*.msg \
-	cyl_locator_interfaces/srv/*.srv)
+	cyl_locator_interfaces/srv/*.srv cmake/*.cmake ros_fallback/*/*.txt ros_fallback/*/*.xml ros_fallback/*/msg/*.msg)
 # The venv is an install prefix like the ROS wheels in it: the typed interfaces are built and installed into it.
 ROS_ENV := AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) CMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) PATH=$(CURDIR)/$(BIN):$$PATH
 
@@ -26,7 +26,16 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml $(INTERFACES)
 		|| (cat build/interfaces.log; exit 1)
 	$(ROS_ENV) $(BIN)/cmake --build build/interfaces -j2 >> build/interfaces.log 2>&1 || (cat build/interfaces.log; exit 1)
 	$(BIN)/cmake --install build/interfaces >> build/interfaces.log 2>&1 || (cat build/interfaces.log; exit 1)
+	$(BIN)/python -c "import tf2_msgs" 2>/dev/null || $(MAKE) --no-print-directory fallback-tf2-msgs
 	touch $(STAMP)
+
+# tf2_msgs is not on the package index: its TFMessage built into the venv (ros_fallback/tf2_msgs, see there)
+fallback-tf2-msgs:
+	$(ROS_ENV) $(BIN)/cmake -S ros_fallback/tf2_msgs -B build/tf2_msgs -DCMAKE_INSTALL_PREFIX=$(CURDIR)/$(VENV) \
+		-DPython3_EXECUTABLE=$(CURDIR)/$(BIN)/python -DBUILD_TESTING=OFF > build/tf2_msgs.log 2>&1 \
+		|| (cat build/tf2_msgs.log; exit 1)
+	$(ROS_ENV) $(BIN)/cmake --build build/tf2_msgs -j2 >> build/tf2_msgs.log 2>&1 || (cat build/tf2_msgs.log; exit 1)
+	$(BIN)/cmake --install build/tf2_msgs >> build/tf2_msgs.log 2>&1 || (cat build/tf2_msgs.log; exit 1)
 
 lint: venv
 	$(BIN)/ruff check .

@@ -11,6 +11,7 @@
     use_design_calibration: false  # true: run on the simulated cell's design values without files (warned)
     frame_prefix: ""            # optical frames: <prefix>left_camera_optical_frame, <prefix>right_...
     publish_compressed: false   # also <side>/image_raw/compressed (PNG, lossless), encoded while subscribed
+    publish_tf: true            # the rig on /tf_static (the right optical frame in the left one)
     files_dir: ""               # files source: folder of <scene>/left.png + right.png
     files_loop: true
     bag_path: ""                # bag source: a rosbag2 recording (folder, .mcap or .db3)

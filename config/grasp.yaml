@@ -58,5 +58,9 @@
     search_radius_m: 0.15              # a part found farther from the expected position is not picked
     search_tilt_deg: 30.0
     move_timeout_margin_s: 5.0
+    base_frame: base                   # TF: base -> tool0 on /tf, tool0 -> camera (hand-eye) on /tf_static
+    tool_frame: tool0
+    camera_frame: left_camera_optical_frame
+    tf_rate_hz: 50.0                   # base -> tool0 from RTDE; 0: none
     dry_run: false
     motion_enabled: false              # set true once the cell is ready for this node to move the arm

@@ -12,17 +12,32 @@ import numpy as np
 import pytest
 from cyl_locator_interfaces.srv import Pick, Recover
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from ros_processes import Client
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from test_ursim import dashboard_replies
+from tf2_msgs.msg import TFMessage
 
+from cyl_locator.calibration import load_stereo_yaml
+from cyl_locator.nodes.messages import stamp_ns
+from cyl_locator.nodes.tf_frames import DYNAMIC_QOS, right_in_left
+from cyl_locator.paths import config_file
+from cyl_locator.robot.poses import from_quaternion_xyzw
 from cyl_locator.sim.cell import Cell
 
 TRUE_FACE = [-0.447, -0.252, 0.12, 0.0, 0.0, 0.4]  # a bobbin standing on the table, 3 mm / 2 mm off nominal
 
 pytestmark = pytest.mark.usefixtures("fresh_cell")  # conftest: each test from the cell as it came up
+
+
+def matrix(rotation: object, translation: object) -> np.ndarray:
+    """4x4 of a quaternion (x, y, z, w fields) and a translation (x, y, z fields)."""
+    out = np.eye(4)
+    out[:3, :3] = from_quaternion_xyzw([rotation.x, rotation.y, rotation.z, rotation.w])
+    out[:3, 3] = [translation.x, translation.y, translation.z]
+    return out
 
 
 def call(client: Client, service: str, timeout: float = 120.0) -> tuple[bool, dict]:
@@ -234,3 +249,53 @@ def test_a_part_slipping_out_during_the_lift_stops_the_arm_and_is_counted(cell):
     c.robot(cmd="set_part", name="bobbin", face_pose=TRUE_FACE)
     ok, reply = call(client, "pick")  # the next pick opens the gripper before it moves
     assert ok and reply["grasp_confirmed"], reply
+
+
+def test_tf_composes_base_tool_camera_to_the_face_the_grasp_node_measured(cell):
+    """As a TF listener: /tf_static latched (subscribed late), /tf stamped on the ROS clock, frames by name."""
+    c, client = cell
+    static, arm, faces, poses = [], [], [], []
+    listener_static = QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)  # tf2_ros' StaticListenerQoS
+    subscriptions = [client.node.create_subscription(TFMessage, "/tf_static", static.append, listener_static),
+                     client.node.create_subscription(TFMessage, "/tf", arm.append, DYNAMIC_QOS),
+                     client.node.create_subscription(PoseStamped, "/grasp/face_in_base", faces.append, 10),
+                     client.node.create_subscription(PoseStamped, "/stereo/locator/pose", poses.append, 10)]
+
+    def measured() -> tuple | None:  # the face in base and the locator's pose of the same pair
+        return next(((f, p) for f in faces for p in poses if f.header.stamp == p.header.stamp), None)
+
+    try:
+        client.spin_until(lambda: all(s.get_publisher_count() for s in subscriptions), 10.0, "the publishers")
+        assert c.robot(cmd="set_part", name="bobbin", face_pose=TRUE_FACE)["ok"]
+        ok, reply = call(client, "measure_in_base")
+        assert ok, reply
+        try:
+            client.spin_until(lambda: measured() and len(static) >= 2, 20.0, "the face in base and its pose")
+        except TimeoutError as err:
+            raise AssertionError(f"{err}: {len(faces)} faces in base, {len(poses)} poses, {len(static)} static "
+                                 f"TF messages, {len(arm)} /tf; stamps {[f.header.stamp for f in faces]} and "
+                                 f"{[q.header.stamp for q in poses]}") from None
+    finally:
+        for subscription in subscriptions:
+            client.node.destroy_subscription(subscription)
+    statics = {(t.header.frame_id, t.child_frame_id): t.transform for m in static for t in m.transforms}
+    assert set(statics) == {("tool0", "left_camera_optical_frame"),
+                            ("left_camera_optical_frame", "right_camera_optical_frame")}, set(statics)
+    rig = statics["left_camera_optical_frame", "right_camera_optical_frame"]
+    design = right_in_left(load_stereo_yaml(config_file("stereo.yaml")))  # the rig the simulated cell runs on
+    assert np.allclose(matrix(rig.rotation, rig.translation), design, atol=1e-9)
+    samples = [t for m in arm for t in m.transforms]
+    assert samples and {(t.header.frame_id, t.child_frame_id) for t in samples} == {("base", "tool0")}
+    stamps = [stamp_ns(t.header.stamp) for t in samples]
+    assert stamps == sorted(stamps) and abs(stamps[-1] - time.time_ns()) < 2e9  # the ROS clock, not the robot's
+    face, pose = measured()
+    at = stamp_ns(face.header.stamp)  # the measured pair's capture
+    nearest = min(samples, key=lambda t: abs(stamp_ns(t.header.stamp) - at))
+    assert abs(stamp_ns(nearest.header.stamp) - at) < 5e8 and face.header.frame_id == "base"
+    handeye = statics["tool0", "left_camera_optical_frame"]
+    composed = (matrix(nearest.transform.rotation, nearest.transform.translation)
+                @ matrix(handeye.rotation, handeye.translation)
+                @ matrix(pose.pose.orientation, pose.pose.position))
+    in_base = matrix(face.pose.orientation, face.pose.position)
+    assert np.linalg.norm(composed[:3, 3] - in_base[:3, 3]) < 1e-6, composed[:3, 3] - in_base[:3, 3]
+    assert np.linalg.norm(composed[:3, 2] - in_base[:3, 2]) < 1e-6

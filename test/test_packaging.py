@@ -68,6 +68,7 @@ def test_installed_executables_start(workspace):
     for name in scripts:
         exe = prefix / "lib" / "cyl_locator" / name
         assert exe.is_file(), f"{name} not installed under lib/cyl_locator"
+        assert os.access(exe, os.X_OK), f"{name} is not executable"  # ros2 run lists only executables
         result = sourced(workspace, exe, "--help", timeout=120)
         assert result.returncode == 0 and "usage" in result.stdout.lower(), result.stderr
         if name in ("camera_driver", "locator", "recognizer"):  # nodes list their parameters
@@ -78,6 +79,22 @@ def test_installed_executables_start(workspace):
     out = sourced(workspace, sys.executable, "-c", probe, timeout=60, check=True).stdout.split()
     assert out[0].startswith(str(site)) and out[2].startswith(str(site))
     assert Path(out[1]) == prefix / "share" / "cyl_locator" / "config"
+
+
+def test_executables_of_a_symlink_install_run(workspace):
+    """--symlink-install, as a developer builds on a cell PC: the programs are links to what CMake wrote."""
+    env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "AMENT_PREFIX_PATH": sys.prefix,
+           "CMAKE_PREFIX_PATH": sys.prefix}
+    result = subprocess.run([BIN / "colcon", "build", "--symlink-install", "--base-paths", "src", "--build-base",
+                             "build_links", "--install-base", "install_links", "--cmake-args",
+                             f"-DPython3_EXECUTABLE={sys.executable}"],
+                            cwd=workspace, env=env, capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stdout + result.stderr
+    exe = workspace / "install_links" / "cyl_locator" / "lib" / "cyl_locator" / "locator"
+    assert exe.is_symlink() and os.access(exe, os.X_OK), f"{exe} -> {exe.resolve()} is not executable"
+    run = subprocess.run(["bash", "-c", 'source install_links/setup.bash && exec "$@"', "sourced", str(exe), "--help"],
+                         cwd=workspace, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and "ros2 run cyl_locator locator" in run.stdout, run.stderr
 
 
 def test_colcon_test_runs_the_suite(workspace):

@@ -2,8 +2,9 @@
 
 Topics (relative, meant for a namespace such as ``/stereo``): ``left/image_raw``, ``right/image_raw``
 (sensor_msgs/Image), ``left/camera_info``, ``right/camera_info``; one stamp for all four of a capture;
-with ``publish_compressed`` also ``<side>/image_raw/compressed`` (PNG);
-frames ``<frame_prefix>left_camera_optical_frame`` / ``...right...``. In ``sim`` mode also
+with ``publish_compressed`` also ``<side>/image_raw/compressed`` (PNG); frames
+``<frame_prefix>left_camera_optical_frame`` / ``...right...``, the right one in the left on ``/tf_static``
+(``publish_tf``). In ``sim`` mode also
 ``~/ground_truth`` (geometry_msgs/PoseStamped, the true face pose, same stamp). Service ``~/capture``
 (std_srvs/Trigger) captures and publishes one pair (any trigger mode); its answer, ``captured pair stamped
 SEC.NANOSEC``, names the pair by its stamp, unique per capture, which the measuring nodes wait for.
@@ -33,6 +34,7 @@ from cyl_locator.nodes.messages import (
 from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, load_rig_from
 from cyl_locator.nodes.runner import run
+from cyl_locator.nodes.tf_frames import publish_static, right_in_left, transform_stamped
 from cyl_locator.parameter_spec import Param
 
 TRIGGERS = ("free_run", "on_demand")
@@ -52,6 +54,8 @@ def parameter_table() -> tuple[Param, ...]:
               "ones: up to a frame period)", low=0.0, high=10.0),
         *CALIBRATION_PARAMS,
         Param("frame_prefix", "", "prefix of the optical frame ids (e.g. 'cell1_')", read_only=True),
+        Param("publish_tf", True, "publish the rig on /tf_static: the right optical frame in the left one, from "
+              "the calibration (false: another node publishes it)", read_only=True),
         Param("publish_compressed", False, "also publish <side>/image_raw/compressed (sensor_msgs/CompressedImage, "
               "PNG: lossless, 16 bits kept; image_transport's compressed transport, encoded only while subscribed)",
               read_only=True),
@@ -83,6 +87,9 @@ class CameraDriver(Node):
                         for side in ("left", "right")} if self.p["publish_compressed"] else {}
         self.truth_pub = self.create_publisher(PoseStamped, "~/ground_truth", 5) \
             if self._source.has_ground_truth else None
+        self._tf_static = publish_static(self, [transform_stamped(
+            right_in_left(self.rig), self.frames["left"], self.frames["right"], self.get_clock().now().to_msg())]) \
+            if self.p["publish_tf"] else None
         self.create_service(Trigger, "~/capture", self._on_capture, callback_group=MutuallyExclusiveCallbackGroup())
         self._timer_group = MutuallyExclusiveCallbackGroup()
         self._timer = None

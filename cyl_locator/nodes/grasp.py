@@ -13,16 +13,21 @@ Coarse to fine: when the locator finds no part at the view pose, or one outside 
 recognizer (``recognizer_service``) looks from the overview pose and the rig moves over what it found.
 Topics: ``~/object_pose`` (geometry_msgs/PoseStamped, frame ``base``: the UR controller's base),
 ``~/state`` (std_msgs/String, the current step; transient local: a late transient-local subscriber gets
-the last), ``/diagnostics``. Frames: ``base`` -> ``tool0`` (flange) -> TCP (``tcp`` parameter) -> left
-camera optical frame (hand-eye file). Metres, radians; UR pose vectors are [x, y, z, rx, ry, rz].
+the last), ``~/face_in_base`` (PoseStamped in ``base``, stamped with the measured pair), ``/diagnostics``.
+Frames: ``base`` -> ``tool0`` (flange) -> TCP (``tcp`` parameter) -> left camera optical frame (hand-eye
+file); on TF ``base`` -> ``tool0`` (``/tf``, from RTDE, the controller's stamps on the ROS clock) and
+``tool0`` -> the left camera (``/tf_static``), names from ``base_frame``, ``tool_frame``, ``camera_frame``.
+Metres, radians; UR pose vectors are [x, y, z, rx, ry, rz].
 """
 
 import contextlib
 import json
 import math
 import threading
+import time
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from cyl_locator_interfaces.srv import Pick, Recover
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
@@ -32,16 +37,19 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 
 from cyl_locator.calibration.handeye_file import load_handeye, tcp_mismatch
 from cyl_locator.nodes.measuring_node import publish_status
-from cyl_locator.nodes.messages import face_pose
+from cyl_locator.nodes.messages import face_pose, stamp_time
 from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import CALIBRATION_PARAMS, CalibrationRefusedError, file_or_design, load_rig_from
 from cyl_locator.nodes.runner import run
+from cyl_locator.nodes.tf_frames import DYNAMIC_QOS, publish_static, transform_stamped
 from cyl_locator.nodes.typed import pick_response, recover_response
 from cyl_locator.parameter_spec import Param, Unset, finite_vector, value_text
 from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError, MotionRefused
+from cyl_locator.robot.controller_clock import ControllerClock
 from cyl_locator.robot.grip_sensor import GRIP_SENSORS
 from cyl_locator.robot.laser import LaserError, LaserProtocol, LaserSwitch, SerialSettings
 from cyl_locator.robot.pick_cycle import (
@@ -154,6 +162,13 @@ def parameter_table() -> tuple[Param, ...]:
               low=0.1, high=90.0),
         Param("move_timeout_margin_s", 5.0, "a move may take this much longer than planned before it is stopped "
               "(s of the controller's clock, RTDE timestamp)", low=0.5, high=60.0),
+        Param("base_frame", "base", "TF frame of the robot's base (the UR controller's base, as UR's ROS driver "
+              "names it)", read_only=True),
+        Param("tool_frame", "tool0", "TF frame of the flange (the parent of the hand-eye)", read_only=True),
+        Param("camera_frame", "left_camera_optical_frame", "TF frame of the left camera (the hand-eye's child; "
+              "the locator's frame_id)", read_only=True),
+        Param("tf_rate_hz", 50.0, "rate of base -> tool_frame on /tf from the robot's RTDE state (Hz; 0: none)",
+              low=0.0, high=500.0, read_only=True),
         Param("dry_run", False, "compute, validate and publish everything, but never move the arm"),
         Param("motion_enabled", False, "whether this node may move the arm at all (~/pick, ~/measure_in_base, "
               "~/recover are refused while false; a dry run moves nothing and is allowed); also needed: the "
@@ -192,14 +207,19 @@ class Grasp(Node):
         self.missed_grasps = self.slipped_parts = 0
         self._busy = threading.Lock()
         self.pose_pub = self.create_publisher(PoseStamped, "~/object_pose", 10)
+        self.face_pub = self.create_publisher(PoseStamped, "~/face_in_base", 10)
         self.state_pub = self.create_publisher(String, "~/state", LATCHED)  # a late subscriber gets the last
         self.state_pub.publish(String(data=self.state_text))
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         measure = self._service(self.p["locator_service"])
         recognize = self._service(self.p["recognizer_service"]) if self.p["recognizer_service"] else None
         log = self.get_logger()
-        supervisor = ArmSupervisor(self.robot, Arm(tool0_T_tcp=from_pose_vector(self.p["tcp"])),
-                                   allow_power_on=self.p["allow_remote_power_on"])
+        arm = Arm(tool0_T_tcp=from_pose_vector(self.p["tcp"]))
+        supervisor = ArmSupervisor(self.robot, arm, allow_power_on=self.p["allow_remote_power_on"])
+        handeye_tf = transform_stamped(arm.tool0_T_tcp @ tcp_T_camera, self.p["tool_frame"], self.p["camera_frame"],
+                                       self.get_clock().now().to_msg())
+        self._tf_static = publish_static(self, [handeye_tf])
+        self._arm_tf = ArmTransforms(self, arm, self.p) if self.p["tf_rate_hz"] > 0 else None
         self.cycle = PickCycle(supervisor,
                                load_rig_from(self.p, warn), tcp_T_camera, self.laser, measure, recognize,
                                CycleEvents(step=self._step, warning=log.warning, error=log.error, face=self._face))
@@ -270,9 +290,15 @@ class Grasp(Node):
         self.state_pub.publish(String(data=text))
         self.get_logger().info(f"step: {text}")
 
-    def _face(self, base_T_face: np.ndarray) -> None:
-        self.pose_pub.publish(face_pose(base_T_face[:3, 3], base_T_face[:3, 2],
-                                        Header(stamp=self.get_clock().now().to_msg(), frame_id="base")))
+    def _face(self, base_T_face: np.ndarray, measurement: dict) -> None:
+        """A face measured in base: on ~/object_pose (stamped now) and ~/face_in_base (the pair's stamp)."""
+        position, normal = base_T_face[:3, 3], base_T_face[:3, 2]
+        base = self.p["base_frame"]
+        self.pose_pub.publish(face_pose(position, normal, Header(stamp=self.get_clock().now().to_msg(), frame_id=base)))
+        stamp = measurement.get("stamp")
+        if stamp:
+            self.face_pub.publish(face_pose(position, normal, Header(
+                stamp=Time(sec=int(stamp["sec"]), nanosec=int(stamp["nanosec"])), frame_id=base)))
 
     def _laser_watch(self) -> None:
         try:
@@ -311,7 +337,50 @@ class Grasp(Node):
             with contextlib.suppress(LaserError):
                 self.laser.set(False)
             self.laser.close()
+        if self._arm_tf is not None:
+            self._arm_tf.close()
         self.robot.close()
+
+
+class ArmTransforms:
+    """base -> tool_frame on /tf at ``tf_rate_hz`` from an RTDE reader of its own, stamped by the controller.
+
+    Its own receive-only link: a slow or lost reader never holds up, or drops, the link the cycle moves the arm
+    on. A lost reader is reconnected every RECONNECT_S.
+    """
+
+    RECONNECT_S = 2.0
+
+    def __init__(self, node: Node, arm: Arm, p: dict) -> None:
+        self.node, self.arm, self.p = node, arm, p
+        self.reader = URClient(p["robot_host"], timeout=1.0, upper_range_registers=p["rtde_upper_range_registers"])
+        self.clock = ControllerClock()
+        self.tcp_T_tool0 = np.linalg.inv(arm.tool0_T_tcp)
+        self._next_connect = 0.0
+        self.publisher = node.create_publisher(TFMessage, "/tf", DYNAMIC_QOS)
+        node.create_timer(1.0 / p["tf_rate_hz"], self._tick, callback_group=MutuallyExclusiveCallbackGroup())
+
+    def _tick(self) -> None:
+        try:
+            if not self.reader.connected:
+                if time.monotonic() < self._next_connect:
+                    return
+                self._next_connect = time.monotonic() + self.RECONNECT_S
+                self.reader.connect(receive_only=True)
+            pose, controller_s = self.reader.tcp_pose_stamped()
+        except URError as err:
+            self.reader.kill()
+            self.node.get_logger().warning(f"/tf: no arm pose from {self.p['robot_host']}: {err}",
+                                           throttle_duration_sec=10.0)
+            return
+        stamp = stamp_time(self.clock.stamp_ns(controller_s, self.node.get_clock().now().nanoseconds))
+        base_T_tool0 = from_pose_vector(pose) @ self.tcp_T_tool0
+        self.publisher.publish(TFMessage(transforms=[transform_stamped(base_T_tool0, self.p["base_frame"],
+                                                                       self.p["tool_frame"], stamp)]))
+
+    def close(self) -> None:
+        """The reader's link closed."""
+        self.reader.close()
 
 
 class TriggerService:

@@ -147,7 +147,7 @@ class CycleSettings:
         return Motion(self.speed, self.acceleration, self.move_timeout_margin_s)
 
 
-def _ignore(_: object) -> None:
+def _ignore(*_: object) -> None:
     return None
 
 
@@ -158,7 +158,7 @@ class CycleEvents:
     step: Callable[[str], None] = _ignore
     warning: Callable[[str], None] = _ignore
     error: Callable[[str], None] = _ignore
-    face: Callable[[np.ndarray], None] = _ignore
+    face: Callable[[np.ndarray, dict], None] = _ignore  # base_T_face, the locator's answer
 
 
 @dataclass
@@ -414,7 +414,7 @@ class PickCycle:
                 raise MeasurementRefused("measure", f"measurement refused: {result.get('error', 'no reason given')}")
             camera_T_face = face_transform(np.array(result["position"]), np.array(result["normal"]))
             base_T_face = face_in_base(base_T_tcp, self.tcp_T_camera, camera_T_face)
-            self.events.face(base_T_face)
+            self.events.face(base_T_face, result)
             return base_T_face, result
         finally:
             self._laser(False)

@@ -107,6 +107,8 @@ def _worker(conn: Connection) -> None:  # pragma: no cover - runs in the child p
                 result = _state(rx, ctl)
             elif name == "tcp_pose":
                 result = list(rx.getActualTCPPose())
+            elif name == "tcp_pose_stamped":
+                result = (list(rx.getActualTCPPose()), float(rx.getTimestamp()))
             elif name == "dashboard":
                 result = getattr(dash, args[0])(*args[1:])
             elif name == "io":
@@ -333,6 +335,11 @@ class URClient:
     def tcp_pose(self) -> list[float]:
         """The actual TCP pose vector in base (works with ``receive_only``)."""
         return self._request("tcp_pose", (), self.timeout)
+
+    def tcp_pose_stamped(self) -> tuple[list[float], float]:
+        """The actual TCP pose vector in base and the controller's time of it (s since it started)."""
+        pose, stamp = self._request("tcp_pose_stamped", (), self.timeout)
+        return pose, stamp
 
     def dashboard(self, method: str, *args: Any, timeout: float | None = None) -> Any:
         """A DashboardClient call (e.g. 'powerOn', 'brakeRelease', 'unlockProtectiveStop', 'robotmode')."""

@@ -1,0 +1,32 @@
+"""ControllerClock: the controller's times on the ROS clock, against a simulated link with known latency."""
+
+import numpy as np
+
+from cyl_locator.robot.controller_clock import ControllerClock
+
+EPOCH_NS = 1_798_000_000_000_000_000  # the ROS clock (system time) in ns
+
+
+def test_stamps_are_the_sampling_times_up_to_the_least_latency():
+    rng = np.random.default_rng(3)
+    clock = ControllerClock()
+    errors = []
+    for k in range(500):  # 50 Hz for 10 s; latency 2 to 9 ms, 2 ms every 0.1 s
+        sampled_s = 123.456 + 0.02 * k  # the controller's time of the state read
+        latency_ns = 2_000_000 if k % 5 == 0 else int(rng.uniform(2e6, 9e6))
+        arrived = EPOCH_NS + round(sampled_s * 1e9) + latency_ns
+        stamp = clock.stamp_ns(sampled_s, arrived)
+        errors.append(stamp - (EPOCH_NS + round(sampled_s * 1e9)))  # against the true sampling time
+    assert errors == [2_000_000] * 500  # from the first least-latency read on: the offset + 2 ms exactly
+    assert all(0 < e <= 9_000_000 for e in errors)
+
+
+def test_a_clock_falling_behind_is_followed_and_a_restart_starts_afresh():
+    clock = ControllerClock(window_s=0.2)
+    lags = []
+    for k in range(1000):  # a simulator's clock running at 90 % of real time
+        arrived = EPOCH_NS + k * 20_000_000
+        lags.append(arrived - clock.stamp_ns(0.9 * 0.02 * k, arrived))
+    assert max(lags) <= 20_000_000  # at most a window's worth (0.2 s) of the 10 % shortfall
+    arrived = EPOCH_NS + 1000 * 20_000_000
+    assert clock.stamp_ns(0.5, arrived) == arrived  # restarted: 0.5 s of controller time, read now
