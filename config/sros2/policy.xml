@@ -36,7 +36,10 @@ edit them if your cell remaps. -->
             <topic>left/camera_info</topic>
             <topic>right/image_raw</topic>
             <topic>right/camera_info</topic>
+            <topic>left/image_raw/compressed</topic>
+            <topic>right/image_raw/compressed</topic>
             <topic>~/ground_truth</topic>
+            <topic>/tf_static</topic>
             <topic>/diagnostics</topic>
           </topics>
           <services reply="ALLOW">
@@ -73,12 +76,15 @@ edit them if your cell remaps. -->
             <topic>left/camera_info</topic>
             <topic>right/image_raw</topic>
             <topic>right/camera_info</topic>
+            <topic>left/image_raw/compressed</topic>
+            <topic>right/image_raw/compressed</topic>
           </topics>
           <topics publish="ALLOW">
             <topic>~/pose</topic>
             <topic>~/result</topic>
             <topic>~/measurement</topic>
             <topic>~/debug_image</topic>
+            <topic>~/debug_image/compressed</topic>
             <topic>~/markers</topic>
             <topic>/diagnostics</topic>
           </topics>
@@ -121,6 +127,8 @@ edit them if your cell remaps. -->
             <topic>left/camera_info</topic>
             <topic>right/image_raw</topic>
             <topic>right/camera_info</topic>
+            <topic>left/image_raw/compressed</topic>
+            <topic>right/image_raw/compressed</topic>
             <topic>points</topic>
           </topics>
           <topics publish="ALLOW">
@@ -163,7 +171,10 @@ edit them if your cell remaps. -->
           </services>
           <topics publish="ALLOW">
             <topic>~/object_pose</topic>
+            <topic>~/face_in_base</topic>
             <topic>~/state</topic>
+            <topic>/tf</topic>
+            <topic>/tf_static</topic>
             <topic>/diagnostics</topic>
           </topics>
           <!-- the arm moves only on these, and only for the cell controller (below) -->
@@ -222,6 +233,9 @@ edit them if your cell remaps. -->
           <topics subscribe="ALLOW">
             <topic>/grasp/state</topic>
             <topic>/grasp/object_pose</topic>
+            <topic>/grasp/face_in_base</topic>
+            <topic>/tf</topic>
+            <topic>/tf_static</topic>
             <topic>/diagnostics</topic>
           </topics>
         </profile>
