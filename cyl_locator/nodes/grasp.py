@@ -352,7 +352,7 @@ class ArmTransforms:
     RECONNECT_S = 2.0
 
     def __init__(self, node: Node, arm: Arm, p: dict) -> None:
-        self.node, self.arm, self.p = node, arm, p
+        self.node, self.p = node, p
         self.reader = URClient(p["robot_host"], timeout=1.0, upper_range_registers=p["rtde_upper_range_registers"])
         self.clock = ControllerClock()
         self.tcp_T_tool0 = np.linalg.inv(arm.tool0_T_tcp)
