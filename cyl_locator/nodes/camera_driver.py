@@ -15,13 +15,14 @@ import time
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from cyl_locator.capture.sources import SOURCES, open_source, source_parameters
+from cyl_locator.nodes.callbacks import skip_if_running
 from cyl_locator.nodes.image_encoding import array_to_compressed, array_to_image
 from cyl_locator.nodes.messages import (
     camera_info,
@@ -90,8 +91,10 @@ class CameraDriver(Node):
         self._tf_static = publish_static(self, [transform_stamped(
             right_in_left(self.rig), self.frames["left"], self.frames["right"], self.get_clock().now().to_msg())]) \
             if self.p["publish_tf"] else None
-        self.create_service(Trigger, "~/capture", self._on_capture, callback_group=MutuallyExclusiveCallbackGroup())
-        self._timer_group = MutuallyExclusiveCallbackGroup()
+        # captures queue on _capture_lock; a free-run tick due while a capture runs is skipped (nodes/callbacks.py)
+        self.create_service(Trigger, "~/capture", self._on_capture, callback_group=ReentrantCallbackGroup())
+        self._timer_group = ReentrantCallbackGroup()
+        self._on_tick = skip_if_running(self._on_timer)
         self._timer = None
         self._set_timer(self.p["trigger"], self.p["rate_hz"])
         self.get_logger().info(f"camera_driver ready: source={self.p['source']}, trigger={self.p['trigger']}, "
@@ -112,7 +115,7 @@ class CameraDriver(Node):
             self._timer = None
         if trigger == "free_run":  # a paced source (a bag at its recorded timing) waits in capture() itself
             period = PACED_PERIOD_S if self._source.paced else 1.0 / rate_hz
-            self._timer = self.create_timer(period, self._on_timer, callback_group=self._timer_group)
+            self._timer = self.create_timer(period, self._on_tick, callback_group=self._timer_group)
 
     def _on_timer(self) -> None:
         if self._source.paced and not self.captured and not self._subscribers_ready():

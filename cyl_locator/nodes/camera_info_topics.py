@@ -11,7 +11,7 @@ found its own). A driver whose infos do not carry their images' stamps gets the 
 import threading
 from collections import OrderedDict
 
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import CameraInfo
@@ -34,7 +34,7 @@ class CameraInfoRig:
         self._infos: dict[str, OrderedDict[int, CameraInfo]] = {"left": OrderedDict(), "right": OrderedDict()}
         self._arrived = threading.Condition()
         self._stamped = False  # the last pair found infos with its own stamp: the next one waits for its own
-        group = MutuallyExclusiveCallbackGroup()
+        group = ReentrantCallbackGroup()  # _on_info holds its own lock (see nodes/callbacks.py)
         for side in ("left", "right"):
             node.create_subscription(CameraInfo, f"{side}/camera_info", lambda msg, s=side: self._on_info(s, msg),
                                      qos, callback_group=group)

@@ -31,7 +31,7 @@ from builtin_interfaces.msg import Time
 from cyl_locator_interfaces.srv import Pick, Recover
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.client import Client
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -40,6 +40,7 @@ from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 
 from cyl_locator.calibration.handeye_file import load_handeye, tcp_mismatch
+from cyl_locator.nodes.callbacks import skip_if_running
 from cyl_locator.nodes.measuring_node import publish_status
 from cyl_locator.nodes.messages import face_pose, stamp_time
 from cyl_locator.nodes.parameters import declare, log_parameters
@@ -223,7 +224,7 @@ class Grasp(Node):
         self.cycle = PickCycle(supervisor,
                                load_rig_from(self.p, warn), tcp_T_camera, self.laser, measure, recognize,
                                CycleEvents(step=self._step, warning=log.warning, error=log.error, face=self._face))
-        group = MutuallyExclusiveCallbackGroup()  # one cycle at a time
+        group = ReentrantCallbackGroup()  # one cycle at a time all the same: _run refuses while one runs
         for name, answer in (("~/pick", self._pick_answer), ("~/measure_in_base",
                                                                   lambda: self._run(self.cycle.measure_in_base)),
                              ("~/recover", lambda: self._run(self.cycle.recover))):
@@ -233,9 +234,9 @@ class Grasp(Node):
                             callback_group=group)
         self.create_service(Recover, "~/recover_arm", lambda rq, rs: recover_response(
             self._run(lambda s: self.cycle.recover(s, power_on=rq.power_on)), rs), callback_group=group)
-        self.create_timer(1.0, self._diagnostics, callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_timer(1.0, skip_if_running(self._diagnostics), callback_group=ReentrantCallbackGroup())
         if self.laser is not None:
-            self.create_timer(0.5, self._laser_watch, callback_group=MutuallyExclusiveCallbackGroup())
+            self.create_timer(0.5, skip_if_running(self._laser_watch), callback_group=ReentrantCallbackGroup())
         handeye = "".join(f", {k}: {value_text(v)}" for k, v in handeye_meta.items())
         self.get_logger().info(f"grasp ready: robot {self.p['robot_host']}, hand-eye {handeye_path}{handeye}, "
                                f"laser {self.p['laser_port'] or 'none'}, grip sensor {self._grip_sensor_text()}, "
@@ -358,7 +359,7 @@ class ArmTransforms:
         self.tcp_T_tool0 = np.linalg.inv(arm.tool0_T_tcp)
         self._next_connect = 0.0
         self.publisher = node.create_publisher(TFMessage, "/tf", DYNAMIC_QOS)
-        node.create_timer(1.0 / p["tf_rate_hz"], self._tick, callback_group=MutuallyExclusiveCallbackGroup())
+        node.create_timer(1.0 / p["tf_rate_hz"], skip_if_running(self._tick), callback_group=ReentrantCallbackGroup())
 
     def _tick(self) -> None:
         try:

@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from std_msgs.msg import Header
@@ -24,6 +24,7 @@ from std_srvs.srv import Trigger
 from cyl_locator.calibration import CalibrationError, StereoRig
 from cyl_locator.capture.image_messages import EncodingError, is_lossy, to_bgr_or_mono
 from cyl_locator.capture.stereo_sync import Frame
+from cyl_locator.nodes.callbacks import skip_if_running
 from cyl_locator.nodes.camera_info_topics import CameraInfoRig
 from cyl_locator.nodes.pair_worker import PairWorker, image_qos
 from cyl_locator.nodes.parameters import declare, log_parameters
@@ -80,8 +81,9 @@ class MeasuringNode(Node):
         Called once the node can answer, so that a discovered service is a ready one.
         """
         self.serve(Trigger, service, self._trigger_reply)
-        self._diagnostics_timer = self.create_timer(self.p["diagnostics_period_s"], self._publish_diagnostics,
-                                                    callback_group=MutuallyExclusiveCallbackGroup())
+        self._diagnostics_timer = self.create_timer(self.p["diagnostics_period_s"],
+                                                    skip_if_running(self._publish_diagnostics),
+                                                    callback_group=ReentrantCallbackGroup())
         if pairs:
             self.pairs = PairWorker(self, self.p, self._on_pair, lambda: self.p["mode"] == "continuous",
                                     self.get_name())

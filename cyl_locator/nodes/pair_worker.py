@@ -13,7 +13,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSPolicyKind, QoSProfile, qos_profile_sensor_data
@@ -151,7 +151,8 @@ class PairWorker:
         self._running = True
         qos = image_qos(p)
         events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
-        images = MutuallyExclusiveCallbackGroup()
+        images = ReentrantCallbackGroup()  # both sides at once; the pairer has its lock (see nodes/callbacks.py)
+        self._pairing = threading.Lock()
         msg_type, topic = TRANSPORTS[p["image_transport"]]
         for side in ("left", "right"):
             node.create_subscription(msg_type, f"{side}/{topic}", lambda msg, s=side: self._on_image(s, msg), qos,
@@ -169,11 +170,13 @@ class PairWorker:
             f"({event.total_count} so far); set image_qos to match the camera driver (sensor_data = best effort)")
 
     def _on_image(self, side: str, msg: Image | CompressedImage) -> None:
-        self.received[side] += 1
-        self.last_image_s = time.monotonic()
-        # on demand a pair is fresh by its capture, so the driver's clock need not agree with this one
-        self.pairer.max_age_ns = (round(self.p["max_frame_age_s"] * 1e9) or None) if self._continuous() else None
-        pair = self.pairer.add(side, Frame(stamp_ns(msg.header.stamp), time.time_ns(), msg))
+        arrived_ns = time.time_ns()
+        with self._pairing:
+            self.received[side] += 1
+            self.last_image_s = time.monotonic()
+            # on demand a pair is fresh by its capture, so the driver's clock need not agree with this one
+            self.pairer.max_age_ns = (round(self.p["max_frame_age_s"] * 1e9) or None) if self._continuous() else None
+            pair = self.pairer.add(side, Frame(stamp_ns(msg.header.stamp), arrived_ns, msg))
         if pair is None:
             return
         entry = (*pair, time.monotonic_ns())
@@ -263,6 +266,10 @@ class PairWorker:
         return "", captured_stamp(answer.message)
 
     def _no_result_reason(self, timeout_s: float, waiter: Waiter) -> str:
+        with self._pairing:
+            return self._pairing_problem(timeout_s, waiter)
+
+    def _pairing_problem(self, timeout_s: float, waiter: Waiter) -> str:
         waiting = self.pairer.waiting()
         if not any(self.received.values()):
             return f"no images received within {timeout_s} s (is the camera driver running in this namespace?)"

@@ -10,11 +10,19 @@ import re
 import signal
 import sys
 import threading
+import time
 import warnings
+import weakref
 from collections.abc import Callable, Sequence
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import (
+    ConditionReachedException,
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    ShutdownException,
+    TimeoutException,
+)
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -26,6 +34,38 @@ from cyl_locator.paths import config_file
 
 RCLError = rclpy_implementation.RCLError
 STARTUP_ERRORS = (CalibrationError, ParameterError, OSError, ValueError)
+QUEUED_WAIT_S = 0.0005  # the spin loop's pause while a submitted callback waits for a thread
+
+
+class PoolExecutor(MultiThreadedExecutor):
+    """rclpy's MultiThreadedExecutor without its busy loop.
+
+    rclpy yields a task it has submitted to its thread pool again on every pass until a thread starts it,
+    and submits it again: while the pool's threads wait for the GIL (a pipeline running beside them) the
+    spin loop ran 4000-5000 passes a second on it and took half a core from the pipeline. Here a task is
+    submitted once, and a pass that finds it still queued pauses briefly instead.
+    """
+
+    def __init__(self, num_threads: int) -> None:
+        super().__init__(num_threads=num_threads)
+        self._submitted: weakref.WeakSet = weakref.WeakSet()
+
+    def _spin_once_impl(self, timeout_sec: float | None = None,
+                        wait_condition: Callable[[], bool] = lambda: False) -> None:
+        try:
+            handler, _, _ = self.wait_for_ready_callbacks(timeout_sec, None, wait_condition)
+        except (ExternalShutdownException, ShutdownException, TimeoutException, ConditionReachedException):
+            return
+        if handler in self._submitted:  # queued, not started yet: let a pool thread take the GIL
+            time.sleep(QUEUED_WAIT_S)
+            return
+        self._submitted.add(handler)
+        self._executor.submit(handler)
+        self._futures.append(handler)
+        for future in self._futures[:]:
+            if future.done():
+                self._futures.remove(future)
+                future.result()  # raise any exceptions
 
 
 def usage(executable: str, doc: str, table: Sequence[Param]) -> str:
@@ -83,7 +123,7 @@ def run(factory: Callable[[], Node], executable: str, doc: str, table: Sequence[
             print(f"[FATAL] cannot start: {err}", file=sys.stderr, flush=True)
             return 2
         _warnings_to_debug_log(node)
-        executor = MultiThreadedExecutor(num_threads=threads)
+        executor = PoolExecutor(num_threads=threads)
         executor.add_node(node)
         gc.freeze()  # start-up objects (imports, rclpy, OpenCV) leave the collector's work: shorter pauses
         while not stop.is_set() and rclpy.ok():
