@@ -78,7 +78,10 @@ def test_the_camera_drivers_png_images_give_the_raw_images_answer(scene, sim_con
     locator = spawn("locator", "/pngd", "image_transport:=compressed", "mode:=on_demand", log=tmp_path / "locator.log")
     client = Client("png_driver_client")
     try:
-        compressed = client.subscribe(CompressedImage, "/pngd/right/image_raw/compressed", qos_profile_sensor_data)
+        compressed = []
+        subscription = client.node.create_subscription(CompressedImage, "/pngd/right/image_raw/compressed",
+                                                       compressed.append, qos_profile_sensor_data)
+        client.spin_until(subscription.get_publisher_count, 30.0, "the driver's compressed images")
         response = client.call(Trigger, "/pngd/locator/measure", Trigger.Request(), timeout=40.0)
         reply = json.loads(response.message)
         raw = locate(sim_config.rig, left, right, LocatorConfig())

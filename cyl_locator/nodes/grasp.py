@@ -367,7 +367,9 @@ class ArmTransforms:
                 if time.monotonic() < self._next_connect:
                     return
                 self._next_connect = time.monotonic() + self.RECONNECT_S
-                self.reader.connect(receive_only=True)
+                # only what /tf needs, at its rate: the controller is not asked for 500 Hz of every field
+                self.reader.connect(receive_only=True, frequency=min(max(self.p["tf_rate_hz"], 1.0), 500.0),
+                                    fields=("timestamp", "actual_TCP_pose"))
             pose, controller_s = self.reader.tcp_pose_stamped()
         except URError as err:
             self.reader.kill()

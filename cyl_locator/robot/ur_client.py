@@ -86,11 +86,12 @@ def _worker(conn: Connection) -> None:  # pragma: no cover - runs in the child p
             return
         try:
             if name == "connect":
-                host, receive_only, upper = args
+                host, receive_only, upper, frequency, fields = args
                 if not receive_only:
                     dash = dashboard_client.DashboardClient(host)
                     dash.connect()
-                rx = rtde_receive.RTDEReceiveInterface(host, use_upper_range_registers=upper)
+                rx = rtde_receive.RTDEReceiveInterface(host, frequency, list(fields),
+                                                       use_upper_range_registers=upper)
                 if not rx.isConnected():
                     raise ConnectionError(f"RTDE receive interface got no data from {host}")
                 if not receive_only:
@@ -175,15 +176,18 @@ class URClient:
         """Whether a worker is up (not whether the robot answers)."""
         return self._proc is not None and self._proc.is_alive()
 
-    def connect(self, control: bool = True, receive_only: bool = False) -> None:
+    def connect(self, control: bool = True, receive_only: bool = False, frequency: float = -1.0,
+                fields: tuple[str, ...] = ()) -> None:
         """Start a fresh worker and connect dashboard, receive, IO (and control) to the robot.
 
-        ``receive_only`` connects only the receive interface (a reader of the arm's state).
+        ``receive_only`` connects only the receive interface (a reader of the arm's state), with ``fields``
+        (RTDE output names; empty: all ur_rtde reads) at ``frequency`` (Hz; -1: the robot's maximum).
         """
         with self._lock:
-            self._connect(control, receive_only)
+            self._connect(control, receive_only, frequency, fields)
 
-    def _connect(self, control: bool, receive_only: bool) -> None:
+    def _connect(self, control: bool, receive_only: bool, frequency: float = -1.0,
+                 fields: tuple[str, ...] = ()) -> None:
         self.kill()
         self._last_fault = ""
         ctx = mp.get_context("spawn")
@@ -192,7 +196,8 @@ class URClient:
         self._proc.start()
         child.close()
         self._conn = parent
-        self._request("connect", (self.host, receive_only, self.upper_range_registers), self.connect_timeout)
+        self._request("connect", (self.host, receive_only, self.upper_range_registers, frequency, fields),
+                      self.connect_timeout)
         if control and not receive_only:
             self.start_control()
 
