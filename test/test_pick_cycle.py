@@ -17,7 +17,7 @@ import yaml
 from cyl_locator.calibration import load_rig
 from cyl_locator.calibration.handeye_file import load_handeye
 from cyl_locator.paths import config_file
-from cyl_locator.robot.arm_supervisor import ArmSupervisor, CycleError, MotionRefused
+from cyl_locator.robot.arm_supervisor import AT_REST_M, ArmSupervisor, CycleError, MotionRefused
 from cyl_locator.robot.laser import LaserError
 from cyl_locator.robot.pick_cycle import CycleEvents, CycleSettings, GraspMissed, PickCycle, ServiceError
 from cyl_locator.robot.poses import face_transform, from_pose_vector, inverse, to_pose_vector
@@ -80,7 +80,7 @@ class StandInRobot:
                           emergency_stopped=self.emergency_stopped, runtime_state=2, digital_out=list(self.digital_out),
                           digital_in_bits=self.holding << 16 | self.holding << 3,  # tool input 0, standard 3
                           standard_analog_in=[5.0 if self.holding else 2.5, 0.0],
-                          program_running=self.program_running, steady=True, link_ok=True,
+                          program_running=self.program_running, link_ok=True,
                           timestamp=self.controller_time())
 
     def tool_analog_in(self) -> list[float]:
@@ -404,6 +404,7 @@ class LaggingRobot(StandInRobot):
 def test_a_move_is_done_when_the_state_reports_the_target_within_half_a_second(lag, short, missed_mm):
     arm = Arm(tool0_T_tcp=from_pose_vector(defaults().tcp))
     robot, now = LaggingRobot(arm, lag, short), [0.0]
+    robot.controller_time = lambda: now[0]
     robot.connect()
     robot.start_control()
     supervisor = ArmSupervisor(robot, arm, sleep=lambda s: now.__setitem__(0, now[0] + s), clock=lambda: now[0])
@@ -417,6 +418,54 @@ def test_a_move_is_done_when_the_state_reports_the_target_within_half_a_second(l
         with pytest.raises(CycleError, match=re.escape(words)):
             supervisor.move("approach", target, motion)
         assert now[0] > 0.5  # it waited for the state to catch up
+
+
+class SettlingRobot(StandInRobot):
+    """Its state link shows the arm still moving for ``reads`` reads after the move reports done: ``offset(k)``
+    metres along base x from where it ends, at read k, on a controller clock ``now``."""
+
+    def __init__(self, arm: Arm, now: list[float], reads: int, offset) -> None:
+        super().__init__(arm)
+        self.controller_time = lambda: now[0]
+        self.reads, self.offset, self.read = reads, offset, None
+
+    def control(self, method: str, *args):
+        if method == "moveL":
+            self.read = 0
+        return super().control(method, *args)
+
+    def state(self) -> RobotState:
+        state = super().state()
+        if self.read is not None and self.read < self.reads:
+            moving = from_pose_vector(state.tcp_pose)
+            moving[0, 3] += self.offset(self.read)
+            self.read += 1
+            return replace(state, tcp_pose=to_pose_vector(moving).tolist())
+        return state
+
+
+@pytest.mark.parametrize(("reads", "offset", "at_rest"), [
+    (0, None, True),
+    (8, lambda k: -0.001 * 0.5 ** k, True),  # the last millimetre of the braking
+    (10**6, lambda k: 0.0005 * (-1) ** k, False)])  # a half-millimetre swing that never stops
+def test_a_move_is_done_when_the_arm_is_at_rest_not_only_near_the_target(reads, offset, at_rest):
+    """A measurement right after a move must see the arm still: the pick cycle refuses one that moved 0.2 mm."""
+    arm = Arm(tool0_T_tcp=from_pose_vector(defaults().tcp))
+    now = [0.0]
+    robot = SettlingRobot(arm, now, reads, offset)
+    robot.connect()
+    robot.start_control()
+    supervisor = ArmSupervisor(robot, arm, sleep=lambda s: now.__setitem__(0, now[0] + s), clock=lambda: now[0])
+    target = from_pose_vector(robot.state().tcp_pose)
+    target[0, 3] += 0.01
+    if not at_rest:
+        with pytest.raises(CycleError, match="approach: the arm did not come to rest at the target"):
+            supervisor.move("approach", target, defaults().motion())
+        assert now[0] > 0.5
+        return
+    supervisor.move("approach", target, defaults().motion())
+    if reads:  # what is left to move after the last read the move saw: far below the cycle's 0.2 mm
+        assert abs(offset(robot.read - 1)) < 2 * AT_REST_M < 0.2e-3 / 4
 
 
 class SlowRobot(StandInRobot):

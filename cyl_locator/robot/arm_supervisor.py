@@ -2,7 +2,8 @@
 
 Every call reads the robot's own state back: a linear move is watched until it finished (protective or
 emergency stop, a stopped program or a missed deadline end it with a reason) and the TCP is checked to
-have arrived within 1 mm. The state and the control link are separate RTDE connections that may disagree
+have arrived within 1 mm and come to rest (a measurement made next must see the arm still). The state
+and the control link are separate RTDE connections that may disagree
 for a few packages, so an arrival or the reason a program stopped is read for up to LINK_LAG_S. A gripper
 output must be reported changed; a grip sensor (:class:`GripSensor`) is read for whether it holds a part.
 Poses are base_T_tcp transforms (base frame, metres). Any doubt is a :class:`CycleError` naming the step.
@@ -25,6 +26,7 @@ SAFETY_NORMAL = 1  # RTDE safety_mode NORMAL (2 reduced, 3 protective stop, ...)
 POLL_S = 0.02
 GRIPPER_CONFIRM_S = 2.0  # the robot must report the changed output within this time
 ARRIVAL_TOLERANCE_M = 0.001
+AT_REST_M, AT_REST_S = 2e-5, 0.01  # at rest: the TCP moved less than this over at least this controller time
 LINK_LAG_S = 0.5  # how long the state link may lag the control link (s)
 RUNNING_WITHIN_S = 15.0  # after power on and brake release
 MOVE_BACKSTOP_S = 10.0  # a move also ends at twice its time plus this much by our clock (the controller's stopped)
@@ -211,13 +213,30 @@ class ArmSupervisor:
             "the robot program stopped during the move"
 
     def _arrived(self, step: str, target: np.ndarray) -> None:
-        """Return once the reported TCP is within ARRIVAL_TOLERANCE_M of ``target``; CycleError after LINK_LAG_S."""
-        def miss(state: RobotState) -> float:
-            return float(np.linalg.norm(from_pose_vector(state.tcp_pose)[:3, 3] - target[:3, 3]))
+        """Return once the reported TCP is within ARRIVAL_TOLERANCE_M of ``target`` and at rest; else CycleError.
 
-        arrived, state = self._read_until(lambda s: miss(s) <= ARRIVAL_TOLERANCE_M, LINK_LAG_S)
+        At rest: two reads at least AT_REST_S apart by the controller's clock, less than AT_REST_M apart (a
+        lagging state link shows the last millimetre of the braking as well as the stop). Read for LINK_LAG_S.
+        """
+        def position(state: RobotState) -> np.ndarray:
+            return from_pose_vector(state.tcp_pose)[:3, 3]
+
+        def miss(state: RobotState) -> float:
+            return float(np.linalg.norm(position(state) - target[:3, 3]))
+
+        resting: list[RobotState] = []  # the first read of the arm at its present place
+
+        def at_rest(state: RobotState) -> bool:
+            if miss(state) > ARRIVAL_TOLERANCE_M:
+                return False
+            if not resting or np.linalg.norm(position(state) - position(resting[0])) > AT_REST_M:
+                resting[:] = [state]
+            return state.timestamp - resting[0].timestamp >= AT_REST_S
+
+        arrived, state = self._read_until(at_rest, LINK_LAG_S)
         if not arrived:
-            raise CycleError(step, f"the arm stopped {1000 * miss(state):.1f} mm from the target")
+            raise CycleError(step, f"the arm stopped {1000 * miss(state):.1f} mm from the target" if
+                             miss(state) > ARRIVAL_TOLERANCE_M else "the arm did not come to rest at the target")
 
     def _read_until(self, holds: Callable[[RobotState], bool], within_s: float) -> tuple[bool, RobotState]:
         """Read the robot's state until ``holds(state)`` or ``within_s`` passed: (held, the last state)."""

@@ -22,8 +22,6 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any
 
-import numpy as np
-
 from cyl_locator.robot.rtde_outputs import read_outputs
 
 DASHBOARD_PORT = 29999
@@ -53,7 +51,6 @@ class RobotState:
     digital_in_bits: int  # actual_digital_input_bits: standard 0-7, configurable 8-15, tool 16-17
     standard_analog_in: list[float]  # standard analog inputs 0 and 1 (V or mA, as each is configured)
     program_running: bool
-    steady: bool
     link_ok: bool  # every interface's socket is up (ur_rtde's own reconnects are not trusted)
     timestamp: float  # the controller's time (s since it started): how long its motions have had
 
@@ -66,7 +63,6 @@ def _state(rx: Any, ctl: Any, io_bits: int = 8) -> dict:
             "digital_in_bits": int(rx.getActualDigitalInputBits()),
             "standard_analog_in": [rx.getStandardAnalogInput0(), rx.getStandardAnalogInput1()],
             "program_running": bool(ctl.isProgramRunning()) if ctl is not None else False,
-            "steady": float(np.linalg.norm(rx.getActualTCPSpeed())) < 1e-4,
             "link_ok": bool(rx.isConnected()) and (ctl is None or bool(ctl.isConnected())),
             "timestamp": float(rx.getTimestamp())}
 
