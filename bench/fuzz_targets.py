@@ -443,6 +443,8 @@ class NodeProcess:
         extra = [*DESIGN, *(a for p in params for a in ("-p", p))]
         if node == "grasp":  # an address where no controller answers
             extra += ["-p", "robot_host:=127.0.0.254"]
+        if node == "camera_driver":  # the simulated camera (a cell's default, opencv, has no device here)
+            extra = ["-p", "source:=sim", *extra]
         self.proc = subprocess.Popen([str(BIN / node), "--ros-args", *extra], stdout=self.log,
                                      stderr=subprocess.STDOUT, env=_env())
         os.environ.update(_env())

@@ -1,7 +1,7 @@
 # camera_driver parameters (any node name matches). Units: SI; frames: the left camera optical frame.
 /**:
   ros__parameters:
-    source: sim                 # sim | files | opencv | bag
+    source: opencv              # opencv | files | bag | sim (the simulated cell: config/sim/camera_driver.yaml)
     trigger: free_run           # free_run (at rate_hz) | on_demand (~/capture only)
     rate_hz: 5.0
     max_pair_skew_s: 0.02       # a pair whose two images were exposed further apart is refused (s)

@@ -11,7 +11,8 @@ import numpy as np
 from cyl_locator.calibration.handeye_file import load_handeye, save_handeye
 from cyl_locator.paths import config_file
 from cyl_locator.robot.poses import angle_between, from_pose_vector, to_pose_vector, transform
-from cyl_locator.sim.cell import SIM_WATCHDOG_HZ, Cell
+from cyl_locator.sim.cell import Cell
+from cyl_locator.sim.cell_processes import sim_parameters
 
 BIN = Path(sys.executable).parent
 TRUE_X = from_pose_vector([-0.035, 0.075, -0.09, 0.0, 0.0, 0.0])  # camera_driver's default sim.tcp_T_camera
@@ -29,7 +30,8 @@ def test_collect_then_calibrate_recovers_the_true_hand_eye(tmp_path):
         collect = subprocess.run(
             [BIN / "cyl-calibrate", "collect", "--robot-host", "127.0.0.8", "--board-centre",
              *map(str, to_pose_vector(centre)), "--handeye-guess", str(tmp_path / "guess.yaml"), "--views", "6",
-             "--allow-motion", "--grasp-params", str(config_file("grasp.yaml")), "--watchdog-hz", str(SIM_WATCHDOG_HZ),
+             "--allow-motion", "--grasp-params", str(config_file("grasp.yaml")),
+             "--watchdog-hz", str(sim_parameters("grasp")["watchdog_hz"]),
              "--out", str(tmp_path / "views")],
             env=cell.env, capture_output=True, text=True, timeout=300)
     assert collect.stdout.strip(), collect.stderr

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from cyl_locator.parameter_files import flatten, parameter_values
 from cyl_locator.parameter_spec import Unset
 
 REPO = Path(__file__).resolve().parents[1]
@@ -17,21 +18,22 @@ import benchmark_docs  # noqa: E402
 import parameter_docs  # noqa: E402
 
 
-def flat(tree: dict, prefix: str = "") -> dict:
-    out = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            out.update(flat(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
+@pytest.mark.parametrize("node", parameter_docs.NODES)
+def test_the_shipped_yaml_sets_every_parameter_to_its_default(node):
+    shipped = flatten(yaml.safe_load((REPO / "config" / f"{node}.yaml").read_text())["/**"]["ros__parameters"])
+    defaults = {p.name: p.default for p in parameter_docs.table(node) if not isinstance(p.default, Unset)}
+    assert shipped == defaults
 
 
 @pytest.mark.parametrize("node", parameter_docs.NODES)
-def test_the_shipped_yaml_sets_every_parameter_to_its_default(node):
-    shipped = flat(yaml.safe_load((REPO / "config" / f"{node}.yaml").read_text())["/**"]["ros__parameters"])
-    defaults = {p.name: p.default for p in parameter_docs.table(node) if not isinstance(p.default, Unset)}
-    assert shipped == defaults
+def test_the_simulated_cells_yaml_sets_parameters_the_node_has_to_values_it_takes(node):
+    table = {p.name: p for p in parameter_docs.table(node)}
+    overrides = parameter_values(REPO / "config" / "sim" / f"{node}.yaml")
+    assert overrides and set(overrides) <= set(table), set(overrides) - set(table)
+    for name, value in overrides.items():
+        p = table[name]
+        assert type(value) is type(p.default) and p.problem(value) is None, (name, value)
+        assert (p.low is None or value >= p.low) and (p.high is None or value <= p.high), (name, value)
 
 
 @pytest.mark.parametrize(("tool", "kind", "names"), [

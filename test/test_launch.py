@@ -1,27 +1,34 @@
-"""The shipped launch file's nodes, started as it describes them (launch_ros is not installable here), measure.
+"""The launch files, run as ``ros2 launch`` runs them (launch and launch_ros are not installable here).
 
-The launch file is executed with stand-ins for launch / launch_ros that record what it declares: each
-node's executable, name, namespace, parameter files and condition, with every launch argument at its
-default. The nodes are then started as ``ros2 launch`` would start them (``--ros-args -r __node:=NAME
--r __ns:=NS --params-file FILE``) and the locator measures once against the simulated ground truth.
+Each launch file is executed with stand-ins for launch / launch_ros that record what it declares: its
+arguments with their defaults, and the actions its OpaqueFunction returns for given arguments (nodes with
+their executable, name, namespace and parameters; processes with their command). The actions are then
+started as ``ros2 launch`` starts them (a node: ``--ros-args -r __node:=NAME -r __ns:=NS --params-file F``
+per parameter file and a file of its own for the parameter dictionary) and must do their job: the cell
+launch measures a part, the simulated cell's picks one.
 """
 
 import json
+import os
+import subprocess
 import sys
 import types
 from pathlib import Path
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped
-from ros_processes import Client, spawn, stop
-from std_msgs.msg import String
+import yaml
+from cyl_locator_interfaces.srv import Pick
+from ros_processes import Client, stop
 from std_srvs.srv import Trigger
 
-from cyl_locator.nodes.messages import stamp_ns
+from cyl_locator.launch_plan import LaunchRefusedError
 
 REPO = Path(__file__).resolve().parents[1]
-LAUNCH = REPO / "launch" / "cyl_locator.launch.py"
+BIN = Path(sys.executable).parent
+CONFIG = REPO / "config"
+FIELD = REPO / "test" / "data" / "field" / "field_a"
+CELL_FILES = {"calibration_file": str(CONFIG / "stereo.yaml"), "handeye_file": str(CONFIG / "handeye.yaml")}
 
 
 class _Config:
@@ -34,17 +41,7 @@ class _Config:
         return context[self.name]
 
 
-class _If:
-    """IfCondition: true when the launch argument reads true or 1, in any case (launch's rule)."""
-
-    def __init__(self, config: _Config) -> None:
-        self.config = config
-
-    def evaluate(self, context: dict) -> bool:
-        return self.config.perform(context).lower() in ("true", "1")
-
-
-def _stand_ins(declared: dict, nodes: list) -> dict[str, types.ModuleType]:
+def _stand_ins(declared: dict, setups: list) -> dict[str, types.ModuleType]:
     def module(name: str, **members: object) -> types.ModuleType:
         m = types.ModuleType(name)
         m.__dict__.update(members)
@@ -54,30 +51,29 @@ def _stand_ins(declared: dict, nodes: list) -> dict[str, types.ModuleType]:
         declared[name] = default_value
         return name
 
-    def node(**kw: object) -> dict:
-        nodes.append(kw)
-        return kw
-
     return {"launch": module("launch", LaunchDescription=list),
             "launch.actions": module("launch.actions", DeclareLaunchArgument=declare,
-                                     OpaqueFunction=lambda function, args: nodes.append(
-                                         {"opaque": lambda context: function(context, *args)})),
-            "launch.conditions": module("launch.conditions", IfCondition=_If),
+                                     OpaqueFunction=lambda function: setups.append(function),  # noqa: PLW0108
+                                     ExecuteProcess=lambda **kw: {"process": kw},
+                                     Shutdown=lambda reason="": {"shutdown": reason}),
             "launch.substitutions": module("launch.substitutions", LaunchConfiguration=_Config),
-            "launch_ros": module("launch_ros"), "launch_ros.actions": module("launch_ros.actions", Node=node),
-            "ament_index_python": module("ament_index_python"),
-            "ament_index_python.packages": module("ament_index_python.packages",
-                                                  get_package_share_directory=lambda package: str(REPO))}
+            "launch_ros": module("launch_ros"), "launch_ros.actions": module("launch_ros.actions",
+                                                                            Node=lambda **kw: {"node": kw}),
+            "launch_ros.substitutions": module("launch_ros.substitutions",
+                                               ExecutableInPackage=lambda executable, package: BIN / executable)}
 
 
-def described() -> tuple[dict, list]:
-    """The launch file's arguments with their defaults, and its actions (nodes and opaque functions)."""
-    declared, nodes = {}, []
-    saved = {k: sys.modules.get(k) for k in _stand_ins({}, [])}
-    sys.modules.update(_stand_ins(declared, nodes))
+def described(launch_file: str) -> tuple[dict, object]:
+    """The launch file's arguments with their defaults, and its setup: arguments (as given) -> actions."""
+    declared, setups = {}, []
+    stand_ins = _stand_ins(declared, setups)
+    saved = {k: sys.modules.get(k) for k in [*stand_ins, "cyl_locator.launch_actions"]}
+    sys.modules.update(stand_ins)
+    sys.modules.pop("cyl_locator.launch_actions", None)  # imported anew, against the stand-ins
     try:
+        path = REPO / "launch" / launch_file
         scope: dict = {"__name__": "launch_file"}
-        exec(compile(LAUNCH.read_text(), str(LAUNCH), "exec"), scope)
+        exec(compile(path.read_text(), str(path), "exec"), scope)
         scope["generate_launch_description"]()
     finally:
         for k, v in saved.items():
@@ -85,82 +81,128 @@ def described() -> tuple[dict, list]:
                 sys.modules.pop(k, None)
             else:
                 sys.modules[k] = v
-    return declared, nodes
+    return declared, lambda **arguments: setups[0]({**declared, **arguments})
 
 
-def launched_nodes() -> list[dict]:
-    """The nodes the launch file starts with its defaults: executable, name, namespace, parameter files."""
-    declared, actions = described()
-    nodes = [a for a in actions if "opaque" not in a]
-
-    def value(v: object) -> str:
-        return declared[v.name] if isinstance(v, _Config) else v
-
-    started = []
-    for n in nodes:
-        condition = n.get("condition")
-        if condition is not None and not condition.evaluate(declared):
-            continue
-        started.append({"executable": n["executable"], "name": n["name"], "namespace": "/" + value(n["namespace"]),
-                        "params": [Path(value(f)) for f in n["parameters"]], "package": n["package"]})
-    return started
+def nodes_of(actions: list[dict]) -> dict[str, dict]:
+    return {a["node"]["name"]: a["node"] for a in actions if "node" in a}
 
 
-def test_the_launch_file_starts_the_three_nodes_with_the_shipped_parameter_files():
-    nodes = launched_nodes()
-    assert [(n["executable"], n["name"], n["namespace"]) for n in nodes] == [
-        ("camera_driver", "camera_driver", "/stereo"), ("locator", "locator", "/stereo"),
-        ("recognizer", "recognizer", "/stereo")]
-    assert {n["package"] for n in nodes} == {"cyl_locator"}
-    assert [f.name for n in nodes for f in n["params"]] == ["camera_driver.yaml", "locator.yaml", "recognizer.yaml"]
-    assert all(f.is_file() and f.parent == REPO / "config" for n in nodes for f in n["params"])
-
-
-def test_a_missing_parameter_file_stops_the_launch_before_any_node_starts(tmp_path):
-    declared, actions = described()
-    assert "opaque" in actions[0], "the check comes before every node"
-    check = actions[0]["opaque"]
-    assert check(declared) == []
-    for name in ("driver_params", "locator_params", "recognizer_params"):
-        with pytest.raises(RuntimeError, match=f"{name}:=.*no such parameter file"):
-            check({**declared, name: str(tmp_path / "mistyped.yaml")})
-    assert check({**declared, "recognizer": "false", "recognizer_params": str(tmp_path / "x.yaml")}) == []
-    with pytest.raises(RuntimeError, match="recognizer_params"):  # launch starts it on "1" too
-        check({**declared, "recognizer": "1", "recognizer_params": str(tmp_path / "x.yaml")})
-
-
-@pytest.fixture(scope="module")
-def launched(tmp_path_factory):
-    logs = tmp_path_factory.mktemp("launch")
+def start(actions: list[dict], logs: Path) -> list[subprocess.Popen]:
+    """Start the actions as ros2 launch does, in order; their output in ``logs``/<name>.log."""
     procs = []
-    for n in launched_nodes():
-        assert len(n["params"]) == 1
-        procs.append(spawn(n["executable"], n["namespace"], log=logs / f"{n['name']}.log",
-                           params_file=n["params"][0], name=n["name"]))
-    client = Client("launch_test_client")
-    yield client, procs, logs
-    client.close()
-    for proc in procs:
-        stop(proc)
+    for action in actions:
+        if "process" in action:
+            kw = action["process"]
+            command, name = [str(c) for c in kw["cmd"]], kw["name"]
+        else:
+            kw = action["node"]
+            name = kw["name"]
+            command = [str(BIN / kw["executable"]), "--ros-args", *kw["ros_arguments"], "-r", f"__node:={name}",
+                       "-r", f"__ns:={kw['namespace']}"]
+            for k, parameters in enumerate(kw["parameters"]):
+                path = parameters
+                if isinstance(parameters, dict):  # launch_ros writes a dictionary to a file of its own
+                    path = logs / f"{name}_{k}.yaml"
+                    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": parameters}}))
+                command += ["--params-file", str(path)]
+        with (logs / f"{name}.log").open("w") as log:
+            procs.append(subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ)))
+    return procs
 
 
-def test_the_launched_nodes_measure_the_part_and_the_recognizer_answers(launched):
-    client, procs, logs = launched
-    truth = client.subscribe(PoseStamped, "/stereo/camera_driver/ground_truth")
-    results = client.subscribe(String, "/stereo/locator/result")
-    # the driver renders its first scene (seconds) and the locator starts: wait until pairs flow
-    client.spin_until(lambda: results, 120.0, "a first result on /stereo/locator/result")
-    response = client.call(Trigger, "/stereo/locator/measure", Trigger.Request(), timeout=60.0)
-    reply = json.loads(response.message)
-    assert response.success and reply["ok"], reply
-    ns = reply["stamp"]["sec"] * 1_000_000_000 + reply["stamp"]["nanosec"]
-    client.spin_until(lambda: any(stamp_ns(t.header.stamp) == ns for t in truth), 10.0, "the pair's ground truth")
-    true = next(t for t in truth if stamp_ns(t.header.stamp) == ns).pose.position
-    assert np.linalg.norm(np.array(reply["position"]) - [true.x, true.y, true.z]) < 5e-4
-    answer = json.loads(client.call(Trigger, "/stereo/recognizer/recognize", Trigger.Request(), timeout=90.0).message)
-    assert answer["ok"] and answer["objects"][0]["part"] == "unwinding_disk", answer  # the scene's default part
-    ns = answer["stamp"]["sec"] * 1_000_000_000 + answer["stamp"]["nanosec"]
-    client.spin_until(lambda: any(stamp_ns(t.header.stamp) == ns for t in truth), 10.0, "the pair's ground truth")
-    true = next(t for t in truth if stamp_ns(t.header.stamp) == ns).pose.position
-    assert np.linalg.norm(np.array(answer["objects"][0]["position"]) - [true.x, true.y, true.z]) < 0.01
-    assert all(p.poll() is None for p in procs), [(logs / f).read_text()[-2000:] for f in ("locator.log",)]
+def test_the_cell_launch_refuses_to_start_without_calibration_files():
+    _, actions = described("cyl_locator.launch.py")
+    with pytest.raises(LaunchRefusedError) as refused:
+        actions()
+    reasons = str(refused.value)
+    assert reasons.startswith("nothing started: ")
+    for node in ("camera_driver", "locator", "recognizer", "grasp"):
+        assert f"{node}: no stereo calibration: give calibration_file:=" in reasons
+    assert "grasp: no hand-eye: give handeye_file:=" in reasons
+
+
+def test_the_cell_launch_starts_the_four_nodes_on_the_cells_files_the_arm_still():
+    _, actions = described("cyl_locator.launch.py")
+    nodes = nodes_of(actions(**CELL_FILES))
+    assert list(nodes) == ["camera_driver", "locator", "recognizer", "grasp"]
+    assert [(n["executable"], n["namespace"]) for n in nodes.values()] == [
+        ("camera_driver", "/stereo"), ("locator", "/stereo"), ("recognizer", "/stereo"), ("grasp", "/")]
+    assert all(n["package"] == "cyl_locator" for n in nodes.values())
+    for name, node in nodes.items():
+        assert node["parameters"][0] == str(CONFIG / f"{name}.yaml")
+        assert node["parameters"][1]["calibration_file"] == CELL_FILES["calibration_file"]
+    assert nodes["grasp"]["parameters"][1] == {**CELL_FILES, "motion_enabled": False}
+    assert nodes_of(actions(**CELL_FILES, motion_enabled="True"))["grasp"]["parameters"][1]["motion_enabled"] is True
+    assert all(n["ros_arguments"] == [] for n in nodes.values())
+    secured = nodes_of(actions(**CELL_FILES, enclaves="true"))  # doc/security.md's enclaves, one per node
+    assert {n["ros_arguments"][1] for n in secured.values()} == {f"/cyl_locator/{name}" for name in nodes}
+    # another stereo driver's images and camera_info: no driver, and the rig from the topics
+    nodes = nodes_of(actions(camera_driver="false", calibration_source="topics", grasp="0", recognizer="false"))
+    assert list(nodes) == ["locator"] and nodes["locator"]["parameters"][1] == {"calibration_source": "topics"}
+
+
+@pytest.mark.parametrize(("arguments", "words"), [
+    ({"locator_params": "/nonexistent/locator.yaml"}, "locator_params:=/nonexistent/locator.yaml: No such file"),
+    ({"handeye_file": "/nonexistent/handeye.yaml"}, "grasp: handeye_file /nonexistent/handeye.yaml: no such file"),
+    ({"driver_params": str(CONFIG / "sim" / "camera_driver.yaml")}, "camera_driver: source: sim in"),
+    ({"grasp_params": str(CONFIG / "sim" / "grasp.yaml")}, "grasp: use_design_calibration is true in"),
+    ({"recognizer_params": str(CONFIG / "stereo.yaml")}, "not a ROS parameter file"),
+    ({"motion_enabled": "yes"}, "motion_enabled:=yes: give true or false"),
+    ({"calibration_source": "camera"}, "calibration_source:=camera: give file or topics"),
+])
+def test_the_cell_launch_refuses_what_a_cell_must_not_run_on(arguments, words):
+    _, actions = described("cyl_locator.launch.py")
+    with pytest.raises(LaunchRefusedError, match="^.*" + words.replace("(", r"\(").replace(".", r"\.")):
+        actions(**{**CELL_FILES, **arguments})
+    assert nodes_of(actions(**{**CELL_FILES, "recognizer": "false"} if "recognizer_params" in arguments
+                           else CELL_FILES))  # the same launch without that one problem starts
+
+
+def test_the_cell_launch_measures_a_recorded_part(tmp_path):
+    """The cell launch on another renderer's pair (a files source, as a cell replays what it recorded)."""
+    scene = "good_004"
+    (tmp_path / "pairs").mkdir()
+    (tmp_path / "pairs" / scene).symlink_to(FIELD / scene)
+    driver = tmp_path / "driver.yaml"
+    files = {"source": "files", "files_dir": str(tmp_path / "pairs"), "trigger": "on_demand"}
+    driver.write_text(yaml.safe_dump({"/**": {"ros__parameters": files}}))
+    locator = tmp_path / "locator.yaml"
+    locator.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"mode": "on_demand", "measure_timeout_s": 30.0}}}))
+    _, actions = described("cyl_locator.launch.py")
+    planned = actions(calibration_file=str(FIELD / "stereo.yaml"), driver_params=str(driver),
+                      locator_params=str(locator), namespace="fieldcell", recognizer="false", grasp="false")
+    procs = start(planned, tmp_path)
+    client = Client("cell_launch_client")
+    try:
+        response = client.call(Trigger, "/fieldcell/locator/measure", Trigger.Request(), timeout=90.0)
+        reply = json.loads(response.message)
+        assert response.success and reply["ok"], reply
+        truth = json.loads((FIELD / scene / "truth.json").read_text())
+        assert np.linalg.norm(np.array(reply["position"]) - truth["center"]) < 1e-3, reply
+        assert all(p.poll() is None for p in procs)
+    finally:
+        client.close()
+        for proc in procs:
+            stop(proc)
+
+
+def test_the_sim_cell_launch_and_one_service_call_pick_a_part(tmp_path):
+    declared, actions = described("sim_cell.launch.py")
+    assert declared["robot_host"] == "127.0.0.1" and declared["recognizer"] == "true"
+    planned = actions(work_dir=str(tmp_path / "cell"), robot_host="127.0.0.13", max_runtime_s="600")
+    assert [a["process"]["name"] for a in planned if "process" in a] == ["ursim", "laser"]
+    assert all(a["process"]["on_exit"] == {"shutdown": f"{a['process']['name']} ended"} for a in planned
+               if "process" in a)  # the cell ends with its simulators
+    assert list(nodes_of(planned)) == ["camera_driver", "locator", "recognizer", "grasp"]
+    procs = start(planned, tmp_path)
+    client = Client("sim_launch_client")
+    try:
+        response = client.call(Pick, "/grasp/pick_part", Pick.Request(), timeout=180.0)
+        assert response.success and not response.refused, response.reason
+        assert response.grasp_confirmed and response.part == "bobbin"
+        assert all(p.poll() is None for p in procs)
+    finally:
+        client.close()
+        for proc in reversed(procs):
+            stop(proc)

@@ -48,8 +48,8 @@ def measure(client: Client, ns: str, timeout: float = 40.0) -> tuple[bool, dict,
 def cell(tmp_path_factory):
     """Driver (sim, free run at 4 Hz) and locator (continuous) in /t1, and a client."""
     logs = tmp_path_factory.mktemp("logs")
-    driver = spawn("camera_driver", "/t1", "rate_hz:=4.0", "sim.part:=cloth_roll", log=logs / "driver.log",
-                   params_file=CONFIG / "camera_driver.yaml")
+    driver = spawn("camera_driver", "/t1", "source:=sim", "rate_hz:=4.0", "sim.part:=cloth_roll",
+                   log=logs / "driver.log", params_file=CONFIG / "camera_driver.yaml")
     locator = spawn("locator", "/t1", "measure_timeout_s:=20.0", log=logs / "locator.log",
                     params_file=CONFIG / "locator.yaml")
     client = Client("test_client")
@@ -267,7 +267,7 @@ def test_diagnostics_report_rate_success_and_skew_gap(cell):
 
 def test_locator_survives_a_driver_restart(cell):
     stop(cell["driver"])
-    cell["driver"] = spawn("camera_driver", "/t1", "rate_hz:=4.0", "sim.part:=cloth_roll",
+    cell["driver"] = spawn("camera_driver", "/t1", "source:=sim", "rate_hz:=4.0", "sim.part:=cloth_roll",
                            log=cell["logs"] / "driver2.log")
     ok, reply, _ = measure(cell["client"], "/t1")
     assert ok, reply
@@ -287,7 +287,8 @@ def test_on_demand_measure_asks_the_driver_for_a_pair(tmp_path):
         settle = time.monotonic() + 3.0
         client.spin_until(lambda: time.monotonic() > settle, 5.0, "the locator waiting for the driver")
         assert not call.done(), call.result()
-        driver = spawn("camera_driver", "/t3", "trigger:=on_demand", "sim.part:=bobbin", log=tmp_path / "driver.log")
+        driver = spawn("camera_driver", "/t3", "source:=sim", "trigger:=on_demand", "sim.part:=bobbin",
+                       log=tmp_path / "driver.log")
         client.spin_until(call.done, 60.0, "the answer of /t3/locator/measure")
         reply = json.loads(call.result().message)
         assert call.result().success, reply
@@ -390,7 +391,7 @@ def test_design_values_are_used_only_when_asked_and_then_warned(tmp_path, execut
     status, log = _start_up(tmp_path, executable, *params, "use_design_calibration:=true")
     assert status is None and " ready" in log, log
     assert "use_design_calibration: calibration_file is empty, so the design values" in log
-    status, log = _start_up(tmp_path, "camera_driver", "use_design_calibration:=false")  # source: sim needs none
+    status, log = _start_up(tmp_path, "camera_driver", "source:=sim", "use_design_calibration:=false")  # needs none
     assert status is None and " ready" in log and "design values" not in log, log
 
 
@@ -437,7 +438,8 @@ def test_files_source_replays_pairs_unchanged_then_stops(tmp_path):
 def test_simulated_stripes_follow_the_serial_laser_switch(tmp_path):
     controller = LaserControllerSim(link=tmp_path / "ttyLASER", state_file=tmp_path / "laser.json")
     laser = LaserSwitch(SerialSettings(port=controller.port))
-    driver = spawn("camera_driver", "/t7", "trigger:=on_demand", f"sim.laser_state_file:={controller.state_file}",
+    driver = spawn("camera_driver", "/t7", "source:=sim", "trigger:=on_demand",
+                   f"sim.laser_state_file:={controller.state_file}",
                    log=tmp_path / "driver.log")
     locator = spawn("locator", "/t7", "mode:=on_demand", "measure_timeout_s:=30.0", log=tmp_path / "locator.log")
     client = Client("laser_client")

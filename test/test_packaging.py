@@ -50,7 +50,10 @@ def test_colcon_installs_the_ament_package(workspace):
     for name in ("stereo.yaml", "parts.yaml", "sim.yaml", "camera_driver.yaml", "locator.yaml", "recognizer.yaml",
                  "fastdds_large_images.xml", "fastdds_localhost.xml"):
         assert (share / "cyl_locator" / "config" / name).is_file()
-    assert (share / "cyl_locator" / "launch" / "cyl_locator.launch.py").is_file()
+    for name in ("camera_driver", "locator", "recognizer", "grasp"):  # the simulated cell's overrides
+        assert (share / "cyl_locator" / "config" / "sim" / f"{name}.yaml").is_file()
+    for name in ("cyl_locator.launch.py", "sim_cell.launch.py"):
+        assert (share / "cyl_locator" / "launch" / name).is_file()
     index = share / "ament_index" / "resource_index"
     assert (index / "packages" / "cyl_locator_interfaces").is_file()
     assert (index / "rosidl_interfaces" / "cyl_locator_interfaces").read_text().split() == [
@@ -128,3 +131,57 @@ rclpy.shutdown()
 """
     result = sourced(workspace, sys.executable, "-c", code, timeout=60)
     assert result.stdout.split() == ["True", "0.0315", "probe"], result.stderr
+
+
+DOWNSTREAM_CMAKE = """cmake_minimum_required(VERSION 3.16)
+project(cell_app)
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(cyl_locator_interfaces REQUIRED)
+rosidl_generate_interfaces(${PROJECT_NAME} "msg/PickRecord.msg" DEPENDENCIES cyl_locator_interfaces)
+include("%s")  # only for the PyPI wheels' ROS of this venv (its exported include paths); an apt cell PC needs none
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()
+"""
+DOWNSTREAM_PACKAGE = """<?xml version="1.0"?>
+<package format="3">
+  <name>cell_app</name>
+  <version>0.0.1</version>
+  <description>A cell's own package whose message carries a cyl_locator measurement.</description>
+  <maintainer email="cell@example.invalid">cell</maintainer>
+  <license>Apache-2.0</license>
+  <buildtool_depend>ament_cmake</buildtool_depend>
+  <buildtool_depend>rosidl_default_generators</buildtool_depend>
+  <depend>cyl_locator</depend>
+  <exec_depend>rosidl_default_runtime</exec_depend>
+  <member_of_group>rosidl_interface_packages</member_of_group>
+  <export><build_type>ament_cmake</build_type></export>
+</package>
+"""
+
+
+def test_a_downstream_package_builds_on_the_interfaces_in_the_same_workspace(workspace):
+    """As doc/nodes.md says: <depend>cyl_locator</depend>, then find_package(cyl_locator_interfaces)."""
+    app = workspace / "src" / "cell_app"
+    (app / "msg").mkdir(parents=True)
+    (app / "msg" / "PickRecord.msg").write_text("cyl_locator_interfaces/FaceMeasurement measurement\nstring note\n")
+    (app / "CMakeLists.txt").write_text(DOWNSTREAM_CMAKE % (REPO / "cmake" / "pypi_rosidl_include_fix.cmake"))
+    (app / "package.xml").write_text(DOWNSTREAM_PACKAGE)
+    env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "AMENT_PREFIX_PATH": sys.prefix,
+           "CMAKE_PREFIX_PATH": sys.prefix}
+    try:
+        order = subprocess.run([BIN / "colcon", "list", "--base-paths", "src", "--topological-order", "--names-only"],
+                               cwd=workspace, env=env, capture_output=True, text=True, timeout=120)
+        assert order.stdout.split() == ["cyl_locator", "cell_app"], order.stdout + order.stderr
+        result = subprocess.run([BIN / "colcon", "build", "--base-paths", "src", "--build-base", "build_downstream",
+                                 "--install-base", "install_downstream", "--cmake-args",
+                                 f"-DPython3_EXECUTABLE={sys.executable}"],
+                                cwd=workspace, env=env, capture_output=True, text=True, timeout=900)
+        assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+        probe = ("from cell_app.msg import PickRecord; m = PickRecord(note='x'); m.measurement.radius = 0.03; "
+                 "print(type(m.measurement).__module__, m.measurement.radius)")
+        out = subprocess.run(["bash", "-c", 'source install_downstream/setup.bash && exec "$@"', "sourced",
+                              sys.executable, "-c", probe], cwd=workspace, capture_output=True, text=True, timeout=60)
+        assert out.stdout.split() == ["cyl_locator_interfaces.msg._face_measurement", "0.03"], out.stderr
+    finally:
+        shutil.rmtree(app)  # the workspace's other tests see cyl_locator alone

@@ -61,7 +61,8 @@ def test_only_the_cell_controller_may_move_the_arm_or_enable_motion():
 @pytest.fixture(scope="module")
 def running(tmp_path_factory):
     logs = tmp_path_factory.mktemp("policy")
-    procs = [spawn(n, "/stereo", log=logs / f"{n}.log", params_file=REPO / "config" / f"{n}.yaml", name=n)
+    procs = [spawn(n, "/stereo", *(["source:=sim"] if n == "camera_driver" else []), log=logs / f"{n}.log",
+                   params_file=REPO / "config" / f"{n}.yaml", name=n)
              for n in ("camera_driver", "locator", "recognizer")]
     procs.append(spawn("grasp", "/", "robot_host:=127.0.0.254", log=logs / "grasp.log",
                        params_file=REPO / "config" / "grasp.yaml", name="grasp"))

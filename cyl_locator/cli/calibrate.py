@@ -53,6 +53,7 @@ from cyl_locator.cli.arguments import EXIT_FAILED, EXIT_OK, EXIT_USAGE, JsonArgu
 from cyl_locator.image_io import ImageError, read_image
 from cyl_locator.locate.failure import LocateFailure
 from cyl_locator.locate.laser_calibration import LaserCalibrationError, fit_laser_planes, view_lines
+from cyl_locator.parameter_files import parameter_values
 from cyl_locator.paths import config_file
 from cyl_locator.robot.poses import from_pose_vector, quaternion_xyzw, rotation_vector
 from cyl_locator.yaml_io import YamlError, read_yaml
@@ -440,11 +441,9 @@ def _workspace(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
     if args.workspace is not None:
         low, high = np.array(args.workspace[:3]), np.array(args.workspace[3:])
     elif args.grasp_params is not None:
-        doc = read_yaml(args.grasp_params)
-        params = next((v["ros__parameters"] for v in (doc or {}).values()
-                       if isinstance(v, dict) and isinstance(v.get("ros__parameters"), dict)), None)
-        if params is None or "workspace_min" not in params or "workspace_max" not in params:
-            raise ValueError(f"{args.grasp_params}: no ros__parameters with workspace_min and workspace_max")
+        params = parameter_values(args.grasp_params)
+        if "workspace_min" not in params or "workspace_max" not in params:
+            raise ValueError(f"{args.grasp_params}: sets no workspace_min and workspace_max")
         low, high = (np.array(params[k], dtype=float) for k in ("workspace_min", "workspace_max"))
     else:
         raise ValueError("collect needs the workspace box: --workspace or --grasp-params")

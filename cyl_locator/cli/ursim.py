@@ -2,6 +2,7 @@
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
@@ -10,6 +11,7 @@ from pathlib import Path
 
 from cyl_locator.calibration import CalibrationError
 from cyl_locator.cli.arguments import JsonArgumentParser
+from cyl_locator.parts import load_parts
 from cyl_locator.robot.grip_sensor import INPUTS
 from cyl_locator.sim.cell_truth import load_truth
 from cyl_locator.sim.ursim.arm_motion import ROBOT_MODE
@@ -58,6 +60,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tcp", type=float, nargs=6, metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
                         default=[0.0, 0.0, 0.15, 0.0, 0.0, 0.0], help="TCP on the flange (m, rad; default 0.15 m)")
     parser.add_argument("--world-file", type=Path, help="write the world state (part, gripper, arm) here as JSON")
+    parser.add_argument("--part", help="a part of the part table (config/parts.yaml) on the table at start, its "
+                        "face at --part-pose (default: none until the control port's set_part)")
+    parser.add_argument("--part-pose", type=float, nargs=6, metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
+                        help="the part's face in base (pose vector: m, rad; its z axis the outward normal)")
     parser.add_argument("--cell-truth", type=Path,
                         help="a simulated cell's truth (cell_truth.json): the arm really moves with its kinematics "
                         "and repeatability while the controller reports its calibrated ones (default: exact arm)")
@@ -88,6 +94,19 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError:
         print(f"cyl-ursim: --version must be a.b.c.d, got {args.version!r}", file=sys.stderr)
         return 2
+    if (args.part is None) != (args.part_pose is None):
+        print("cyl-ursim: --part and --part-pose go together", file=sys.stderr)
+        return 2
+    if args.part is not None:
+        try:
+            names = load_parts()
+        except (OSError, ValueError) as err:
+            print(f"cyl-ursim: --part: {err}", file=sys.stderr)
+            return 2
+        if args.part not in names or not all(math.isfinite(v) for v in args.part_pose):
+            print(f"cyl-ursim: --part {args.part} at {args.part_pose}: needs one of {', '.join(names)} and six "
+                  "finite numbers", file=sys.stderr)
+            return 2
     truth = None
     if args.cell_truth is not None:
         try:
@@ -102,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
                             unlock_delay_s=args.unlock_delay, truth=truth)
     controller.remote_control = not args.local_control
     controller.gripper.sensor = args.grip_sensor
+    if args.part is not None:
+        controller.set_part(args.part, args.part_pose)
     try:
         sim = URSim(controller, args.host, args.rtde_port, args.dashboard_port, tuple(args.script_ports),
                     args.control_port, args.fieldbus, args.programs)

@@ -47,7 +47,8 @@ PLAY_GRACE_S = 0.5  # a recording plays this long after both image topics are su
 def parameter_table() -> tuple[Param, ...]:
     """The driver's parameters (defaults as in config/camera_driver.yaml)."""
     return (
-        Param("source", "sim", "where pairs come from", choices=SOURCES, read_only=True),
+        Param("source", "opencv", "where pairs come from (sim: the simulated cell, config/sim/camera_driver.yaml)",
+              choices=SOURCES, read_only=True),
         Param("trigger", "free_run", "free_run: capture at rate_hz; on_demand: only on ~/capture", choices=TRIGGERS),
         Param("rate_hz", 5.0, "capture rate in free_run (Hz)", low=0.1, high=60.0),
         Param("max_pair_skew_s", 0.02, "a pair whose two images were exposed further apart is refused (s; as the "

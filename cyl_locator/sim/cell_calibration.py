@@ -17,7 +17,8 @@ import numpy as np
 
 from cyl_locator.paths import config_file
 from cyl_locator.robot.poses import from_pose_vector, to_pose_vector, transform
-from cyl_locator.sim.cell import SIM_WATCHDOG_HZ, Cell
+from cyl_locator.sim.cell import Cell
+from cyl_locator.sim.cell_processes import sim_parameters
 from cyl_locator.sim.cell_truth import CellTruth
 
 BIN = Path(sys.executable).parent
@@ -60,7 +61,7 @@ def calibrate_cell(work: Path, truth_file: Path, truth: CellTruth, board_xy: tup
                                                 *map(str, to_pose_vector(centre)), "--views", str(views),
                                                 "--distance", str(distance), "--allow-motion",  # the cell is clear
                                                 "--grasp-params", str(config_file("grasp.yaml")),
-                                                "--watchdog-hz", str(SIM_WATCHDOG_HZ),
+                                                "--watchdog-hz", str(sim_parameters("grasp")["watchdog_hz"]),
                                                 "--out", str(work / "views")],
                                     cell.env, 60.0 + 10.0 * views)
         cell.robot(cmd="set_board", board=None)

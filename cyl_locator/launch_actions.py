@@ -1,0 +1,29 @@
+"""Launch actions for a plan of :class:`~cyl_locator.launch_plan.Process`: imported by the launch files only.
+
+A node becomes a launch_ros ``Node`` (its parameter files, then its own parameters), a simulator an
+``ExecuteProcess`` of the package's executable whose end shuts the launch down (the cell without it is no cell).
+"""
+
+from launch.actions import ExecuteProcess, Shutdown
+from launch_ros.actions import Node
+from launch_ros.substitutions import ExecutableInPackage
+
+from cyl_locator.launch_plan import Process
+
+PACKAGE = "cyl_locator"
+
+
+def launch_actions(processes: list[Process]) -> list:
+    """One launch action per process, in order, their output on the screen."""
+    actions = []
+    for process in processes:
+        if process.namespace is None:
+            actions.append(ExecuteProcess(cmd=[ExecutableInPackage(process.executable, PACKAGE), *process.arguments],
+                                          name=process.name, output="screen",
+                                          on_exit=Shutdown(reason=f"{process.name} ended")))
+        else:
+            parameters = [*map(str, process.parameter_files), *([process.parameters] if process.parameters else [])]
+            actions.append(Node(package=PACKAGE, executable=process.executable, name=process.name,
+                                namespace=process.namespace, parameters=parameters, output="screen",
+                                ros_arguments=["--enclave", process.enclave] if process.enclave else []))
+    return actions
