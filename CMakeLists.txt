@@ -22,7 +22,8 @@ execute_process(
 foreach(_entry IN LISTS _scripts)
   string(REGEX MATCH "^([^=]+)=([^:]+):(.+)$" _ "${_entry}")
   set(_script "${CMAKE_CURRENT_BINARY_DIR}/scripts/${CMAKE_MATCH_1}")
-  file(WRITE "${_script}" "#!${Python3_EXECUTABLE}\nimport sys\n\nfrom ${CMAKE_MATCH_2} import ${CMAKE_MATCH_3}\n\nsys.exit(${CMAKE_MATCH_3}())\n")
+  # guarded: multiprocessing's spawn runs the program again as __mp_main__ in each child (the robot link's worker)
+  file(WRITE "${_script}" "#!${Python3_EXECUTABLE}\nimport sys\n\nfrom ${CMAKE_MATCH_2} import ${CMAKE_MATCH_3}\n\nif __name__ == \"__main__\":\n    sys.exit(${CMAKE_MATCH_3}())\n")
   # executable where it is written: --symlink-install links lib/cyl_locator/<name> to this very file
   file(CHMOD "${_script}" PERMISSIONS OWNER_READ OWNER_WRITE OWNER_EXECUTE GROUP_READ GROUP_EXECUTE WORLD_READ
        WORLD_EXECUTE)

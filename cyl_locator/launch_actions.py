@@ -23,7 +23,7 @@ def launch_actions(processes: list[Process]) -> list:
                                           on_exit=Shutdown(reason=f"{process.name} ended")))
         else:
             parameters = [*map(str, process.parameter_files), *([process.parameters] if process.parameters else [])]
+            enclave = {"ros_arguments": ["--enclave", process.enclave]} if process.enclave else {}
             actions.append(Node(package=PACKAGE, executable=process.executable, name=process.name,
-                                namespace=process.namespace, parameters=parameters, output="screen",
-                                ros_arguments=["--enclave", process.enclave] if process.enclave else []))
+                                namespace=process.namespace, parameters=parameters, output="screen", **enclave))
     return actions

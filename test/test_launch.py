@@ -98,7 +98,7 @@ def start(actions: list[dict], logs: Path) -> list[subprocess.Popen]:
         else:
             kw = action["node"]
             name = kw["name"]
-            command = [str(BIN / kw["executable"]), "--ros-args", *kw["ros_arguments"], "-r", f"__node:={name}",
+            command = [str(BIN / kw["executable"]), "--ros-args", *kw.get("ros_arguments", ()), "-r", f"__node:={name}",
                        "-r", f"__ns:={kw['namespace']}"]
             for k, parameters in enumerate(kw["parameters"]):
                 path = parameters
@@ -134,7 +134,7 @@ def test_the_cell_launch_starts_the_four_nodes_on_the_cells_files_the_arm_still(
         assert node["parameters"][1]["calibration_file"] == CELL_FILES["calibration_file"]
     assert nodes["grasp"]["parameters"][1] == {**CELL_FILES, "motion_enabled": False}
     assert nodes_of(actions(**CELL_FILES, motion_enabled="True"))["grasp"]["parameters"][1]["motion_enabled"] is True
-    assert all(n["ros_arguments"] == [] for n in nodes.values())
+    assert all("ros_arguments" not in n for n in nodes.values())
     secured = nodes_of(actions(**CELL_FILES, enclaves="true"))  # doc/security.md's enclaves, one per node
     assert {n["ros_arguments"][1] for n in secured.values()} == {f"/cyl_locator/{name}" for name in nodes}
     # another stereo driver's images and camera_info: no driver, and the rig from the topics

@@ -84,6 +84,15 @@ def test_installed_executables_start(workspace):
     assert Path(out[1]) == prefix / "share" / "cyl_locator" / "config"
 
 
+def test_an_installed_program_run_as_a_spawned_childs_main_starts_nothing(workspace):
+    """multiprocessing's spawn runs the program file again as ``__mp_main__`` in each child process (the grasp
+    node's and the camera driver's robot link): it must define its entry point there, not start the node again."""
+    exe = workspace / "install" / "cyl_locator" / "lib" / "cyl_locator" / "grasp"
+    code = f"import runpy; runpy.run_path({str(exe)!r}, run_name='__mp_main__'); print('defined, not started')"
+    result = sourced(workspace, sys.executable, "-c", code, timeout=60)
+    assert result.returncode == 0 and result.stdout.strip() == "defined, not started", result.stdout + result.stderr
+
+
 def test_executables_of_a_symlink_install_run(workspace):
     """--symlink-install, as a developer builds on a cell PC: the programs are links to what CMake wrote."""
     env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "AMENT_PREFIX_PATH": sys.prefix,
