@@ -207,16 +207,14 @@ def _row_text(r: dict) -> str:
 
 def _time_budget_lines(good: list[dict]) -> list[str]:
     """report.md's "where the time goes": the median seconds of each kind of step over the picks that succeeded."""
-    kinds = sorted({k for r in good for k in r["time_budget_s"]},
-                   key=lambda k: -_median([r["time_budget_s"].get(k, 0.0) for r in good]))
-    if not kinds:
+    medians = {k: _median([r["time_budget_s"].get(k, 0.0) for r in good]) for r in good for k in r["time_budget_s"]}
+    if not medians:
         return []
     cycle = _median([r["cycle_s"] for r in good])
     lines = [f"Where the time goes (median over the {len(good)} picks; cycle {cycle:.1f} s as the caller waited, "
              "the steps as the grasp node timed them):", "", "| step kind | median (s) | share of the cycle |",
              "|---|---|---|"]
-    for k in kinds:
-        median = _median([r["time_budget_s"].get(k, 0.0) for r in good])
+    for k, median in sorted(medians.items(), key=lambda item: -item[1]):
         lines.append(f"| {k} | {median:.2f} | {100 * median / cycle:.0f} % |")
     return lines
 

@@ -2,9 +2,10 @@
 
 The executor offers an entity again at once when its mutually exclusive group is busy, and keeps doing so
 until the group is free: a second image while the first is handled, a timer due while its last tick
-still runs, a request while the last one is served each make it spin at full speed on the GIL, starving
-the work it waits for (measured: 4000-5000 executor passes per second in a locator fed 10 pairs a second).
-So the nodes use reentrant groups and guard what must not run twice at once themselves.
+still runs, a request while the last one is served each make its spin loop run at full speed on the GIL,
+starving the work it waits for. So the nodes use reentrant groups and guard what must not run twice at
+once themselves. (The other busy loop, rclpy re-submitting a queued callback on every pass, is
+:class:`~cyl_locator.nodes.runner.PoolExecutor`'s.)
 """
 
 import threading

@@ -12,11 +12,15 @@ from std_msgs.msg import Header
 from cyl_locator.capture.image_messages import ENCODINGS, EncodingError
 
 
+def default_encoding(pixels: np.ndarray) -> str:
+    """mono8 or mono16 for (H, W) uint8 or uint16 pixels, bgr8 for (H, W, 3)."""
+    return ("mono16" if pixels.dtype == np.uint16 else "mono8") if pixels.ndim == 2 else "bgr8"
+
+
 def array_to_image(pixels: np.ndarray, encoding: str | None = None, header: Header | None = None) -> Image:
-    """An Image message of ``pixels``: (H, W) uint8/uint16 as mono8/mono16, (H, W, 3) uint8 as bgr8 by default."""
+    """An Image message of ``pixels`` in ``encoding`` (default: :func:`default_encoding`)."""
     pixels = np.asarray(pixels)
-    if encoding is None:
-        encoding = ("mono16" if pixels.dtype == np.uint16 else "mono8") if pixels.ndim == 2 else "bgr8"
+    encoding = encoding or default_encoding(pixels)
     if encoding not in ENCODINGS:
         raise EncodingError(f"unsupported image encoding {encoding!r} (supported: {', '.join(ENCODINGS)})")
     dtype, channels = ENCODINGS[encoding]
@@ -38,14 +42,13 @@ def array_to_compressed(pixels: np.ndarray, codec: str, header: Header | None = 
                         ) -> CompressedImage:
     """A CompressedImage of (H, W) mono or (H, W, 3) BGR ``pixels``: ``codec`` png (lossless) or jpeg (8-bit)."""
     pixels = np.asarray(pixels)
-    encoding = ("mono16" if pixels.dtype == np.uint16 else "mono8") if pixels.ndim == 2 else "bgr8"
     if codec not in ("png", "jpeg") or (codec == "jpeg" and pixels.dtype != np.uint8):
         raise EncodingError(f"cannot compress a {pixels.dtype} image as {codec!r} (png: 8 or 16 bits; jpeg: 8 bits)")
     params = [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality] if codec == "jpeg" else [cv2.IMWRITE_PNG_COMPRESSION, 1]
     ok, data = cv2.imencode(f".{'jpg' if codec == 'jpeg' else 'png'}", pixels, params)
     if not ok:
         raise EncodingError(f"OpenCV could not encode a {pixels.shape} {pixels.dtype} image as {codec}")
-    msg = CompressedImage(format=f"{encoding}; {codec} compressed {'bgr8' if pixels.ndim == 3 else ''}",
+    msg = CompressedImage(format=f"{default_encoding(pixels)}; {codec} compressed {'bgr8' if pixels.ndim == 3 else ''}",
                           data=data.tobytes())
     if header is not None:
         msg.header = header

@@ -40,7 +40,7 @@ GRIP_SENSE_S = 0.5  # the grip sensor must report the part this soon after the j
 STEP_KINDS = {"move": ("move over the part", "re-centre", "re-measure", "pre_grasp", "grasp",
                        "lift", "back to view", "retreat"),
               "place": ("above place", "place", "leave place"),
-              "settle": ("settle",), "laser": ("laser on", "laser off"),
+              "settle": ("settle",), "laser": ("laser on",),
               "grip": ("open gripper", "close gripper", "confirm grasp", "check grasp"),
               "recognize": ("recognize",), "validate": ("validate",)}
 

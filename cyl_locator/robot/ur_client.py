@@ -180,22 +180,18 @@ class URClient:
         (RTDE output names; empty: all ur_rtde reads) at ``frequency`` (Hz; -1: the robot's maximum).
         """
         with self._lock:
-            self._connect(control, receive_only, frequency, fields)
-
-    def _connect(self, control: bool, receive_only: bool, frequency: float = -1.0,
-                 fields: tuple[str, ...] = ()) -> None:
-        self.kill()
-        self._last_fault = ""
-        ctx = mp.get_context("spawn")
-        parent, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_worker, args=(child,), name="ur-rtde-worker", daemon=True)
-        self._proc.start()
-        child.close()
-        self._conn = parent
-        self._request("connect", (self.host, receive_only, self.upper_range_registers, frequency, fields),
-                      self.connect_timeout)
-        if control and not receive_only:
-            self.start_control()
+            self.kill()
+            self._last_fault = ""
+            ctx = mp.get_context("spawn")
+            parent, child = ctx.Pipe()
+            self._proc = ctx.Process(target=_worker, args=(child,), name="ur-rtde-worker", daemon=True)
+            self._proc.start()
+            child.close()
+            self._conn = parent
+            self._request("connect", (self.host, receive_only, self.upper_range_registers, frequency, fields),
+                          self.connect_timeout)
+            if control and not receive_only:
+                self.start_control()
 
     def start_control(self) -> None:
         """Connect the control interface (uploads the control script; the robot must be running).
@@ -339,8 +335,7 @@ class URClient:
 
     def tcp_pose_stamped(self) -> tuple[list[float], float]:
         """The actual TCP pose vector in base and the controller's time of it (s since it started)."""
-        pose, stamp = self._request("tcp_pose_stamped", (), self.timeout)
-        return pose, stamp
+        return tuple(self._request("tcp_pose_stamped", (), self.timeout))
 
     def dashboard(self, method: str, *args: Any, timeout: float | None = None) -> Any:
         """A DashboardClient call (e.g. 'powerOn', 'brakeRelease', 'unlockProtectiveStop', 'robotmode')."""
