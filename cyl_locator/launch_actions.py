@@ -6,6 +6,7 @@ A node becomes a launch_ros ``Node`` (its parameter files, then its own paramete
 
 from launch.actions import ExecuteProcess, Shutdown
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import ExecutableInPackage
 
 from cyl_locator.launch_plan import Process
@@ -22,7 +23,10 @@ def launch_actions(processes: list[Process]) -> list:
                                           name=process.name, output="screen",
                                           on_exit=Shutdown(reason=f"{process.name} ended")))
         else:
-            parameters = [*map(str, process.parameter_files), *([process.parameters] if process.parameters else [])]
+            # launch_ros reads a string as YAML (a part "yes" would be true, a path with " #" cut): typed as strings
+            values = {k: ParameterValue(v, value_type=str) if isinstance(v, str) else v
+                      for k, v in process.parameters.items()}
+            parameters = [*map(str, process.parameter_files), *([values] if values else [])]
             enclave = {"ros_arguments": ["--enclave", process.enclave]} if process.enclave else {}
             actions.append(Node(package=PACKAGE, executable=process.executable, name=process.name,
                                 namespace=process.namespace, parameters=parameters, output="screen", **enclave))

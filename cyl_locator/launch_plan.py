@@ -14,7 +14,6 @@ from typing import Any
 from cyl_locator.parameter_files import parameter_values
 from cyl_locator.parameter_spec import value_text
 from cyl_locator.paths import config_file
-from cyl_locator.yaml_io import YamlError
 
 NODES = ("camera_driver", "locator", "recognizer", "grasp")
 STEREO_FILES = ("calibration_file", "camera_info_left")  # either gives a node its rig (camera_info with _right)
@@ -93,12 +92,13 @@ def cell_plan(args: Mapping[str, str]) -> list[Process]:
     enclaves = flag("enclaves", args["enclaves"])
     if args["calibration_source"] not in ("", "file", "topics"):
         raise LaunchRefusedError(f"calibration_source:={args['calibration_source']}: give file or topics")
+    stereo_ns = "/" + args["namespace"].strip("/")
     problems, plan = [], []
     for node in started:
-        path = Path(args[_params_key(node)])
+        path, namespace = Path(args[_params_key(node)]), "/" if node == "grasp" else stereo_ns
         try:
-            values = parameter_values(path)
-        except (OSError, YamlError) as err:
+            values = parameter_values(path, f"{namespace.rstrip('/')}/{node}")
+        except (OSError, ValueError) as err:  # YamlError, or a path no file can have
             problems.append(f"{_params_key(node)}:={path}: {getattr(err, 'strerror', None) or err}")
             continue
         overrides: dict[str, Any] = {}
@@ -106,13 +106,14 @@ def cell_plan(args: Mapping[str, str]) -> list[Process]:
             overrides["calibration_source"] = args["calibration_source"]
         if args["calibration_file"] and {**values, **overrides}.get("calibration_source") != "topics":
             overrides["calibration_file"] = args["calibration_file"]
-        if node == "grasp":
-            overrides["motion_enabled"] = motion
+        if node == "grasp":  # the services it calls, in the stereo nodes' namespace
+            prefix = stereo_ns.strip("/") + "/" if stereo_ns != "/" else ""
+            overrides.update(motion_enabled=motion, locator_service=f"{prefix}locator/measure",
+                             recognizer_service=f"{prefix}recognizer/recognize" if "recognizer" in started else "")
             if args["handeye_file"]:
                 overrides["handeye_file"] = args["handeye_file"]
         problems += _calibration_problems(node, path, {**values, **overrides})
-        plan.append(Process(node, node, namespace="/" if node == "grasp" else "/" + args["namespace"].strip("/"),
-                            parameter_files=(path,), parameters=overrides,
+        plan.append(Process(node, node, namespace=namespace, parameter_files=(path,), parameters=overrides,
                             enclave=f"/cyl_locator/{node}" if enclaves else ""))
     if problems:
         raise LaunchRefusedError("nothing started: " + "; ".join(problems))
@@ -135,8 +136,14 @@ def _calibration_problems(node: str, params_file: Path, values: dict[str, Any]) 
         files.append(("handeye_file", values.get("handeye_file")))
         if not values.get("handeye_file"):
             problems.append("grasp: no hand-eye: give handeye_file:=<cyl-calibrate handeye's file>")
+    if bool(values.get("camera_info_left")) != bool(values.get("camera_info_right")):
+        problems.append(f"{node}: camera_info_left and camera_info_right go together")
+    if values.get("calibration_file") and values.get("camera_info_left"):
+        problems.append(f"{node}: calibration_file and the camera_info pair both given (in {params_file} or the "
+                        "arguments): give one")
     if needs_rig and not any(values.get(key) for key in STEREO_FILES):
         problems.append(f"{node}: no stereo calibration: give calibration_file:=<cyl-calibrate stereo's file>"
                         + (" or calibration_source:=topics" if node in ("locator", "recognizer") else ""))
-    problems += [f"{node}: {key} {path}: no such file" for key, path in files if path and not Path(path).is_file()]
+    problems += [f"{node}: {key} {path}: no such file" for key, path in files
+                 if path and not (isinstance(path, str) and Path(path).is_file())]
     return problems

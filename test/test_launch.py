@@ -10,6 +10,7 @@ launch measures a part, the simulated cell's picks one.
 
 import json
 import os
+import re
 import subprocess
 import sys
 import types
@@ -60,7 +61,22 @@ def _stand_ins(declared: dict, setups: list) -> dict[str, types.ModuleType]:
             "launch_ros": module("launch_ros"), "launch_ros.actions": module("launch_ros.actions",
                                                                             Node=lambda **kw: {"node": kw}),
             "launch_ros.substitutions": module("launch_ros.substitutions",
-                                               ExecutableInPackage=lambda executable, package: BIN / executable)}
+                                               ExecutableInPackage=lambda executable, package: BIN / executable),
+            "launch_ros.parameter_descriptions": module("launch_ros.parameter_descriptions",
+                                                        ParameterValue=_StringValue)}
+
+
+class _StringValue:
+    """ParameterValue(value, value_type=str): a value launch_ros passes as the string it is."""
+
+    def __init__(self, value: str, value_type: type) -> None:
+        assert value_type is str
+        self.value = value
+
+    def __eq__(self, other: object) -> bool:
+        return other == self.value
+
+    __hash__ = None
 
 
 def described(launch_file: str) -> tuple[dict, object]:
@@ -104,7 +120,8 @@ def start(actions: list[dict], logs: Path) -> list[subprocess.Popen]:
                 path = parameters
                 if isinstance(parameters, dict):  # launch_ros writes a dictionary to a file of its own
                     path = logs / f"{name}_{k}.yaml"
-                    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": parameters}}))
+                    typed = {key: v.value if isinstance(v, _StringValue) else v for key, v in parameters.items()}
+                    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": typed}}))
                 command += ["--params-file", str(path)]
         with (logs / f"{name}.log").open("w") as log:
             procs.append(subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ)))
@@ -132,7 +149,11 @@ def test_the_cell_launch_starts_the_four_nodes_on_the_cells_files_the_arm_still(
     for name, node in nodes.items():
         assert node["parameters"][0] == str(CONFIG / f"{name}.yaml")
         assert node["parameters"][1]["calibration_file"] == CELL_FILES["calibration_file"]
-    assert nodes["grasp"]["parameters"][1] == {**CELL_FILES, "motion_enabled": False}
+    assert nodes["grasp"]["parameters"][1] == {**CELL_FILES, "motion_enabled": False,
+                                               "locator_service": "stereo/locator/measure",
+                                               "recognizer_service": "stereo/recognizer/recognize"}
+    grasp = nodes_of(actions(**CELL_FILES, namespace="cell_a", recognizer="false"))["grasp"]["parameters"][1]
+    assert (grasp["locator_service"], grasp["recognizer_service"]) == ("cell_a/locator/measure", "")
     assert nodes_of(actions(**CELL_FILES, motion_enabled="True"))["grasp"]["parameters"][1]["motion_enabled"] is True
     assert all("ros_arguments" not in n for n in nodes.values())
     secured = nodes_of(actions(**CELL_FILES, enclaves="true"))  # doc/security.md's enclaves, one per node
@@ -149,12 +170,23 @@ def test_the_cell_launch_starts_the_four_nodes_on_the_cells_files_the_arm_still(
     ({"grasp_params": str(CONFIG / "sim" / "grasp.yaml")}, "grasp: use_design_calibration is true in"),
     ({"recognizer_params": str(CONFIG / "stereo.yaml")}, "not a ROS parameter file"),
     ({"motion_enabled": "yes"}, "motion_enabled:=yes: give true or false"),
+    ({"locator_params": "/nul\0byte.yaml"}, "locator_params:=/nul"),
+    ({"calibration_file": ""}, "locator: calibration_file 123: no such file"),  # see the file written below
+    ({"calibration_file": ""}, "recognizer: camera_info_left and camera_info_right go together"),
     ({"calibration_source": "camera"}, "calibration_source:=camera: give file or topics"),
 ])
-def test_the_cell_launch_refuses_what_a_cell_must_not_run_on(arguments, words):
+def test_the_cell_launch_refuses_what_a_cell_must_not_run_on(tmp_path, arguments, words):
     _, actions = described("cyl_locator.launch.py")
-    with pytest.raises(LaunchRefusedError, match="^.*" + words.replace("(", r"\(").replace(".", r"\.")):
+    shared = tmp_path / "shared.yaml"  # one file for several nodes, sections as rcl matches them
+    shared.write_text(yaml.safe_dump({"stereo": {"locator": {"ros__parameters": {"calibration_file": 123}}},
+                                      "/**/recognizer": {"ros__parameters": {"camera_info_left": str(shared)}},
+                                      "/**/camera_driver": {"ros__parameters": {"calibration_file": str(shared)}}}))
+    if arguments == {"calibration_file": ""}:
+        arguments = {"calibration_file": "", "driver_params": str(shared), "locator_params": str(shared),
+                     "recognizer_params": str(shared), "grasp": "false"}
+    with pytest.raises(LaunchRefusedError, match="^.*" + words.replace("(", r"\(").replace(".", r"\.")) as refused:
         actions(**{**CELL_FILES, **arguments})
+    assert "camera_driver" not in str(refused.value) or "camera_driver" in words  # its section has its file
     assert nodes_of(actions(**{**CELL_FILES, "recognizer": "false"} if "recognizer_params" in arguments
                            else CELL_FILES))  # the same launch without that one problem starts
 
@@ -185,6 +217,23 @@ def test_the_cell_launch_measures_a_recorded_part(tmp_path):
         client.close()
         for proc in procs:
             stop(proc)
+
+
+@pytest.mark.parametrize(("arguments", "words"), [
+    ({"part_pose": "[0.1, 0.2]"}, "part_pose:=[0.1, 0.2]: give [x, y, z, rx, ry, rz]"),
+    ({"part_pose": "[true, 0, 0, 0, 0, 0]"}, "part_pose:="),
+    ({"max_runtime_s": "nan"}, "max_runtime_s:=nan: give a time in seconds above 0"),
+    ({"max_runtime_s": "-5"}, "max_runtime_s:=-5"),
+    ({"recognizer": "maybe"}, "recognizer:=maybe: give true or false"),
+])
+def test_the_sim_cell_launch_refuses_bad_arguments(tmp_path, arguments, words):
+    _, actions = described("sim_cell.launch.py")
+    with pytest.raises(LaunchRefusedError, match=re.escape(words)):
+        actions(work_dir=str(tmp_path / "cell"), **arguments)
+    assert not (tmp_path / "cell").exists()  # refused before anything was made
+    planned = actions(work_dir=str(tmp_path / "cell"), part_pose="[-0.44, -0.25, 1e-1, 0, 0, 0]")
+    ursim = planned[0]["process"]["cmd"]
+    assert ursim[ursim.index("--part-pose") + 1:][:6] == ["-0.44", "-0.25", "0.1", "0.0", "0.0", "0.0"]
 
 
 def test_the_sim_cell_launch_and_one_service_call_pick_a_part(tmp_path):

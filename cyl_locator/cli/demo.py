@@ -207,7 +207,8 @@ def _row_text(r: dict) -> str:
 
 def _time_budget_lines(good: list[dict]) -> list[str]:
     """report.md's "where the time goes": the median seconds of each kind of step over the picks that succeeded."""
-    medians = {k: _median([r["time_budget_s"].get(k, 0.0) for r in good]) for r in good for k in r["time_budget_s"]}
+    kinds = {k for r in good for k in r["time_budget_s"]}
+    medians = {k: _median([r["time_budget_s"].get(k, 0.0) for r in good]) for k in kinds}
     if not medians:
         return []
     cycle = _median([r["cycle_s"] for r in good])

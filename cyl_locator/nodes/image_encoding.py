@@ -20,7 +20,8 @@ def default_encoding(pixels: np.ndarray) -> str:
 def array_to_image(pixels: np.ndarray, encoding: str | None = None, header: Header | None = None) -> Image:
     """An Image message of ``pixels`` in ``encoding`` (default: :func:`default_encoding`)."""
     pixels = np.asarray(pixels)
-    encoding = encoding or default_encoding(pixels)
+    if encoding is None:
+        encoding = default_encoding(pixels)
     if encoding not in ENCODINGS:
         raise EncodingError(f"unsupported image encoding {encoding!r} (supported: {', '.join(ENCODINGS)})")
     dtype, channels = ENCODINGS[encoding]

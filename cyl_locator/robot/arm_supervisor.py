@@ -228,6 +228,7 @@ class ArmSupervisor:
 
         def at_rest(state: RobotState) -> bool:
             if miss(state) > ARRIVAL_TOLERANCE_M:
+                resting.clear()
                 return False
             if not resting or np.linalg.norm(position(state) - position(resting[0])) > AT_REST_M:
                 resting[:] = [state]

@@ -47,11 +47,7 @@ class SimSource:
         if values["sim.robot_host"] and not values["sim.world_file"]:
             raise ValueError("sim.robot_host needs sim.world_file (cyl-ursim --world-file)")
         if values["sim.robot_host"] and self._truth is None:  # with a truth the world file has the true pose
-            self._robot = URClient(values["sim.robot_host"])
-            try:
-                self._robot.connect(receive_only=True)
-            except URError as err:
-                raise OSError(f"cannot read the simulated robot: {err}") from None
+            self._robot = URClient(values["sim.robot_host"])  # connected at the first capture (it may start later)
 
     def configure(self, values: dict[str, Any], changed: set[str]) -> str | None:
         """Re-validate the scene when a ``sim.*`` parameter changes."""

@@ -3,9 +3,9 @@
 The processes and their parameters are :func:`~cyl_locator.sim.cell_processes.sim_cell`'s, as
 ``sim_cell.launch.py`` starts them. With ``recognizer`` the recognizer runs too and the grasp node searches
 coarse to fine; without, it does not. With ``truth`` (a cell_truth.json) the arm and the cameras are that
-cell's true ones, and the product's nodes get only the given ``stereo`` and ``handeye`` files (default: the
-package's design values, through ``use_design_calibration``). Without ``pickers`` only the simulators and the
-camera driver run (for collecting calibration views).
+cell's true ones, and the product's nodes get only the given ``stereo`` and ``handeye`` files (where one is
+not given: the package's design values, through ``use_design_calibration``). Without ``pickers`` only
+the simulators and the camera driver run (for collecting calibration views).
 
 Every ROS process gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, the given ROS_DOMAIN_ID and the loopback
 Fast DDS profile; the robot listens on its own loopback address. ``close`` stops everything it started.
@@ -45,8 +45,9 @@ class Cell:
         self.procs: dict[str, subprocess.Popen] = {}
         ready: dict[str, dict] = {}
         try:
-            for process in sim_cell(self.work, robot_host, part, recognizer, pickers, truth, stereo, handeye,
-                                    max_runtime_s):
+            for process in sim_cell(self.work, robot_host=robot_host, part=part, recognizer=recognizer,
+                                    pickers=pickers, truth=truth, stereo=stereo, handeye=handeye,
+                                    max_runtime_s=max_runtime_s):
                 extra = [a for p in grasp_params for a in ("-p", p)] if process.name == "grasp" else []
                 line = self._start(process.name, [process.executable, *process.command_line(), *extra],
                                    ready_line=process.namespace is None)

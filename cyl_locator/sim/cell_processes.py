@@ -7,11 +7,11 @@ each node gets the shipped parameter file (``config/<node>.yaml``), then the sim
 the world and laser files in ``work``).
 """
 
+import math
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
-
-import yaml
 
 from cyl_locator.launch_plan import LaunchRefusedError, Process, flag
 from cyl_locator.parameter_files import parameter_values
@@ -90,14 +90,20 @@ def sim_cell_plan(args: Mapping[str, str]) -> list[Process]:
 
     Makes ``work_dir``; LaunchRefusedError on a bad argument.
     """
+    recognizer = flag("recognizer", args["recognizer"])
     try:
-        pose = yaml.safe_load(args["part_pose"])
+        pose = [float(v) for v in re.split(r"[\s,]+", args["part_pose"].strip().strip("[]").strip())]
         runtime = float(args["max_runtime_s"])
-    except (yaml.YAMLError, ValueError) as err:
-        raise LaunchRefusedError(f"part_pose or max_runtime_s: {err}") from None
-    if not (isinstance(pose, list) and len(pose) == 6 and all(isinstance(v, int | float) for v in pose)):
+    except ValueError:
+        pose, runtime = [], float("nan")
+    if len(pose) != 6 or not all(math.isfinite(v) for v in pose):
         raise LaunchRefusedError(f"part_pose:={args['part_pose']}: give [x, y, z, rx, ry, rz] (m, rad)")
+    if not (math.isfinite(runtime) and runtime > 0):
+        raise LaunchRefusedError(f"max_runtime_s:={args['max_runtime_s']}: give a time in seconds above 0")
     work = Path(args["work_dir"])
-    work.mkdir(parents=True, exist_ok=True)
-    return sim_cell(work, args["robot_host"], args["part"], flag("recognizer", args["recognizer"]),
-                    max_runtime_s=runtime, part_pose=[float(v) for v in pose])
+    try:
+        work.mkdir(parents=True, exist_ok=True)
+    except (OSError, ValueError) as err:
+        raise LaunchRefusedError(f"work_dir:={work}: {err}") from None
+    return sim_cell(work, robot_host=args["robot_host"], part=args["part"], recognizer=recognizer,
+                    max_runtime_s=runtime, part_pose=pose)
