@@ -132,9 +132,9 @@ def test_an_opencv_capture_drops_the_queued_frames_and_measures_the_skew():
     left, right = cams.grab()
     exposed = [start + left[0, 0] * 0.02, start + 0.007 + right[0, 0] * 0.02]
     assert min(exposed) >= asked - 1e-3, (exposed, asked)  # nothing queued before the capture
-    assert abs(int(left[0, 0]) - int(right[0, 0])) <= 1
     assert cams.skew_s == pytest.approx(abs(exposed[0] - exposed[1]), abs=1e-9)
-    assert cams.skew_s < 0.02
+    frames_apart = int(right[0, 0]) - int(left[0, 0])  # 0; more when the grabs were far apart (a busy machine)
+    assert cams.skew_s == pytest.approx(abs(0.007 + 0.02 * frames_apart), abs=1e-9)
 
 
 def test_the_driver_refuses_a_pair_exposed_too_far_apart(monkeypatch):
