@@ -182,15 +182,15 @@ def test_a_downstream_package_builds_on_the_interfaces_in_the_same_workspace(wor
         order = subprocess.run([BIN / "colcon", "list", "--base-paths", "src", "--topological-order", "--names-only"],
                                cwd=workspace, env=env, capture_output=True, text=True, timeout=120)
         assert order.stdout.split() == ["cyl_locator", "cell_app"], order.stdout + order.stderr
-        result = subprocess.run([BIN / "colcon", "build", "--base-paths", "src", "--build-base", "build_downstream",
-                                 "--install-base", "install_downstream", "--cmake-args",
-                                 f"-DPython3_EXECUTABLE={sys.executable}"],
+        # on the workspace's cyl_locator, built by the fixture (colcon puts its prefix on cell_app's paths)
+        result = subprocess.run([BIN / "colcon", "build", "--base-paths", "src", "--packages-select", "cell_app",
+                                 "--cmake-args", f"-DPython3_EXECUTABLE={sys.executable}"],
                                 cwd=workspace, env=env, capture_output=True, text=True, timeout=900)
         assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
         probe = ("from cell_app.msg import PickRecord; m = PickRecord(note='x'); m.measurement.radius = 0.03; "
                  "print(type(m.measurement).__module__, m.measurement.radius)")
-        out = subprocess.run(["bash", "-c", 'source install_downstream/setup.bash && exec "$@"', "sourced",
-                              sys.executable, "-c", probe], cwd=workspace, capture_output=True, text=True, timeout=60)
+        out = sourced(workspace, sys.executable, "-c", probe, timeout=60)
         assert out.stdout.split() == ["cyl_locator_interfaces.msg._face_measurement", "0.03"], out.stderr
-    finally:
-        shutil.rmtree(app)  # the workspace's other tests see cyl_locator alone
+    finally:  # the workspace's other tests see cyl_locator alone
+        for path in (app, workspace / "build" / "cell_app", workspace / "install" / "cell_app"):
+            shutil.rmtree(path, ignore_errors=True)
