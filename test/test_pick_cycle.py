@@ -376,6 +376,17 @@ def test_the_arm_is_moved_only_when_enabled_and_in_remote_control(cell, changes,
     assert robot.moves == [] and "moveL" not in robot.calls
 
 
+def moving(robot: StandInRobot, now: list[float]) -> tuple[ArmSupervisor, np.ndarray]:
+    """``robot`` connected and under control, its supervisor on the clock ``now`` (s; sleeping advances it), and
+    a move's target 1 cm along base x from the TCP."""
+    robot.connect()
+    robot.start_control()
+    supervisor = ArmSupervisor(robot, robot.arm, sleep=lambda s: now.__setitem__(0, now[0] + s), clock=lambda: now[0])
+    target = from_pose_vector(robot.state().tcp_pose)
+    target[0, 3] += 0.01
+    return supervisor, target
+
+
 class LaggingRobot(StandInRobot):
     """Its state link reports the pose from before a move for ``lag`` reads after the move, and it stops ``short``
     metres before the target along base x."""
@@ -405,11 +416,7 @@ def test_a_move_is_done_when_the_state_reports_the_target_within_half_a_second(l
     arm = Arm(tool0_T_tcp=from_pose_vector(defaults().tcp))
     robot, now = LaggingRobot(arm, lag, short), [0.0]
     robot.controller_time = lambda: now[0]
-    robot.connect()
-    robot.start_control()
-    supervisor = ArmSupervisor(robot, arm, sleep=lambda s: now.__setitem__(0, now[0] + s), clock=lambda: now[0])
-    target = from_pose_vector(robot.state().tcp_pose)
-    target[0, 3] += 0.01
+    supervisor, target = moving(robot, now)
     motion = defaults().motion()
     if missed_mm is None:
         supervisor.move("approach", target, motion)
@@ -453,11 +460,7 @@ def test_a_move_is_done_when_the_arm_is_at_rest_not_only_near_the_target(reads, 
     arm = Arm(tool0_T_tcp=from_pose_vector(defaults().tcp))
     now = [0.0]
     robot = SettlingRobot(arm, now, reads, offset)
-    robot.connect()
-    robot.start_control()
-    supervisor = ArmSupervisor(robot, arm, sleep=lambda s: now.__setitem__(0, now[0] + s), clock=lambda: now[0])
-    target = from_pose_vector(robot.state().tcp_pose)
-    target[0, 3] += 0.01
+    supervisor, target = moving(robot, now)
     if not at_rest:
         with pytest.raises(CycleError, match="approach: the arm did not come to rest at the target"):
             supervisor.move("approach", target, defaults().motion())
@@ -491,11 +494,7 @@ def test_a_move_is_timed_by_the_controllers_clock_with_a_backstop_on_ours(move_s
     arm = Arm(tool0_T_tcp=from_pose_vector(defaults().tcp))
     now = [0.0]
     robot = SlowRobot(arm, now, move_s, rate)
-    robot.connect()
-    robot.start_control()
-    supervisor = ArmSupervisor(robot, arm, sleep=lambda s: now.__setitem__(0, now[0] + s), clock=lambda: now[0])
-    target = from_pose_vector(robot.state().tcp_pose)
-    target[0, 3] += 0.01
+    supervisor, target = moving(robot, now)
     motion = replace(defaults().motion(), speed=0.05)
     if done:
         supervisor.move("approach", target, motion)
@@ -530,11 +529,7 @@ class StoppingRobot(StandInRobot):
 def test_a_stopped_program_is_reported_as_the_protective_stop_the_state_shows_later(lag, reason):
     arm = Arm(tool0_T_tcp=from_pose_vector(defaults().tcp))
     robot, now = StoppingRobot(arm, lag), [0.0]
-    robot.connect()
-    robot.start_control()
-    supervisor = ArmSupervisor(robot, arm, sleep=lambda s: now.__setitem__(0, now[0] + s), clock=lambda: now[0])
-    target = from_pose_vector(robot.state().tcp_pose)
-    target[0, 3] += 0.01
+    supervisor, target = moving(robot, now)
     with pytest.raises(CycleError) as err:
         supervisor.move("approach", target, defaults().motion())
     assert err.value.reason == reason
