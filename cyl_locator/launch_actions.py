@@ -1,15 +1,19 @@
-"""Launch actions for a plan of :class:`~cyl_locator.launch_plan.Process`: imported by the launch files only.
+"""Launch descriptions of a plan of :class:`~cyl_locator.launch_plan.Process`: imported by the launch files only.
 
 A node becomes a launch_ros ``Node`` (its parameter files, then its own parameters), a simulator an
 ``ExecuteProcess`` of the package's executable whose end shuts the launch down (the cell without it is no cell).
 """
 
-from launch.actions import ExecuteProcess, Shutdown
+from collections.abc import Callable, Mapping
+
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction, Shutdown
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import ExecutableInPackage
 
 from cyl_locator.launch_plan import Process
+from launch import LaunchDescription
 
 PACKAGE = "cyl_locator"
 
@@ -31,3 +35,18 @@ def launch_actions(processes: list[Process]) -> list:
             actions.append(Node(package=PACKAGE, executable=process.executable, name=process.name,
                                 namespace=process.namespace, parameters=parameters, output="screen", **enclave))
     return actions
+
+
+def launch_description(arguments: Mapping[str, tuple[str, str]],
+                       plan: Callable[[dict[str, str]], list[Process]]) -> LaunchDescription:
+    """The ``arguments`` (name -> default, description), then ``plan``'s actions for the arguments as given.
+
+    ``ros2 launch ... --show-args`` lists the arguments; a LaunchRefusedError of ``plan`` stops the launch
+    before anything starts.
+    """
+    def setup(context: object) -> list:
+        return launch_actions(plan({name: LaunchConfiguration(name).perform(context) for name in arguments}))
+
+    return LaunchDescription([*(DeclareLaunchArgument(name, default_value=default, description=description)
+                                for name, (default, description) in arguments.items()),
+                              OpaqueFunction(function=setup)])

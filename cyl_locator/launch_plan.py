@@ -16,6 +16,8 @@ from cyl_locator.parameter_spec import value_text
 from cyl_locator.paths import config_file
 
 NODES = ("camera_driver", "locator", "recognizer", "grasp")
+PARAMS_ARGUMENT = {"camera_driver": "driver_params", "locator": "locator_params", "recognizer": "recognizer_params",
+                   "grasp": "grasp_params"}  # the cell launch's argument naming each node's parameter file
 STEREO_FILES = ("calibration_file", "camera_info_left")  # either gives a node its rig (camera_info with _right)
 
 
@@ -68,14 +70,8 @@ def default_arguments() -> dict[str, tuple[str, str]]:
         "grasp": ("true", "start the grasp node"),
         "motion_enabled": ("false", "let the grasp node move the arm (true once the cell is ready)"),
         "enclaves": ("false", "run each node in its SROS2 enclave /cyl_locator/<node> (doc/security.md)"),
-        **{f"{key}_params": (str(config_file(f"{node}.yaml")), f"{node} parameter file")
-           for key, node in (("driver", "camera_driver"), ("locator", "locator"), ("recognizer", "recognizer"),
-                             ("grasp", "grasp"))},
+        **{PARAMS_ARGUMENT[node]: (str(config_file(f"{node}.yaml")), f"{node} parameter file") for node in NODES},
     }
-
-
-def _params_key(node: str) -> str:
-    return "driver_params" if node == "camera_driver" else f"{node}_params"
 
 
 def cell_plan(args: Mapping[str, str]) -> list[Process]:
@@ -95,11 +91,11 @@ def cell_plan(args: Mapping[str, str]) -> list[Process]:
     stereo_ns = "/" + args["namespace"].strip("/")
     problems, plan = [], []
     for node in started:
-        path, namespace = Path(args[_params_key(node)]), "/" if node == "grasp" else stereo_ns
+        path, namespace = Path(args[PARAMS_ARGUMENT[node]]), "/" if node == "grasp" else stereo_ns
         try:
             values = parameter_values(path, f"{namespace.rstrip('/')}/{node}")
         except (OSError, ValueError) as err:  # YamlError, or a path no file can have
-            problems.append(f"{_params_key(node)}:={path}: {getattr(err, 'strerror', None) or err}")
+            problems.append(f"{PARAMS_ARGUMENT[node]}:={path}: {getattr(err, 'strerror', None) or err}")
             continue
         overrides: dict[str, Any] = {}
         if node in ("locator", "recognizer") and args["calibration_source"]:

@@ -9,21 +9,11 @@ the simulated cell's values (source: sim, use_design_calibration): the whole lau
 reason. The grasp node never moves the arm unless motion_enabled:=true. The simulated cell: sim_cell.launch.py.
 """
 
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
-from launch.substitutions import LaunchConfiguration
-
-from cyl_locator.launch_actions import launch_actions
+from cyl_locator.launch_actions import launch_description
 from cyl_locator.launch_plan import cell_plan, default_arguments
 from launch import LaunchDescription
 
 
-def launch_setup(context: object) -> list:
-    """The nodes of the arguments as given (LaunchRefusedError, nothing started, when refused)."""
-    return launch_actions(cell_plan({name: LaunchConfiguration(name).perform(context) for name in default_arguments()}))
-
-
 def generate_launch_description() -> LaunchDescription:
-    """The arguments (``ros2 launch ... --show-args``), then the checked plan's nodes."""
-    return LaunchDescription([*(DeclareLaunchArgument(name, default_value=default, description=description)
-                                for name, (default, description) in default_arguments().items()),
-                              OpaqueFunction(function=launch_setup)])
+    """The arguments, then the checked plan's nodes (refused as a whole, nothing started)."""
+    return launch_description(default_arguments(), cell_plan)

@@ -8,22 +8,11 @@ files that tie the processes together (under work_dir). The arm runs on the simu
 warned by every node at start; a real cell: cyl_locator.launch.py.
 """
 
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
-from launch.substitutions import LaunchConfiguration
-
-from cyl_locator.launch_actions import launch_actions
+from cyl_locator.launch_actions import launch_description
 from cyl_locator.sim.cell_processes import sim_cell_arguments, sim_cell_plan
 from launch import LaunchDescription
 
 
-def launch_setup(context: object) -> list:
-    """The simulators and nodes of the arguments as given."""
-    return launch_actions(sim_cell_plan({name: LaunchConfiguration(name).perform(context)
-                                         for name in sim_cell_arguments()}))
-
-
 def generate_launch_description() -> LaunchDescription:
-    """The arguments (``ros2 launch ... --show-args``), then the cell's processes."""
-    return LaunchDescription([*(DeclareLaunchArgument(name, default_value=default, description=description)
-                                for name, (default, description) in sim_cell_arguments().items()),
-                              OpaqueFunction(function=launch_setup)])
+    """The arguments, then the simulated cell's processes."""
+    return launch_description(sim_cell_arguments(), sim_cell_plan)
