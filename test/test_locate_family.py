@@ -174,3 +174,13 @@ def test_a_sharp_edge_is_found_sharp_by_the_laser_alone(cell):
     result, truth, _ = run(cell, sharp)
     assert check(result, truth, radius_bound=0.5e-3) == "laser"
     assert result.quality["fillet_m"] < 0.5e-3
+
+
+def test_the_outline_radius_is_held_to_the_laser_circle(cell):
+    """Without a table entry, an outline whose fitted radius left the laser circle's is another circle."""
+    result, truth, _ = run(cell, cell[2], LocatorConfig(parts={}))
+    assert check(result, truth) == "laser+rim" and result.quality["rim_radius_prior"] == "none"
+    drift = abs(result.quality["rim_radius_m"] - result.quality["laser_radius_m"])
+    held, _, _ = run(cell, cell[2], LocatorConfig(parts={}, max_rim_radius_offset_m=0.5 * drift))
+    assert held.quality["method"] == "laser"
+    assert "off the laser circle's" in held.quality["rim_status"], held.quality["rim_status"]

@@ -325,8 +325,9 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
     agrees with the entry's (``rim_table_agreement_m``), or the entry explains nearly as many outline
     samples (``rim_table_support``), the centre is fitted with the entry's radius and fillet (a known
     radius holds a partly seen outline better); an entry the part does not match (a real part a few per
-    cent off) is not used. Its own evidence: enough samples, a small residual, the left-only and
-    right-only centres agreeing, and the rim centre within the laser circle's uncertainty of the laser's.
+    cent off) is not used. Its own evidence: enough samples, a small residual, a fitted radius within
+    ``max_rim_radius_offset_m`` of the laser circle's (or a table entry's), the left-only and right-only
+    centres agreeing, and the rim centre within the laser circle's uncertainty of the laser's.
     """
     out = RimOutcome()
     centre = laser.centre
@@ -377,6 +378,13 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
     quality["rim_fillet_m"] = model.fillet
     out.fit, out.points, out.inliers = fit, points, inliers
     stages["rim"] = _lap(start, stages)
+    drift = quality["rim_radius_m"] - laser.radius
+    known = any(abs(quality["rim_radius_m"] - p.radius) <= cfg.rim_table_agreement_m for p in cfg.parts.values())
+    if quality["rim_radius_prior"] == "none" and abs(drift) > cfg.max_rim_radius_offset_m and not known:
+        # each pass may move the radius that far: the passes together have followed another circle
+        out.refused = (f"rim radius {1000 * quality['rim_radius_m']:.2f} mm is {1000 * abs(drift):.2f} mm off the "
+                       f"laser circle's (allowed {1000 * cfg.max_rim_radius_offset_m:.1f} mm) and no part's")
+        return out
     quality.update({
         "rim_inlier_fraction": float(inliers.mean()),
         "rim_rms_m": fit.rms,
