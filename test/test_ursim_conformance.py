@@ -17,6 +17,7 @@ from std_srvs.srv import Trigger
 from test_ursim import WATCHDOG_HZ, Sim, dashboard_replies
 
 from cyl_locator.robot.ur_client import URClient, URError
+from cyl_locator.sim.ursim.arm_motion import RUNTIME_PAUSED
 from cyl_locator.sim.ursim.programs import EXAMPLE_PROGRAMS
 
 UR_RECORD = Path(__file__).parent / "data" / "ur_record_configuration.xml"
@@ -280,7 +281,12 @@ def test_the_speed_slider_scales_motion(sim):
 
 
 def test_urs_control_loop_program_loaded_and_played_through_the_dashboard(sim):
-    """The handshake of UR's example_control_loop.py against the URScript port of its rtde_control_loop.urp."""
+    """The handshake of UR's example_control_loop.py against the URScript port of its rtde_control_loop.urp.
+
+    The program's 1 Hz watchdog pauses it when this client, like UR's, kicks only after each package it
+    receives and goes silent for a second: on a busy machine that is this process starved, not the
+    controller wrong. Such a pause is played on, but only after a silence of over a second on this side.
+    """
     setpoints = ([-0.12, -0.43, 0.14, 0, 3.11, 0.04], [-0.12, -0.51, 0.21, 0, 3.11, 0.04])
     assert dashboard(sim, "load rtde_control_loop.script", "get loaded program", "programState",
                      "isProgramSaved") == [
@@ -292,13 +298,23 @@ def test_urs_control_loop_program_loaded_and_played_through_the_dashboard(sim):
     probe = Probe(sim.host)
     try:
         assert probe.version(2)
-        probe.setup_outputs(["target_q", "target_qd", "output_int_register_0", "actual_TCP_pose"], 125.0)
+        probe.setup_outputs(["target_q", "target_qd", "output_int_register_0", "actual_TCP_pose", "runtime_state"],
+                            125.0)
         setp, _ = probe.setup_inputs([f"input_double_register_{i}" for i in range(6)])
         watchdog, _ = probe.setup_inputs(["input_int_register_0"])
         assert probe.start()
         moved, pending, deadline = 0, None, time.monotonic() + 120  # a starved simulator's clock runs slow
+        kicked, silence, replayed, replaying = time.monotonic(), 0.0, [], False
         while moved < 3 and time.monotonic() < deadline:
             state = probe.package()
+            paused = state["runtime_state"] == RUNTIME_PAUSED
+            if paused and not replaying:
+                messages = sim.send(cmd="state")["messages"]
+                assert silence > 1.0, f"paused while kicked every {silence:.2f} s at most: {messages}"
+                replayed.append(round(silence, 2))
+                assert dashboard(sim, "play") == ["Starting program"]
+            replaying = paused and (replaying or bool(replayed))  # the packages sent before the play took effect
+            silence = 0.0 if replaying else silence
             if pending is None and state["output_int_register_0"] == 1:
                 pending = setpoints[moved % 2]
                 probe.write(setp, ["DOUBLE"] * 6, pending)
@@ -309,7 +325,9 @@ def test_urs_control_loop_program_loaded_and_played_through_the_dashboard(sim):
                 probe.write(watchdog, ["INT32"], [0])
             else:
                 probe.write(watchdog, ["INT32"], [int(pending is not None)])
-        assert moved == 3
+            now = time.monotonic()
+            silence, kicked = max(silence, now - kicked), now
+        assert moved == 3, (moved, replayed, sim.send(cmd="state")["messages"])
         assert dashboard(sim, "pause", "programState", "play", "stop", "programState") == [
             "Pausing program", "PAUSED rtde_control_loop.script", "Starting program", "Stopped",
             "STOPPED rtde_control_loop.script"]
