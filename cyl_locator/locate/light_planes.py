@@ -20,7 +20,7 @@ from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.laser_planes import LaserPlane, fit_plane, plane_from_normal
 from cyl_locator.calibration.rig import SIDES
 from cyl_locator.locate.cross import Candidate, same_image_line
-from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, cross3, rays_on_plane
+from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, cross3
 
 SOURCES = ("calibration", "frame", "online")
 
@@ -48,11 +48,14 @@ def planes_through_line(line: Line3D, point_sets: list[np.ndarray]) -> tuple[np.
     across the line count: the normal is the direction normal to the line in which they spread least.
     """
     across = _across(line)
+    sizes = np.array([len(p) for p in point_sets])
     ab = (np.concatenate(point_sets) - line.point) @ across.T
-    sets = np.split(ab, np.cumsum([len(p) for p in point_sets])[:-1])
-    _, vecs = np.linalg.eigh(np.array([s.T @ s for s in sets]))
+    moments = np.add.reduceat(np.stack([ab[:, 0] ** 2, ab[:, 0] * ab[:, 1], ab[:, 1] ** 2], axis=1),
+                              np.concatenate([[0], np.cumsum(sizes)[:-1]]), axis=0)
+    spread = moments[:, [[0, 1], [1, 2]]]  # each set's 2x2 scatter across the line
+    _, vecs = np.linalg.eigh(spread)
     least = vecs[:, :, 0]  # the eigenvector of the smallest spread, per set
-    rms = np.array([np.sqrt(np.mean((s @ v) ** 2)) for s, v in zip(sets, least, strict=True)])
+    rms = np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", least, spread, least), 0.0) / sizes)
     return least @ across, rms
 
 
@@ -76,23 +79,45 @@ def background_planes(rig: StereoRig, found: dict[str, list[Candidate]], chosen:
     plane with the face line, its samples from both cameras on it; of several, the one with the most
     samples, and with it the others in the same plane.
     """
-    planes = {side: [backprojected_plane(rig, side, c.line.homogeneous) for c in found[side]] for side in SIDES}
     pixel = {side: 1.0 / float(rig.camera(side).K[0, 0]) for side in SIDES}
-    others = {side: [k for k, c in enumerate(found[side])
-                     if not any(same_image_line(c, face, pixel[side]) for face in chosen[side])] for side in SIDES}
+    others = {side: [c for c in found[side] if not any(same_image_line(c, face, pixel[side]) for face in chosen[side])]
+              for side in SIDES}
+    if not others["left"] or not others["right"]:
+        return [None] * len(lines3)
+    planes = {side: np.array([backprojected_plane(rig, side, c.line.homogeneous) for c in others[side]])
+              for side in SIDES}
+    centres = {side: rig.camera_centre(side) for side in SIDES}
+    # each camera's samples on the plane of every candidate of the other camera, all pairs at once: their
+    # ray parameters (m), depths from the face (m), which meet it in front, and per pair how many do and
+    # how many of those lie behind the face
+    t, depth, valid, count, deep = {}, {}, {}, {}, {}
+    for side, other in (("left", "right"), ("right", "left")):
+        rays = [c.rays for c in others[side]]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t[side] = [-(planes[other][:, :3] @ centres[side] + planes[other][:, 3]) / (r @ planes[other][:, :3].T)
+                       for r in rays]
+            depth[side] = [(centres[side] - plane.point) @ plane.normal + tt * (r @ plane.normal)[:, None]
+                           for tt, r in zip(t[side], rays, strict=True)]
+        valid[side] = [np.isfinite(tt) & (tt > 0) for tt in t[side]]
+        count[side] = np.array([v.sum(axis=0) for v in valid[side]])
+        deep[side] = np.array([(v & (d <= -min_depth_m)).sum(axis=0)
+                               for v, d in zip(valid[side], depth[side], strict=True)])
+    n, n_deep = count["left"] + count["right"].T, deep["left"] + deep["right"].T
+    similar = np.abs(np.array([c.line.direction for c in others["left"]])
+                     @ np.array([c.line.direction for c in others["right"]]).T) >= 0.9
+    parallel = np.linalg.norm(np.cross(planes["left"][:, None, :3], planes["right"][None, :, :3]), axis=2) <= 1e-12
+    # the median depth lies behind by the count, except where an even count splits evenly at the threshold
+    undecided = (n % 2 == 0) & (n_deep == n // 2)
     behind = []  # the candidate pairs' samples on their 3-D line, where that lies behind the face
-    for a in others["left"]:
-        for b in others["right"]:
-            left, right = found["left"][a], found["right"][b]
-            if abs(left.line.direction @ right.line.direction) < 0.9:
-                continue
-            if not np.linalg.norm(cross3(planes["left"][a][:3], planes["right"][b][:3])) > 1e-12:
-                continue  # the planes meet in no line
-            # each camera's samples on the line they make with the other camera's plane
-            pts = np.concatenate([rays_on_plane(planes["right"][b], rig.camera_centre("left"), left.rays),
-                                  rays_on_plane(planes["left"][a], rig.camera_centre("right"), right.rays)])
-            if len(pts) >= min_points and np.median(plane.distance(pts)) <= -min_depth_m:
-                behind.append(pts)
+    for a, b in zip(*np.nonzero(similar & ~parallel & (n >= min_points) & ((n_deep > n // 2) | undecided)),
+                    strict=True):
+        keep_l, keep_r = valid["left"][a][:, b], valid["right"][b][:, a]
+        if undecided[a, b] and not np.median(np.concatenate([depth["left"][a][keep_l, b],
+                                                              depth["right"][b][keep_r, a]])) <= -min_depth_m:
+            continue
+        behind.append(np.concatenate(
+            [centres["left"] + t["left"][a][keep_l, b, None] * others["left"][a].rays[keep_l],
+             centres["right"] + t["right"][b][keep_r, a, None] * others["right"][b].rays[keep_r]]))
     out: list[LaserPlane | None] = []
     for line in lines3:
         if not behind:
