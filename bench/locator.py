@@ -8,7 +8,8 @@ cent off), light, background and sensor, reported per condition. Pairs another r
 family (bench/mitsuba_family.py: the shipped test/data/mitsuba scenes and any rendered into
 bench/cache/mitsuba) and the field pairs (``../shared/field_pairs``, where present). The locator gets the
 rendering rig and the package's part table (config/parts.yaml), nothing else the renderer knows. One OpenCV
-thread. Writes bench/results/locator.md, locator.json and PNG plots, naming the commit measured.
+thread. Each pair is measured once more with the coarse lines' directions reversed (an arbitrary change):
+how far the figures move is their noise floor. Writes bench/results/locator.md, locator.json and PNG plots, naming the commit measured.
 
 ``make bench`` runs a quarter to a third of each family (20 + 10 default scenes, 25 + 15 randomised, each bad
 case once, every pair another renderer made): about 6 minutes. ``--full`` runs the sets above (about 20
@@ -16,6 +17,7 @@ minutes).
 """
 
 import argparse
+import contextlib
 import json
 import platform
 import sys
@@ -31,6 +33,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from cyl_locator.calibration import load_stereo_yaml
+from cyl_locator.locate import cross
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.pipeline import locate
 from cyl_locator.sim.family import conditions, randomized_scene
@@ -111,10 +114,8 @@ def external_truth(folder: Path) -> dict:
     return {"centre": raw.get("centre", raw.get("center")), "normal": raw["normal"], "radius": raw["radius"]}
 
 
-def measure(rig, scene, truth: dict, left: np.ndarray, right: np.ndarray, cfg: LocatorConfig) -> dict:
-    """Ours and both peers on one pair; ours timed on a second run (caches warm)."""
-    locate(rig, left, right, cfg)
-    result = locate(rig, left, right, cfg)
+def _ours(result, truth: dict) -> dict:
+    """Our answer's record: ok, time, errors against the truth, score, σ, method."""
     ours = {"ok": result.ok, "time_ms": result.time_ms, "error": result.error,
             "stage_ms": result.debug.get("stage_ms", {})}
     if result.ok:
@@ -127,10 +128,37 @@ def measure(rig, scene, truth: dict, left: np.ndarray, right: np.ndarray, cfg: L
                     else [1000 * v for v in edges.left_right],
                     method=q["method"], part=result.part, part_match=q["part_match"],
                     sigma_mm=1000 * q["centre_sigma_m"], laser_sigma_mm=1000 * q["laser_sigma_m"],
-                    laser=errors(result.debug["laser_position"], result.normal, truth))
+                    laser=errors(result.debug["laser_position"], result.normal, truth),
+                    position=[float(v) for v in result.position])
+    return ours
+
+
+@contextlib.contextmanager
+def coarse_lines_reversed():
+    """The locator with every coarse line's direction reversed: the same lines, sampled from their other end.
+
+    A change that is neither better nor worse by design (the SVD's sign is arbitrary, and differs between
+    LAPACK builds): how far the figures move under it is their noise floor.
+    """
+    original = cross.coarse_lines
+    cross.coarse_lines = lambda image: [(point, -direction, score) for point, direction, score in original(image)]
+    try:
+        yield
+    finally:
+        cross.coarse_lines = original
+
+
+def measure(rig, scene, truth: dict, left: np.ndarray, right: np.ndarray, cfg: LocatorConfig) -> dict:
+    """Ours and both peers on one pair; ours timed on a second run (caches warm), and once reversed."""
+    locate(rig, left, right, cfg)
+    result = locate(rig, left, right, cfg)
+    ours = _ours(result, truth)
+    with coarse_lines_reversed():
+        reversed_ = _ours(locate(rig, left, right, cfg), truth)
     start = time.perf_counter()
     pw = pointwise(rig, result, truth["radius"]) if result.debug.get("stripes") else None
-    rec = {"ours": ours, "pointwise": {"ok": pw is not None, "time_ms": 1000 * (time.perf_counter() - start)}}
+    rec = {"ours": ours, "reversed": reversed_,
+           "pointwise": {"ok": pw is not None, "time_ms": 1000 * (time.perf_counter() - start)}}
     if pw is not None:
         rec["pointwise"].update(errors(pw[0], pw[1], truth))
     z, reach = truth["centre"][2], 0.35 * truth["radius"] + 0.01  # the face's depth span, ±10°+
@@ -298,9 +326,9 @@ ISSUE_TARGETS = (  # issue 28's, per set: (label, key, wanted, at least)
     ("cameras' edge centres agree within 2 σ", "cameras_agree", 0.9, True))
 
 
-def set_figures(rows: list[dict]) -> dict:
-    """Issue 28's figures of one set of scenes (NaN where nothing was answered)."""
-    ok = [r["ours"] for r in rows if r["ours"]["ok"]]
+def set_figures(rows: list[dict], which: str = "ours") -> dict:
+    """Issue 28's figures of one set of scenes (NaN where nothing was answered); ``which`` run of ours."""
+    ok = [r[which] for r in rows if r[which]["ok"]]
     if not ok:
         return {"answered": 0.0}
     radial = np.array([o["radial_mm"] for o in ok])
@@ -322,12 +350,12 @@ def set_figures(rows: list[dict]) -> dict:
             "time_median": float(np.median([o["time_ms"] for o in ok]))}
 
 
-def _side_by_side(records: list[dict]) -> list[str]:
+def _side_by_side(records: list[dict], which: str = "ours") -> list[str]:
     sets = [("development seeds", RANDOMIZED[0]), ("held-out seeds", HELD_OUT[0]),
             *((name, name) for name, _ in EXTERNAL)]
     columns = [(label, [r for r in records if r["set"] == key]) for label, key in sets]
     columns = [(label, rows) for label, rows in columns if rows]
-    figures = [set_figures(rows) for _, rows in columns]
+    figures = [set_figures(rows, which) for _, rows in columns]
     lines = ["| target | wanted | " + " | ".join(f"{label} ({len(rows)})" for label, rows in columns) + " |",
              "|---|---|" + "---|" * len(columns)]
     for label, key, want, at_least in ISSUE_TARGETS:
@@ -343,8 +371,15 @@ def _side_by_side(records: list[dict]) -> list[str]:
         lines.append(f"| {label} | {'≥' if at_least else '≤'} {want:g} | " + " | ".join(cells) + " |")
     lines.append("| share answered by `laser+rim` | | " + " | ".join(
         f"{f.get('rim_share', np.nan):.2f}" for f in figures) + " |")
-    lines.append("| time per pair, median (ms) | | " + " | ".join(
-        f"{f.get('time_median', np.nan):.0f}" for f in figures) + " |")
+    if which == "ours":
+        lines.append("| time per pair, median (ms) | | " + " | ".join(
+            f"{f.get('time_median', np.nan):.0f}" for f in figures) + " |")
+    else:  # how far each answer moved from the one measured
+        moved = [[np.linalg.norm(np.subtract(r["ours"]["position"], r[which]["position"])) * 1000
+                  if r["ours"]["ok"] and r[which]["ok"] else np.inf for r in rows] for _, rows in columns]
+        for limit in (0.1, 1.0):
+            lines.append(f"| answers moved > {limit:g} mm (or answered in one run only) | | " + " | ".join(
+                f"{sum(m > limit for m in ms)}" for ms in moved) + " |")
     return lines
 
 
@@ -360,7 +395,11 @@ def write_table(records: list[dict], bad: list[dict], prov: dict) -> None:
              "Development and held-out seeds of the randomised family, and two sets another renderer made (bold: "
              "target not met). Coverage: the share of answers whose radial error is within the stated multiple of "
              "their `centre_sigma_m`; the cameras' agreement: the left-only and right-only laser centres within "
-             "twice their combined σ.", "", *_side_by_side(records), ""]
+             "twice their combined σ.", "", *_side_by_side(records), "",
+             "### The same pairs, every coarse line's direction reversed", "",
+             "The coarse lines' sense is arbitrary (an SVD's sign, which differs between LAPACK builds); reversed, "
+             "each line is sampled from its other end. No figure should move with it: how far they do is the "
+             "noise floor of the figures above.", "", *_side_by_side(records, "reversed"), ""]
     for family in ("default", "randomized", "external"):
         sets = {"default": [s for s, *_ in DEFAULT_SETS], "randomized": [RANDOMIZED[0], HELD_OUT[0]],
                 "external": [name for name, _ in EXTERNAL]}[family]
