@@ -85,7 +85,8 @@ class LocatorConfig:
     rim_agreement_sigmas: float = 3.0       # the rim is used when its centre is within this many sigmas
     rim_agreement_floor_m: float = 0.0001   # ... plus this of the laser centre
     partial_rim_agreement_sigmas: float = 1.0  # a partly inconsistent rim: this many sigmas
-    max_rim_radius_offset_m: float = 0.002  # the outline's radius within this of the laser's (or a table part's)
+    max_rim_radius_offset_m: float = 0.002  # the outline's radius within this of the laser's (or
+    # rim_table_tolerance_m of a table part's)
     rim_table_tolerance_m: float = 0.002    # the table's radius is tried when the rim's fit is this close to it
     rim_table_agreement_m: float = 0.0003   # ... and used when the fit is this close to it
     rim_table_support: float = 0.8          # ... or it explains this share of the fit's samples

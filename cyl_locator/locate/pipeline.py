@@ -326,8 +326,9 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
     samples (``rim_table_support``), the centre is fitted with the entry's radius and fillet (a known
     radius holds a partly seen outline better); an entry the part does not match (a real part a few per
     cent off) is not used. Its own evidence: enough samples, a small residual, a fitted radius within
-    ``max_rim_radius_offset_m`` of the laser circle's (or a table entry's), the left-only and right-only
-    centres agreeing, and the rim centre within the laser circle's uncertainty of the laser's.
+    ``max_rim_radius_offset_m`` of the laser circle's (or ``rim_table_tolerance_m`` of a table entry's), the
+    left-only and right-only centres agreeing, and the rim centre within the laser circle's uncertainty of
+    the laser's.
     """
     out = RimOutcome()
     centre = laser.centre
@@ -379,7 +380,7 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
     out.fit, out.points, out.inliers = fit, points, inliers
     stages["rim"] = _lap(start, stages)
     drift = quality["rim_radius_m"] - laser.radius
-    known = any(abs(quality["rim_radius_m"] - p.radius) <= cfg.rim_table_agreement_m for p in cfg.parts.values())
+    known = any(abs(quality["rim_radius_m"] - p.radius) <= cfg.rim_table_tolerance_m for p in cfg.parts.values())
     if quality["rim_radius_prior"] == "none" and abs(drift) > cfg.max_rim_radius_offset_m and not known:
         # each pass may move the radius that far: the passes together have followed another circle
         out.refused = (f"rim radius {1000 * quality['rim_radius_m']:.2f} mm is {1000 * abs(drift):.2f} mm off the "
