@@ -9,7 +9,8 @@ family (bench/mitsuba_family.py: the shipped test/data/mitsuba scenes and any re
 bench/cache/mitsuba) and the field pairs (``../shared/field_pairs``, where present). The locator gets the
 rendering rig and the package's part table (config/parts.yaml), nothing else the renderer knows. One OpenCV
 thread. Each pair is measured once more with the coarse lines' directions reversed (an arbitrary change):
-how far the figures move is their noise floor. Writes bench/results/locator.md, locator.json and PNG plots, naming the commit measured.
+how far the figures move is their noise floor. Writes bench/results/locator.md, locator.json and PNG plots,
+naming the commit measured.
 
 ``make bench`` runs a quarter to a third of each family (20 + 10 default scenes, 25 + 15 randomised, each bad
 case once, every pair another renderer made): about 6 minutes. ``--full`` runs the sets above (about 20

@@ -19,7 +19,8 @@ SECTION = doc_sections.section_pattern("results")
 # per section: the results file and its pieces, (the line to look after, how the piece's first line starts); a
 # piece runs to the next blank line
 PIECES = {
-    "locator": ("locator", (("## Issue 28's targets", "|"), ("## default family: in-range", "|"),
+    "locator": ("locator", (("## Issue 28's targets", "|"), ("### The same pairs, every coarse line", "|"),
+                            ("## default family: in-range", "|"),
                             ("## randomized family: randomised, in range", "|"),
                             ("## randomized family: randomised, held-out", "|"), ("", "Median stage times"))),
     "ros_pipeline": ("ros_pipeline", (("", "|"),)),
