@@ -351,6 +351,13 @@ def set_figures(rows: list[dict], which: str = "ours") -> dict:
             "time_median": float(np.median([o["time_ms"] for o in ok]))}
 
 
+def _moved_mm(a: dict, b: dict) -> float:
+    """How far (mm) an answer moved between two runs: inf when only one answered, 0 when neither did."""
+    if a["ok"] and b["ok"]:
+        return 1000 * float(np.linalg.norm(np.subtract(a["position"], b["position"])))
+    return np.inf if a["ok"] != b["ok"] else 0.0
+
+
 def _side_by_side(records: list[dict], which: str = "ours") -> list[str]:
     sets = [("development seeds", RANDOMIZED[0]), ("held-out seeds", HELD_OUT[0]),
             *((name, name) for name, _ in EXTERNAL)]
@@ -376,8 +383,7 @@ def _side_by_side(records: list[dict], which: str = "ours") -> list[str]:
         lines.append("| time per pair, median (ms) | | " + " | ".join(
             f"{f.get('time_median', np.nan):.0f}" for f in figures) + " |")
     else:  # how far each answer moved from the one measured
-        moved = [[np.linalg.norm(np.subtract(r["ours"]["position"], r[which]["position"])) * 1000
-                  if r["ours"]["ok"] and r[which]["ok"] else np.inf for r in rows] for _, rows in columns]
+        moved = [[_moved_mm(r["ours"], r[which]) for r in rows] for _, rows in columns]
         for limit in (0.1, 1.0):
             lines.append(f"| answers moved > {limit:g} mm (or answered in one run only) | | " + " | ".join(
                 f"{sum(m > limit for m in ms)}" for ms in moved) + " |")
