@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cyl_locator.locate.config import LocatorConfig
-from cyl_locator.locate.pipeline import locate
+from cyl_locator.locate.pipeline import gray8, locate
 from cyl_locator.parts import load_parts
 from cyl_locator.sim.family import randomized_scene
 from cyl_locator.sim.render import Renderer, expose_pair
@@ -143,6 +143,16 @@ def test_a_12_bit_image_gives_the_8_bit_answer(cell):
         assert result.quality["image_bits"] == (16 if msb else 12)
         check(result, truth)
         assert np.linalg.norm(result.position - result8.position) < 0.1e-3
+
+
+@pytest.mark.parametrize("bits", [10, 12, 14, 16])
+def test_deep_pixels_are_rounded_to_8_bits(bits):
+    """Every value of a 10- to 16-bit sensor, at the bottom of its word or shifted to the top."""
+    values = np.arange(2**bits, dtype=np.uint32)
+    want = np.minimum(np.floor(values / 2 ** (bits - 8) + 0.5), 255).astype(np.uint8)
+    assert np.array_equal(gray8(values.astype(np.uint16)[None], depth=bits)[0], want)
+    top = (values << (16 - bits)).astype(np.uint16)[None]
+    assert np.array_equal(gray8(top, depth=16)[0], np.minimum(np.floor(top[0] / 256 + 0.5), 255).astype(np.uint8))
 
 
 @pytest.mark.parametrize("seed", [1, 2, 4, 7, 10, 12, 18, 20])

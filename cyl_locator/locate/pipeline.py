@@ -108,9 +108,10 @@ def gray8(image: np.ndarray, name: str = "the", depth: int | None = None, channe
             np.ascontiguousarray(image[..., BGR_INDEX[channel]])
     if image.dtype == np.uint16:
         shift = (depth or bit_depth(image)) - 8
-        if shift > 0:
-            image = np.minimum((image.astype(np.uint32) + (1 << (shift - 1))) >> shift, 255)
-        image = image.astype(np.uint8)
+        if shift > 0:  # (v + half) >> shift, saturating: the top values clip to 255 either way
+            image = cv2.add(image, 1 << (shift - 1))
+            np.right_shift(image, shift, out=image)
+        image = cv2.convertScaleAbs(image)  # saturates at 255
     if image.dtype != np.uint8:
         raise LocateFailure(f"{name} image has unsupported type {image.dtype}")
     return image

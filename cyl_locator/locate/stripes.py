@@ -115,22 +115,36 @@ def sample_along(image: np.ndarray, points: np.ndarray, normals: np.ndarray, hal
     8-bit images are interpolated in fixed point (1/32 px, values rounded to integers): noise far below
     the sensor's.
     """
+    values, offsets = _remapped(image, points, normals, half_width, step)
+    return values.astype(float), offsets
+
+
+def _remapped(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half_width: float,
+              step: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`sample_along`'s profiles in the image's own type."""
     offsets = np.arange(-half_width, half_width + 1e-9, step)
     step_x, step_y = np.outer(normals[:, 0], offsets), np.outer(normals[:, 1], offsets)
     mapx = (points[:, :1] + step_x).astype(np.float32)
     mapy = (points[:, 1:] + step_y).astype(np.float32)
-    values = cv2.remap(image, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return values.astype(float), offsets
+    return cv2.remap(image, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), offsets
 
 
 def stripe_samples(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half_width: float,
                    min_height: float) -> StripeSamples:
-    """Stripe centres across a curve; samples with a peak below ``min_height`` DN are dropped."""
-    profiles, offsets = sample_along(image, points, normals, half_width)
-    offset, height, saturated = profile_centres(profiles, offsets)
+    """Stripe centres across a curve; samples with a peak below ``min_height`` DN are dropped.
+
+    Profiles whose maximum is below ``min_height`` above :func:`profile_centres`' background are
+    dropped before their centres are measured (most of a long curve is no stripe).
+    """
+    values, offsets = _remapped(image, points, normals, half_width, 1.0)
+    ends = values[:, [0, 1, -2, -1]].astype(np.int32)
+    twice_background = np.minimum(ends[:, 0] + ends[:, 1], ends[:, 2] + ends[:, 3])
+    rows = np.flatnonzero(2 * values.max(axis=1).astype(np.int32) - twice_background >= 2 * min_height)
+    offset, height, saturated = profile_centres(values[rows].astype(float), offsets)
     keep = np.isfinite(offset) & (height >= min_height)
-    pixels = points[keep] + offset[keep, None] * normals[keep]
-    return StripeSamples(pixels=pixels, strength=height[keep], saturated=saturated[keep], index=np.flatnonzero(keep))
+    rows = rows[keep]
+    pixels = points[rows] + offset[keep, None] * normals[rows]
+    return StripeSamples(pixels=pixels, strength=height[keep], saturated=saturated[keep], index=rows)
 
 
 def clip_to_image(point: np.ndarray, direction: np.ndarray, width: int, height: int,
