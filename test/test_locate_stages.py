@@ -84,6 +84,14 @@ def test_hyper_and_geometric_circle_fits():
     assert np.linalg.norm(fit.centre - [0.01, -0.02]) < 1e-5
 
 
+@pytest.mark.parametrize("fit_radius", [False, True])
+def test_points_that_do_not_determine_a_circle_leave_it_undetermined(fit_radius):
+    """All at one place (a degenerate rim pass): no error and no NaN, the start and an infinite covariance."""
+    start = np.array([1e-3, -2e-3])
+    fit = geometric_fit(np.tile([0.05, 0.0], (12, 1)), start, 0.05, fit_radius=fit_radius, reject=3.0)
+    assert np.array_equal(fit.centre, start) and np.isinf(fit.covariance).all()
+
+
 def test_consensus_rejects_a_biased_arc():
     a = np.linspace(0, 2 * np.pi, 240, endpoint=False)
     radii = np.full(240, 0.05)

@@ -10,6 +10,8 @@ import numpy as np
 
 from cyl_locator.locate.spatial import cross3
 
+SINGULAR = 1e-12  # relative determinant of a circle fit's normal equations: its points do not determine it
+
 
 def plane_basis(normal: np.ndarray) -> np.ndarray:
     """Rows e1, e2 spanning the plane normal to ``normal`` (e1 as close to the camera x axis as possible)."""
@@ -93,7 +95,12 @@ def geometric_fit(points: np.ndarray, centre: np.ndarray, radius: float | np.nda
 
 def _gauss_newton(points: np.ndarray, centre: np.ndarray, radius: float | np.ndarray, fit_radius: bool,
                   huber: float, iterations: int, keep: np.ndarray, offset_start: float = 0.0) -> CircleFit:
-    """Huber-weighted Gauss-Newton circle fit on the points where ``keep`` (others: weight 0)."""
+    """Huber-weighted Gauss-Newton circle fit on the points where ``keep`` (others: weight 0).
+
+    Points that do not determine the circle (all at one place, or all weights 0: the normal equations'
+    determinant below ``SINGULAR`` of their diagonal's product) stop the fit where it is, with an infinite
+    covariance.
+    """
     per_point = np.ndim(radius) > 0
     c = np.asarray(centre, dtype=float).copy()
     offset = offset_start if per_point else float(radius)
@@ -115,10 +122,14 @@ def _gauss_newton(points: np.ndarray, centre: np.ndarray, radius: float | np.nda
         if fit_radius:
             sx, sy = float(wx.sum()), float(wy.sum())
             H = np.array([[sxx, sxy, sx], [sxy, syy, sy], [sx, sy, float(w.sum())]])
+            if not np.linalg.det(H) > SINGULAR * sxx * syy * float(w.sum()):
+                return _undetermined(c, offset, res, w, n)
             step = np.linalg.solve(H, [gx, gy, float(w @ res)])
         else:  # 2x2 in closed form
             H = np.array([[sxx, sxy], [sxy, syy]])
             det = sxx * syy - sxy * sxy
+            if not det > SINGULAR * sxx * syy:
+                return _undetermined(c, offset, res, w, n)
             step = np.array([syy * gx - sxy * gy, sxx * gy - sxy * gx]) / det
         c += step[:2]
         if fit_radius:
@@ -128,6 +139,13 @@ def _gauss_newton(points: np.ndarray, centre: np.ndarray, radius: float | np.nda
     dof = max(int(keep.sum()) - n, 1)
     cov = np.linalg.inv(H) * (w * res**2).sum() / dof
     return CircleFit(centre=c, radius=offset, residuals=res, weights=w, covariance=cov)
+
+
+def _undetermined(centre: np.ndarray, radius: float, residuals: np.ndarray, weights: np.ndarray,
+                  n: int) -> CircleFit:
+    """A fit its points do not determine: where it stands, with an infinite (n, n) covariance."""
+    return CircleFit(centre=centre, radius=radius, residuals=residuals, weights=weights,
+                     covariance=np.full((n, n), np.inf))
 
 
 def consensus(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, threshold: float,

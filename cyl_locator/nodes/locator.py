@@ -218,13 +218,16 @@ class Locator(MeasuringNode):
             "latency_ms_median": round(statistics.median(h.latency_ms), 1) if h.latency_ms else float("nan"),
             "skew_gap_m_median": gap, "dropped_stale": pairs.pairer.dropped["stale"],
             "dropped_unpaired": pairs.pairer.dropped["unpaired"], "dropped_busy": pairs.busy_drops,
-            "undecodable": self.undecodable, "last_error": self.last_error,
+            "undecodable": self.undecodable, "internal_errors": self.internal_errors, "last_error": self.last_error,
         }
         with self._online_lock:
             online = self.online.state()
         values.update({"light_planes_online_lines": online["lines"], "light_planes_online_ready": online["ready"],
                        "light_planes_online_residual_m": online["residual_m"],
                        "light_planes_online_rejected": online["rejected"]})
+        if self.internal_errors:
+            return (DiagnosticStatus.WARN, f"{self.internal_errors} pairs failed on an internal error (see the log): "
+                    f"{self.last_error}", values)
         if gap > self.p["skew_gap_warn_m"]:
             return (DiagnosticStatus.WARN, f"stripe lines {1000 * gap:.3f} mm apart (median): check the stereo "
                     "calibration", values)

@@ -10,6 +10,7 @@ on the same results. :func:`publish_status` is the diagnostics skeleton every no
 """
 
 import json
+import traceback
 from collections.abc import Callable
 from typing import Any, ClassVar
 
@@ -26,6 +27,7 @@ from cyl_locator.capture.image_messages import EncodingError, is_lossy, to_bgr_o
 from cyl_locator.capture.stereo_sync import Frame
 from cyl_locator.nodes.callbacks import skip_if_running
 from cyl_locator.nodes.camera_info_topics import CameraInfoRig
+from cyl_locator.nodes.messages import stamp_ns, stamp_text
 from cyl_locator.nodes.pair_worker import PairWorker, image_qos
 from cyl_locator.nodes.parameters import declare, log_parameters
 from cyl_locator.nodes.rig_parameters import load_rig_from
@@ -71,6 +73,7 @@ class MeasuringNode(Node):
             self.p, self.get_logger().warning)
         self.camera_infos = CameraInfoRig(self, image_qos(self.p)) if from_topics else None
         self.processed, self.failures, self.undecodable, self.lossy, self.last_error = 0, 0, 0, 0, ""
+        self.internal_errors = 0  # pairs whose processing raised (a defect): each failed, the worker went on
         self.pairs: PairWorker | None = None
         self._timeout_parameter = timeout_parameter
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -152,7 +155,13 @@ class MeasuringNode(Node):
                     self.rig.check_image_size(side, image.shape, image=f"the {side} image")
             except CalibrationError as err:
                 images, error = None, str(err)
-        return self.process(header, images, error)
+        try:
+            return self.process(header, images, error)
+        except Exception as err:  # a defect must not end the worker: this pair fails, saying why; the next is measured
+            self.internal_errors += 1
+            self.get_logger().error(f"processing the pair of {stamp_text(stamp_ns(header.stamp))} failed:\n"
+                                    f"{traceback.format_exc()}")
+            return self.process(header, None, f"internal error while processing the pair: {type(err).__name__}: {err}")
 
     def calibration_status(self) -> dict[str, Any]:
         """Where the rig comes from, for /diagnostics."""
