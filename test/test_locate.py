@@ -59,6 +59,23 @@ def test_in_range_scenes_are_located_accurately(scenes, sim_config, cfg):
         assert result.quality["skew_gap_m"] < 1e-4
 
 
+def test_an_outline_the_laser_circle_misses_is_searched_at_a_part_within_its_sigma(sim_config, renderer, cfg):
+    """A bobbin whose stripes hardly show its 2 mm fillet: the laser's radius ends millimetres off, with a σ to say so.
+
+    The outline is not where the laser's circle puts it; the part table's bobbin lies within that σ.
+    """
+    rng = np.random.default_rng(20261212)
+    scene = [random_scene(sim_config, rng, seed=k + 1, max_offset=0.035, max_tilt_deg=10) for k in range(5)][-1]
+    left, right = expose_pair(renderer.render(scene), scene)
+    result = locate(sim_config.rig, left, right, cfg)
+    assert scene.part.name == "bobbin" and result.ok, result.error
+    assert abs(result.quality["laser_radius_m"] - scene.part.radius) > 3e-3  # the case: the laser circle is off
+    assert result.quality["method"] == "laser+rim", result.quality["rim_status"]
+    assert result.quality["rim_radius_prior"] == "table" and result.part == "bobbin"
+    _, radial, _ = pose_errors(result, ground_truth(scene, sim_config.rig))
+    assert radial < 0.1e-3 and abs(result.radius - scene.part.radius) < 0.3e-3
+
+
 def test_camera_info_pair_gives_the_same_pose(scenes, sim_config, cfg, tmp_path):
     save_camera_info_pair(sim_config.rig, tmp_path / "l.yaml", tmp_path / "r.yaml")
     other = load_camera_info_pair(tmp_path / "l.yaml", tmp_path / "r.yaml")

@@ -286,6 +286,18 @@ def _match_part(cfg: LocatorConfig, part: str | None, radius: float) -> tuple[st
     return None, "none"
 
 
+def _plausible_parts(cfg: LocatorConfig, laser: LaserCircle, sigmas: float = 2.0) -> list[RimModel]:
+    """The table's parts whose radius is within ``sigmas`` of the laser circle's radial σ, nearest first.
+
+    That σ is the first rim pass's: the centre's, the fillet's (it trades against the flat radius) and the
+    outline's own spread.
+    """
+    fillet_sigma = laser.fit.fillet_sigma if laser.fit is not None else 0.0
+    spread = sigmas * float(np.sqrt(laser.sigma**2 + fillet_sigma**2 + cfg.rim_search_sigma_m**2))
+    near = [m for m in cfg.parts.values() if abs(m.radius - laser.radius) <= spread]
+    return sorted(near, key=lambda m: abs(m.radius - laser.radius))
+
+
 def _left_right_disagreement(rig: StereoRig, samples: list, plane: FacePlane, basis: np.ndarray,
                              centre: np.ndarray, model: RimModel) -> float:
     """Distance (m) between the centres the left and the right camera's rim samples give on their own.
@@ -314,6 +326,7 @@ class RimOutcome:
     left_right: float | None = None
     allowed: float = 0.0  # how far the rim centre may lie from the laser's (m)
     refused: str = ""
+    missing: bool = False  # the first pass found too few samples: no outline where it searched
 
 
 def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis: np.ndarray, laser: LaserCircle,
@@ -353,6 +366,7 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
         # the first pass's samples are all paired (agreed by both images): half as many suffice to go on
         if count < (cfg.min_rim_samples // 2 if k == 0 else cfg.min_rim_samples):
             out.refused = f"edge points missing: only {count} rim samples found in both images"
+            out.missing = k == 0
             return out
         last = k == len(cfg.rim_azimuths) - 1  # earlier passes bring the centre and the radius closer
         free = quality["rim_radius_prior"] == "none"
@@ -381,8 +395,8 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
     out.fit, out.points, out.inliers = fit, points, inliers
     stages["rim"] = _lap(start, stages)
     drift = quality["rim_radius_m"] - laser.radius
-    known = any(abs(quality["rim_radius_m"] - p.radius) <= cfg.rim_table_tolerance_m for p in cfg.parts.values())
-    if quality["rim_radius_prior"] == "none" and abs(drift) > cfg.max_rim_radius_offset_m and not known:
+    if quality["rim_radius_prior"] == "none" and abs(drift) > cfg.max_rim_radius_offset_m and not any(
+            abs(quality["rim_radius_m"] - p.radius) <= cfg.rim_table_tolerance_m for p in cfg.parts.values()):
         # each pass may move the radius that far: the passes together have followed another circle
         out.refused = (f"rim radius {1000 * quality['rim_radius_m']:.2f} mm is {1000 * abs(drift):.2f} mm off the "
                        f"laser circle's (allowed {1000 * cfg.max_rim_radius_offset_m:.1f} mm) and no part's")
@@ -607,6 +621,12 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
         table = cfg.parts[name] if name else None
         rim = _rim(rig, images, plane, basis, laser, table or RimModel(radius=laser.radius, fillet=fillet), table,
                    cfg, quality, stages, start)
+        if rim.missing and table is None:  # an unobserved fillet can leave the laser's radius millimetres off:
+            for entry in _plausible_parts(cfg, laser):  # the outline may lie at a part's radius within its σ
+                again = _rim(rig, images, plane, basis, laser, entry, entry, cfg, quality, stages, start)
+                if not again.missing:
+                    rim = again
+                    break
         debug["rim"] = rim.samples
         if rim.fit is not None:
             debug["rim_points"], debug["rim_inliers"] = rim.points, rim.inliers
