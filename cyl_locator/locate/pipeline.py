@@ -622,11 +622,14 @@ def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorC
         rim = _rim(rig, images, plane, basis, laser, table or RimModel(radius=laser.radius, fillet=fillet), table,
                    cfg, quality, stages, start)
         if rim.missing and table is None:  # an unobserved fillet can leave the laser's radius millimetres off:
-            for entry in _plausible_parts(cfg, laser):  # the outline may lie at a part's radius within its σ
+            first = dict(quality)  # the outline may lie at a part's radius within its σ
+            for entry in _plausible_parts(cfg, laser):
                 again = _rim(rig, images, plane, basis, laser, entry, entry, cfg, quality, stages, start)
                 if not again.missing:
                     rim = again
                     break
+            else:  # nowhere: the answer says what the laser's circle found
+                quality.update(first)
         debug["rim"] = rim.samples
         if rim.fit is not None:
             debug["rim_points"], debug["rim_inliers"] = rim.points, rim.inliers
