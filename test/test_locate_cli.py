@@ -10,6 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
+from cyl_locator.cli import locate as cli
+
 BIN = Path(sys.executable).parent
 
 
@@ -70,6 +72,24 @@ def test_failures_are_json_with_a_reason_and_no_traceback(data, tmp_path):
         assert "Traceback" not in result.stderr
     usage = run("--calib", data / "stereo.yaml")
     assert usage.returncode == 2
+
+
+def test_a_defect_inside_one_pair_fails_that_pair_and_the_batch_goes_on(data, monkeypatch, capsys):
+    """In this process, so that the defect can be injected."""
+    real, calls = cli.locate, []
+
+    def broken_once(*args: object, **kwargs: object) -> object:
+        calls.append(1)
+        if len(calls) == 1:
+            raise IndexError("index 0 is out of bounds for axis 0 with size 0")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(cli, "locate", broken_once)
+    assert cli.main(["--calib", str(data / "stereo.yaml"), "--dir", str(data)]) == 1
+    records = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
+    assert [r["scene"] for r in records] == ["scene_000", "scene_001", "scene_009_laser_off"]
+    assert not records[0]["ok"] and "internal error: IndexError" in records[0]["error"]
+    assert records[1]["ok"] and not records[2]["ok"] and "no laser found" in records[2]["error"]
 
 
 def test_an_overlay_that_cannot_be_written_never_costs_the_measurement(data, tmp_path):

@@ -150,11 +150,13 @@ def _run_bag(args: argparse.Namespace, rig: StereoRig | None, cfg: LocatorConfig
 
 
 def _safely(run: Callable[[], dict]) -> dict:
-    """One pair's JSON, whatever went wrong inside (a batch never stops at one bad scene)."""
+    """One pair's JSON, whatever went wrong inside (a batch never stops at one bad scene, nor at a defect)."""
     try:
         return run()
     except (cv2.error, ValueError, MemoryError, np.linalg.LinAlgError) as err:
         return {"ok": False, "error": f"cannot locate: {type(err).__name__}: {err}"}
+    except Exception as err:  # a defect in the locator: this pair fails, saying so; the batch goes on
+        return {"ok": False, "error": f"cannot locate: internal error: {type(err).__name__}: {err}"}
 
 
 def main(argv: list[str] | None = None) -> int:
