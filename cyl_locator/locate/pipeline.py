@@ -286,14 +286,18 @@ def _match_part(cfg: LocatorConfig, part: str | None, radius: float) -> tuple[st
     return None, "none"
 
 
-def _plausible_parts(cfg: LocatorConfig, laser: LaserCircle, sigmas: float = 2.0) -> list[RimModel]:
-    """The table's parts whose radius is within ``sigmas`` of the laser circle's radial σ, nearest first.
+def _outline_sigma(laser: LaserCircle, cfg: LocatorConfig) -> float:
+    """Radial σ (m) of the outline about the laser's circle.
 
-    That σ is the first rim pass's: the centre's, the fillet's (it trades against the flat radius) and the
-    outline's own spread.
+    Its centre's, its fillet's (which trades against the flat radius) and the outline's own spread.
     """
     fillet_sigma = laser.fit.fillet_sigma if laser.fit is not None else 0.0
-    spread = sigmas * float(np.sqrt(laser.sigma**2 + fillet_sigma**2 + cfg.rim_search_sigma_m**2))
+    return float(np.sqrt(laser.sigma**2 + fillet_sigma**2 + cfg.rim_search_sigma_m**2))
+
+
+def _plausible_parts(cfg: LocatorConfig, laser: LaserCircle, sigmas: float = 2.0) -> list[RimModel]:
+    """The table's parts whose radius is within ``sigmas`` of :func:`_outline_sigma`, nearest first."""
+    spread = sigmas * _outline_sigma(laser, cfg)
     near = [m for m in cfg.parts.values() if abs(m.radius - laser.radius) <= spread]
     return sorted(near, key=lambda m: abs(m.radius - laser.radius))
 
@@ -352,8 +356,7 @@ def _rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis:
               for side in SIDES}
     quality["rim_radius_prior"] = "none"
     # the first pass searches around the laser's circle: its centre's and its radius's (the fillet's) σ
-    fillet_sigma = laser.fit.fillet_sigma if laser.fit is not None else 0.0
-    expected = float(np.sqrt(laser.sigma**2 + fillet_sigma**2 + cfg.rim_search_sigma_m**2))
+    expected = _outline_sigma(laser, cfg)
     for k, (half_width, azimuths) in enumerate(zip(cfg.rim_half_width_px, cfg.rim_azimuths, strict=True)):
         samples = find_rim(rig, opened, plane, basis, centre, model, half_width, exclude, expected,
                            n_azimuths=azimuths, min_contrast=cfg.min_rim_contrast_dn,

@@ -89,7 +89,7 @@ def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: floa
     equal maxima) starts the window at its middle, widened by its half length.
     """
     n, k = profiles.shape
-    background = 0.5 * np.minimum(profiles[:, 0] + profiles[:, 1], profiles[:, -1] + profiles[:, -2])
+    background = 0.5 * _twice_background(profiles)
     signal = np.clip(profiles - background[:, None], 0.0, None)
     peak = np.argmax(profiles, axis=1)
     last = k - 1 - np.argmax(profiles[:, ::-1], axis=1)  # a clipped core is a plateau: start at its middle
@@ -106,6 +106,14 @@ def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: floa
     valid_peak = (peak >= 2) & (peak <= k - 3)
     offset = offsets[0] + centre * (offsets[1] - offsets[0])
     return np.where(valid_peak, offset, np.nan), np.where(valid_peak, height, 0.0), profiles[rows, peak] >= saturation
+
+
+def _twice_background(profiles: np.ndarray) -> np.ndarray:
+    """Twice the background of each profile row: the lower sum of its two end samples (exact for 8-bit rows)."""
+    ends = profiles[:, [0, 1, -1, -2]]
+    if ends.dtype.kind in "ui":
+        ends = ends.astype(np.int32)
+    return np.minimum(ends[:, 0] + ends[:, 1], ends[:, 2] + ends[:, 3])
 
 
 def sample_along(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half_width: float,
@@ -137,9 +145,7 @@ def stripe_samples(image: np.ndarray, points: np.ndarray, normals: np.ndarray, h
     dropped before their centres are measured (most of a long curve is no stripe).
     """
     values, offsets = _remapped(image, points, normals, half_width, 1.0)
-    ends = values[:, [0, 1, -2, -1]].astype(np.int32)
-    twice_background = np.minimum(ends[:, 0] + ends[:, 1], ends[:, 2] + ends[:, 3])
-    rows = np.flatnonzero(2 * values.max(axis=1).astype(np.int32) - twice_background >= 2 * min_height)
+    rows = np.flatnonzero(2 * values.max(axis=1).astype(np.int32) - _twice_background(values) >= 2 * min_height)
     offset, height, saturated = profile_centres(values[rows].astype(float), offsets)
     keep = np.isfinite(offset) & (height >= min_height)
     rows = rows[keep]
