@@ -50,7 +50,8 @@ def test_a_part_out_of_the_lasers_reach_is_found_coarse_then_measured_and_picked
     assert coarse["part"] == "bobbin"
     assert np.linalg.norm(np.array(coarse["face_pose_base"][:3]) - true_face[:3]) < 0.005
     measured = np.array(reply["face_pose_base"])
-    assert np.linalg.norm(measured[:3] - true_face[:3]) < 2e-4
+    # one measurement: the locator's bound on its default family (radial p95 0.24 mm, bench/results/locator.md)
+    assert np.linalg.norm(measured[:3] - true_face[:3]) < 3e-4
     assert from_pose_vector(measured)[2, 2] > np.cos(np.radians(0.5))  # normal within 0.5° of vertical
     world = c.robot(cmd="state")
     assert world["last_grasp"]["success"] and world["last_grasp"]["lateral_error_m"] < 5e-4

@@ -9,6 +9,7 @@ import pytest
 from conftest import scaled_rig
 
 from cyl_locator.calibration import StereoRig, load_camera_info_pair, save_camera_info_pair
+from cyl_locator.locate import pipeline
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.pipeline import locate
 from cyl_locator.sim.render import Renderer, expose, expose_pair
@@ -59,17 +60,31 @@ def test_in_range_scenes_are_located_accurately(scenes, sim_config, cfg):
         assert result.quality["skew_gap_m"] < 1e-4
 
 
-def test_an_outline_the_laser_circle_misses_is_searched_at_a_part_within_its_sigma(sim_config, renderer, cfg):
-    """A bobbin whose stripes hardly show its 2 mm fillet: the laser's radius ends millimetres off, with a σ to say so.
+def test_an_outline_the_laser_circle_misses_is_searched_at_a_part_within_its_sigma(sim_config, renderer, cfg,
+                                                                                    monkeypatch):
+    """A laser circle millimetres off the outline, with a σ to say so: the outline is searched at a part within it.
 
-    The outline is not where the laser's circle puts it; the part table's bobbin lies within that σ.
+    The case arises where the stripes hardly show a fillet (a bobbin under speckle: a laser radius 2.4-4.4 mm
+    off, its fillet's σ 2.8-4.3 mm); here it is made so, whatever the stripes show: the laser's radius 6 mm
+    long, its fillet's σ 3.5 mm. The first search, about the laser's circle, finds no outline; the part
+    table's bobbin lies within 2σ.
     """
     rng = np.random.default_rng(20261212)
     scene = [random_scene(sim_config, rng, seed=k + 1, max_offset=0.035, max_tilt_deg=10) for k in range(5)][-1]
+    measured = pipeline._laser_circle
+
+    def short(*args, **kwargs):
+        laser = measured(*args, **kwargs)
+        return replace(laser, radius=scene.part.radius + 6e-3, fit=replace(laser.fit, fillet_sigma=3.5e-3))
+
+    searched = []
+    rim = pipeline._rim
+    monkeypatch.setattr(pipeline, "_laser_circle", short)
+    monkeypatch.setattr(pipeline, "_rim", lambda *args: searched.append(args[5].radius) or rim(*args))
     left, right = expose_pair(renderer.render(scene), scene)
     result = locate(sim_config.rig, left, right, cfg)
     assert scene.part.name == "bobbin" and result.ok, result.error
-    assert abs(result.quality["laser_radius_m"] - scene.part.radius) > 3e-3  # the case: the laser circle is off
+    assert searched == [scene.part.radius + 6e-3, cfg.parts["bobbin"].radius], result.quality["rim_status"]
     assert result.quality["method"] == "laser+rim", result.quality["rim_status"]
     assert result.quality["rim_radius_prior"] == "table" and result.part == "bobbin"
     _, radial, _ = pose_errors(result, ground_truth(scene, sim_config.rig))

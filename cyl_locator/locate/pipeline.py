@@ -303,16 +303,19 @@ def _plausible_parts(cfg: LocatorConfig, laser: LaserCircle, sigmas: float = 2.0
 
 
 def _left_right_disagreement(rig: StereoRig, samples: list, plane: FacePlane, basis: np.ndarray,
-                             centre: np.ndarray, model: RimModel) -> float:
+                             centre: np.ndarray, model: RimModel,
+                             inliers: list[np.ndarray] | None = None) -> float:
     """Distance (m) between the centres the left and the right camera's rim samples give on their own.
 
     A true outline gives the same centre in both views; an arc where a shading edge was taken for the
-    outline is seen differently by the two cameras and pulls their centres apart.
+    outline is seen differently by the two cameras and pulls their centres apart. Each camera's fit uses
+    its ``inliers`` (one mask per camera) where given, else the samples its own consensus finds.
     """
     if any(len(s.pixels) < 10 for s in samples):
         return 0.0
-    centres = [fit_rim(rig, [s], plane, basis, centre, model, fit_radius=False, outer_iterations=1)[0].centre
-               for s in samples]
+    own = inliers or [None] * len(samples)
+    centres = [fit_rim(rig, [s], plane, basis, centre, model, fit_radius=False, outer_iterations=1,
+                       inliers=mask)[0].centre for s, mask in zip(samples, own, strict=True)]
     return float(np.linalg.norm(centres[0] - centres[1]))
 
 
@@ -469,8 +472,12 @@ def _fillet_by_agreement(rig: StereoRig, samples: list, plane: FacePlane, basis:
     if hi - lo < 1e-5:
         return model, fit, points
     fillets = np.linspace(lo, hi, count)
-    scores = np.array([_left_right_disagreement(rig, samples, plane, basis, fit.centre, RimModel(model.radius, f))
-                       for f in fillets])
+    # each camera's samples chosen once, with the model's fillet: the scores then differ by the fillet alone
+    # (a consensus searched again at each fillet picks other samples, and its noise would choose the fillet)
+    own = [fit_rim(rig, [s], plane, basis, fit.centre, model, fit_radius=False, outer_iterations=1)[2]
+           for s in samples] if all(len(s.pixels) >= 10 for s in samples) else None
+    scores = np.array([_left_right_disagreement(rig, samples, plane, basis, fit.centre, RimModel(model.radius, f),
+                                                own) for f in fillets])
     k = int(np.clip(np.argmin(scores), 1, count - 2))
     a, b, c = scores[k - 1 : k + 2]
     curvature = a - 2 * b + c
