@@ -138,8 +138,8 @@ def _ours(result, truth: dict) -> dict:
 def coarse_lines_reversed():
     """The locator with every coarse line's direction reversed: the same lines, sampled from their other end.
 
-    A change that is neither better nor worse by design (the SVD's sign is arbitrary, and differs between
-    LAPACK builds): how far the figures move under it is their noise floor.
+    A change that is neither better nor worse by design (the lines' sign is a convention, fixed so that every
+    LAPACK build samples alike): how far the figures move under it is their noise floor.
     """
     original = cross.coarse_lines
     cross.coarse_lines = lambda image: [(point, -direction, score) for point, direction, score in original(image)]
@@ -404,9 +404,9 @@ def write_table(records: list[dict], bad: list[dict], prov: dict) -> None:
              "their `centre_sigma_m`; the cameras' agreement: the left-only and right-only laser centres within "
              "twice their combined σ.", "", *_side_by_side(records), "",
              "### The same pairs, every coarse line's direction reversed", "",
-             "The coarse lines' sense is arbitrary (an SVD's sign, which differs between LAPACK builds); reversed, "
-             "each line is sampled from its other end. No figure should move with it: how far they do is the "
-             "noise floor of the figures above.", "", *_side_by_side(records, "reversed"), ""]
+             "The coarse lines' sense is a convention (a fixed sign, so every LAPACK build samples alike); "
+             "reversed, each line is sampled from its other end. No figure should move with it: how far they do "
+             "is the noise floor of the figures above.", "", *_side_by_side(records, "reversed"), ""]
     for family in ("default", "randomized", "external"):
         sets = {"default": [s for s, *_ in DEFAULT_SETS], "randomized": [RANDOMIZED[0], HELD_OUT[0]],
                 "external": [name for name, _ in EXTERNAL]}[family]
