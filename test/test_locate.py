@@ -73,14 +73,18 @@ def test_an_outline_the_laser_circle_misses_is_searched_at_a_part_within_its_sig
     scene = [random_scene(sim_config, rng, seed=k + 1, max_offset=0.035, max_tilt_deg=10) for k in range(5)][-1]
     measured = pipeline._laser_circle
 
-    def short(*args, **kwargs):
+    def off_by_6_mm(*args, **kwargs):
         laser = measured(*args, **kwargs)
         return replace(laser, radius=scene.part.radius + 6e-3, fit=replace(laser.fit, fillet_sigma=3.5e-3))
 
-    searched = []
-    rim = pipeline._rim
-    monkeypatch.setattr(pipeline, "_laser_circle", short)
-    monkeypatch.setattr(pipeline, "_rim", lambda *args: searched.append(args[5].radius) or rim(*args))
+    searched, rim = [], pipeline._rim
+
+    def logged(*args):  # the radius each search is made about
+        searched.append(args[5].radius)
+        return rim(*args)
+
+    monkeypatch.setattr(pipeline, "_laser_circle", off_by_6_mm)
+    monkeypatch.setattr(pipeline, "_rim", logged)
     left, right = expose_pair(renderer.render(scene), scene)
     result = locate(sim_config.rig, left, right, cfg)
     assert scene.part.name == "bobbin" and result.ok, result.error
