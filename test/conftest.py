@@ -13,6 +13,7 @@ os.environ["ROS_DOMAIN_ID"] = str(1 + 2 * (os.getpid() % 50)
 os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = os.path.join(os.path.dirname(__file__), os.pardir, "config",
                                                             "fastdds_localhost.xml")
 
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -54,6 +55,19 @@ def sim_config():
 @pytest.fixture(scope="session")
 def renderer(sim_config):
     return Renderer(sim_config.rig, sim_config.template.sensor.supersample)
+
+
+def raising_once(real: Callable[..., object], error: Exception) -> Callable[..., object]:
+    """``real`` with a defect injected: its first call raises ``error``, every later call is ``real``'s."""
+    calls = []
+
+    def broken_once(*args: object, **kwargs: object) -> object:
+        calls.append(1)
+        if len(calls) == 1:
+            raise error
+        return real(*args, **kwargs)
+
+    return broken_once
 
 
 def scaled_rig(rig: StereoRig, factor: float) -> StereoRig:

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
+from conftest import raising_once
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.parameter import Parameter
 from std_msgs.msg import Header
@@ -19,15 +20,8 @@ from cyl_locator.sim.truth import ground_truth
 def test_an_exception_inside_locate_fails_that_pair_and_the_next_is_measured(monkeypatch, sim_config, renderer,
                                                                               clean_scene):
     left, right = expose_pair(renderer.render(clean_scene), clean_scene)
-    real, calls = locator_node.locate, []
-
-    def singular_once(*args: object, **kwargs: object) -> object:
-        calls.append(1)
-        if len(calls) == 1:
-            raise np.linalg.LinAlgError("Singular matrix")
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(locator_node, "locate", singular_once)
+    monkeypatch.setattr(locator_node, "locate",
+                        raising_once(locator_node.locate, np.linalg.LinAlgError("Singular matrix")))
     context = rclpy.Context()
     rclpy.init(context=context)
     try:

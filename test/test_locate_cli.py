@@ -9,6 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from conftest import raising_once
 
 from cyl_locator.cli import locate as cli
 
@@ -76,15 +77,8 @@ def test_failures_are_json_with_a_reason_and_no_traceback(data, tmp_path):
 
 def test_a_defect_inside_one_pair_fails_that_pair_and_the_batch_goes_on(data, monkeypatch, capsys):
     """In this process, so that the defect can be injected."""
-    real, calls = cli.locate, []
-
-    def broken_once(*args: object, **kwargs: object) -> object:
-        calls.append(1)
-        if len(calls) == 1:
-            raise IndexError("index 0 is out of bounds for axis 0 with size 0")
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(cli, "locate", broken_once)
+    monkeypatch.setattr(cli, "locate", raising_once(cli.locate, IndexError("index 0 is out of bounds for axis 0 "
+                                                                            "with size 0")))
     assert cli.main(["--calib", str(data / "stereo.yaml"), "--dir", str(data)]) == 1
     records = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
     assert [r["scene"] for r in records] == ["scene_000", "scene_001", "scene_009_laser_off"]
