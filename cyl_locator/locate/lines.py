@@ -35,6 +35,15 @@ class Line2D:
         return (points - self.point) @ self.direction
 
 
+def signed(direction: np.ndarray) -> np.ndarray:
+    """The direction with a fixed sign: x > 0, or y > 0 when x is 0.
+
+    An eigen- or SVD solver's sign is arbitrary and differs between LAPACK builds; it sets where a line's
+    samples start, so every machine must get the same one.
+    """
+    return -direction if direction[0] < 0 or (direction[0] == 0 and direction[1] < 0) else direction
+
+
 def fit_tls(points: np.ndarray, weights: np.ndarray | None = None) -> Line2D:
     """Weighted total-least-squares line (principal axis of the weighted points)."""
     w = np.ones(len(points)) if weights is None or not weights.sum() > 0 else weights
@@ -42,10 +51,7 @@ def fit_tls(points: np.ndarray, weights: np.ndarray | None = None) -> Line2D:
     d = points - centre
     cov = (w[:, None] * d).T @ d
     _, vecs = np.linalg.eigh(cov)
-    direction = vecs[:, 1]
-    if direction[0] < 0 or (direction[0] == 0 and direction[1] < 0):
-        direction = -direction
-    return Line2D(point=centre, direction=direction)
+    return Line2D(point=centre, direction=signed(vecs[:, 1]))
 
 
 def ransac_line(points: np.ndarray, scores: np.ndarray, threshold: float, iterations: int = 64,

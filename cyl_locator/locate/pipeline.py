@@ -302,6 +302,11 @@ def _plausible_parts(cfg: LocatorConfig, laser: LaserCircle, sigmas: float = 2.0
     return sorted(near, key=lambda m: abs(m.radius - laser.radius))
 
 
+def _each_camera_fits(samples: list, min_samples: int = 10) -> bool:
+    """Whether each camera has rim samples enough for a centre of its own."""
+    return all(len(s.pixels) >= min_samples for s in samples)
+
+
 def _left_right_disagreement(rig: StereoRig, samples: list, plane: FacePlane, basis: np.ndarray,
                              centre: np.ndarray, model: RimModel,
                              inliers: list[np.ndarray] | None = None) -> float:
@@ -311,7 +316,7 @@ def _left_right_disagreement(rig: StereoRig, samples: list, plane: FacePlane, ba
     outline is seen differently by the two cameras and pulls their centres apart. Each camera's fit uses
     its ``inliers`` (one mask per camera) where given, else the samples its own consensus finds.
     """
-    if any(len(s.pixels) < 10 for s in samples):
+    if not _each_camera_fits(samples):
         return 0.0
     own = inliers or [None] * len(samples)
     centres = [fit_rim(rig, [s], plane, basis, centre, model, fit_radius=False, outer_iterations=1,
@@ -475,7 +480,7 @@ def _fillet_by_agreement(rig: StereoRig, samples: list, plane: FacePlane, basis:
     # each camera's samples chosen once, with the model's fillet: the scores then differ by the fillet alone
     # (a consensus searched again at each fillet picks other samples, and its noise would choose the fillet)
     own = [fit_rim(rig, [s], plane, basis, fit.centre, model, fit_radius=False, outer_iterations=1)[2]
-           for s in samples] if all(len(s.pixels) >= 10 for s in samples) else None
+           for s in samples] if _each_camera_fits(samples) else None
     scores = np.array([_left_right_disagreement(rig, samples, plane, basis, fit.centre, RimModel(model.radius, f),
                                                 own) for f in fillets])
     k = int(np.clip(np.argmin(scores), 1, count - 2))

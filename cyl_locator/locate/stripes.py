@@ -10,6 +10,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from cyl_locator.locate.lines import signed
+
 COARSE_SCALE = 4
 _TOPHAT = np.ones((5, 5), np.uint8)
 
@@ -69,8 +71,7 @@ def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, ca
         if votes[k] < min_votes:
             continue
         _, _, vt = np.linalg.svd(pts[near[k]] - centres[k], full_matrices=False)
-        d = vt[0] if vt[0, 0] > 0 or (vt[0, 0] == 0 and vt[0, 1] > 0) else -vt[0]  # a fixed sign, not LAPACK's
-        c = centres[k] * COARSE_SCALE
+        c, d = centres[k] * COARSE_SCALE, signed(vt[0])
         normal = np.array([-d[1], d[0]])
         if any(abs(d @ other) > same_cos and abs((c - p) @ normal) < same_offset_px for p, other, _ in chosen):
             continue
