@@ -6,6 +6,7 @@ radius for all points, or per point (the rim model gives each silhouette sample 
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from cyl_locator.locate.spatial import cross3
@@ -43,13 +44,17 @@ def hyper_fit(points: np.ndarray) -> tuple[np.ndarray, float]:
     return centre, float(radius)
 
 
+@numba.njit(cache=True, nogil=True)
 def _median(values: np.ndarray) -> float:
     """Median of a 1-D array (by sorting: np.median's overhead dominates on a few hundred values)."""
+    if len(values) == 0:  # compiled code does not check bounds
+        return np.nan
     v = np.sort(values)
     m = len(v) // 2
     return float(v[m] if len(v) % 2 else 0.5 * (v[m - 1] + v[m]))
 
 
+@numba.njit(cache=True, nogil=True)
 def robust_scale(values: np.ndarray) -> float:
     """Normal-consistent median absolute deviation of 1-D ``values``."""
     return 1.4826 * _median(np.abs(values - _median(values)))

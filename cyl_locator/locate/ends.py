@@ -16,6 +16,7 @@ Pixels are distorted image pixels; 3-D points are in the left camera optical fra
 import math
 from dataclasses import dataclass, field, replace
 
+import numba
 import numpy as np
 from scipy.special import erfc
 
@@ -151,6 +152,7 @@ def trace_ends(image: np.ndarray, rig: StereoRig, side: str, ends: list[tuple[Li
 CENTROID_WEIGHTS = ((-3, 0.5), (-2, 1.0), (-1, 1.0), (0, 1.0), (1, 1.0), (2, 1.0), (3, 0.5))  # ±3.5 px, soft edges
 
 
+@numba.njit(cache=True, nogil=True)
 def _follow(profiles: np.ndarray, threshold: np.ndarray, track_px: float, max_misses: int,
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Follow each trace's peak column by column: (found, height, track, tops), each (traces, columns).
@@ -160,22 +162,22 @@ def _follow(profiles: np.ndarray, threshold: np.ndarray, track_px: float, max_mi
     samples; a column counts when its peak reaches ``threshold`` (per trace) away from the profile ends,
     and a trace stops after ``max_misses`` misses in a row. ``found``: the centre (NaN where missed);
     ``track``: the centre, or the prediction where missed; ``tops``: each column's peak height. The loop
-    is sequential (each column's prediction follows the last), so it runs on Python floats: a few traces
-    of some tens of columns, where array calls would cost more than the arithmetic.
+    is sequential (each column's prediction follows the last): compiled.
     """
     n_trace, n_col, k = profiles.shape
     found = np.full((n_trace, n_col), np.nan)
     height = np.zeros((n_trace, n_col))
     track = np.zeros((n_trace, n_col))
     tops = np.zeros((n_trace, n_col))
-    for e, trace in enumerate(profiles.tolist()):
-        position, slope, misses, level = (k - 1) / 2.0, 0.0, 0, float(threshold[e])
-        for j, prof in enumerate(trace):
+    for e in range(n_trace):
+        position, slope, misses, level = (k - 1) / 2.0, 0.0, 0, threshold[e]
+        for j in range(n_col):
+            prof = profiles[e, j]
             predicted = position + slope
             lo, hi = max(math.ceil(predicted - track_px), 0), min(math.floor(predicted + track_px), k - 1)
             peak = 0
             if lo <= hi:
-                peak = max(range(lo, hi + 1), key=prof.__getitem__)  # the first of equal maxima, as argmax
+                peak = lo + np.argmax(prof[lo:hi + 1])  # the first of equal maxima
             top = prof[peak]
             total = moment = 0.0
             for d, w in CENTROID_WEIGHTS:
@@ -184,9 +186,8 @@ def _follow(profiles: np.ndarray, threshold: np.ndarray, track_px: float, max_mi
                     total += w * prof[i]
                     moment += w * prof[i] * i
             centroid = moment / max(total, 1e-12)
-            ok = top >= level and misses < max_misses and 1 < peak < k - 2
             tops[e, j] = top
-            if ok:
+            if top >= level and misses < max_misses and 1 < peak < k - 2:
                 found[e, j], height[e, j], track[e, j] = centroid, top, centroid
                 if j > 0:
                     slope = 0.5 * slope + 0.5 * (centroid - position)
@@ -216,21 +217,29 @@ def _match(rig: StereoRig, left: np.ndarray, right: np.ndarray, max_gap_px: floa
     return rig.triangulate(left[cols], pr)
 
 
+@numba.njit(cache=True, nogil=True)
 def _edge_profile(d: np.ndarray, h: np.ndarray, rho: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Signed distance of points from a rounded edge and its derivatives by d and ρ.
 
     ``d`` is the distance beyond the flat face's boundary (in the plane), ``h`` the height above the face;
     the material is the region d ≤ 0, h ≤ 0 with its corner rounded to radius ρ.
     """
-    dx, dz = np.maximum(d, 0.0), np.maximum(h + rho, 0.0)
-    length = np.hypot(dx, dz)
-    outside = length > 0
-    safe = np.where(outside, length, 1.0)
-    wall = d > h + rho
-    sd = np.where(outside, length - rho, np.where(wall, d, h + rho) - rho)
-    by_d = np.where(outside, dx / safe, wall.astype(float))
-    by_rho = np.where(outside, dz / safe - 1.0, np.where(wall, -1.0, 0.0))
+    sd, by_d, by_rho = np.empty(len(d)), np.empty(len(d)), np.empty(len(d))
+    for i in range(len(d)):
+        sd[i], by_d[i], by_rho[i] = _edge_distance(d[i], h[i], rho)
     return sd, by_d, by_rho
+
+
+@numba.njit(cache=True, nogil=True)
+def _edge_distance(d: float, h: float, rho: float) -> tuple[float, float, float]:
+    """:func:`_edge_profile` of one point."""
+    dx, dz = max(d, 0.0), max(h + rho, 0.0)
+    length = math.hypot(dx, dz)
+    if length > 0:
+        return length - rho, dx / length, dz / length - 1.0
+    if d > h + rho:  # on the wall
+        return d - rho, 1.0, -1.0
+    return (h + rho) - rho, 0.0, 0.0
 
 
 def _line_circle(point: np.ndarray, direction: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
@@ -714,23 +723,32 @@ def _solve(params: np.ndarray, active: np.ndarray, pts: EdgePoints, extents: lis
     point's base weight; active extent bounds weigh like ten samples; steps of at most 2 mm, fillets kept
     within [0, ``max_fillet``].
     """
+    return _gauss_newton(params.astype(float), np.flatnonzero(active), pts.uv, pts.h, pts.outer, pts.weight,
+                         *_extent_arrays(extents), has_bore, max_fillet, iterations,
+                         1e-4 if scale is None else scale, scale is not None)
+
+
+@numba.njit(cache=True, nogil=True)
+def _gauss_newton(params: np.ndarray, active: np.ndarray, uv: np.ndarray, h: np.ndarray, outer: np.ndarray,
+                  weight: np.ndarray, ext_uv: np.ndarray, ext_outer: np.ndarray, ext_margin: np.ndarray,
+                  has_bore: bool, max_fillet: float, iterations: int, scale: float, fixed_scale: bool,
+                  ) -> tuple[np.ndarray, np.ndarray, float]:
+    """:func:`_solve` on arrays; ``active`` holds the indices of the parameters fitted."""
     params = params.copy()
-    n_par = int(active.sum())
-    fixed_scale = scale is not None
-    scale = scale if scale is not None else 1e-4
+    n_pts, n_par = len(h), len(active)
     weights = np.zeros(0)
     for it in range(iterations):
-        res, jac = _residuals(params, pts, extents, has_bore)
-        n_pts = len(pts.h)
+        res, jac = _residual_rows(params, uv, h, outer, ext_uv, ext_outer, ext_margin, has_bore, False)
         if it < 3 and not fixed_scale:
             scale = max(robust_scale(res[:n_pts]), 2e-5)
         weights = np.minimum(1.0, 2.5 * scale / np.maximum(np.abs(res), 1e-15))
-        weights[:n_pts] *= pts.weight
+        weights[:n_pts] *= weight
         weights[n_pts:] = 10.0 * (np.abs(res[n_pts:]) > 0)
-        J = jac[:, active]
-        H = J.T @ (weights[:, None] * J) + 1e-9 * np.eye(n_par)
+        J = np.ascontiguousarray(jac[:, active])
+        H = J.T @ (weights.reshape(-1, 1) * J) + 1e-9 * np.eye(n_par)
         step = -np.linalg.solve(H, J.T @ (weights * res))
-        params[active] += np.clip(step, -0.002, 0.002)
+        for q in range(n_par):
+            params[active[q]] += min(max(step[q], -0.002), 0.002)
         params[3] = min(max(params[3], 0.0), max_fillet)
         params[5] = min(max(params[5], 0.0), max_fillet)
         if np.abs(step).max() < 1e-6:  # a micrometre
@@ -753,44 +771,52 @@ def _residuals(params: np.ndarray, pts: EdgePoints, extents: list[Extent], has_b
 
     ``sharp``: the outer edge has no fillet, so each outer trace's last sample lies on it (an equality).
     """
-    c, a, rho, b, rho_b = params[:2], params[2], params[3], params[4], params[5]
-    rel = pts.uv - c
-    r = np.maximum(np.linalg.norm(rel, axis=1), 1e-12)
-    e_r = rel / r[:, None]
-    outer = pts.outer
-    d = np.where(outer, r - a, b - r)
-    sd, by_d, dr_o = _edge_profile(d, pts.h, rho)
-    dr_i = np.zeros_like(dr_o)
-    if not outer.all():  # the bore's points on the bore's edge
-        sd_i, dd_i, dr_i = _edge_profile(d, pts.h, rho_b)
-        sd, by_d = np.where(outer, sd, sd_i), np.where(outer, by_d, dd_i)
-    sign = np.where(outer, 1.0, -1.0)  # ∂d/∂r
-    n = len(r)
-    jac = np.zeros((n + len(extents), 6))
-    jac[:n, :2] = -(by_d * sign)[:, None] * e_r
-    jac[:n, 2] = np.where(outer, -by_d, 0.0)
-    jac[:n, 3] = np.where(outer, dr_o, 0.0)
-    if has_bore:
-        jac[:n, 4] = np.where(outer, 0.0, by_d)
-        jac[:n, 5] = np.where(outer, 0.0, dr_i)
-    if not extents:
-        return sd, jac
-    rel_e = np.array([e.uv for e in extents]) - c
-    is_outer = np.array([e.outer for e in extents])
-    margin = np.array([e.margin for e in extents])
-    r_e = np.linalg.norm(rel_e, axis=1)
-    e_e = rel_e / np.maximum(r_e, 1e-12)[:, None]
-    # a sharp edge ends the stripe (the trace's last sample is on it); else the flat face cannot end beyond the
-    # trace's last sample: a <= r_e + margin
-    ext = np.where(is_outer, a - r_e if sharp else np.maximum(0.0, a - r_e - margin), 0.0)
-    if has_bore:  # nor the bore's flat edge inside it: b >= r_e - margin
-        ext = np.where(is_outer, ext, np.maximum(0.0, r_e - margin - b))
-    rows = jac[n:]
-    outer_rows = is_outer & ((ext > 0) | sharp)
-    rows[outer_rows, :2], rows[outer_rows, 2] = e_e[outer_rows], 1.0
-    bore_rows = ~is_outer & (ext > 0)
-    rows[bore_rows, :2], rows[bore_rows, 4] = -e_e[bore_rows], -1.0
-    return np.concatenate([sd, ext]), jac
+    return _residual_rows(params, pts.uv, pts.h, pts.outer, *_extent_arrays(extents), has_bore, sharp)
+
+
+def _extent_arrays(extents: list[Extent]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The extents' points (M, 2), whether each is the outer edge's, and their margins (m)."""
+    return (np.array([e.uv for e in extents], dtype=float).reshape(-1, 2), np.array([e.outer for e in extents], bool),
+            np.array([e.margin for e in extents], dtype=float))
+
+
+@numba.njit(cache=True, nogil=True)
+def _residual_rows(params: np.ndarray, uv: np.ndarray, h: np.ndarray, outer: np.ndarray, ext_uv: np.ndarray,
+                   ext_outer: np.ndarray, ext_margin: np.ndarray, has_bore: bool, sharp: bool,
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_residuals` on arrays: the points (uv, h, outer), then the extents (uv, outer, margin)."""
+    cx, cy, a, rho, b, rho_b = params[0], params[1], params[2], params[3], params[4], params[5]
+    n, m = len(h), len(ext_outer)
+    res, jac = np.empty(n + m), np.zeros((n + m, 6))
+    for i in range(n):
+        rx, ry = uv[i, 0] - cx, uv[i, 1] - cy
+        r = max(math.sqrt(rx * rx + ry * ry), 1e-12)
+        ex, ey = rx / r, ry / r
+        if outer[i]:
+            res[i], by_d, jac[i, 3] = _edge_distance(r - a, h[i], rho)
+            jac[i, 0], jac[i, 1], jac[i, 2] = -by_d * ex, -by_d * ey, -by_d
+        else:  # a bore's point on the bore's edge
+            res[i], by_d, by_rho = _edge_distance(b - r, h[i], rho_b)
+            jac[i, 0], jac[i, 1] = by_d * ex, by_d * ey
+            if has_bore:
+                jac[i, 4], jac[i, 5] = by_d, by_rho
+    for j in range(m):
+        rx, ry = ext_uv[j, 0] - cx, ext_uv[j, 1] - cy
+        r_e = math.sqrt(rx * rx + ry * ry)
+        ex, ey = rx / max(r_e, 1e-12), ry / max(r_e, 1e-12)
+        row, bound = n + j, 0.0
+        if ext_outer[j]:
+            # a sharp edge ends the stripe (the trace's last sample is on it); else the flat face cannot end
+            # beyond the trace's last sample: a <= r_e + margin
+            bound = a - r_e if sharp else max(0.0, a - r_e - ext_margin[j])
+            if bound > 0 or sharp:
+                jac[row, 0], jac[row, 1], jac[row, 2] = ex, ey, 1.0
+        elif has_bore:  # nor the bore's flat edge inside it: b >= r_e - margin
+            bound = max(0.0, r_e - ext_margin[j] - b)
+            if bound > 0:
+                jac[row, 0], jac[row, 1], jac[row, 4] = -ex, -ey, -1.0
+        res[row] = bound
+    return res, jac
 
 
 def _pair_ends(rig: StereoRig, plane: FacePlane, traces: list[Trace]) -> list[tuple[Trace, Trace]]:

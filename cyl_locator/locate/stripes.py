@@ -8,6 +8,7 @@ on the first estimate so the window is symmetric about the stripe.
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
 from cyl_locator.locate.lines import signed
@@ -88,26 +89,43 @@ def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: floa
     Background is the lower of the two profile ends; the centroid uses the background-subtracted values in
     a window of ±``half_window`` samples with soft (one-sample) edges, re-centred on its own result, so the
     window is symmetric about the stripe and the truncation bias is small. A saturated core (a plateau of
-    equal maxima) starts the window at its middle, widened by its half length.
+    equal maxima) starts the window at its middle, widened by its half length. A peak within two samples of
+    a profile's end gives a NaN offset and a zero height.
     """
+    centre, height, saturated = _centres(np.ascontiguousarray(profiles, dtype=float), half_window, saturation)
+    return offsets[0] + centre * (offsets[1] - offsets[0]), height, saturated
+
+
+@numba.njit(cache=True, nogil=True)
+def _centres(profiles: np.ndarray, half_window: float, saturation: float,
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`profile_centres` in sample indices (NaN where the peak is too near an end)."""
     n, k = profiles.shape
-    background = 0.5 * _twice_background(profiles)
-    signal = np.clip(profiles - background[:, None], 0.0, None)
-    peak = np.argmax(profiles, axis=1)
-    last = k - 1 - np.argmax(profiles[:, ::-1], axis=1)  # a clipped core is a plateau: start at its middle
-    rows = np.arange(n)
-    height = signal[rows, peak]
-    index = np.arange(k, dtype=float)
-    centre = 0.5 * (peak + last)
-    half = half_window + 0.5 * (last - peak)
-    for _ in range(2):
-        window = np.clip(half[:, None] + 0.5 - np.abs(index[None, :] - centre[:, None]), 0.0, 1.0)
-        wts = signal * window
-        total = wts.sum(axis=1)
-        centre = np.where(total > 0, (wts @ index) / np.maximum(total, 1e-12), centre)
-    valid_peak = (peak >= 2) & (peak <= k - 3)
-    offset = offsets[0] + centre * (offsets[1] - offsets[0])
-    return np.where(valid_peak, offset, np.nan), np.where(valid_peak, height, 0.0), profiles[rows, peak] >= saturation
+    centre, height = np.full(n, np.nan), np.zeros(n)
+    saturated = np.zeros(n, dtype=np.bool_)
+    signal = np.empty(k)
+    for r in range(n):
+        row = profiles[r]
+        background = 0.5 * min(row[0] + row[1], row[k - 1] + row[k - 2])
+        peak = np.argmax(row)
+        last = k - 1 - np.argmax(row[::-1])  # a clipped core is a plateau: start at its middle
+        saturated[r] = row[peak] >= saturation
+        if not 2 <= peak <= k - 3:
+            continue
+        for i in range(k):
+            signal[i] = max(row[i] - background, 0.0)
+        height[r] = signal[peak]
+        c, half = 0.5 * (peak + last), half_window + 0.5 * (last - peak)
+        for _ in range(2):
+            total = moment = 0.0
+            for i in range(k):
+                weighted = signal[i] * min(max(half + 0.5 - abs(i - c), 0.0), 1.0)
+                total += weighted
+                moment += weighted * i
+            if total > 0:
+                c = moment / total
+        centre[r] = c
+    return centre, height, saturated
 
 
 def _twice_background(profiles: np.ndarray) -> np.ndarray:
