@@ -4,6 +4,7 @@ Geometric fits minimise Σ w (|p_i - c| - r_i)² by Gauss-Newton with Huber re-w
 radius for all points, or per point (the rim model gives each silhouette sample its own radius).
 """
 
+import math
 from dataclasses import dataclass
 
 import numba
@@ -107,43 +108,64 @@ def _gauss_newton(points: np.ndarray, centre: np.ndarray, radius: float | np.nda
     covariance.
     """
     per_point = np.ndim(radius) > 0
-    c = np.asarray(centre, dtype=float).copy()
+    base = np.asarray(radius, dtype=float) if per_point else np.zeros(len(points))
     offset = offset_start if per_point else float(radius)
-    base = np.asarray(radius, dtype=float) if per_point else 0.0
-    x, y = points[:, 0], points[:, 1]
-    n = 3 if fit_radius else 2
-    scale = 0.0
-    for k in range(iterations):
-        dx, dy = x - c[0], y - c[1]
-        dist = np.maximum(np.sqrt(dx * dx + dy * dy), 1e-15)
-        res = dist - (base + offset)
-        ux, uy = dx / dist, dy / dist
-        if k < 2:  # the robust scale settles after the first step
-            scale = robust_scale(res[keep]) + 1e-9
-        w = np.minimum(1.0, huber * scale / np.maximum(np.abs(res), 1e-15)) * keep
-        wx, wy = w * ux, w * uy
-        # normal equations of J = [-ux, -uy(, -1)]
-        sxx, sxy, syy, gx, gy = float(wx @ ux), float(wx @ uy), float(wy @ uy), float(wx @ res), float(wy @ res)
-        if fit_radius:
-            sx, sy = float(wx.sum()), float(wy.sum())
-            H = np.array([[sxx, sxy, sx], [sxy, syy, sy], [sx, sy, float(w.sum())]])
-            if not np.linalg.det(H) > SINGULAR * sxx * syy * float(w.sum()):
-                return _undetermined(c, offset, res, w, n)
-            step = np.linalg.solve(H, [gx, gy, float(w @ res)])
-        else:  # 2x2 in closed form
-            H = np.array([[sxx, sxy], [sxy, syy]])
-            det = sxx * syy - sxy * sxy
-            if not det > SINGULAR * sxx * syy:
-                return _undetermined(c, offset, res, w, n)
-            step = np.array([syy * gx - sxy * gy, sxx * gy - sxy * gx]) / det
-        c += step[:2]
-        if fit_radius:
-            offset += step[2]
-        if np.abs(step).max() < 1e-8:
-            break
+    c, offset, res, w, H, determined = _circle_steps(np.asarray(points, dtype=float),
+                                                     np.asarray(centre, dtype=float), base, float(offset),
+                                                     fit_radius, huber, iterations, keep)
+    n = len(H)
+    if not determined:
+        return _undetermined(c, offset, res, w, n)
     dof = max(int(keep.sum()) - n, 1)
     cov = np.linalg.inv(H) * (w * res**2).sum() / dof
     return CircleFit(centre=c, radius=offset, residuals=res, weights=w, covariance=cov)
+
+
+@numba.njit(cache=True, nogil=True)
+def _circle_steps(points: np.ndarray, centre: np.ndarray, base: np.ndarray, offset: float, fit_radius: bool,
+                  huber: float, iterations: int, keep: np.ndarray,
+                  ) -> tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray, bool]:
+    """:func:`_gauss_newton`'s iterations: centre, offset, residuals, weights, normal matrix, determined.
+
+    Each point's radius is ``base`` plus the common ``offset``.
+    """
+    c = centre.copy()
+    n_pts, n = len(points), 3 if fit_radius else 2
+    res, w, ux, uy = np.empty(n_pts), np.empty(n_pts), np.empty(n_pts), np.empty(n_pts)
+    H, step = np.zeros((n, n)), np.zeros(n)
+    scale = 0.0
+    for k in range(iterations):
+        for i in range(n_pts):
+            dx, dy = points[i, 0] - c[0], points[i, 1] - c[1]
+            dist = max(math.sqrt(dx * dx + dy * dy), 1e-15)
+            res[i], ux[i], uy[i] = dist - (base[i] + offset), dx / dist, dy / dist
+        if k < 2:  # the robust scale settles after the first step
+            scale = robust_scale(res[keep]) + 1e-9
+        sxx = sxy = syy = gx = gy = sx = sy = sw = gr = 0.0
+        for i in range(n_pts):
+            w[i] = min(1.0, huber * scale / max(abs(res[i]), 1e-15)) * keep[i]
+            wx, wy = w[i] * ux[i], w[i] * uy[i]
+            sxx, sxy, syy = sxx + wx * ux[i], sxy + wx * uy[i], syy + wy * uy[i]
+            gx, gy, gr = gx + wx * res[i], gy + wy * res[i], gr + w[i] * res[i]
+            sx, sy, sw = sx + wx, sy + wy, sw + w[i]
+        # normal equations of J = [-ux, -uy(, -1)]
+        H[0, 0], H[0, 1], H[1, 0], H[1, 1] = sxx, sxy, sxy, syy
+        if fit_radius:
+            H[0, 2], H[1, 2], H[2, 0], H[2, 1], H[2, 2] = sx, sy, sx, sy, sw
+            if not np.linalg.det(H) > SINGULAR * sxx * syy * sw:
+                return c, offset, res, w, H, False
+            step = np.linalg.solve(H, np.array([gx, gy, gr]))
+            offset += step[2]
+        else:  # 2x2 in closed form
+            det = sxx * syy - sxy * sxy
+            if not det > SINGULAR * sxx * syy:
+                return c, offset, res, w, H, False
+            step[0], step[1] = (syy * gx - sxy * gy) / det, (sxx * gy - sxy * gx) / det
+        c[0] += step[0]
+        c[1] += step[1]
+        if np.abs(step).max() < 1e-8:
+            break
+    return c, offset, res, w, H, True
 
 
 def _undetermined(centre: np.ndarray, radius: float, residuals: np.ndarray, weights: np.ndarray,
@@ -167,28 +189,66 @@ def consensus(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, threshol
         return np.ones(n, dtype=bool)
     rng = np.random.default_rng(seed)
     i, j = rng.integers(0, n, hypotheses), rng.integers(0, n, hypotheses)
-    pi, pj, ri, rj = points[i], points[j], radii[i], radii[j]
-    d = pj - pi
-    dist = np.linalg.norm(d, axis=1)
-    ok = (dist > 1e-6) & (dist < ri + rj) & (dist > np.abs(ri - rj))
-    pi, d, dist, ri, rj = pi[ok], d[ok], dist[ok], ri[ok], rj[ok]
-    if not len(dist):
+    centres = _pair_centres(np.asarray(points, dtype=float), np.asarray(radii, dtype=float),
+                            np.asarray(guess, dtype=float), i, j)
+    if not len(centres):
         return np.ones(n, dtype=bool)
-    a = (ri**2 - rj**2 + dist**2) / (2 * dist)
-    h = np.sqrt(np.maximum(ri**2 - a**2, 0.0))
-    u = d / dist[:, None]
-    base = pi + a[:, None] * u
-    perp = np.stack([-u[:, 1], u[:, 0]], axis=1)
-    c1, c2 = base + h[:, None] * perp, base - h[:, None] * perp
-    centres = np.where((np.linalg.norm(c1 - guess, axis=1) < np.linalg.norm(c2 - guess, axis=1))[:, None], c1, c2)
-    dx = points[None, :, 0] - centres[:, None, 0]
-    dy = points[None, :, 1] - centres[:, None, 1]
-    res = np.sqrt(dx * dx + dy * dy) - radii[None, :]
-    # a silhouette cannot lie outside the true outline, while shading edges lie inside it: points
-    # beyond a hypothesis count against it
-    support = np.count_nonzero(np.abs(res) < threshold, axis=1) - outside_weight * np.count_nonzero(
-        res > threshold, axis=1)
-    return np.abs(res[int(np.argmax(support))]) < threshold
+    return _best_supported(points, radii, centres, np.zeros(len(centres)), threshold, outside_weight, 0.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _pair_centres(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, first: np.ndarray,
+                  second: np.ndarray) -> np.ndarray:
+    """Centres (H, 2) of the circles through point pairs with their radii: of the two, the nearer ``guess``.
+
+    Pairs that fix no centre (coincident, too far apart or too near for their radii) give none.
+    """
+    centres = np.empty((len(first), 2))
+    count = 0
+    for q in range(len(first)):
+        i, j = first[q], second[q]
+        dx, dy = points[j, 0] - points[i, 0], points[j, 1] - points[i, 1]
+        ri, rj = radii[i], radii[j]
+        dist = math.sqrt(dx * dx + dy * dy)
+        if not (dist > 1e-6 and dist < ri + rj and dist > abs(ri - rj)):
+            continue
+        a = (ri * ri - rj * rj + dist * dist) / (2 * dist)
+        h = math.sqrt(max(ri * ri - a * a, 0.0))
+        ux, uy = dx / dist, dy / dist
+        bx, by = points[i, 0] + a * ux, points[i, 1] + a * uy
+        c1x, c1y, c2x, c2y = bx + h * -uy, by + h * ux, bx - h * -uy, by - h * ux
+        near_first = (math.sqrt((c1x - guess[0]) ** 2 + (c1y - guess[1]) ** 2)
+                      < math.sqrt((c2x - guess[0]) ** 2 + (c2y - guess[1]) ** 2))
+        centres[count, 0], centres[count, 1] = (c1x, c1y) if near_first else (c2x, c2y)
+        count += 1
+    return centres[:count]
+
+
+@numba.njit(cache=True, nogil=True)
+def _best_supported(points: np.ndarray, radii: np.ndarray, centres: np.ndarray, offsets: np.ndarray,
+                    threshold: float, outside_weight: float, inside_weight: float) -> np.ndarray:
+    """Inlier mask of the best-supported circle hypothesis (centre, radius offset added to ``radii``).
+
+    A point within ``threshold`` of its radius counts for it, one beyond it ``outside_weight`` against
+    it, one inside it ``inside_weight`` against it; the first of equal scores wins.
+    """
+    best, best_support = 0, -np.inf
+    for q in range(len(centres)):
+        inside = outside = within = 0
+        for i in range(len(points)):
+            dx, dy = points[i, 0] - centres[q, 0], points[i, 1] - centres[q, 1]
+            res = math.sqrt(dx * dx + dy * dy) - radii[i] - offsets[q]
+            within += abs(res) < threshold
+            outside += res > threshold
+            inside += res < -threshold
+        support = within - outside_weight * outside - inside_weight * inside
+        if support > best_support:
+            best, best_support = q, support
+    mask = np.empty(len(points), dtype=np.bool_)
+    for i in range(len(points)):
+        dx, dy = points[i, 0] - centres[best, 0], points[i, 1] - centres[best, 1]
+        mask[i] = abs(math.sqrt(dx * dx + dy * dy) - radii[i] - offsets[best]) < threshold
+    return mask
 
 
 def consensus_free_radius(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, threshold: float,
@@ -226,14 +286,8 @@ def consensus_free_radius(points: np.ndarray, radii: np.ndarray, guess: np.ndarr
     plausible = np.abs(offsets) <= max_offset
     if not np.any(plausible):
         return np.ones(n, dtype=bool)
-    centres, offsets = centres[plausible], offsets[plausible]
-    dx = points[None, :, 0] - centres[:, None, 0]
-    dy = points[None, :, 1] - centres[:, None, 1]
-    res = np.sqrt(dx * dx + dy * dy) - radii[None, :] - offsets[:, None]
-    support = (np.count_nonzero(np.abs(res) < threshold, axis=1)
-               - outside_weight * np.count_nonzero(res > threshold, axis=1)
-               - inside_weight * np.count_nonzero(res < -threshold, axis=1))
-    return np.abs(res[int(np.argmax(support))]) < threshold
+    return _best_supported(np.asarray(points, dtype=float), np.asarray(radii, dtype=float), centres[plausible],
+                           offsets[plausible], threshold, outside_weight, inside_weight)
 
 
 def sector_covariance(points: np.ndarray, centre: np.ndarray, residuals: np.ndarray, weights: np.ndarray,
