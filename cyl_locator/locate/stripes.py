@@ -63,9 +63,8 @@ def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, ca
         pts, response = pts[strongest], response[strongest]
     pts = pts.astype(float)
     rho, theta = found[:candidates, 0, 0], found[:candidates, 0, 1]
-    near = np.abs(np.stack([np.cos(theta), np.sin(theta)], axis=1) @ pts.T - rho[:, None]) < 1.5
-    votes, score = np.count_nonzero(near, axis=1), near @ response
-    centres = (near @ pts) / np.maximum(votes, 1)[:, None]
+    normals = np.stack([np.cos(theta), np.sin(theta)], axis=1).astype(float)
+    near, votes, score, centres = _hough_support(pts, response, normals, rho.astype(float))
     same_cos = np.cos(np.deg2rad(same_angle_deg))
     chosen: list[tuple[np.ndarray, np.ndarray, float]] = []
     for k in np.argsort(-score):
@@ -82,6 +81,25 @@ def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, ca
     return chosen
 
 
+@numba.njit(cache=True, nogil=True)
+def _hough_support(pts: np.ndarray, response: np.ndarray, normals: np.ndarray, rho: np.ndarray,
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Ridge pixels within 1.5 px of each line n·x = ρ: (mask (L, N), votes, summed response, centroid (L, 2))."""
+    n_lines, n = len(rho), len(pts)
+    near = np.zeros((n_lines, n), dtype=np.bool_)
+    votes, score, centres = np.zeros(n_lines, dtype=np.int64), np.zeros(n_lines), np.zeros((n_lines, 2))
+    for k in range(n_lines):
+        for i in range(n):
+            if abs(normals[k, 0] * pts[i, 0] + normals[k, 1] * pts[i, 1] - rho[k]) < 1.5:
+                near[k, i] = True
+                votes[k] += 1
+                score[k] += response[i]
+                centres[k, 0] += pts[i, 0]
+                centres[k, 1] += pts[i, 1]
+        centres[k] /= max(votes[k], 1)
+    return near, votes, score, centres
+
+
 def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: float = 3.5,
                     saturation: float = 254.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stripe centre offset, peak height and saturation of each profile row (N, K) sampled at ``offsets``.
@@ -92,29 +110,39 @@ def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: floa
     equal maxima) starts the window at its middle, widened by its half length. A peak within two samples of
     a profile's end gives a NaN offset and a zero height.
     """
-    centre, height, saturated = _centres(np.ascontiguousarray(profiles, dtype=float), half_window, saturation)
+    _, centre, height, saturated = _centres(np.ascontiguousarray(profiles, dtype=float), half_window, saturation,
+                                            -np.inf)
     return offsets[0] + centre * (offsets[1] - offsets[0]), height, saturated
 
 
 @numba.njit(cache=True, nogil=True)
-def _centres(profiles: np.ndarray, half_window: float, saturation: float,
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`profile_centres` in sample indices (NaN where the peak is too near an end)."""
+def _centres(profiles: np.ndarray, half_window: float, saturation: float, min_peak: float,
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`profile_centres` in sample indices, of the rows whose maximum is ``min_peak`` above the background.
+
+    Returns those rows' indices, centres (NaN where the peak is too near an end), heights and saturation.
+    The background is the lower sum of each end's two samples, halved (exact for integer rows).
+    """
     n, k = profiles.shape
-    centre, height = np.full(n, np.nan), np.zeros(n)
+    rows, centre, height = np.empty(n, dtype=np.int64), np.full(n, np.nan), np.zeros(n)
     saturated = np.zeros(n, dtype=np.bool_)
     signal = np.empty(k)
+    count = 0
     for r in range(n):
         row = profiles[r]
-        background = 0.5 * min(row[0] + row[1], row[k - 1] + row[k - 2])
+        twice_background = min(row[0] + row[1], row[k - 1] + row[k - 2])
         peak = np.argmax(row)
-        last = k - 1 - np.argmax(row[::-1])  # a clipped core is a plateau: start at its middle
-        saturated[r] = row[peak] >= saturation
+        if 2.0 * row[peak] - twice_background < 2.0 * min_peak:
+            continue
+        rows[count], saturated[count] = r, row[peak] >= saturation
+        count += 1
         if not 2 <= peak <= k - 3:
             continue
+        background = 0.5 * twice_background
         for i in range(k):
             signal[i] = max(row[i] - background, 0.0)
-        height[r] = signal[peak]
+        last = k - 1 - np.argmax(row[::-1])  # a clipped core is a plateau: start at its middle
+        height[count - 1] = signal[peak]
         c, half = 0.5 * (peak + last), half_window + 0.5 * (last - peak)
         for _ in range(2):
             total = moment = 0.0
@@ -124,16 +152,8 @@ def _centres(profiles: np.ndarray, half_window: float, saturation: float,
                 moment += weighted * i
             if total > 0:
                 c = moment / total
-        centre[r] = c
-    return centre, height, saturated
-
-
-def _twice_background(profiles: np.ndarray) -> np.ndarray:
-    """Twice the background of each profile row: the lower sum of its two end samples (exact for 8-bit rows)."""
-    ends = profiles[:, [0, 1, -1, -2]]
-    if ends.dtype.kind in "ui":
-        ends = ends.astype(np.int32)
-    return np.minimum(ends[:, 0] + ends[:, 1], ends[:, 2] + ends[:, 3])
+        centre[count - 1] = c
+    return rows[:count], centre[:count], height[:count], saturated[:count]
 
 
 def sample_along(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half_width: float,
@@ -151,10 +171,19 @@ def _remapped(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half_w
               step: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`sample_along`'s profiles in the image's own type."""
     offsets = np.arange(-half_width, half_width + 1e-9, step)
-    step_x, step_y = np.outer(normals[:, 0], offsets), np.outer(normals[:, 1], offsets)
-    mapx = (points[:, :1] + step_x).astype(np.float32)
-    mapy = (points[:, 1:] + step_y).astype(np.float32)
+    mapx, mapy = _maps(np.asarray(points, dtype=float), np.asarray(normals, dtype=float), offsets)
     return cv2.remap(image, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), offsets
+
+
+@numba.njit(cache=True, nogil=True)
+def _maps(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pixel maps (N, K, float32) of profiles across ``points`` along ``normals`` at ``offsets``."""
+    mapx, mapy = np.empty((len(points), len(offsets)), np.float32), np.empty((len(points), len(offsets)), np.float32)
+    for i in range(len(points)):
+        for j in range(len(offsets)):
+            mapx[i, j] = points[i, 0] + normals[i, 0] * offsets[j]
+            mapy[i, j] = points[i, 1] + normals[i, 1] * offsets[j]
+    return mapx, mapy
 
 
 def stripe_samples(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half_width: float,
@@ -165,8 +194,8 @@ def stripe_samples(image: np.ndarray, points: np.ndarray, normals: np.ndarray, h
     dropped before their centres are measured (most of a long curve is no stripe).
     """
     values, offsets = _remapped(image, points, normals, half_width, 1.0)
-    rows = np.flatnonzero(2 * values.max(axis=1).astype(np.int32) - _twice_background(values) >= 2 * min_height)
-    offset, height, saturated = profile_centres(values[rows].astype(float), offsets)
+    rows, centre, height, saturated = _centres(values, 3.5, 254.0, min_height)
+    offset = offsets[0] + centre * (offsets[1] - offsets[0])
     keep = np.isfinite(offset) & (height >= min_height)
     rows = rows[keep]
     pixels = points[rows] + offset[keep, None] * normals[rows]
