@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from cyl_locator.locate import cross
+from cyl_locator.locate import cross, stripes
 from cyl_locator.locate.circle import consensus, geometric_fit, hyper_fit, plane_basis
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.lines import Line2D, face_segments, fit_tls, ransac_line
@@ -195,20 +195,20 @@ def test_a_stripe_cut_to_a_stretch_keeps_its_ends_where_the_stretch_ends(sim_con
     assert np.abs(cam.pixels(cut.line.point + np.array([a, b])[:, None] * cut.line.direction) - expected).max() < 0.1
 
 
-def test_coarse_lines_do_not_depend_on_the_sign_the_svd_gives(monkeypatch):
-    """Each coarse line's direction has a fixed sign, so every LAPACK build samples the same pixels."""
+def test_coarse_lines_do_not_depend_on_the_sign_their_fit_gives(monkeypatch):
+    """Each coarse line's direction has a fixed sign, whatever sign its axis fit gives: every build samples alike."""
     image = np.zeros((240, 320), np.uint8)
     for (x0, y0), (x1, y1) in (((10, 200), (300, 40)), ((20, 30), (290, 220)), ((150, 5), (170, 235))):
         cv2.line(image, (x0, y0), (x1, y1), 200, 3)
     found = coarse_lines(image)
     assert len(found) >= 3
     assert all(d[0] > 0 or (d[0] == 0 and d[1] > 0) for _, d, _ in found)
-    svd = np.linalg.svd
+    support = stripes._hough_support
 
-    def flipped(*args, **kwargs):
-        u, s, vt = svd(*args, **kwargs)
-        return -u, s, -vt
+    def flipped(*args):
+        votes, score, centres, axes = support(*args)
+        return votes, score, centres, -axes
 
-    monkeypatch.setattr(np.linalg, "svd", flipped)
+    monkeypatch.setattr(stripes, "_hough_support", flipped)
     for (p, d, score), (q, e, other) in zip(found, coarse_lines(image), strict=True):
         assert np.array_equal(p, q) and np.array_equal(d, e) and score == other

@@ -5,6 +5,7 @@ Points are (N, 2) arrays of normalised image coordinates (x/z, y/z) of the camer
 """
 
 import cv2
+import numba
 import numpy as np
 
 DISTORTION_SIZES = {"plumb_bob": 5, "rational_polynomial": 8}
@@ -20,13 +21,21 @@ def _coefficients(dist: np.ndarray) -> np.ndarray:
 
 def distort(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
     """Apply lens distortion to ideal normalised points (N, 2)."""
-    k1, k2, p1, p2, k3, k4, k5, k6 = _coefficients(dist)
-    x, y = xy[..., 0], xy[..., 1]
-    r2 = x * x + y * y
-    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    return np.stack([xd, yd], axis=-1)
+    return _distort(np.asarray(xy, dtype=float).reshape(-1, 2), _coefficients(dist))
+
+
+@numba.njit(cache=True, nogil=True)
+def _distort(xy: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+    """:func:`distort` with all eight coefficients."""
+    k1, k2, p1, p2, k3, k4, k5, k6 = coefficients
+    out = np.empty_like(xy)
+    for i in range(len(xy)):
+        x, y = xy[i, 0], xy[i, 1]
+        r2 = x * x + y * y
+        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        out[i, 0] = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        out[i, 1] = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return out
 
 
 def undistort(xy_distorted: np.ndarray, dist: np.ndarray) -> np.ndarray:

@@ -5,6 +5,7 @@ Centres are the grey-gravity centroid across the stripe (unbiased on saturated c
 on the first estimate so the window is symmetric about the stripe.
 """
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -64,14 +65,13 @@ def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, ca
     pts = pts.astype(float)
     rho, theta = found[:candidates, 0, 0], found[:candidates, 0, 1]
     normals = np.stack([np.cos(theta), np.sin(theta)], axis=1).astype(float)
-    near, votes, score, centres = _hough_support(pts, response, normals, rho.astype(float))
+    votes, score, centres, axes = _hough_support(pts, response, normals, rho.astype(float))
     same_cos = np.cos(np.deg2rad(same_angle_deg))
     chosen: list[tuple[np.ndarray, np.ndarray, float]] = []
     for k in np.argsort(-score):
         if votes[k] < min_votes:
             continue
-        _, _, vt = np.linalg.svd(pts[near[k]] - centres[k], full_matrices=False)
-        c, d = centres[k] * COARSE_SCALE, signed(vt[0])
+        c, d = centres[k] * COARSE_SCALE, signed(axes[k])
         normal = np.array([-d[1], d[0]])
         if any(abs(d @ other) > same_cos and abs((c - p) @ normal) < same_offset_px for p, other, _ in chosen):
             continue
@@ -84,20 +84,31 @@ def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, ca
 @numba.njit(cache=True, nogil=True)
 def _hough_support(pts: np.ndarray, response: np.ndarray, normals: np.ndarray, rho: np.ndarray,
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Ridge pixels within 1.5 px of each line n·x = ρ: (mask (L, N), votes, summed response, centroid (L, 2))."""
+    """The ridge pixels within 1.5 px of each line n·x = ρ: (votes, summed response, centroid, principal axis).
+
+    The principal axis (L, 2) is the total-least-squares direction of those pixels, of either sign.
+    """
     n_lines, n = len(rho), len(pts)
-    near = np.zeros((n_lines, n), dtype=np.bool_)
-    votes, score, centres = np.zeros(n_lines, dtype=np.int64), np.zeros(n_lines), np.zeros((n_lines, 2))
+    votes, score = np.zeros(n_lines, dtype=np.int64), np.zeros(n_lines)
+    centres, axes = np.zeros((n_lines, 2)), np.zeros((n_lines, 2))
+    near = np.zeros(n, dtype=np.bool_)
     for k in range(n_lines):
         for i in range(n):
-            if abs(normals[k, 0] * pts[i, 0] + normals[k, 1] * pts[i, 1] - rho[k]) < 1.5:
-                near[k, i] = True
+            near[i] = abs(normals[k, 0] * pts[i, 0] + normals[k, 1] * pts[i, 1] - rho[k]) < 1.5
+            if near[i]:
                 votes[k] += 1
                 score[k] += response[i]
                 centres[k, 0] += pts[i, 0]
                 centres[k, 1] += pts[i, 1]
         centres[k] /= max(votes[k], 1)
-    return near, votes, score, centres
+        sxx = sxy = syy = 0.0
+        for i in range(n):
+            if near[i]:
+                dx, dy = pts[i, 0] - centres[k, 0], pts[i, 1] - centres[k, 1]
+                sxx, sxy, syy = sxx + dx * dx, sxy + dx * dy, syy + dy * dy
+        angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)  # the scatter matrix's larger eigenvector
+        axes[k, 0], axes[k, 1] = math.cos(angle), math.sin(angle)
+    return votes, score, centres, axes
 
 
 def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: float = 3.5,
