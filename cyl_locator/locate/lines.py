@@ -3,8 +3,10 @@
 Points are undistorted normalised image coordinates (x/z, y/z) unless a name says pixels.
 """
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 
@@ -35,6 +37,7 @@ class Line2D:
         return (points - self.point) @ self.direction
 
 
+@numba.njit(cache=True, nogil=True)
 def signed(direction: np.ndarray) -> np.ndarray:
     """The direction with a fixed sign: x > 0, or y > 0 when x is 0.
 
@@ -45,13 +48,27 @@ def signed(direction: np.ndarray) -> np.ndarray:
 
 
 def fit_tls(points: np.ndarray, weights: np.ndarray | None = None) -> Line2D:
-    """Weighted total-least-squares line (principal axis of the weighted points)."""
-    w = np.ones(len(points)) if weights is None or not weights.sum() > 0 else weights
-    centre = (w[:, None] * points).sum(axis=0) / w.sum()
-    d = points - centre
-    cov = (w[:, None] * d).T @ d
-    _, vecs = np.linalg.eigh(cov)
-    return Line2D(point=centre, direction=signed(vecs[:, 1]))
+    """Weighted total-least-squares line (principal axis of the weighted points); unweighted if no weight is > 0."""
+    points = np.asarray(points, dtype=float)
+    centre, direction = _tls(points, np.ones(len(points)) if weights is None else np.asarray(weights, dtype=float))
+    return Line2D(point=centre, direction=direction)
+
+
+@numba.njit(cache=True, nogil=True)
+def _tls(points: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`fit_tls`' centre and signed direction."""
+    if not weights.sum() > 0:
+        weights = np.ones(len(points))
+    total = sx = sy = 0.0
+    for i in range(len(points)):
+        total, sx, sy = total + weights[i], sx + weights[i] * points[i, 0], sy + weights[i] * points[i, 1]
+    cx, cy = sx / total, sy / total
+    sxx = sxy = syy = 0.0
+    for i in range(len(points)):
+        dx, dy = points[i, 0] - cx, points[i, 1] - cy
+        sxx, sxy, syy = sxx + weights[i] * dx * dx, sxy + weights[i] * dx * dy, syy + weights[i] * dy * dy
+    angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)  # the scatter matrix's larger eigenvector
+    return np.array([cx, cy]), signed(np.array([math.cos(angle), math.sin(angle)]))
 
 
 def ransac_line(points: np.ndarray, scores: np.ndarray, threshold: float, iterations: int = 64,
@@ -59,7 +76,7 @@ def ransac_line(points: np.ndarray, scores: np.ndarray, threshold: float, iterat
     """Inlier mask of the line with the largest summed ``scores`` of points within ``threshold``.
 
     Hypotheses (pairs of points) are drawn with probability proportional to the scores (the lit face's
-    stripe is the brightest) and all scored at once. Deterministic for a seed.
+    stripe is the brightest). Deterministic for a seed.
     """
     n = len(points)
     if n < 2:
@@ -67,30 +84,55 @@ def ransac_line(points: np.ndarray, scores: np.ndarray, threshold: float, iterat
     rng = np.random.default_rng(seed)
     p = scores / scores.sum() if scores.sum() > 0 else None
     i, j = rng.choice(n, (2, iterations), p=p)
-    d = points[j] - points[i]
-    length = np.linalg.norm(d, axis=1)
-    good = length > 1e-12
-    if not np.any(good):
-        return np.zeros(n, dtype=bool)
-    i, d, length = i[good], d[good], length[good]
-    normals = np.stack([-d[:, 1], d[:, 0]], axis=1) / length[:, None]
-    dist = np.abs(points @ normals.T - np.einsum("hk,hk->h", normals, points[i])).T
-    support = (dist < threshold) @ scores
-    best = int(np.argmax(support))
-    return dist[best] < threshold
+    return _best_line(np.asarray(points, dtype=float), np.asarray(scores, dtype=float), i, j, threshold)
+
+
+@numba.njit(cache=True, nogil=True)
+def _best_line(points: np.ndarray, scores: np.ndarray, first: np.ndarray, second: np.ndarray,
+               threshold: float) -> np.ndarray:
+    """Inlier mask of the best-supported line through point pairs (none if every pair is one point)."""
+    best, best_support, normal, offset = -1, -np.inf, np.zeros(2), 0.0
+    for q in range(len(first)):
+        i, j = first[q], second[q]
+        dx, dy = points[j, 0] - points[i, 0], points[j, 1] - points[i, 1]
+        length = math.sqrt(dx * dx + dy * dy)
+        if not length > 1e-12:
+            continue
+        nx, ny = -dy / length, dx / length
+        c = nx * points[i, 0] + ny * points[i, 1]
+        support = 0.0
+        for k in range(len(points)):
+            if abs(nx * points[k, 0] + ny * points[k, 1] - c) < threshold:
+                support += scores[k]
+        if support > best_support:
+            best, best_support, normal[0], normal[1], offset = q, support, nx, ny, c
+    mask = np.zeros(len(points), dtype=np.bool_)
+    if best >= 0:
+        for k in range(len(points)):
+            mask[k] = abs(normal[0] * points[k, 0] + normal[1] * points[k, 1] - offset) < threshold
+    return mask
 
 
 def refine(points: np.ndarray, weights: np.ndarray, inliers: np.ndarray, threshold: float,
            rounds: int = 3) -> tuple[Line2D, np.ndarray]:
     """Alternate TLS fits and inlier re-selection from a RANSAC inlier set."""
-    line = fit_tls(points[inliers], weights[inliers])
+    centre, direction, inliers = _refine(np.asarray(points, dtype=float), np.asarray(weights, dtype=float),
+                                         inliers, threshold, rounds)
+    return Line2D(point=centre, direction=direction), inliers
+
+
+@numba.njit(cache=True, nogil=True)
+def _refine(points: np.ndarray, weights: np.ndarray, inliers: np.ndarray, threshold: float,
+            rounds: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`refine` on arrays: the line's centre and direction, and its inliers."""
+    centre, direction = _tls(points[inliers], weights[inliers])
     for _ in range(rounds):
-        new = np.abs(line.distance(points)) < threshold
+        new = np.abs((points[:, 0] - centre[0]) * -direction[1] + (points[:, 1] - centre[1]) * direction[0]) < threshold
         if new.sum() < 2 or np.array_equal(new, inliers):
             break
         inliers = new
-        line = fit_tls(points[inliers], weights[inliers])
-    return line, inliers
+        centre, direction = _tls(points[inliers], weights[inliers])
+    return centre, direction, inliers
 
 
 def face_segments(positions: np.ndarray, inliers: np.ndarray, max_gap: float, min_samples: int,
