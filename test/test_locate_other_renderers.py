@@ -89,12 +89,13 @@ def test_a_stripe_running_on_along_the_background_texture_does_not_grow_the_circ
     assert plane < 0.05e-3 and radial < 0.3e-3, (plane, radial)
 
 
-@pytest.mark.xfail(strict=True, reason="not met yet: the outline's passes follow the background's texture outward "
-                   "(72.3 mm for the 68.3 mm face; the laser's edge fit found no fillet); the drift check refuses it")
 def test_a_crisp_outline_over_a_periodic_background_texture_is_used():
-    """field_b/good_002: edges both images agree on, the face's outline among the texture's."""
-    result, *_ = run(DATA / "field" / "field_b" / "good_002")
+    """field_b/good_002: edges both images agree on, the face's outline among the texture's (72.3 mm for the
+    68.3 mm face on CPUs whose sort ranked equal gradients otherwise), right within its σ."""
+    result, plane, radial, _, truth = run(DATA / "field" / "field_b" / "good_002")
     assert result.quality["method"] == "laser+rim" and result.quality["rim_paired_samples"] >= 40, result.quality
+    assert plane < 0.05e-3 and radial < 0.3e-3 and radial <= 2 * result.quality["centre_sigma_m"], (plane, radial)
+    assert abs(result.radius - truth["radius"]) < 0.5e-3
 
 
 def test_a_textured_face_with_a_bore_from_another_renderer():

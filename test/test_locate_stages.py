@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from cyl_locator.locate import cross, stripes
+from cyl_locator.locate import cross, rim, stripes
 from cyl_locator.locate.circle import consensus, geometric_fit, hyper_fit, plane_basis
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.lines import Line2D, face_segments, fit_tls, ransac_line
@@ -212,3 +212,16 @@ def test_coarse_lines_do_not_depend_on_the_sign_their_fit_gives(monkeypatch):
     monkeypatch.setattr(stripes, "_hough_support", flipped)
     for (p, d, score), (q, e, other) in zip(found, coarse_lines(image), strict=True):
         assert np.array_equal(p, q) and np.array_equal(d, e) and score == other
+
+
+def test_equal_outline_edges_rank_in_their_order_along_the_profile():
+    """Of equally strong steps the first along the profile ranks first, whatever order a CPU's sort gives ties."""
+    offsets = np.arange(-10.0, 10.01, 0.5)
+    levels = np.array([60.0, 140.0, 60.0])  # two 80 DN steps of one profile, up then down
+    edges = np.array([-2.25, 2.75])
+    profile = levels[np.searchsorted(edges, offsets)]
+    profiles = np.stack([profile, profile[::-1]])
+    found, gradient, _ = rim._edges(profiles, offsets, min_gradient=6.0, count=2)
+    assert gradient[0, 0] == gradient[0, 1] > 0  # a tie
+    np.testing.assert_allclose(found[0], [-2.25, 2.75], atol=0.05)
+    np.testing.assert_allclose(found[1], [-2.75, 2.25], atol=0.05)

@@ -11,6 +11,7 @@ those azimuths are skipped. Frames: left camera optical frame, metres.
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from cyl_locator.calibration import StereoRig
@@ -152,28 +153,50 @@ def _edges(profiles: np.ndarray, offsets: np.ndarray, min_gradient: float,
 
     Either polarity: the face may be brighter or darker than what lies behind it, and the grazing rounded
     edge either. A step is a local maximum of the smoothed gradient magnitude of at least ``min_gradient``
-    DN/px; its contrast is the step in level across ±3 px. Missing steps have offset NaN and gradient 0.
+    DN/px (of equal ones, the first along the profile ranks first); its contrast is the step in level
+    across ±3 px. Missing steps have offset NaN and gradient 0.
     """
-    k = profiles.shape[1]
+    step = float(offsets[1] - offsets[0])
+    return _steps(np.asarray(profiles, dtype=float), np.asarray(offsets, dtype=float), min_gradient, count,
+                  max(1, round(3.0 / step)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _steps(profiles: np.ndarray, offsets: np.ndarray, min_gradient: float, count: int,
+           span: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_edges`, the contrast taken ``span`` samples either side."""
+    n, k = profiles.shape
     step = offsets[1] - offsets[0]
-    smooth = profiles.copy()
-    smooth[:, 1:-1] = 0.25 * profiles[:, :-2] + 0.5 * profiles[:, 1:-1] + 0.25 * profiles[:, 2:]
-    g = np.zeros_like(smooth)
-    g[:, 1:-1] = np.abs(smooth[:, 2:] - smooth[:, :-2]) / (2 * step)
-    peak = np.zeros(g.shape, dtype=bool)
-    peak[:, 3:-3] = (g[:, 3:-3] >= g[:, 2:-4]) & (g[:, 3:-3] > g[:, 4:-2]) & (g[:, 3:-3] >= min_gradient)
-    ranked = np.argsort(np.where(peak, -g, np.inf), axis=1)[:, :count]
-    rows = np.arange(len(profiles))[:, None]
-    valid = peak[rows, ranked]
-    j = np.clip(ranked, 1, k - 2)
-    a, b, c = g[rows, j - 1], g[rows, j], g[rows, j + 1]
-    denom = a - 2 * b + c
-    with np.errstate(divide="ignore", invalid="ignore"):
-        frac = np.where(np.abs(denom) > 1e-12, 0.5 * (a - c) / denom, 0.0)
-    edge = offsets[j] + np.clip(frac, -0.5, 0.5) * step
-    span = max(1, round(3.0 / step))
-    contrast = np.abs(smooth[rows, np.clip(j + span, 0, k - 1)] - smooth[rows, np.clip(j - span, 0, k - 1)])
-    return np.where(valid, edge, np.nan), np.where(valid, b, 0.0), np.where(valid, contrast, 0.0)
+    edge, gradient, contrast = np.full((n, count), np.nan), np.zeros((n, count)), np.zeros((n, count))
+    smooth, g = np.empty(k), np.zeros(k)
+    peaks = np.empty(k, dtype=np.int64)
+    for r in range(n):
+        row = profiles[r]
+        smooth[0], smooth[k - 1] = row[0], row[k - 1]
+        for i in range(1, k - 1):
+            smooth[i] = 0.25 * row[i - 1] + 0.5 * row[i] + 0.25 * row[i + 1]
+        for i in range(1, k - 1):
+            g[i] = abs(smooth[i + 1] - smooth[i - 1]) / (2 * step)
+        n_peaks = 0
+        for i in range(3, k - 3):
+            if g[i] >= g[i - 1] and g[i] > g[i + 1] and g[i] >= min_gradient:
+                peaks[n_peaks] = i
+                n_peaks += 1
+        for c in range(min(count, n_peaks)):  # the strongest remaining peak, the first of equal ones
+            best = c
+            for q in range(c + 1, n_peaks):
+                if g[peaks[q]] > g[peaks[best]]:
+                    best = q
+            j = peaks[best]
+            peaks[c + 1:best + 1] = peaks[c:best].copy()  # the rest keep their order along the profile
+            peaks[c] = j
+            a, b, d = g[j - 1], g[j], g[j + 1]
+            denom = a - 2 * b + d
+            frac = 0.5 * (a - d) / denom if abs(denom) > 1e-12 else 0.0
+            edge[r, c] = offsets[j] + min(max(frac, -0.5), 0.5) * step
+            gradient[r, c] = b
+            contrast[r, c] = abs(smooth[min(j + span, k - 1)] - smooth[max(j - span, 0)])
+    return edge, gradient, contrast
 
 
 def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: np.ndarray, centre: np.ndarray,

@@ -68,7 +68,7 @@ def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, ca
     votes, score, centres, axes = _hough_support(pts, response, normals, rho.astype(float))
     same_cos = np.cos(np.deg2rad(same_angle_deg))
     chosen: list[tuple[np.ndarray, np.ndarray, float]] = []
-    for k in np.argsort(-score):
+    for k in np.argsort(-score, kind="stable"):  # equal scores in order: the same on every CPU
         if votes[k] < min_votes:
             continue
         c, d = centres[k] * COARSE_SCALE, signed(axes[k])
