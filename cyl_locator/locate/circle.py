@@ -299,20 +299,38 @@ def sector_covariance(points: np.ndarray, centre: np.ndarray, residuals: np.ndar
     mean direction; their scatter about the circle that fits them (at least ``floor``, m) is each arc's
     uncertainty. None when too few arcs hold points for a residual.
     """
-    rel = points - centre
-    azimuth = np.arctan2(rel[:, 1], rel[:, 0])
-    arc = np.minimum(((azimuth + np.pi) / (2 * np.pi) * sectors).astype(int), sectors - 1)
-    total = np.bincount(arc, weights, minlength=sectors)
-    held = total > 0
-    n_par = 3 if fit_radius else 2
-    if np.count_nonzero(held) <= n_par:
-        return None
-    unit = rel / np.maximum(np.linalg.norm(rel, axis=1, keepdims=True), 1e-15)
-    direction = np.stack([np.bincount(arc, weights * unit[:, k], minlength=sectors) for k in (0, 1)], axis=1)[held]
-    direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-15)
-    mean = np.bincount(arc, weights * residuals, minlength=sectors)[held] / total[held]
-    J = np.concatenate([-direction, -np.ones((len(mean), 1))], axis=1)[:, :n_par]
-    solution, *_ = np.linalg.lstsq(J, mean, rcond=None)
-    res = mean - J @ solution
-    s2 = max(float(res @ res) / (len(mean) - n_par), floor**2)
+    covariance = _sector_covariance(np.asarray(points, dtype=float), np.asarray(centre, dtype=float),
+                                    np.asarray(residuals, dtype=float), np.asarray(weights, dtype=float),
+                                    3 if fit_radius else 2, sectors, floor)
+    return None if covariance.shape[0] == 0 else covariance
+
+
+@numba.njit(cache=True, nogil=True)
+def _sector_covariance(points: np.ndarray, centre: np.ndarray, residuals: np.ndarray, weights: np.ndarray,
+                       n_par: int, sectors: int, floor: float) -> np.ndarray:
+    """:func:`sector_covariance` with ``n_par`` parameters; a (0, 0) array for None."""
+    total, mean, direction = np.zeros(sectors), np.zeros(sectors), np.zeros((sectors, 2))
+    for i in range(len(points)):
+        rx, ry = points[i, 0] - centre[0], points[i, 1] - centre[1]
+        arc = min(int((math.atan2(ry, rx) + np.pi) / (2 * np.pi) * sectors), sectors - 1)
+        length = max(math.sqrt(rx * rx + ry * ry), 1e-15)
+        total[arc] += weights[i]
+        mean[arc] += weights[i] * residuals[i]
+        direction[arc, 0] += weights[i] * (rx / length)
+        direction[arc, 1] += weights[i] * (ry / length)
+    held = np.flatnonzero(total > 0)
+    if len(held) <= n_par:
+        return np.zeros((0, 0))
+    J = np.zeros((len(held), n_par))
+    y = np.empty(len(held))
+    for row in range(len(held)):
+        k = held[row]
+        length = max(math.sqrt(direction[k, 0] ** 2 + direction[k, 1] ** 2), 1e-15)
+        J[row, 0], J[row, 1] = -direction[k, 0] / length, -direction[k, 1] / length
+        if n_par == 3:
+            J[row, 2] = -1.0
+        y[row] = mean[k] / total[k]
+    solution = np.linalg.lstsq(J, y)[0]
+    res = y - J @ solution
+    s2 = max(float(res @ res) / (len(y) - n_par), floor**2)
     return np.linalg.inv(J.T @ J) * s2

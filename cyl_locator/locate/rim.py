@@ -9,6 +9,7 @@ circle fit of the face centre. Where the side surface is visible its outline is 
 those azimuths are skipped. Frames: left camera optical frame, metres.
 """
 
+import math
 from dataclasses import dataclass
 
 import numba
@@ -56,18 +57,31 @@ def contour_points(plane: FacePlane, basis: np.ndarray, centre: np.ndarray, mode
 
     ``radius`` (N,) replaces the model's outer radius per azimuth (m).
     """
-    radius = model.radius if radius is None else radius
-    e_rho = np.cos(azimuths)[:, None] * basis[0] + np.sin(azimuths)[:, None] * basis[1]
-    origin = plane.point + centre[0] * basis[0] + centre[1] * basis[1]
-    phi = np.full(len(azimuths), np.pi / 2)
-    for _ in range(3):
-        p = origin + ((radius - model.fillet + model.fillet * np.sin(phi))[:, None] * e_rho
-                      + (model.fillet * (np.cos(phi) - 1))[:, None] * plane.normal)
-        d = p - camera
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        outward = np.einsum("ij,ij->i", d, e_rho)
-        phi = np.arctan2(-(d @ plane.normal), np.maximum(outward, 1e-9))
-    return p, outward > 0.02
+    radii = np.full(len(azimuths), model.radius) if radius is None else np.asarray(radius, dtype=float)
+    return _contour(np.asarray(plane.point, dtype=float), np.asarray(plane.normal, dtype=float),
+                    np.asarray(basis, dtype=float), np.asarray(centre, dtype=float), radii, float(model.fillet),
+                    np.asarray(camera, dtype=float), np.asarray(azimuths, dtype=float))
+
+
+@numba.njit(cache=True, nogil=True)
+def _contour(point: np.ndarray, normal: np.ndarray, basis: np.ndarray, centre: np.ndarray, radii: np.ndarray,
+             fillet: float, camera: np.ndarray, azimuths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`contour_points` on arrays: the face plane's point and normal, the tube's tangency by 3 iterations."""
+    n = len(azimuths)
+    p, usable = np.empty((n, 3)), np.empty(n, dtype=np.bool_)
+    origin = point + centre[0] * basis[0] + centre[1] * basis[1]
+    for i in range(n):
+        e_rho = math.cos(azimuths[i]) * basis[0] + math.sin(azimuths[i]) * basis[1]
+        phi, outward = np.pi / 2, 0.0
+        for _ in range(3):
+            p[i] = origin + ((radii[i] - fillet + fillet * math.sin(phi)) * e_rho
+                             + (fillet * (math.cos(phi) - 1)) * normal)
+            d = p[i] - camera
+            d /= math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            outward = d[0] * e_rho[0] + d[1] * e_rho[1] + d[2] * e_rho[2]
+            phi = math.atan2(-(d[0] * normal[0] + d[1] * normal[1] + d[2] * normal[2]), max(outward, 1e-9))
+        usable[i] = outward > 0.02
+    return p, usable
 
 
 def find_rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, basis: np.ndarray,
@@ -220,17 +234,9 @@ def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: 
     offset = 0.0
     fit = None
     for _ in range(outer_iterations):
-        # radial direction of each ray at the face plane, then its tangency angle on the tube
-        t0 = ((plane.point - origins) @ plane.normal) / (rays @ plane.normal)
-        q = origins + t0[:, None] * rays - plane.point
-        uv = q @ basis.T - c
-        e_rho = (uv / np.linalg.norm(uv, axis=1, keepdims=True)) @ basis
-        phi = np.arctan2(-(rays @ plane.normal), np.maximum(np.einsum("ij,ij->i", rays, e_rho), 1e-9))
-        height = model.fillet * (np.cos(phi) - 1)
-        radii = model.radius + offset - model.fillet + model.fillet * np.sin(phi)
-        t = ((plane.point + height[:, None] * plane.normal - origins) @ plane.normal) / (rays @ plane.normal)
-        pts3 = origins + t[:, None] * rays
-        pts2 = (pts3 - plane.point) @ basis.T
+        pts3, pts2, radii = _tangent_points(origins, rays, np.asarray(plane.point, dtype=float),
+                                            np.asarray(plane.normal, dtype=float), np.asarray(basis, dtype=float), c,
+                                            model.radius + offset, model.fillet)
         if inliers is None:  # the model's radius may be off by more than the threshold: fit it in the consensus
             if fit_radius:
                 inliers = consensus_free_radius(pts2, radii, c, consensus_threshold, outside_weight=outside_weight,
@@ -249,3 +255,31 @@ def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: 
     result = CircleFit(centre=fit.centre, radius=offset, residuals=fit.residuals, weights=fit.weights,
                        covariance=covariance)
     return result, pts3, inliers
+
+
+@numba.njit(cache=True, nogil=True)
+def _tangent_points(origins: np.ndarray, rays: np.ndarray, point: np.ndarray, normal: np.ndarray,
+                    basis: np.ndarray, centre: np.ndarray, radius: float, fillet: float,
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where silhouette rays graze the rounded edge: 3-D points (N, 3), in the plane frame (N, 2), their radii.
+
+    Each ray's radial direction is taken where it meets the face plane (about ``centre``, plane frame), its
+    tangency angle φ on the tube then gives the point's height r_f (cos φ - 1) and radius R - r_f + r_f sin φ.
+    """
+    n = len(rays)
+    pts3, pts2, radii = np.empty((n, 3)), np.empty((n, 2)), np.empty(n)
+    for i in range(n):
+        o, d = origins[i], rays[i]
+        along = d[0] * normal[0] + d[1] * normal[1] + d[2] * normal[2]
+        t0 = ((point - o) @ normal) / along
+        q = o + t0 * d - point
+        u, v = q @ basis[0] - centre[0], q @ basis[1] - centre[1]
+        length = math.sqrt(u * u + v * v)
+        e_rho = (u / length) * basis[0] + (v / length) * basis[1]
+        phi = math.atan2(-along, max(d[0] * e_rho[0] + d[1] * e_rho[1] + d[2] * e_rho[2], 1e-9))
+        height = fillet * (math.cos(phi) - 1)
+        radii[i] = radius - fillet + fillet * math.sin(phi)
+        t = ((point + height * normal - o) @ normal) / along
+        pts3[i] = o + t * d
+        pts2[i, 0], pts2[i, 1] = (pts3[i] - point) @ basis[0], (pts3[i] - point) @ basis[1]
+    return pts3, pts2, radii
