@@ -18,7 +18,6 @@ from dataclasses import dataclass, field, replace
 
 import numba
 import numpy as np
-from scipy.special import erfc
 
 from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.laser_planes import LaserPlane
@@ -341,43 +340,11 @@ def fades(traces: list[Trace], inside: int, step_px: float, floor_columns: int =
     if not rows:
         return out
     count = np.array([n for _, n, _, _ in rows])
-    width = int(count.max())
-    valid = np.arange(width) < count[:, None]
-    y = np.zeros((len(rows), width))
+    y = np.zeros((len(rows), int(count.max())))
     for r, (i, n, _, _) in enumerate(rows):
         y[r, :n] = traces[i].track_height[:n]
-    level = np.array([lv for _, _, _, lv in rows])
-    s = np.broadcast_to(np.arange(width) * step_px, y.shape)
-    p = np.array([[float(np.median(y[r, j0:n])), lv, j0 * step_px, 1.5 * step_px]
-                  for r, (_, n, j0, lv) in enumerate(rows)])  # B, L, s0, w
-    lo = np.stack([-level, -level, np.full(len(rows), -2 * step_px), np.full(len(rows), -step_px)], axis=1)
-    hi = -lo
-    mid = (count - 1) // 2, count // 2  # the median's two middle samples
-    active = np.ones(len(rows), bool)
-    H = np.zeros((len(rows), 4, 4))
-    res = np.zeros_like(y)
-    w = np.zeros_like(y)
-    for _ in range(iterations):
-        a = np.flatnonzero(active)
-        z = (s[a] - p[a, 2:3]) / (np.sqrt(2.0) * p[a, 3:4])
-        e = 0.5 * erfc(z)
-        g = np.exp(-z * z) / np.sqrt(np.pi)  # -d erfc/dz / 2
-        res[a] = y[a] - (p[a, :1] + p[a, 1:2] * e)
-        J = np.stack([np.ones_like(e), e, p[a, 1:2] * g / (np.sqrt(2.0) * p[a, 3:4]), p[a, 1:2] * g * z / p[a, 3:4]],
-                     axis=2)
-        ordered = np.sort(np.where(valid[a], np.abs(res[a]), np.inf), axis=1)
-        median = 0.5 * (ordered[np.arange(len(a)), mid[0][a]] + ordered[np.arange(len(a)), mid[1][a]])
-        scale = np.maximum(1.4826 * median, 1e-3 * level[a])
-        w[a] = np.where(valid[a], np.minimum(1.0, 2.0 * scale[:, None] / np.maximum(np.abs(res[a]), 1e-12)), 0.0)
-        H[a] = np.einsum("tni,tn,tnj->tij", J, w[a], J) + 1e-9 * np.eye(4)
-        step = np.linalg.solve(H[a], np.einsum("tni,tn->ti", J, w[a] * res[a])[..., None])[..., 0]
-        p[a] += np.clip(step, lo[a], hi[a])
-        p[a, 3] = np.clip(p[a, 3], 0.3, 20.0)
-        active[a[np.abs(step[:, 2]) < 1e-3]] = False
-        if not active.any():
-            break
-    sigma2 = (w * res**2).sum(axis=1) / np.maximum(w.sum(axis=1) - 4, 1.0)
-    s0_var = np.linalg.inv(H)[:, 2, 2] * sigma2
+    p, s0_var = _fade_fits(y, count, np.array([j0 for _, _, j0, _ in rows]),
+                           np.array([lv for _, _, _, lv in rows], dtype=float), step_px, iterations)
     for r, (i, n, _, _) in enumerate(rows):
         if not 0.0 <= p[r, 2] <= (n - 1) * step_px or p[r, 1] <= 0:
             continue
@@ -817,6 +784,47 @@ def _residual_rows(params: np.ndarray, uv: np.ndarray, h: np.ndarray, outer: np.
                 jac[row, 0], jac[row, 1], jac[row, 4] = -ex, -ey, -1.0
         res[row] = bound
     return res, jac
+
+
+@numba.njit(cache=True, nogil=True)
+def _fade_fits(y: np.ndarray, count: np.ndarray, first_low: np.ndarray, level: np.ndarray, step_px: float,
+               iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`fades`' blurred steps: each row's (B, L, s0, w) and the variance of s0 (px²).
+
+    Row r holds ``count[r]`` peak heights every ``step_px``; its fit starts at the median beyond its first
+    low column, its run's ``level``, that column and 1.5 steps. Huber-like weights at twice the robust
+    scale (at least a thousandth of the level); steps bounded by the level and two (one) steps.
+    """
+    p, s0_var = np.zeros((len(count), 4)), np.zeros(len(count))
+    for r in range(len(count)):
+        n, lv = count[r], level[r]
+        h, s = y[r, :n], np.arange(n) * step_px
+        p[r] = np.median(h[first_low[r]:]), lv, first_low[r] * step_px, 1.5 * step_px
+        bound = np.array([lv, lv, 2 * step_px, step_px])
+        H = np.eye(4)
+        res, w = np.zeros(n), np.zeros(n)
+        for _ in range(iterations):
+            J = np.empty((n, 4))
+            for i in range(n):
+                z = (s[i] - p[r, 2]) / (math.sqrt(2.0) * p[r, 3])
+                e = 0.5 * math.erfc(z)
+                g = math.exp(-z * z) / math.sqrt(math.pi)  # -d erfc/dz / 2
+                res[i] = h[i] - (p[r, 0] + p[r, 1] * e)
+                J[i, 0], J[i, 1] = 1.0, e
+                J[i, 2], J[i, 3] = p[r, 1] * g / (math.sqrt(2.0) * p[r, 3]), p[r, 1] * g * z / p[r, 3]
+            ordered = np.sort(np.abs(res))
+            scale = max(1.4826 * 0.5 * (ordered[(n - 1) // 2] + ordered[n // 2]), 1e-3 * lv)
+            for i in range(n):
+                w[i] = min(1.0, 2.0 * scale / max(abs(res[i]), 1e-12))
+            H = J.T @ (w.reshape(-1, 1) * J) + 1e-9 * np.eye(4)
+            step = np.linalg.solve(H, J.T @ (w * res))
+            for q in range(4):
+                p[r, q] += min(max(step[q], -bound[q]), bound[q])
+            p[r, 3] = min(max(p[r, 3], 0.3), 20.0)
+            if abs(step[2]) < 1e-3:
+                break
+        s0_var[r] = np.linalg.inv(H)[2, 2] * (w * res**2).sum() / max(w.sum() - 4, 1.0)
+    return p, s0_var
 
 
 def _pair_ends(rig: StereoRig, plane: FacePlane, traces: list[Trace]) -> list[tuple[Trace, Trace]]:

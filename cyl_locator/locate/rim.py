@@ -70,16 +70,20 @@ def _contour(point: np.ndarray, normal: np.ndarray, basis: np.ndarray, centre: n
     n = len(azimuths)
     p, usable = np.empty((n, 3)), np.empty(n, dtype=np.bool_)
     origin = point + centre[0] * basis[0] + centre[1] * basis[1]
+    e_rho, d = np.empty(3), np.empty(3)
     for i in range(n):
-        e_rho = math.cos(azimuths[i]) * basis[0] + math.sin(azimuths[i]) * basis[1]
+        cos_a, sin_a = math.cos(azimuths[i]), math.sin(azimuths[i])
+        for k in range(3):
+            e_rho[k] = cos_a * basis[0, k] + sin_a * basis[1, k]
         phi, outward = np.pi / 2, 0.0
         for _ in range(3):
-            p[i] = origin + ((radii[i] - fillet + fillet * math.sin(phi)) * e_rho
-                             + (fillet * (math.cos(phi) - 1)) * normal)
-            d = p[i] - camera
-            d /= math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-            outward = d[0] * e_rho[0] + d[1] * e_rho[1] + d[2] * e_rho[2]
-            phi = math.atan2(-(d[0] * normal[0] + d[1] * normal[1] + d[2] * normal[2]), max(outward, 1e-9))
+            radial, height = radii[i] - fillet + fillet * math.sin(phi), fillet * (math.cos(phi) - 1)
+            for k in range(3):
+                p[i, k] = origin[k] + (radial * e_rho[k] + height * normal[k])
+                d[k] = p[i, k] - camera[k]
+            length = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            outward = (d[0] * e_rho[0] + d[1] * e_rho[1] + d[2] * e_rho[2]) / length
+            phi = math.atan2(-(d[0] * normal[0] + d[1] * normal[1] + d[2] * normal[2]) / length, max(outward, 1e-9))
         usable[i] = outward > 0.02
     return p, usable
 
@@ -268,18 +272,29 @@ def _tangent_points(origins: np.ndarray, rays: np.ndarray, point: np.ndarray, no
     """
     n = len(rays)
     pts3, pts2, radii = np.empty((n, 3)), np.empty((n, 2)), np.empty(n)
+    q = np.empty(3)
     for i in range(n):
-        o, d = origins[i], rays[i]
-        along = d[0] * normal[0] + d[1] * normal[1] + d[2] * normal[2]
-        t0 = ((point - o) @ normal) / along
-        q = o + t0 * d - point
-        u, v = q @ basis[0] - centre[0], q @ basis[1] - centre[1]
+        along = depth = 0.0
+        for k in range(3):
+            along += rays[i, k] * normal[k]
+            depth += (point[k] - origins[i, k]) * normal[k]
+        for k in range(3):
+            q[k] = origins[i, k] + depth / along * rays[i, k] - point[k]
+        u = q[0] * basis[0, 0] + q[1] * basis[0, 1] + q[2] * basis[0, 2] - centre[0]
+        v = q[0] * basis[1, 0] + q[1] * basis[1, 1] + q[2] * basis[1, 2] - centre[1]
         length = math.sqrt(u * u + v * v)
-        e_rho = (u / length) * basis[0] + (v / length) * basis[1]
-        phi = math.atan2(-along, max(d[0] * e_rho[0] + d[1] * e_rho[1] + d[2] * e_rho[2], 1e-9))
+        outward = t = 0.0
+        for k in range(3):
+            outward += rays[i, k] * ((u / length) * basis[0, k] + (v / length) * basis[1, k])
+        phi = math.atan2(-along, max(outward, 1e-9))
         height = fillet * (math.cos(phi) - 1)
         radii[i] = radius - fillet + fillet * math.sin(phi)
-        t = ((point + height * normal - o) @ normal) / along
-        pts3[i] = o + t * d
-        pts2[i, 0], pts2[i, 1] = (pts3[i] - point) @ basis[0], (pts3[i] - point) @ basis[1]
+        for k in range(3):
+            t += (point[k] + height * normal[k] - origins[i, k]) * normal[k]
+        for k in range(3):
+            pts3[i, k] = origins[i, k] + t / along * rays[i, k]
+        for j in range(2):
+            pts2[i, j] = 0.0
+            for k in range(3):
+                pts2[i, j] += (pts3[i, k] - point[k]) * basis[j, k]
     return pts3, pts2, radii
