@@ -4,6 +4,7 @@ Geometric fits minimise Σ w (|p_i - c| - r_i)² by Gauss-Newton with Huber re-w
 radius for all points, or per point (the rim model gives each silhouette sample its own radius).
 """
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -187,13 +188,25 @@ def consensus(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, threshol
     n = len(points)
     if n < 3:
         return np.ones(n, dtype=bool)
-    rng = np.random.default_rng(seed)
-    i, j = rng.integers(0, n, hypotheses), rng.integers(0, n, hypotheses)
+    i, j = _random_indices(n, hypotheses, seed, 2)
     centres = _pair_centres(np.asarray(points, dtype=float), np.asarray(radii, dtype=float),
                             np.asarray(guess, dtype=float), i, j)
     if not len(centres):
         return np.ones(n, dtype=bool)
     return _best_supported(points, radii, centres, np.zeros(len(centres)), threshold, outside_weight, 0.0)
+
+
+@functools.lru_cache(maxsize=256)
+def _random_indices(n: int, hypotheses: int, seed: int, count: int) -> tuple[np.ndarray, ...]:
+    """``count`` arrays of ``hypotheses`` indices below ``n``, drawn in turn by a generator seeded ``seed``.
+
+    Kept, read-only: the consensus searches of one measurement draw for the same sample counts again.
+    """
+    rng = np.random.default_rng(seed)
+    draws = tuple(rng.integers(0, n, hypotheses) for _ in range(count))
+    for d in draws:
+        d.flags.writeable = False
+    return draws
 
 
 @numba.njit(cache=True, nogil=True)
@@ -269,8 +282,7 @@ def consensus_free_radius(points: np.ndarray, radii: np.ndarray, guess: np.ndarr
     rel = points - guess
     dist = np.maximum(np.linalg.norm(rel, axis=1), 1e-12)
     moved = points - ((radii - mean_r) / dist)[:, None] * rel
-    rng = np.random.default_rng(seed)
-    i, j, k = (rng.integers(0, n, hypotheses) for _ in range(3))
+    i, j, k = _random_indices(n, hypotheses, seed, 3)
     a, b, c = moved[i], moved[j], moved[k]
     ax, ay, bx, by, cx, cy = a[:, 0], a[:, 1], b[:, 0], b[:, 1], c[:, 0], c[:, 1]
     d = 2 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))

@@ -3,6 +3,7 @@
 Points are undistorted normalised image coordinates (x/z, y/z) unless a name says pixels.
 """
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -81,10 +82,20 @@ def ransac_line(points: np.ndarray, scores: np.ndarray, threshold: float, iterat
     n = len(points)
     if n < 2:
         return np.zeros(n, dtype=bool)
-    rng = np.random.default_rng(seed)
-    p = scores / scores.sum() if scores.sum() > 0 else None
-    i, j = rng.choice(n, (2, iterations), p=p)
+    if scores.sum() > 0:  # as numpy's Generator.choice(n, p=...) draws, from draws made once
+        cdf = np.cumsum(scores / scores.sum())
+        i, j = np.searchsorted(cdf / cdf[-1], _uniform_draws(seed, iterations), side="right")
+    else:
+        i, j = np.random.default_rng(seed).choice(n, (2, iterations))
     return _best_line(np.asarray(points, dtype=float), np.asarray(scores, dtype=float), i, j, threshold)
+
+
+@functools.lru_cache(maxsize=8)
+def _uniform_draws(seed: int, iterations: int) -> np.ndarray:
+    """Uniform [0, 1) draws (2, ``iterations``) of a generator seeded ``seed``: the same for every call."""
+    draws = np.random.default_rng(seed).random((2, iterations))
+    draws.flags.writeable = False
+    return draws
 
 
 @numba.njit(cache=True, nogil=True)
