@@ -5,8 +5,9 @@ Points are (N, 2) arrays of normalised image coordinates (x/z, y/z) of the camer
 """
 
 import cv2
-import numba
 import numpy as np
+
+from cyl_locator.compiled import F81, F82, kernel
 
 DISTORTION_SIZES = {"plumb_bob": 5, "rational_polynomial": 8}
 _IDENTITY = np.eye(3)
@@ -24,7 +25,7 @@ def distort(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
     return _distort(np.asarray(xy, dtype=float).reshape(-1, 2), _coefficients(dist))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F82, F81))
 def _distort(xy: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
     """:func:`distort` with all eight coefficients."""
     k1, k2, p1, p2, k3, k4, k5, k6 = coefficients

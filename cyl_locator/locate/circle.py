@@ -8,9 +8,9 @@ import functools
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
+from cyl_locator.compiled import B1, B11, F8, F81, F82, I8, RO_I81, kernel
 from cyl_locator.locate.spatial import cross3
 
 SINGULAR = 1e-12  # relative determinant of a circle fit's normal equations: its points do not determine it
@@ -46,7 +46,7 @@ def hyper_fit(points: np.ndarray) -> tuple[np.ndarray, float]:
     return centre, float(radius)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel()
 def _median(values: np.ndarray) -> float:
     """Median of a 1-D array (by sorting: np.median's overhead dominates on a few hundred values)."""
     if len(values) == 0:  # compiled code does not check bounds
@@ -56,7 +56,7 @@ def _median(values: np.ndarray) -> float:
     return float(v[m] if len(v) % 2 else 0.5 * (v[m - 1] + v[m]))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F81,))
 def robust_scale(values: np.ndarray) -> float:
     """Normal-consistent median absolute deviation of 1-D ``values``."""
     return 1.4826 * _median(np.abs(values - _median(values)))
@@ -122,7 +122,7 @@ def _gauss_newton(points: np.ndarray, centre: np.ndarray, radius: float | np.nda
     return CircleFit(centre=c, radius=offset, residuals=res, weights=w, covariance=cov)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F82, F81, F81, F8, B1, F8, I8, B11))
 def _circle_steps(points: np.ndarray, centre: np.ndarray, base: np.ndarray, offset: float, fit_radius: bool,
                   huber: float, iterations: int, keep: np.ndarray,
                   ) -> tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray, bool]:
@@ -209,7 +209,7 @@ def _random_indices(n: int, hypotheses: int, seed: int, count: int) -> tuple[np.
     return draws
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F82, F81, F81, RO_I81, RO_I81))
 def _pair_centres(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, first: np.ndarray,
                   second: np.ndarray) -> np.ndarray:
     """Centres (H, 2) of the circles through point pairs with their radii: of the two, the nearer ``guess``.
@@ -237,7 +237,7 @@ def _pair_centres(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, firs
     return centres[:count]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F82, F81, F82, F81, F8, F8, F8))
 def _best_supported(points: np.ndarray, radii: np.ndarray, centres: np.ndarray, offsets: np.ndarray,
                     threshold: float, outside_weight: float, inside_weight: float) -> np.ndarray:
     """Inlier mask of the best-supported circle hypothesis (centre, radius offset added to ``radii``).
@@ -317,7 +317,7 @@ def sector_covariance(points: np.ndarray, centre: np.ndarray, residuals: np.ndar
     return None if covariance.shape[0] == 0 else covariance
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F82, F81, F81, F81, I8, I8, F8))
 def _sector_covariance(points: np.ndarray, centre: np.ndarray, residuals: np.ndarray, weights: np.ndarray,
                        n_par: int, sectors: int, floor: float) -> np.ndarray:
     """:func:`sector_covariance` with ``n_par`` parameters; a (0, 0) array for None."""

@@ -16,12 +16,12 @@ Pixels are distorted image pixels; 3-D points are in the left camera optical fra
 import math
 from dataclasses import dataclass, field, replace
 
-import numba
 import numpy as np
 
 from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.laser_planes import LaserPlane
 from cyl_locator.calibration.rig import SIDES
+from cyl_locator.compiled import B1, B11, F8, F81, F82, F83, I8, I81, kernel
 from cyl_locator.locate.circle import robust_scale
 from cyl_locator.locate.lines import Line2D
 from cyl_locator.locate.spatial import FacePlane
@@ -151,7 +151,7 @@ def trace_ends(image: np.ndarray, rig: StereoRig, side: str, ends: list[tuple[Li
 CENTROID_WEIGHTS = ((-3, 0.5), (-2, 1.0), (-1, 1.0), (0, 1.0), (1, 1.0), (2, 1.0), (3, 0.5))  # ±3.5 px, soft edges
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F83, F81, F8, I8))
 def _follow(profiles: np.ndarray, threshold: np.ndarray, track_px: float, max_misses: int,
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Follow each trace's peak column by column: (found, height, track, tops), each (traces, columns).
@@ -216,7 +216,7 @@ def _match(rig: StereoRig, left: np.ndarray, right: np.ndarray, max_gap_px: floa
     return rig.triangulate(left[cols], pr)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F81, F81, F8))
 def _edge_profile(d: np.ndarray, h: np.ndarray, rho: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Signed distance of points from a rounded edge and its derivatives by d and ρ.
 
@@ -229,7 +229,7 @@ def _edge_profile(d: np.ndarray, h: np.ndarray, rho: float) -> tuple[np.ndarray,
     return sd, by_d, by_rho
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel()
 def _edge_distance(d: float, h: float, rho: float) -> tuple[float, float, float]:
     """:func:`_edge_profile` of one point."""
     dx, dz = max(d, 0.0), max(h + rho, 0.0)
@@ -695,7 +695,7 @@ def _solve(params: np.ndarray, active: np.ndarray, pts: EdgePoints, extents: lis
                          1e-4 if scale is None else scale, scale is not None)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F81, I81, F82, F81, B11, F81, F82, B11, F81, B1, F8, I8, F8, B1))
 def _gauss_newton(params: np.ndarray, active: np.ndarray, uv: np.ndarray, h: np.ndarray, outer: np.ndarray,
                   weight: np.ndarray, ext_uv: np.ndarray, ext_outer: np.ndarray, ext_margin: np.ndarray,
                   has_bore: bool, max_fillet: float, iterations: int, scale: float, fixed_scale: bool,
@@ -747,7 +747,7 @@ def _extent_arrays(extents: list[Extent]) -> tuple[np.ndarray, np.ndarray, np.nd
             np.array([e.margin for e in extents], dtype=float))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F81, F82, F81, B11, F82, B11, F81, B1, B1))
 def _residual_rows(params: np.ndarray, uv: np.ndarray, h: np.ndarray, outer: np.ndarray, ext_uv: np.ndarray,
                    ext_outer: np.ndarray, ext_margin: np.ndarray, has_bore: bool, sharp: bool,
                    ) -> tuple[np.ndarray, np.ndarray]:
@@ -786,7 +786,7 @@ def _residual_rows(params: np.ndarray, uv: np.ndarray, h: np.ndarray, outer: np.
     return res, jac
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F82, I81, I81, F81, F8, I8))
 def _fade_fits(y: np.ndarray, count: np.ndarray, first_low: np.ndarray, level: np.ndarray, step_px: float,
                iterations: int) -> tuple[np.ndarray, np.ndarray]:
     """:func:`fades`' blurred steps: each row's (B, L, s0, w) and the variance of s0 (px²).

@@ -7,8 +7,9 @@ import functools
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
+
+from cyl_locator.compiled import B11, F8, F81, F82, I8, I81, kernel
 
 
 @dataclass(frozen=True)
@@ -38,7 +39,7 @@ class Line2D:
         return (points - self.point) @ self.direction
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F81,))
 def signed(direction: np.ndarray) -> np.ndarray:
     """The direction with a fixed sign: x > 0, or y > 0 when x is 0.
 
@@ -55,7 +56,7 @@ def fit_tls(points: np.ndarray, weights: np.ndarray | None = None) -> Line2D:
     return Line2D(point=centre, direction=direction)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F82, F81))
 def _tls(points: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`fit_tls`' centre and signed direction."""
     if not weights.sum() > 0:
@@ -98,7 +99,7 @@ def _uniform_draws(seed: int, iterations: int) -> np.ndarray:
     return draws
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F82, F81, I81, I81, F8))
 def _best_line(points: np.ndarray, scores: np.ndarray, first: np.ndarray, second: np.ndarray,
                threshold: float) -> np.ndarray:
     """Inlier mask of the best-supported line through point pairs (none if every pair is one point)."""
@@ -132,7 +133,7 @@ def refine(points: np.ndarray, weights: np.ndarray, inliers: np.ndarray, thresho
     return Line2D(point=centre, direction=direction), inliers
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F82, F81, B11, F8, I8))
 def _refine(points: np.ndarray, weights: np.ndarray, inliers: np.ndarray, threshold: float,
             rounds: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`refine` on arrays: the line's centre and direction, and its inliers."""

@@ -17,6 +17,7 @@ import numpy as np
 from cyl_locator.calibration import CalibrationError, StereoRig
 from cyl_locator.calibration.laser_planes import LaserPlane
 from cyl_locator.calibration.rig import SIDES
+from cyl_locator.compiled import compile_all
 from cyl_locator.locate.circle import CircleFit, hyper_fit, plane_basis
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.cross import (
@@ -555,6 +556,14 @@ def prepare_images(rig: StereoRig, left: np.ndarray, right: np.ndarray, cfg: Loc
         if saturated > cfg.max_saturated_fraction:
             raise LocateFailure(f"saturated image: {100 * saturated:.0f}% of the {side} image at 255")
     return images
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) the locator's kernels before its first pair; the seconds it took.
+
+    Some tens of seconds after an install or an edit of the locator, a fraction of a second after that.
+    """
+    return compile_all()
 
 
 def locate(rig: StereoRig, left: np.ndarray, right: np.ndarray, config: LocatorConfig | None = None,

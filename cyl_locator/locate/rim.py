@@ -12,11 +12,11 @@ those azimuths are skipped. Frames: left camera optical frame, metres.
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.rig import SIDES
+from cyl_locator.compiled import F8, F81, F82, I8, kernel
 from cyl_locator.locate.circle import (
     CircleFit,
     consensus,
@@ -63,7 +63,7 @@ def contour_points(plane: FacePlane, basis: np.ndarray, centre: np.ndarray, mode
                     np.asarray(camera, dtype=float), np.asarray(azimuths, dtype=float))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F81, F81, F82, F81, F81, F8, F81, F81))
 def _contour(point: np.ndarray, normal: np.ndarray, basis: np.ndarray, centre: np.ndarray, radii: np.ndarray,
              fillet: float, camera: np.ndarray, azimuths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`contour_points` on arrays: the face plane's point and normal, the tube's tangency by 3 iterations."""
@@ -179,7 +179,7 @@ def _edges(profiles: np.ndarray, offsets: np.ndarray, min_gradient: float,
                   max(1, round(3.0 / step)))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F82, F81, F8, I8, I8))
 def _steps(profiles: np.ndarray, offsets: np.ndarray, min_gradient: float, count: int,
            span: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_edges`, the contrast taken ``span`` samples either side."""
@@ -261,7 +261,7 @@ def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: 
     return result, pts3, inliers
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F82, F82, F81, F81, F82, F81, F8, F8))
 def _tangent_points(origins: np.ndarray, rays: np.ndarray, point: np.ndarray, normal: np.ndarray,
                     basis: np.ndarray, centre: np.ndarray, radius: float, fillet: float,
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

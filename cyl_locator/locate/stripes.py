@@ -9,9 +9,9 @@ import math
 from dataclasses import dataclass
 
 import cv2
-import numba
 import numpy as np
 
+from cyl_locator.compiled import F8, F81, F82, U12, kernel
 from cyl_locator.locate.lines import signed
 
 COARSE_SCALE = 4
@@ -81,7 +81,7 @@ def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, ca
     return chosen
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F82, F81, F82, F81))
 def _hough_support(pts: np.ndarray, response: np.ndarray, normals: np.ndarray, rho: np.ndarray,
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The ridge pixels within 1.5 px of each line n·x = ρ: (votes, summed response, centroid, principal axis).
@@ -126,7 +126,7 @@ def profile_centres(profiles: np.ndarray, offsets: np.ndarray, half_window: floa
     return offsets[0] + centre * (offsets[1] - offsets[0]), height, saturated
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((U12, F8, F8, F8), (F82, F8, F8, F8))
 def _centres(profiles: np.ndarray, half_window: float, saturation: float, min_peak: float,
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`profile_centres` in sample indices, of the rows whose maximum is ``min_peak`` above the background.
@@ -186,7 +186,7 @@ def _remapped(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half_w
     return cv2.remap(image, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), offsets
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel((F82, F82, F81))
 def _maps(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The pixel maps (N, K, float32) of profiles across ``points`` along ``normals`` at ``offsets``."""
     mapx, mapy = np.empty((len(points), len(offsets)), np.float32), np.empty((len(points), len(offsets)), np.float32)

@@ -1,0 +1,53 @@
+"""Compiled numeric kernels (numba): one decorator, and the warm-up that compiles them before the first pair.
+
+numba compiles a kernel on its first call and keeps the machine code in its cache (``__pycache__`` beside
+the module, else ``NUMBA_CACHE_DIR`` or the user's cache directory): a fresh install or an edited module
+compiles once, some tens of seconds for all; later processes load the cache in a fraction of a second.
+:func:`compile_all` does that for the argument types each kernel declares (the locator's
+``warm_up``), so no measurement waits for it.
+Arrays are C-contiguous; a call with other types still runs, compiled on its first call.
+"""
+
+import time
+from collections.abc import Callable
+
+import numba
+from numba import types
+
+
+def _array(dtype: types.Type, ndim: int, readonly: bool = False) -> types.Array:
+    return types.Array(dtype, ndim, "C", readonly=readonly)
+
+
+F8, I8, B1 = types.float64, types.int64, types.boolean
+F81, F82, F83 = _array(F8, 1), _array(F8, 2), _array(F8, 3)
+I81, B11, U12 = _array(I8, 1), _array(B1, 1), _array(types.uint8, 2)
+RO_I81 = _array(I8, 1, readonly=True)  # the consensus searches' kept random draws
+
+_KERNELS: list[tuple[Callable, tuple[tuple, ...]]] = []
+
+
+def kernel(*signatures: tuple) -> Callable[[Callable], Callable]:
+    """A kernel compiled by numba (cached, releasing the GIL) and by :func:`warm_up` for ``signatures``.
+
+    Each signature is a tuple of argument types; a helper only other kernels call declares none.
+    """
+    def compiled(function: Callable) -> Callable:
+        dispatcher = numba.njit(cache=True, nogil=True)(function)
+        _KERNELS.append((dispatcher, signatures))
+        return dispatcher
+    return compiled
+
+
+def compile_all() -> float:
+    """Compile, or load from the cache, every kernel declared so far for its types; the seconds it took."""
+    start = time.perf_counter()
+    for dispatcher, signatures in _KERNELS:
+        for signature in signatures:
+            dispatcher.compile(signature)
+    return time.perf_counter() - start
+
+
+def kernels() -> list[tuple[Callable, tuple[tuple, ...]]]:
+    """Every kernel declared so far and its signatures."""
+    return list(_KERNELS)

@@ -1,0 +1,34 @@
+"""The locator's compiled kernels: the warm-up compiles every argument type a measurement passes them."""
+
+from pathlib import Path
+
+import cv2
+
+from cyl_locator.calibration import load_stereo_yaml
+from cyl_locator.compiled import kernels
+from cyl_locator.locate.config import LocatorConfig
+from cyl_locator.locate.pipeline import locate, warm_up
+from cyl_locator.sim.render import expose_pair
+
+DATA = Path(__file__).parent / "data"
+
+
+def compiled_types() -> dict[str, int]:
+    return {kernel.__qualname__: len(kernel.signatures) for kernel, _ in kernels()}
+
+
+def test_the_warm_up_leaves_a_measurement_nothing_to_compile(sim_config, renderer):
+    """After :func:`warm_up` no kernel compiles for new argument types while pairs of three renderers are measured
+    (each would cost a measurement about a second): a simulated bobbin, a field pair, a Mitsuba pair with a bore."""
+    warm_up()
+    declared = {kernel.__qualname__: len(signatures) for kernel, signatures in kernels()}
+    assert compiled_types() == declared
+    scene = sim_config.scene("bobbin", seed=3)
+    pairs = [(sim_config.rig, *expose_pair(renderer.render(scene), scene))]
+    for folder in (DATA / "field" / "field_a" / "good_004", DATA / "mitsuba" / "scene_000"):
+        calib = folder / "stereo.yaml" if (folder / "stereo.yaml").exists() else folder.parent / "stereo.yaml"
+        pairs.append((load_stereo_yaml(calib), *(cv2.imread(str(folder / f"{side}.png"), cv2.IMREAD_UNCHANGED)
+                                                 for side in ("left", "right"))))
+    results = [locate(rig, left, right, LocatorConfig()) for rig, left, right in pairs]
+    assert all(r.ok and r.quality["method"] == "laser+rim" for r in results[:2]), [r.error for r in results]
+    assert compiled_types() == declared
