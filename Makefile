@@ -27,6 +27,7 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml $(INTERFACES)
 	$(ROS_ENV) $(BIN)/cmake --build build/interfaces -j2 >> build/interfaces.log 2>&1 || (cat build/interfaces.log; exit 1)
 	$(BIN)/cmake --install build/interfaces >> build/interfaces.log 2>&1 || (cat build/interfaces.log; exit 1)
 	$(BIN)/python -c "import tf2_msgs" 2>/dev/null || $(MAKE) --no-print-directory fallback-tf2-msgs
+	$(BIN)/python -c "from cyl_locator.locate.pipeline import warm_up; print(f'locator kernels compiled in {warm_up():.0f} s')"
 	touch $(STAMP)
 
 # tf2_msgs is not on the package index: its TFMessage built into the venv (ros_fallback/tf2_msgs, see there)

@@ -20,7 +20,8 @@ from cyl_locator.sim.bag_writer import write_bag
 sys.path.insert(0, str(Path(__file__).parent))
 import provenance
 
-MEASURES = ("bench/bag_replay.py", "cyl_locator/cli/locate.py", "cyl_locator/cli/arguments.py",
+MEASURES = ("bench/bag_replay.py", "cyl_locator/compiled.py",
+            "cyl_locator/cli/locate.py", "cyl_locator/cli/arguments.py",
             "cyl_locator/cli/sim.py", "cyl_locator/capture/", "cyl_locator/locate/", "cyl_locator/calibration/",
             "cyl_locator/image_io.py", "cyl_locator/parts.py", "cyl_locator/sim/bag_writer.py",
             "cyl_locator/sim/__init__.py", "cyl_locator/sim/render.py", "cyl_locator/sim/scene.py",

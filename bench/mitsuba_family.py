@@ -49,7 +49,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 import provenance
 
 mi.set_variant("scalar_rgb")
-MEASURES = ("bench/mitsuba_family.py", "cyl_locator/sim/family.py", "cyl_locator/sim/scene.py",
+MEASURES = ("bench/mitsuba_family.py", "cyl_locator/compiled.py",
+            "cyl_locator/sim/family.py", "cyl_locator/sim/scene.py",
             "cyl_locator/sim/truth.py", "cyl_locator/cli/locate.py", "cyl_locator/locate/", "cyl_locator/calibration/",
             "cyl_locator/parts.py", "config/parts.yaml")  # the --locate table: the locator on the family
 

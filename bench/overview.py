@@ -38,7 +38,8 @@ from cyl_locator.sim.scene import load_sim_config
 sys.path.insert(0, str(Path(__file__).parent))
 import provenance
 
-MEASURES = ("bench/overview.py", "cyl_locator/recognition/", "cyl_locator/robot/pick.py", "cyl_locator/robot/poses.py",
+MEASURES = ("bench/overview.py", "cyl_locator/compiled.py",
+            "cyl_locator/recognition/", "cyl_locator/robot/pick.py", "cyl_locator/robot/poses.py",
             "cyl_locator/robot/ur_kinematics.py", "cyl_locator/nodes/grasp.py", "cyl_locator/calibration/",
             "cyl_locator/parts.py", "cyl_locator/sim/__init__.py", "cyl_locator/sim/camera.py",
             "cyl_locator/sim/render.py", "cyl_locator/sim/scene.py", "cyl_locator/sim/laser.py",

@@ -36,7 +36,8 @@ from cyl_locator.sim.tabletop_render import render_tabletop
 sys.path.insert(0, str(Path(__file__).parent))
 import provenance
 
-MEASURES = ("bench/recognition.py", "cyl_locator/recognition/", "cyl_locator/robot/poses.py",
+MEASURES = ("bench/recognition.py", "cyl_locator/compiled.py",
+            "cyl_locator/recognition/", "cyl_locator/robot/poses.py",
             "cyl_locator/calibration/", "cyl_locator/parts.py", "cyl_locator/sim/__init__.py",
             "cyl_locator/sim/tabletop.py", "cyl_locator/sim/tabletop_render.py", "cyl_locator/sim/sensor.py",
             "cyl_locator/sim/texture.py", "cyl_locator/sim/scene.py", "config/parts.yaml", "config/stereo.yaml")

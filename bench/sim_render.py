@@ -22,7 +22,8 @@ from cyl_locator.sim.scene import load_sim_config
 sys.path.insert(0, str(Path(__file__).parent))
 import provenance
 
-MEASURES = ("bench/sim_render.py", "cyl_locator/sim/__init__.py", "cyl_locator/sim/render.py",
+MEASURES = ("bench/sim_render.py", "cyl_locator/compiled.py",
+            "cyl_locator/sim/__init__.py", "cyl_locator/sim/render.py",
             "cyl_locator/sim/scene.py", "cyl_locator/sim/scenarios.py", "cyl_locator/sim/laser.py",
             "cyl_locator/sim/geometry.py", "cyl_locator/sim/texture.py", "cyl_locator/sim/truth.py",
             "cyl_locator/recognition/part_model.py", "cyl_locator/calibration/rig.py",

@@ -20,8 +20,16 @@ import numpy as np
 import pytest
 
 from cyl_locator.calibration import CameraModel, StereoRig, save_stereo_yaml
+from cyl_locator.locate.pipeline import warm_up
 from cyl_locator.sim.render import Renderer
 from cyl_locator.sim.scene import load_sim_config
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """The locator's kernels compiled into numba's cache once, before the workers start: after an edit of the
+    locator that takes some tens of seconds, which no node's or client's timeout in a test should absorb."""
+    if not hasattr(config, "workerinput"):
+        warm_up()
 
 
 def pytest_report_header(config: pytest.Config) -> str:

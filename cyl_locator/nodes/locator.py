@@ -38,7 +38,7 @@ from cyl_locator.calibration import StereoRig
 from cyl_locator.locate.config import LASER_CHANNELS, LocatorConfig, load_part_models
 from cyl_locator.locate.light_planes import OnlineLightPlanes
 from cyl_locator.locate.overlay import draw
-from cyl_locator.locate.pipeline import LocateResult, locate
+from cyl_locator.locate.pipeline import LocateResult, locate, warm_up
 from cyl_locator.nodes.image_encoding import array_to_compressed, array_to_image
 from cyl_locator.nodes.measuring_node import MeasuringNode, mode_parameter, stamped
 from cyl_locator.nodes.messages import face_markers, face_pose, stamp_ns
@@ -96,6 +96,8 @@ class Locator(MeasuringNode):
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__("locator", parameter_table(), "measure_timeout_s", **kwargs)
+        # before any service is offered: no measurement waits for the kernels to compile
+        self.get_logger().info(f"locator kernels compiled or loaded in {warm_up():.1f} s")
         self.cfg = LocatorConfig(parts=load_part_models(self.p["parts_file"] or None))
         problem = self._part_problem(self.p["part"])
         if problem:
