@@ -37,3 +37,13 @@ def test_camera_rays_point_through_pixels():
     rays = cam.rays(px)
     np.testing.assert_allclose(np.linalg.norm(rays, axis=1), 1.0)
     np.testing.assert_allclose(cam.project(rays * 0.4), px, atol=1e-9)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_undistort_is_opencvs_iteration(model, points):
+    """The compiled undistortion is OpenCV's undistortPointsIter (1e-14 or 50 iterations) to the last bit; far
+    out, where the model folds back, too."""
+    wide = np.vstack([points, 1.6 * points])
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-14)
+    ref = cv2.undistortPointsIter(wide.reshape(-1, 1, 2), np.eye(3), MODELS[model], None, None, criteria)
+    assert np.array_equal(undistort(wide, MODELS[model]), ref.reshape(-1, 2))
