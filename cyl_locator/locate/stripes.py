@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from cyl_locator.compiled import F8, F81, F82, U12, kernel
+from cyl_locator.compiled import F8, F81, F82, I8, I81, U12, kernel
 from cyl_locator.locate.lines import signed
 
 COARSE_SCALE = 4
@@ -66,19 +66,38 @@ def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, ca
     rho, theta = found[:candidates, 0, 0], found[:candidates, 0, 1]
     normals = np.stack([np.cos(theta), np.sin(theta)], axis=1).astype(float)
     votes, score, centres, axes = _hough_support(pts, response, normals, rho.astype(float))
-    same_cos = np.cos(np.deg2rad(same_angle_deg))
-    chosen: list[tuple[np.ndarray, np.ndarray, float]] = []
-    for k in np.argsort(-score, kind="stable"):  # equal scores in order: the same on every CPU
-        if votes[k] < min_votes:
-            continue
-        c, d = centres[k] * COARSE_SCALE, signed(axes[k])
-        normal = np.array([-d[1], d[0]])
-        if any(abs(d @ other) > same_cos and abs((c - p) @ normal) < same_offset_px for p, other, _ in chosen):
-            continue
-        chosen.append((c, d, float(score[k])))
-        if len(chosen) == max_lines:
-            break
-    return chosen
+    order = np.argsort(-score, kind="stable")  # equal scores in order: the same on every CPU
+    points, directions, kept = _distinct(order[votes[order] >= min_votes], centres * COARSE_SCALE, axes,
+                                         np.cos(np.deg2rad(same_angle_deg)), same_offset_px, max_lines)
+    return [(points[i], directions[i], float(score[k])) for i, k in enumerate(kept)]
+
+
+@kernel((I81, F82, F82, F8, F8, I8))
+def _distinct(order: np.ndarray, centres: np.ndarray, axes: np.ndarray, same_cos: float, same_offset_px: float,
+              max_lines: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Up to ``max_lines`` of the lines in ``order`` that are no earlier one's (within the angle and offset).
+
+    Returns their points (full resolution), signed directions and indices.
+    """
+    points, directions = np.empty((max_lines, 2)), np.empty((max_lines, 2))
+    kept = np.empty(max_lines, dtype=np.int64)
+    count = 0
+    for k in order:
+        d = signed(axes[k])
+        c = centres[k]
+        same = False
+        for j in range(count):
+            p, other = points[j], directions[j]
+            if (abs(d[0] * other[0] + d[1] * other[1]) > same_cos
+                    and abs((c[0] - p[0]) * -d[1] + (c[1] - p[1]) * d[0]) < same_offset_px):
+                same = True
+                break
+        if not same:
+            points[count], directions[count], kept[count] = c, d, k
+            count += 1
+            if count == max_lines:
+                break
+    return points[:count], directions[:count], kept[:count]
 
 
 @kernel((F82, F81, F82, F81))
