@@ -66,7 +66,7 @@ def _undistort(xy: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
                 break
             dx, dy = 2 * p1 * x * y + p2 * (r2 + 2 * x * x), p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
             x, y = (x0 - dx) * icdist, (y0 - dy) * icdist
-            r2 = x * x + y * y
+            r2 = x * x + y * y  # distorted again, in OpenCV's order of operations, for its stopping test
             r4, r6 = r2 * r2, r2 * r2 * r2
             cdist, icdist2 = 1 + k1 * r2 + k2 * r4 + k3 * r6, 1.0 / (1 + k4 * r2 + k5 * r4 + k6 * r6)
             xd = x * cdist * icdist2 + p1 * (2 * x * y) + p2 * (r2 + 2 * x * x)
