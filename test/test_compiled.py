@@ -22,7 +22,8 @@ def test_the_warm_up_leaves_a_measurement_nothing_to_compile(sim_config, rendere
     (each would cost a measurement about a second): a simulated bobbin, a field pair, a Mitsuba pair with a bore."""
     warm_up()
     declared = {kernel.__qualname__: len(signatures) for kernel, signatures in kernels()}
-    assert compiled_types() == declared
+    before = compiled_types()  # earlier tests in this process may have compiled other types too
+    assert all(before[name] >= count for name, count in declared.items()), (before, declared)
     scene = sim_config.scene("bobbin", seed=3)
     pairs = [(sim_config.rig, *expose_pair(renderer.render(scene), scene))]
     for folder in (DATA / "field" / "field_a" / "good_004", DATA / "mitsuba" / "scene_000"):
@@ -31,4 +32,4 @@ def test_the_warm_up_leaves_a_measurement_nothing_to_compile(sim_config, rendere
                                                  for side in ("left", "right"))))
     results = [locate(rig, left, right, LocatorConfig()) for rig, left, right in pairs]
     assert all(r.ok and r.quality["method"] == "laser+rim" for r in results[:2]), [r.error for r in results]
-    assert compiled_types() == declared
+    assert compiled_types() == before
