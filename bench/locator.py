@@ -50,6 +50,7 @@ from peers import pointwise, sgbm
 MEASURES = ("bench/locator.py", "cyl_locator/compiled.py",
             "bench/peers.py", "cyl_locator/locate/", "cyl_locator/calibration/__init__.py",
             "cyl_locator/calibration/rig.py", "cyl_locator/calibration/distortion.py",
+            "cyl_locator/calibration/lens_kernels.py",
             "cyl_locator/calibration/files.py", "cyl_locator/calibration/errors.py",
             "cyl_locator/calibration/laser_planes.py", "cyl_locator/parts.py", "cyl_locator/sim/__init__.py",
             "cyl_locator/sim/render.py", "cyl_locator/sim/scene.py", "cyl_locator/sim/scenarios.py",

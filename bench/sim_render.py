@@ -27,8 +27,8 @@ MEASURES = ("bench/sim_render.py", "cyl_locator/compiled.py",
             "cyl_locator/sim/scene.py", "cyl_locator/sim/scenarios.py", "cyl_locator/sim/laser.py",
             "cyl_locator/sim/geometry.py", "cyl_locator/sim/texture.py", "cyl_locator/sim/truth.py",
             "cyl_locator/recognition/part_model.py", "cyl_locator/calibration/rig.py",
-            "cyl_locator/calibration/distortion.py", "cyl_locator/parts.py", "config/sim.yaml", "config/stereo.yaml",
-            "config/parts.yaml")
+            "cyl_locator/calibration/distortion.py", "cyl_locator/calibration/lens_kernels.py",
+            "cyl_locator/parts.py", "config/sim.yaml", "config/stereo.yaml", "config/parts.yaml")
 OUT = Path(__file__).parent / "results" / "sim_render.md"
 
 

@@ -1,16 +1,19 @@
 """The locator's compiled kernels: the warm-up compiles every argument type a measurement passes them."""
 
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
 
 from cyl_locator.calibration import load_stereo_yaml
-from cyl_locator.compiled import kernels
+from cyl_locator.compiled import MODULES, kernels
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.pipeline import locate, warm_up
 from cyl_locator.sim.render import expose_pair
 
 DATA = Path(__file__).parent / "data"
+ROOT = Path(__file__).parents[1]
 
 
 def compiled_types() -> dict[str, int]:
@@ -33,3 +36,21 @@ def test_the_warm_up_leaves_a_measurement_nothing_to_compile(sim_config, rendere
     results = [locate(rig, left, right, LocatorConfig()) for rig, left, right in pairs]
     assert all(r.ok and r.quality["method"] == "laser+rim" for r in results[:2]), [r.error for r in results]
     assert compiled_types() == before
+
+
+def test_the_warm_up_knows_every_module_with_kernels():
+    sources = (ROOT / "cyl_locator").rglob("*.py")
+    with_kernels = {".".join(path.relative_to(ROOT).with_suffix("").parts)
+                    for path in sources if "\n@kernel(" in path.read_text(encoding="utf-8")}
+    assert with_kernels == set(MODULES)
+
+
+def test_processes_that_never_locate_do_not_load_numba():
+    """The grasp node and a camera driver load the calibration but distort no point: no numba, no LLVM."""
+    script = ("import sys\n"
+              "import cyl_locator.nodes.camera_driver, cyl_locator.nodes.grasp\n"
+              "from cyl_locator.calibration import load_stereo_yaml\n"
+              f"load_stereo_yaml({str(ROOT / 'config' / 'stereo.yaml')!r})\n"
+              "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'llvmlite')))\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "[]", out.stdout

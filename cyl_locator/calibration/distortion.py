@@ -4,14 +4,11 @@ Coefficients are ordered as OpenCV and ROS store them: k1, k2, p1, p2, k3[, k4, 
 Points are (N, 2) arrays of normalised image coordinates (x/z, y/z) of the camera optical frame.
 """
 
-import math
+from types import ModuleType
 
 import numpy as np
 
-from cyl_locator.compiled import F81, F82, kernel
-
 DISTORTION_SIZES = {"plumb_bob": 5, "rational_polynomial": 8}
-_ITERATIONS, _EPSILON = 50, 1e-14  # OpenCV's criteria (COUNT | EPS) as this module runs them
 
 
 def _coefficients(dist: np.ndarray) -> np.ndarray:
@@ -20,23 +17,19 @@ def _coefficients(dist: np.ndarray) -> np.ndarray:
     return c
 
 
+def _kernels() -> ModuleType:
+    """The compiled lens model, imported at its first use.
+
+    A process that never distorts a point (the grasp node, a real camera's driver) never loads numba and LLVM
+    (0.3 s and some 70 MiB).
+    """
+    from cyl_locator.calibration import lens_kernels  # noqa: PLC0415
+    return lens_kernels
+
+
 def distort(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
     """Apply lens distortion to ideal normalised points (N, 2)."""
-    return _distort(np.asarray(xy, dtype=float).reshape(-1, 2), _coefficients(dist))
-
-
-@kernel((F82, F81))
-def _distort(xy: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
-    """:func:`distort` with all eight coefficients."""
-    k1, k2, p1, p2, k3, k4, k5, k6 = coefficients
-    out = np.empty_like(xy)
-    for i in range(len(xy)):
-        x, y = xy[i, 0], xy[i, 1]
-        r2 = x * x + y * y
-        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-        out[i, 0] = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        out[i, 1] = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    return out
+    return _kernels().distort(np.ascontiguousarray(np.asarray(xy, dtype=float).reshape(-1, 2)), _coefficients(dist))
 
 
 def undistort(xy_distorted: np.ndarray, dist: np.ndarray) -> np.ndarray:
@@ -47,31 +40,4 @@ def undistort(xy_distorted: np.ndarray, dist: np.ndarray) -> np.ndarray:
     target = np.asarray(xy_distorted, dtype=float)
     if not np.any(dist) or not len(target):
         return target.copy()
-    return _undistort(np.ascontiguousarray(target.reshape(-1, 2)), _coefficients(dist)).reshape(target.shape)
-
-
-@kernel((F82, F81))
-def _undistort(xy: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
-    """:func:`undistort` with all eight coefficients."""
-    k1, k2, p1, p2, k3, k4, k5, k6 = coefficients
-    out = np.empty_like(xy)
-    for i in range(len(xy)):
-        x0, y0 = xy[i, 0], xy[i, 1]
-        x, y = x0, y0
-        for _ in range(_ITERATIONS):
-            r2 = x * x + y * y
-            icdist = (1 + ((k6 * r2 + k5) * r2 + k4) * r2) / (1 + ((k3 * r2 + k2) * r2 + k1) * r2)
-            if icdist < 0:  # beyond where the model folds back: left as it is
-                x, y = x0, y0
-                break
-            dx, dy = 2 * p1 * x * y + p2 * (r2 + 2 * x * x), p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-            x, y = (x0 - dx) * icdist, (y0 - dy) * icdist
-            r2 = x * x + y * y  # distorted again, in OpenCV's order of operations, for its stopping test
-            r4, r6 = r2 * r2, r2 * r2 * r2
-            cdist, icdist2 = 1 + k1 * r2 + k2 * r4 + k3 * r6, 1.0 / (1 + k4 * r2 + k5 * r4 + k6 * r6)
-            xd = x * cdist * icdist2 + p1 * (2 * x * y) + p2 * (r2 + 2 * x * x)
-            yd = y * cdist * icdist2 + p1 * (r2 + 2 * y * y) + p2 * (2 * x * y)
-            if math.sqrt((xd - x0) ** 2 + (yd - y0) ** 2) < _EPSILON:
-                break
-        out[i, 0], out[i, 1] = x, y
-    return out
+    return _kernels().undistort(np.ascontiguousarray(target.reshape(-1, 2)), _coefficients(dist)).reshape(target.shape)

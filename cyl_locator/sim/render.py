@@ -163,6 +163,7 @@ class Renderer:
         self.rig = rig
         self.supersample = int(supersample)
         self._rays: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._grain: dict[int, tuple[tuple, np.ndarray]] = {}  # per camera: (what it depends on, speckle)
 
     def pixel_rays(self, side: str) -> tuple[np.ndarray, np.ndarray]:
         """(origin, unit directions (H * W, 3)) through every pixel centre, left frame."""
@@ -186,6 +187,13 @@ class Renderer:
         hits = cast(origin, dirs, scene.part, scene.pose, scene.background)
         ambient, lasers = shade(scene, hits, dirs, focal_px)
         return hits.surface, ambient, lasers
+
+    def _speckle(self, scene: Scene, index: int, shape: tuple[int, int]) -> np.ndarray:
+        """:func:`camera_speckle`, drawn again only when the seed or the laser's speckle changed, not per pose."""
+        key = (scene.seed, scene.laser.speckle_contrast, scene.laser.speckle_grain_px, shape)
+        if index not in self._grain or self._grain[index][0] != key:
+            self._grain[index] = (key, camera_speckle(scene, index, shape))
+        return self._grain[index][1]
 
     def _render_side(self, scene: Scene, side: str, index: int) -> CameraImage:
         cam = self.rig.camera(side)
@@ -213,7 +221,7 @@ class Renderer:
             sigma = scene.sensor.blur_sigma_px
             return cv2.GaussianBlur(img, (0, 0), sigma) if sigma > 0 else img
 
-        grain = camera_speckle(scene, index, (h, w))
+        grain = self._speckle(scene, index, (h, w))
         laser = np.stack([to_sensor(lasers[i]) * grain for i in range(2)])
         return CameraImage(ambient=to_sensor(ambient), laser=laser)
 

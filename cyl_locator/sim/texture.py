@@ -9,8 +9,8 @@ _PERIOD = 256
 
 @lru_cache(maxsize=64)
 def _lattice(seed: int) -> np.ndarray:
-    """Uniform random values on a periodic 256 x 256 lattice (one table per seed)."""
-    return np.random.default_rng([seed, 5]).random((_PERIOD + 1, _PERIOD + 1))
+    """Uniform random values on a periodic 256 x 256 lattice (one table per seed), flattened."""
+    return np.random.default_rng([seed, 5]).random((_PERIOD + 1, _PERIOD + 1)).ravel()
 
 
 def value_noise(u: np.ndarray, v: np.ndarray, seed: int) -> np.ndarray:
@@ -18,11 +18,10 @@ def value_noise(u: np.ndarray, v: np.ndarray, seed: int) -> np.ndarray:
     table = _lattice(seed)
     fu_floor, fv_floor = np.floor(u), np.floor(v)
     fu, fv = u - fu_floor, v - fv_floor
-    iu = fu_floor.astype(np.int64) % _PERIOD
-    iv = fv_floor.astype(np.int64) % _PERIOD
+    corner = (fu_floor.astype(np.int64) % _PERIOD) * (_PERIOD + 1) + fv_floor.astype(np.int64) % _PERIOD
     su, sv = fu * fu * (3 - 2 * fu), fv * fv * (3 - 2 * fv)
-    a, b = table[iu, iv], table[iu + 1, iv]
-    c, d = table[iu, iv + 1], table[iu + 1, iv + 1]
+    a, b = table.take(corner), table.take(corner + _PERIOD + 1)
+    c, d = table.take(corner + 1), table.take(corner + _PERIOD + 2)
     return (a + (b - a) * su) * (1 - sv) + (c + (d - c) * su) * sv
 
 
