@@ -3,9 +3,11 @@
 RTDE stamps every state with the controller's own time (s since it started). A state read at ROS time
 ``arrived`` was sampled at most the link's latency before; the least ``arrived - controller time`` over the
 reads of the last ``window_s`` is the clocks' offset plus the least latency, so stamps keep the
-controller's spacing and follow a clock that drifts or, as a simulator's under load, falls behind (the
-window is short for that: a stamp lags by at most what the controller's clock lost within it). A controller
-time that goes back (a restart) starts afresh.
+controller's spacing. The window is long enough that a reader starved for up to ``window_s`` (a busy
+machine: every read in a second late, or old states read at once when it resumes) still stamps them by an
+offset measured before; a real controller's clock drifts microseconds in it. A clock that falls behind (a
+simulator's under load) is followed: a stamp is early by at most what that clock lost within the window.
+A controller time that goes back (a restart) starts afresh.
 """
 
 from collections import deque
@@ -14,7 +16,7 @@ from collections import deque
 class ControllerClock:
     """Maps controller times (s) to ROS times (integer ns) by the least offset of the reads of the last ``window_s``."""
 
-    def __init__(self, window_s: float = 0.2) -> None:
+    def __init__(self, window_s: float = 2.0) -> None:
         self.window_ns = round(window_s * 1e9)
         self._reads: deque[tuple[int, int]] = deque()  # (arrived ns, offset ns)
         self._last_s: float | None = None
