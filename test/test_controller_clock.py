@@ -22,13 +22,14 @@ def test_stamps_are_the_sampling_times_up_to_the_least_latency():
 
 
 def test_a_starved_reader_stamps_old_states_when_they_were_sampled():
-    """Reader and link starved for 1.5 s; when they resume, the states queued meanwhile are read, 1.5 s old at first."""
+    """Reader and link starved for 1.5 s; when they resume, the states queued meanwhile are read, 1.5 s old at first
+    (by the least offset of the last 0.2 s alone, the first was stamped 1.5 s late)."""
     clock = ControllerClock()
     errors, queued = [], 0
-    for k in range(600):  # 50 Hz, 2 ms latency; no read from 3 s to 4.5 s, then four queued states a read
+    for k in range(600):  # 50 Hz, 2 ms latency; no read from 3 s to 4.5 s, then 25 queued states a read
         if 150 <= k < 225:
             continue
-        queued = min(queued + 4, k) if k >= 225 else k
+        queued = min(queued + 25, k) if k >= 225 else k
         sampled_s = 0.02 * queued
         arrived = EPOCH_NS + k * 20_000_000 + 2_000_000
         errors.append(clock.stamp_ns(sampled_s, arrived) - (EPOCH_NS + round(sampled_s * 1e9)))
@@ -36,11 +37,11 @@ def test_a_starved_reader_stamps_old_states_when_they_were_sampled():
 
 
 def test_a_clock_falling_behind_is_followed_and_a_restart_starts_afresh():
-    clock = ControllerClock()
+    clock = ControllerClock(window_s=0.2)
     lags = []
     for k in range(1000):  # a simulator's clock running at 90 % of real time
         arrived = EPOCH_NS + k * 20_000_000
         lags.append(arrived - clock.stamp_ns(0.9 * 0.02 * k, arrived))
-    assert max(lags) <= 200_000_000  # at most a window's worth (2 s) of the 10 % shortfall
+    assert max(lags) <= 20_000_000  # at most a window's worth (0.2 s) of the 10 % shortfall
     arrived = EPOCH_NS + 1000 * 20_000_000
     assert clock.stamp_ns(0.5, arrived) == arrived  # restarted: 0.5 s of controller time, read now

@@ -3,11 +3,12 @@
 RTDE stamps every state with the controller's own time (s since it started). A state read at ROS time
 ``arrived`` was sampled at most the link's latency before; the least ``arrived - controller time`` over the
 reads of the last ``window_s`` is the clocks' offset plus the least latency, so stamps keep the
-controller's spacing. The window is long enough that a reader starved for up to ``window_s`` (a busy
-machine: every read in a second late, or old states read at once when it resumes) still stamps them by an
-offset measured before; a real controller's clock drifts microseconds in it. A clock that falls behind (a
-simulator's under load) is followed: a stamp is early by at most what that clock lost within the window.
-A controller time that goes back (a restart) starts afresh.
+controller's spacing and follow a clock that drifts or, as a simulator's under load, falls behind (the
+window is short for that: a stamp lags by at most what the controller's clock lost within it).
+The window holds at least the last ``min_reads`` reads: a reader starved for longer than the window reads
+old states when it resumes (those queued meanwhile), and they are stamped by the offset of the reads
+before it stalled, not as if they had just been sampled. A controller time that goes back (a restart)
+starts afresh.
 """
 
 from collections import deque
@@ -16,8 +17,9 @@ from collections import deque
 class ControllerClock:
     """Maps controller times (s) to ROS times (integer ns) by the least offset of the reads of the last ``window_s``."""
 
-    def __init__(self, window_s: float = 2.0) -> None:
+    def __init__(self, window_s: float = 0.2, min_reads: int = 10) -> None:
         self.window_ns = round(window_s * 1e9)
+        self.min_reads = min_reads
         self._reads: deque[tuple[int, int]] = deque()  # (arrived ns, offset ns)
         self._last_s: float | None = None
 
@@ -28,6 +30,6 @@ class ControllerClock:
         self._last_s = controller_s
         sampled_ns = round(controller_s * 1e9)
         self._reads.append((arrived_ns, arrived_ns - sampled_ns))
-        while self._reads[0][0] < arrived_ns - self.window_ns:
+        while len(self._reads) > self.min_reads and self._reads[0][0] < arrived_ns - self.window_ns:
             self._reads.popleft()
         return sampled_ns + min(offset for _, offset in self._reads)

@@ -10,6 +10,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from cyl_locator.calibration.rig import SIDES
 from cyl_locator.sim.render import Renderer, expose_pair
 from cyl_locator.sim.scene import Pose, Scene, SimConfig
 from cyl_locator.sim.truth import ground_truth
@@ -68,11 +69,16 @@ class SimCapture:
 
 
 class SimCamera:
-    """Thread-safe simulated stereo camera; ``capture`` renders only when the scene changed."""
+    """Thread-safe simulated stereo camera; ``capture`` renders only when the scene changed.
+
+    The viewing rays of every pixel are computed when it is made, so that no capture waits for them.
+    """
 
     def __init__(self, config: SimConfig, settings: SimSettings | None = None) -> None:
         self.config = config
         self._renderer = Renderer(config.rig, config.template.sensor.supersample)
+        for side in SIDES:  # now (a second or so), not in the first capture
+            self._renderer.pixel_rays(side)
         self._lock = threading.Lock()
         self._settings = settings or SimSettings()
         self._scene = self._settings.scene(config)
