@@ -299,3 +299,27 @@ def test_tf_composes_base_tool_camera_to_the_face_the_grasp_node_measured(cell):
     in_base = matrix(face.pose.orientation, face.pose.position)
     assert np.linalg.norm(composed[:3, 3] - in_base[:3, 3]) < 1e-6, composed[:3, 3] - in_base[:3, 3]
     assert np.linalg.norm(composed[:3, 2] - in_base[:3, 2]) < 1e-6
+
+
+def test_tf_stamps_no_old_pose_anew_while_the_arm_state_stream_is_frozen(cell):
+    """A frozen or dead link keeps giving ur_rtde's last state: /tf does not publish it stamped as new, and
+    comes back when the stream does (last in the module: the freeze may reset the cell's links)."""
+    c, client = cell
+    freeze_s, latency_ns = 3.0, 300_000_000
+    received: list[tuple[int, int]] = []  # (ROS time received, stamp) ns
+
+    def on_tf(message: TFMessage) -> None:
+        received.append((time.time_ns(), stamp_ns(message.transforms[0].header.stamp)))
+
+    subscription = client.node.create_subscription(TFMessage, "/tf", on_tf, DYNAMIC_QOS)
+    try:
+        client.spin_until(lambda: len(received) >= 10, 30.0, "/tf")
+        frozen_ns = time.time_ns()
+        assert c.robot(cmd="fault", name="freeze_stream", seconds=freeze_s)["ok"]
+        thawed_ns = frozen_ns + round(freeze_s * 1e9)
+        client.spin_until(lambda: received[-1][0] > thawed_ns and received[-1][1] > thawed_ns, 60.0,
+                          "/tf after the freeze")
+    finally:
+        client.node.destroy_subscription(subscription)
+    during = [(at, stamp) for at, stamp in received if frozen_ns + latency_ns < at < thawed_ns]
+    assert all(stamp < frozen_ns + latency_ns for _, stamp in during), during  # only states sampled before it

@@ -47,7 +47,11 @@ class SimSource:
         if values["sim.robot_host"] and not values["sim.world_file"]:
             raise ValueError("sim.robot_host needs sim.world_file (cyl-ursim --world-file)")
         if values["sim.robot_host"] and self._truth is None:  # with a truth the world file has the true pose
-            self._robot = URClient(values["sim.robot_host"])  # connected at the first capture (it may start later)
+            self._robot = URClient(values["sim.robot_host"])
+            try:  # now, so that the first capture does not wait for it (seconds on a busy machine)
+                self._robot.connect(receive_only=True)
+            except URError as err:
+                warn(f"sim.robot_host: {err}; connecting again at the first capture")
 
     def configure(self, values: dict[str, Any], changed: set[str]) -> str | None:
         """Re-validate the scene when a ``sim.*`` parameter changes."""
