@@ -45,3 +45,16 @@ def test_a_clock_falling_behind_is_followed_and_a_restart_starts_afresh():
     assert max(lags) <= 20_000_000  # at most a window's worth (0.2 s) of the 10 % shortfall
     arrived = EPOCH_NS + 1000 * 20_000_000
     assert clock.stamp_ns(0.5, arrived) == arrived  # restarted: 0.5 s of controller time, read now
+
+
+def test_the_last_state_read_again_gets_no_stamp_and_its_silence_grows():
+    """A dead link keeps giving its last state: read again, it is not stamped anew."""
+    clock = ControllerClock()
+    first = EPOCH_NS + 5_000_000
+    assert clock.silent_ns(first) == 0  # nothing read yet
+    assert clock.stamp_ns(1.0, first) == first
+    for k in range(1, 101):  # the same state every 20 ms for 2 s
+        assert clock.stamp_ns(1.0, first + k * 20_000_000) is None
+    assert clock.silent_ns(first + 100 * 20_000_000) == 2_000_000_000
+    assert clock.stamp_ns(1.02, first + 2_020_000_000) is not None  # the link is back
+    assert clock.silent_ns(first + 2_020_000_000) == 0

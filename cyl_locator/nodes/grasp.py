@@ -347,9 +347,9 @@ class ArmTransforms:
     """base -> tool_frame on /tf at ``tf_rate_hz`` from an RTDE reader of its own, stamped by the controller.
 
     Its own receive-only link: a slow or lost reader never holds up, or drops, the link the cycle moves the arm
-    on. A lost reader is reconnected every RECONNECT_S. Only states newer than the last are published: a link
-    that has died keeps giving ur_rtde's last state, which must not be stamped anew; when no newer state has come
-    for STALE_S the link is taken for lost.
+    on. A lost reader is reconnected every RECONNECT_S. The last state read again is not published (see
+    ControllerClock: a link that has died keeps giving ur_rtde's last state); when no other state has come for
+    STALE_S the link is taken for lost.
     """
 
     RECONNECT_S = 2.0
@@ -361,7 +361,6 @@ class ArmTransforms:
         self.clock = ControllerClock()
         self.tcp_T_tool0 = np.linalg.inv(arm.tool0_T_tcp)
         self._next_connect = 0.0
-        self._newest: tuple[float, float] | None = None  # (controller time, our monotonic time of its first read)
         self.publisher = node.create_publisher(TFMessage, "/tf", DYNAMIC_QOS)
         node.create_timer(1.0 / p["tf_rate_hz"], skip_if_running(self._tick), callback_group=ReentrantCallbackGroup())
 
@@ -375,29 +374,21 @@ class ArmTransforms:
                 self.reader.connect(receive_only=True, frequency=min(max(self.p["tf_rate_hz"], 1.0), 500.0),
                                     fields=("timestamp", "actual_TCP_pose"))
             pose, controller_s = self.reader.tcp_pose_stamped()
-            if not self._is_new(controller_s):
+            now_ns = self.node.get_clock().now().nanoseconds
+            stamp_ns = self.clock.stamp_ns(controller_s, now_ns)
+            if stamp_ns is None:
+                if self.clock.silent_ns(now_ns) > self.STALE_S * 1e9:
+                    raise URError(f"the controller's time has not advanced for {self.STALE_S:g} s (a lost link); "
+                                  "reconnecting")
                 return
         except URError as err:
             self.reader.kill()
-            self._newest = None
             self.node.get_logger().warning(f"/tf: no arm pose from {self.p['robot_host']}: {err}",
                                            throttle_duration_sec=10.0)
             return
-        stamp = stamp_time(self.clock.stamp_ns(controller_s, self.node.get_clock().now().nanoseconds))
         base_T_tool0 = from_pose_vector(pose) @ self.tcp_T_tool0
         self.publisher.publish(TFMessage(transforms=[transform_stamped(base_T_tool0, self.p["base_frame"],
-                                                                       self.p["tool_frame"], stamp)]))
-
-    def _is_new(self, controller_s: float) -> bool:
-        """Whether the state read is not the last one again; URError when no other has come for STALE_S."""
-        now = time.monotonic()
-        if self._newest is not None and controller_s == self._newest[0]:  # (earlier: the controller restarted)
-            if now - self._newest[1] > self.STALE_S:
-                raise URError(f"the controller's time has not advanced for {self.STALE_S:g} s (a lost link); "
-                              "reconnecting")
-            return False
-        self._newest = (controller_s, now)
-        return True
+                                                                       self.p["tool_frame"], stamp_time(stamp_ns))]))
 
     def close(self) -> None:
         """The reader's link closed."""

@@ -8,7 +8,8 @@ window is short for that: a stamp lags by at most what the controller's clock lo
 The window holds at least the last ``min_reads`` reads: a reader starved for longer than the window reads
 old states when it resumes (those queued meanwhile), and they are stamped by the offset of the reads
 before it stalled, not as if they had just been sampled. A controller time that goes back (a restart)
-starts afresh.
+starts afresh. The last state read again (the same controller time) gets no stamp: a link that has died keeps
+giving its last state, which must not be stamped anew.
 """
 
 from collections import deque
@@ -23,8 +24,13 @@ class ControllerClock:
         self._reads: deque[tuple[int, int]] = deque()  # (arrived ns, offset ns)
         self._last_s: float | None = None
 
-    def stamp_ns(self, controller_s: float, arrived_ns: int) -> int:
-        """The ROS time (ns) of a state the controller stamped ``controller_s``, read at ``arrived_ns``."""
+    def stamp_ns(self, controller_s: float, arrived_ns: int) -> int | None:
+        """The ROS time (ns) of a state the controller stamped ``controller_s``, read at ``arrived_ns``.
+
+        None when it is the last state read again.
+        """
+        if controller_s == self._last_s:
+            return None
         if self._last_s is not None and controller_s < self._last_s:
             self._reads.clear()
         self._last_s = controller_s
@@ -33,3 +39,7 @@ class ControllerClock:
         while len(self._reads) > self.min_reads and self._reads[0][0] < arrived_ns - self.window_ns:
             self._reads.popleft()
         return sampled_ns + min(offset for _, offset in self._reads)
+
+    def silent_ns(self, now_ns: int) -> int:
+        """How long (ns) before ``now_ns`` the last new state was read (0 before the first)."""
+        return now_ns - self._reads[-1][0] if self._reads else 0
