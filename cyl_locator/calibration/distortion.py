@@ -11,7 +11,8 @@ import numpy as np
 DISTORTION_SIZES = {"plumb_bob": 5, "rational_polynomial": 8}
 
 
-def _coefficients(dist: np.ndarray) -> np.ndarray:
+def coefficients(dist: np.ndarray) -> np.ndarray:
+    """All eight of OpenCV's coefficients (the missing ones zero), as the lens kernels take them."""
     c = np.zeros(8)
     c[: len(dist)] = dist
     return c
@@ -29,7 +30,7 @@ def _kernels() -> ModuleType:
 
 def distort(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
     """Apply lens distortion to ideal normalised points (N, 2)."""
-    return _kernels().distort(np.ascontiguousarray(np.asarray(xy, dtype=float).reshape(-1, 2)), _coefficients(dist))
+    return _kernels().distort(np.ascontiguousarray(np.asarray(xy, dtype=float).reshape(-1, 2)), coefficients(dist))
 
 
 def undistort(xy_distorted: np.ndarray, dist: np.ndarray) -> np.ndarray:
@@ -40,4 +41,14 @@ def undistort(xy_distorted: np.ndarray, dist: np.ndarray) -> np.ndarray:
     target = np.asarray(xy_distorted, dtype=float)
     if not np.any(dist) or not len(target):
         return target.copy()
-    return _kernels().undistort(np.ascontiguousarray(target.reshape(-1, 2)), _coefficients(dist)).reshape(target.shape)
+    return _kernels().undistort(np.ascontiguousarray(target.reshape(-1, 2)), coefficients(dist)).reshape(target.shape)
+
+
+def normalised(pixels: np.ndarray, intrinsics: np.ndarray, eight: np.ndarray) -> np.ndarray:
+    """Ideal normalised points (N, 2) of distorted pixels; ``intrinsics`` (fx, fy, cx, cy), ``eight`` coefficients."""
+    return _kernels().normalised(np.ascontiguousarray(pixels, dtype=float).reshape(-1, 2), intrinsics, eight)
+
+
+def pixels(xy: np.ndarray, intrinsics: np.ndarray, eight: np.ndarray) -> np.ndarray:
+    """Distorted pixels (N, 2) of ideal normalised points; ``intrinsics`` (fx, fy, cx, cy), ``eight`` coefficients."""
+    return _kernels().pixels(np.ascontiguousarray(xy, dtype=float).reshape(-1, 2), intrinsics, eight)

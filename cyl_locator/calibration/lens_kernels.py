@@ -1,6 +1,7 @@
 """The lens model's compiled kernels (numba), imported by :mod:`cyl_locator.calibration.distortion` at first use.
 
-Points are C-contiguous (N, 2) normalised coordinates; coefficients all eight of OpenCV's.
+Points are C-contiguous (N, 2) normalised coordinates or pixels; coefficients all eight of OpenCV's,
+intrinsics (fx, fy, cx, cy) in pixels.
 """
 
 import math
@@ -54,4 +55,24 @@ def undistort(xy: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
             if math.sqrt((xd - x0) ** 2 + (yd - y0) ** 2) < EPSILON:
                 break
         out[i, 0], out[i, 1] = x, y
+    return out
+
+
+@kernel((F82, F81, F81))
+def normalised(pixels: np.ndarray, intrinsics: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+    """Ideal normalised points (N, 2) of distorted pixels (N, 2)."""
+    fx, fy, cx, cy = intrinsics
+    xy = np.empty_like(pixels)
+    for i in range(len(pixels)):
+        xy[i, 0], xy[i, 1] = (pixels[i, 0] - cx) / fx, (pixels[i, 1] - cy) / fy
+    return undistort(xy, coefficients)
+
+
+@kernel((F82, F81, F81))
+def pixels(xy: np.ndarray, intrinsics: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+    """Distorted pixels (N, 2) of ideal normalised points (N, 2)."""
+    fx, fy, cx, cy = intrinsics
+    out = distort(xy, coefficients)
+    for i in range(len(out)):
+        out[i, 0], out[i, 1] = fx * out[i, 0] + cx, fy * out[i, 1] + cy
     return out

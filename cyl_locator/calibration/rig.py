@@ -6,11 +6,12 @@ the right optical frame as X_right = R @ X_left + T.
 """
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import cv2
 import numpy as np
 
-from cyl_locator.calibration.distortion import distort, undistort
+from cyl_locator.calibration import distortion
 from cyl_locator.calibration.errors import CalibrationError
 from cyl_locator.calibration.laser_planes import LaserPlane
 
@@ -27,19 +28,19 @@ class CameraModel:
     height: int
     distortion_model: str = "plumb_bob"
 
+    @cached_property
+    def _lens(self) -> tuple[np.ndarray, np.ndarray]:
+        """(fx, fy, cx, cy) and all eight distortion coefficients, as the lens kernels take them."""
+        return (np.array([self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]], float),
+                distortion.coefficients(self.dist))
+
     def normalised(self, pixels: np.ndarray) -> np.ndarray:
         """Undistorted normalised coordinates (N, 2) of distorted pixel positions (N, 2)."""
-        px = np.asarray(pixels, dtype=float).reshape(-1, 2)
-        yd = (px[:, 1] - self.K[1, 2]) / self.K[1, 1]
-        xd = (px[:, 0] - self.K[0, 2]) / self.K[0, 0]
-        return undistort(np.stack([xd, yd], axis=-1), self.dist)
+        return distortion.normalised(pixels, *self._lens)
 
     def pixels(self, normalised: np.ndarray) -> np.ndarray:
         """Distorted pixel positions (N, 2) of ideal normalised coordinates (N, 2)."""
-        xy = distort(np.asarray(normalised, dtype=float).reshape(-1, 2), self.dist)
-        u = self.K[0, 0] * xy[:, 0] + self.K[0, 2]
-        v = self.K[1, 1] * xy[:, 1] + self.K[1, 2]
-        return np.stack([u, v], axis=-1)
+        return distortion.pixels(normalised, *self._lens)
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """Distorted pixels (N, 2) of points (N, 3) given in this camera's optical frame (metres)."""

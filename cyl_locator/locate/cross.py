@@ -18,9 +18,11 @@ import numpy as np
 
 from cyl_locator.calibration import CameraModel, StereoRig
 from cyl_locator.calibration.rig import SIDES
+from cyl_locator.compiled import F8, F81, F82, kernel
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.failure import LocateFailure
 from cyl_locator.locate.lines import Line2D, face_segments, fit_tls, ransac_line, refine
+from cyl_locator.locate.quantiles import percentile
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
 from cyl_locator.locate.stripes import clip_to_image, coarse_lines, stripe_samples
 
@@ -287,21 +289,46 @@ def _overlap(pair: tuple[Candidate, Candidate], other_planes: tuple[np.ndarray, 
     same bins, unrelated lines do not. A few stray samples far along the line add a bin each, not the
     stretch up to them.
     """
-    positions, depths = [], []
-    for own, plane, origin in zip(pair, other_planes, origins, strict=True):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = -(plane[:3] @ origin + plane[3]) / (own.rays @ plane[:3])
-        pos = (origin - line.point) @ line.direction + t * (own.rays @ line.direction)
-        ok = np.isfinite(pos) & (t > 0)
-        if ok.sum() < 2:
+    (a, b), (plane_a, plane_b), (origin_a, origin_b) = pair, other_planes, origins
+    return _binned_overlap(a.rays, plane_a, origin_a, b.rays, plane_b, origin_b, line.point, line.direction,
+                           bin_angle)
+
+
+@kernel((F82, F81, F81, F82, F81, F81, F81, F81, F8))
+def _binned_overlap(rays_a: np.ndarray, plane_a: np.ndarray, origin_a: np.ndarray, rays_b: np.ndarray,
+                    plane_b: np.ndarray, origin_b: np.ndarray, point: np.ndarray, direction: np.ndarray,
+                    bin_angle: float) -> tuple[float, float]:
+    """:func:`_overlap` on arrays: each camera's rays, the other camera's plane and its own centre."""
+    cameras = ((rays_a, plane_a, origin_a), (rays_b, plane_b, origin_b))
+    positions = np.empty((2, max(len(rays_a), len(rays_b))))
+    depths, counts = np.empty(len(rays_a) + len(rays_b)), np.zeros(2, np.int64)
+    for c in range(2):
+        rays, plane, origin = cameras[c]
+        reach = -(plane[0] * origin[0] + plane[1] * origin[1] + plane[2] * origin[2] + plane[3])
+        start = ((origin[0] - point[0]) * direction[0] + (origin[1] - point[1]) * direction[1]
+                 + (origin[2] - point[2]) * direction[2])
+        for i in range(len(rays)):
+            t = reach / (rays[i, 0] * plane[0] + rays[i, 1] * plane[1] + rays[i, 2] * plane[2])
+            pos = start + t * (rays[i, 0] * direction[0] + rays[i, 1] * direction[1] + rays[i, 2] * direction[2])
+            if np.isfinite(pos) and t > 0:
+                positions[c, counts[c]] = pos
+                depths[counts[0] + counts[1]] = origin[2] + t * rays[i, 2]
+                counts[c] += 1
+        if counts[c] < 2:
             return 0.0, np.inf
-        positions.append(pos[ok])
-        depths.append(origin[2] + t[ok] * own.rays[ok, 2])
-    depth = float(np.median(np.concatenate(depths)))
+    depth = np.median(depths[:counts[0] + counts[1]])
     width = bin_angle * max(depth, 1e-3)
-    bins = [np.unique(np.floor(p / width).astype(np.int64)) for p in positions]
-    common = len(np.intersect1d(bins[0], bins[1], assume_unique=True))
-    return common / (len(bins[0]) + len(bins[1]) - common), depth
+    first = np.unique(np.floor(positions[0, :counts[0]] / width).astype(np.int64))
+    second = np.unique(np.floor(positions[1, :counts[1]] / width).astype(np.int64))
+    i = j = common = 0
+    while i < len(first) and j < len(second):  # both sorted: the bins they share
+        if first[i] == second[j]:
+            common, i, j = common + 1, i + 1, j + 1
+        elif first[i] < second[j]:
+            i += 1
+        else:
+            j += 1
+    return common / (len(first) + len(second) - common), depth
 
 
 def lone_stripe_depth(rig: StereoRig, found: dict[str, list[Candidate]], cfg: LocatorConfig) -> float:
@@ -391,7 +418,7 @@ def extract_stripe(rig: StereoRig, side: str, image: np.ndarray, candidate: Cand
     line, inl = refine(xy, fine.strength, np.abs(line.distance(xy)) < threshold, threshold)
     near = np.abs(line.distance(xy)) < cfg.run_threshold_px / f  # runs tolerate a saturated core's scatter
     if near.any():  # a ridge far fainter than the stripe (a texture band along its line beyond the face) is not it
-        near &= fine.strength >= cfg.min_relative_stripe_height * np.percentile(fine.strength[near], 75)
+        near &= fine.strength >= cfg.min_relative_stripe_height * percentile(fine.strength[near], 75)
     run, core = face_segments(line.position(xy), near, cfg.max_gap_px / f, cfg.min_segment_samples,
                               trim=cfg.stripe_end_trim_px / f)
     core &= inl

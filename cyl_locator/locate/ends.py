@@ -24,6 +24,7 @@ from cyl_locator.calibration.rig import SIDES
 from cyl_locator.compiled import B1, B11, F8, F81, F82, F83, I8, I81, kernel
 from cyl_locator.locate.circle import robust_scale
 from cyl_locator.locate.lines import Line2D
+from cyl_locator.locate.quantiles import median
 from cyl_locator.locate.spatial import FacePlane
 from cyl_locator.locate.stripes import sample_along
 
@@ -309,7 +310,7 @@ def _kept(trace: Trace, inside: int, keep_fraction: float) -> int:
     s = trace.strength
     if len(s) == 0:
         return 0
-    weak = np.flatnonzero(s[1:] < keep_fraction * float(np.median(s[: max(1, inside)]))) + 1
+    weak = np.flatnonzero(s[1:] < keep_fraction * median(s[: max(1, inside)])) + 1
     return int(weak[0]) if len(weak) else len(s)
 
 
@@ -327,7 +328,7 @@ def fades(traces: list[Trace], inside: int, step_px: float, floor_columns: int =
     rows = []  # (trace index, samples used, first low column, level)
     for i, trace in enumerate(traces):
         y = trace.track_height
-        level = float(np.median(y[: max(1, inside)]))
+        level = median(y[: max(1, inside)])
         low = y < 0.5 * level
         run = np.flatnonzero(low[:-2] & low[1:-1] & low[2:])
         run = run[run >= inside // 2]
@@ -396,7 +397,7 @@ def profile_points(rig: StereoRig, plane: FacePlane, basis: np.ndarray, traces: 
         fade_px = max(faded[1], 0.2) if faded is not None and len(tr.pixels) == n else 1.0
         origin, rays = rig.rays(tr.side, tr.pixels[:n] if faded is None else np.vstack([tr.pixels[:n], faded[0]]))
         X, cos = lp.intersect_rays(origin, rays) if lp is not None else (None, np.zeros(len(rays)))
-        if np.median(cos[:n]) >= min_cos:  # this camera sees the stripe's light plane at an angle: its profile
+        if median(cos[:n]) >= min_cos:  # this camera sees the stripe's light plane at an angle: its profile
             heights = np.where(cos >= min_cos, plane.distance(X), np.nan)
             outward = tr.spec.outward * directions[tr.stripe]
             with np.errstate(invalid="ignore"):
@@ -554,7 +555,7 @@ def _extent_circle(extents: list[Extent], params: np.ndarray, has_bore: bool, it
         if bore:
             J[:, 3] = -(~outer).astype(float)
         u = np.abs(res) * np.sqrt(w0)
-        scale = max(1.4826 * float(np.median(u)), 1.0)
+        scale = max(1.4826 * median(u), 1.0)
         if it < iterations // 2:
             w = w0 * np.minimum(1.0, 2.0 * scale / np.maximum(u, 1e-12))
         else:
@@ -606,7 +607,7 @@ def _covariance(params: np.ndarray, active: np.ndarray, weights: np.ndarray, pts
     if is_sharp and outer_ext.sum() > 3:  # where the traces end is on the edge too: that information added
         edge, edge_jac = _residuals(params, pts, extents, has_bore, sharp=True)
         ext, Je = edge[n_pts:][outer_ext], edge_jac[n_pts:][outer_ext][:, :3]
-        spread = max(1.4826 * float(np.median(np.abs(ext))), 1e-6)  # robust: a trace may run on past the edge
+        spread = max(1.4826 * median(np.abs(ext)), 1e-6)  # robust: a trace may run on past the edge
         ends_cov = np.linalg.inv(Je.T @ Je + 1e-12 * np.eye(3))[:2, :2] * spread**2 * len(ext) / (len(ext) - 3)
         cov = np.linalg.inv(np.linalg.inv(cov) + np.linalg.inv(ends_cov))
     return cov, sigma2, fillet_var

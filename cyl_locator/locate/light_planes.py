@@ -20,6 +20,7 @@ from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.laser_planes import LaserPlane, fit_plane, plane_from_normal
 from cyl_locator.calibration.rig import SIDES
 from cyl_locator.locate.cross import Candidate, same_image_line
+from cyl_locator.locate.quantiles import median
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, cross3
 
 SOURCES = ("calibration", "frame", "online")
@@ -112,7 +113,7 @@ def background_planes(rig: StereoRig, found: dict[str, list[Candidate]], chosen:
     for a, b in zip(*np.nonzero(similar & ~parallel & (n >= min_points) & ((n_deep > n // 2) | undecided)),
                     strict=True):
         keep_l, keep_r = valid["left"][a][:, b], valid["right"][b][:, a]
-        if undecided[a, b] and not np.median(np.concatenate([depth["left"][a][keep_l, b],
+        if undecided[a, b] and not median(np.concatenate([depth["left"][a][keep_l, b],
                                                               depth["right"][b][keep_r, a]])) <= -min_depth_m:
             continue
         behind.append(np.concatenate(

@@ -41,6 +41,7 @@ from cyl_locator.locate.ends import (
 )
 from cyl_locator.locate.failure import LocateFailure
 from cyl_locator.locate.light_planes import LightPlane, assign, background_planes
+from cyl_locator.locate.quantiles import median
 from cyl_locator.locate.rim import RimModel, find_rim, fit_rim
 from cyl_locator.locate.spatial import FacePlane, Line3D
 
@@ -242,7 +243,7 @@ def _laser_circle(rig: StereoRig, images: dict[str, np.ndarray], cross: Cross, s
     edges2 = (edges - plane.point) @ basis.T
     centre, run_radius = hyper_fit(edges2)
     inner = _run_end_points(rig, plane, basis, stripes, outer=False)
-    bore = float(np.median(np.linalg.norm(inner - centre, axis=1))) if len(inner) else None
+    bore = median(np.linalg.norm(inner - centre, axis=1)) if len(inner) else None
     if bore is not None and bore > cfg.max_bore_fraction * run_radius:
         bore = None  # a gap nearly as wide as the face: the stripe lost on it (a dark centre), not a bore
     traces = []
