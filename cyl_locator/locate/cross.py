@@ -21,12 +21,13 @@ from cyl_locator.calibration.rig import SIDES
 from cyl_locator.compiled import F8, F81, F82, kernel
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.failure import LocateFailure
-from cyl_locator.locate.lines import Line2D, face_segments, fit_tls, ransac_line, refine
+from cyl_locator.locate.lines import Line2D, face_segments, fit_tls, refine, separate_lines
 from cyl_locator.locate.quantiles import percentile
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
 from cyl_locator.locate.stripes import clip_to_image, coarse_lines, stripe_samples
 
 SIMILAR_DIRECTION = 0.9  # |cos| of the angle between a left and a right line that may be one stripe
+SAME_LINE_COS = float(np.cos(np.deg2rad(2.0)))  # lines of one image within 2° (and 3 px) are one
 
 
 @dataclass
@@ -82,28 +83,16 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
             normals.append(np.tile([-direction[1], direction[0]], (len(points[-1]), 1)))
     if not points:
         return []
-    lines: list[Line2D] = []
-    separation = cfg.candidate_separation_px / f
-    for samples in _sample(image, cam, points, normals, margin, cfg):
-        xy, strength = samples
-        for line in lines:  # samples of lines already found (a coarse line is often a stronger one again)
-            rest = np.abs(line.distance(xy)) > separation
-            xy, strength = xy[rest], strength[rest]
-        for _ in range(2):
-            if len(xy) < min_samples:
-                break
-            line, inl = refine(xy, strength, ransac_line(xy, strength, threshold, iterations=32), threshold)
-            if inl.sum() < min_samples:
-                break
-            if not any(_same_line(line, other, xy[inl], 1.0 / f) for other in lines):
-                lines.append(line)
-            rest = np.abs(line.distance(xy)) > separation  # not this stripe's scatter
-            xy, strength = xy[rest], strength[rest]
+    xy, strength, bounds = _sample(image, cam, points, normals, margin, cfg)
+    found = separate_lines(xy, strength, bounds, threshold, cfg.candidate_separation_px / f, min_samples,
+                           SAME_LINE_COS, 3.0 / f)
+    lines = [Line2D(point=p, direction=d) for p, d in zip(*found, strict=True)]
     # each line sampled again along its whole length: the whole stripe, wherever the coarse line strayed
     paths = _image_paths(cam, lines, cfg.coarse_step_px, margin)
     out = []
-    again = _sample(image, cam, [p for p, _ in paths], [n for _, n in paths], margin, cfg)
-    for line, (sampled, heights) in zip(lines, again, strict=True):
+    along, heights_along, bounds = _sample(image, cam, [p for p, _ in paths], [n for _, n in paths], margin, cfg)
+    for line, lo, hi in zip(lines, bounds[:-1], bounds[1:], strict=True):
+        sampled, heights = along[lo:hi], heights_along[lo:hi]
         keep = np.abs(line.distance(sampled)) < cfg.run_threshold_px / f
         if keep.sum() < min_samples:
             continue
@@ -129,16 +118,17 @@ def _candidate(rig: StereoRig, side: str, line: Line2D, xy: np.ndarray, strength
 
 
 def _sample(image: np.ndarray, cam: CameraModel, points: list[np.ndarray], normals: list[np.ndarray],
-            half_width: float, cfg: LocatorConfig) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Stripe samples (normalised coordinates, heights) along several curves at once, one entry each."""
+            half_width: float, cfg: LocatorConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stripe samples along several curves at once: normalised coordinates, heights, each curve's bounds.
+
+    The bounds (C + 1,) delimit each curve's rows: curve k's are ``bounds[k]:bounds[k + 1]``.
+    """
     counts = np.cumsum([0] + [len(p) for p in points])
     if counts[-1] == 0:
-        return [(np.zeros((0, 2)), np.zeros(0)) for _ in points]
+        return np.zeros((0, 2)), np.zeros(0), np.zeros(len(points) + 1, dtype=np.int64)
     found = stripe_samples(image, np.concatenate(points), np.concatenate(normals), half_width,
-                           cfg.min_stripe_height_dn)
-    xy = cam.normalised(found.pixels)
-    owner = np.searchsorted(counts, found.index, side="right") - 1
-    return [(xy[owner == k], found.strength[owner == k]) for k in range(len(points))]
+                           cfg.min_stripe_height_dn)  # in the order of the points
+    return cam.normalised(found.pixels), found.strength, np.searchsorted(found.index, counts)
 
 
 def _image_path(cam: CameraModel, line: Line2D, step_px: float, half_width: float,
@@ -187,7 +177,7 @@ def _image_paths(cam: CameraModel, lines: list[Line2D], step_px: float, half_wid
 
 def _same_line(line: Line2D, other: Line2D, samples: np.ndarray, pixel: float) -> bool:
     """Whether a line with these samples is an already found one (within 2° and 3 px at its samples)."""
-    if abs(line.direction @ other.direction) < np.cos(np.deg2rad(2.0)):
+    if abs(line.direction @ other.direction) < SAME_LINE_COS:
         return False
     return float(np.abs(other.distance(samples)).max()) < 3 * pixel
 

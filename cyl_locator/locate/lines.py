@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cyl_locator.compiled import B11, F8, F81, F82, I8, I81, kernel
+from cyl_locator.compiled import B11, F8, F81, F82, I8, I81, RO_F82, kernel
 
 
 @dataclass(frozen=True)
@@ -78,17 +78,81 @@ def ransac_line(points: np.ndarray, scores: np.ndarray, threshold: float, iterat
     """Inlier mask of the line with the largest summed ``scores`` of points within ``threshold``.
 
     Hypotheses (pairs of points) are drawn with probability proportional to the scores (the lit face's
-    stripe is the brightest). Deterministic for a seed.
+    stripe is the brightest; with no positive score every point counts one). Deterministic for a seed.
     """
-    n = len(points)
-    if n < 2:
-        return np.zeros(n, dtype=bool)
-    if scores.sum() > 0:  # as numpy's Generator.choice(n, p=...) draws, from draws made once
-        cdf = np.cumsum(scores / scores.sum())
-        i, j = np.searchsorted(cdf / cdf[-1], _uniform_draws(seed, iterations), side="right")
-    else:
-        i, j = np.random.default_rng(seed).choice(n, (2, iterations))
-    return _best_line(np.asarray(points, dtype=float), np.asarray(scores, dtype=float), i, j, threshold)
+    return _ransac(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(scores, dtype=float),
+                   _uniform_draws(seed, iterations), threshold)
+
+
+@kernel((F82, F81, RO_F82, F8))
+def _ransac(points: np.ndarray, scores: np.ndarray, draws: np.ndarray, threshold: float) -> np.ndarray:
+    """:func:`ransac_line` with its uniform draws (2, iterations).
+
+    The draws become point indices as numpy's ``Generator.choice(n, p=scores / scores.sum())`` makes them.
+    """
+    if len(points) < 2:
+        return np.zeros(len(points), dtype=np.bool_)
+    total = pairwise_sum(scores)
+    if not total > 0:
+        scores, total = np.ones(len(points)), float(len(points))
+    cdf = np.cumsum(scores / total)
+    cdf = cdf / cdf[-1]
+    return _best_line(points, scores, np.searchsorted(cdf, draws[0], side="right"),
+                      np.searchsorted(cdf, draws[1], side="right"), threshold)
+
+
+@kernel((F81,))
+def pairwise_sum(values: np.ndarray) -> float:
+    """Numpy's sum of a 1-D array, bit for bit: the sum of its buffers (8192 values) in turn, each summed pairwise."""
+    total = 0.0
+    for start in range(0, len(values), 8192):
+        total += _pairwise(values, start, min(8192, len(values) - start))
+    return total
+
+
+@kernel()
+def _pairwise(values: np.ndarray, first: int, count: int) -> float:
+    """Numpy's pairwise sum of ``values[first:first + count]``: halves down to blocks of 128, 8 lanes.
+
+    The recursion runs on a stack of its own (a cached kernel must not call itself).
+    """
+    starts, sizes = np.empty(64, dtype=np.int64), np.empty(64, dtype=np.int64)
+    state, left = np.zeros(64, dtype=np.int64), np.empty(64)
+    top, starts[0], sizes[0], total = 0, first, count, 0.0
+    while top >= 0:
+        start, n = starts[top], sizes[top]
+        half = n // 2 - (n // 2) % 8
+        if n <= 128:
+            total, top = _block_sum(values, start, n), top - 1
+        elif state[top] == 0:  # its first half next
+            state[top], top = 1, top + 1
+            starts[top], sizes[top], state[top] = start, half, 0
+        elif state[top] == 1:  # the first half's sum is in; its second half next
+            left[top], state[top], top = total, 2, top + 1
+            starts[top], sizes[top], state[top] = start + half, n - half, 0
+        else:
+            total, top = left[top] + total, top - 1
+    return total
+
+
+@kernel()
+def _block_sum(values: np.ndarray, start: int, n: int) -> float:
+    """Numpy's sum of ``values[start:start + n]`` for n up to 128."""
+    if n < 8:
+        total = 0.0
+        for i in range(start, start + n):
+            total += values[i]
+        return total
+    lanes = values[start:start + 8].copy()
+    i = 8
+    while i < n - n % 8:
+        for j in range(8):
+            lanes[j] += values[start + i + j]
+        i += 8
+    total = ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + ((lanes[4] + lanes[5]) + (lanes[6] + lanes[7]))
+    for k in range(start + i, start + n):
+        total += values[k]
+    return total
 
 
 @functools.lru_cache(maxsize=8)
@@ -145,6 +209,62 @@ def _refine(points: np.ndarray, weights: np.ndarray, inliers: np.ndarray, thresh
         inliers = new
         centre, direction = _tls(points[inliers], weights[inliers])
     return centre, direction, inliers
+
+
+def separate_lines(xy: np.ndarray, strength: np.ndarray, bounds: np.ndarray, threshold: float, separation: float,
+                   min_samples: int, same_cos: float, same_offset: float, iterations: int = 32,
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The lines (points, directions) in the samples of several coarse lines, taken in turn.
+
+    Coarse line c's samples are rows ``bounds[c]:bounds[c + 1]`` of ``xy`` (N, 2) and ``strength``. Those
+    within ``separation`` of a line already found are that line's; of the rest up to two lines are fitted in
+    turn (:func:`ransac_line` with ``iterations`` and ``threshold``, then :func:`refine`), each taking the
+    samples within ``separation`` of it. A line within ``same_cos`` in direction and ``same_offset`` at its
+    inliers of one found before is that one again.
+    """
+    return _separate_lines(np.ascontiguousarray(xy, dtype=float), np.ascontiguousarray(strength, dtype=float),
+                           np.ascontiguousarray(bounds, dtype=np.int64), _uniform_draws(0, iterations), threshold,
+                           separation, min_samples, same_cos, same_offset)
+
+
+@kernel((F82, F81, I81, RO_F82, F8, F8, I8, F8, F8))
+def _separate_lines(xy: np.ndarray, strength: np.ndarray, bounds: np.ndarray, draws: np.ndarray, threshold: float,
+                    separation: float, min_samples: int, same_cos: float, same_offset: float,
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`separate_lines` with its uniform draws."""
+    n_coarse = len(bounds) - 1
+    points, directions = np.empty((2 * n_coarse, 2)), np.empty((2 * n_coarse, 2))
+    count = 0
+    for c in range(n_coarse):
+        rows = np.arange(bounds[c], bounds[c + 1])
+        rest = np.ones(len(rows), dtype=np.bool_)
+        for k in range(count):  # samples of lines already found (a coarse line is often a stronger one again)
+            rest &= np.abs(_distances(xy[rows], points[k], directions[k])) > separation
+        for _ in range(2):
+            own = rows[rest]
+            if len(own) < min_samples:
+                break
+            sub, weights = xy[own], strength[own]
+            centre, direction, inliers = _refine(sub, weights, _ransac(sub, weights, draws, threshold), threshold, 3)
+            if inliers.sum() < min_samples:
+                break
+            known = False
+            for k in range(count):
+                if (abs(direction[0] * directions[k, 0] + direction[1] * directions[k, 1]) >= same_cos
+                        and np.abs(_distances(sub[inliers], points[k], directions[k])).max() < same_offset):
+                    known = True
+                    break
+            if not known:
+                points[count], directions[count] = centre, direction
+                count += 1
+            rest[rest] = np.abs(_distances(sub, centre, direction)) > separation  # not this stripe's scatter
+    return points[:count], directions[:count]
+
+
+@kernel()
+def _distances(xy: np.ndarray, point: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """Signed distances of points (N, 2) from a line (as :meth:`Line2D.distance`)."""
+    return (xy[:, 0] - point[0]) * -direction[1] + (xy[:, 1] - point[1]) * direction[0]
 
 
 def face_segments(positions: np.ndarray, inliers: np.ndarray, max_gap: float, min_samples: int,
