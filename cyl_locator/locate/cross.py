@@ -234,20 +234,9 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     P = np.linalg.solve(np.stack([n1, n2, D], axis=1), rhs[..., None])[..., 0]  # nearest the left centre
     score = np.array([c.score for c in left])[li] + np.array([c.score for c in right])[ri]
     count = np.array([len(c.xy) for c in left])[li] + np.array([len(c.xy) for c in right])[ri]
-    k, m = np.triu_indices(len(li), 1)
-    ok = (li[k] != li[m]) & (ri[k] != ri[m])
-    ok &= np.abs(np.einsum("ij,ij->i", dirs[li[k]], dirs[li[m]])) < np.cos(np.deg2rad(cfg.min_cross_angle_deg))
-    k, m = k[ok], m[ok]
-    # common perpendicular of each pair of lines: closest points, their gap and midpoint depth
-    w = P[k] - P[m]
-    b = np.einsum("ij,ij->i", D[k], D[m])
-    d, e = np.einsum("ij,ij->i", D[k], w), np.einsum("ij,ij->i", D[m], w)
-    denom = np.maximum(1.0 - b * b, 1e-12)
-    s1, s2 = (b * e - d) / denom, (e - b * d) / denom
-    c1, c2 = P[k] + s1[:, None] * D[k], P[m] + s2[:, None] * D[m]
-    gap = np.linalg.norm(c1 - c2, axis=1)
-    depth = 0.5 * (c1[:, 2] + c2[:, 2])
-    good = (gap < cfg.max_coarse_gap_m) & (depth > 0)
+    k, m, depth = _coplanar_pairs(li, ri, dirs, P, D, float(np.cos(np.deg2rad(cfg.min_cross_angle_deg))),
+                                  cfg.max_coarse_gap_m)
+    good = np.ones(len(k), dtype=bool)
     for side, idx in (("left", li), ("right", ri)):  # both stripes reach the junction in both images
         within = _reaches_junction(found[side], cfg.junction_margin_px / float(rig.camera(side).K[0, 0]))
         good &= within[idx[k], idx[m]] & within[idx[m], idx[k]]
@@ -277,6 +266,43 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     best = near[int(np.argmax(strength[near] * agreement[near]))]
     first, second = k[best], m[best]
     return {"left": [left[li[first]], left[li[second]]], "right": [right[ri[first]], right[ri[second]]]}
+
+
+@kernel((I81, I81, F82, F82, F82, F8, F8))
+def _coplanar_pairs(li: np.ndarray, ri: np.ndarray, dirs: np.ndarray, P: np.ndarray, D: np.ndarray, max_cos: float,
+                    max_gap: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs (k < m) of 3-D lines that may be the cross: k, m and the depth (m) where they meet.
+
+    Line k is the planes' intersection ``P[k] + s D[k]`` of left candidate ``li[k]`` and right candidate
+    ``ri[k]``; a pair shares neither, its left lines (``dirs``) cross at an angle whose cosine is below
+    ``max_cos``, and its lines' common perpendicular is shorter than ``max_gap`` (m) and in front (the
+    depth of its midpoint above 0).
+    """
+    n = len(li)
+    pairs = n * (n - 1) // 2
+    ks, ms, depths = np.empty(pairs, dtype=np.int64), np.empty(pairs, dtype=np.int64), np.empty(pairs)
+    count = 0
+    for k in range(n):
+        for m in range(k + 1, n):
+            if li[k] == li[m] or ri[k] == ri[m]:
+                continue
+            a, c = dirs[li[k]], dirs[li[m]]
+            if not abs(a[0] * c[0] + a[1] * c[1]) < max_cos:
+                continue
+            # the common perpendicular: closest points, their gap and midpoint depth
+            w = P[k] - P[m]
+            b = D[k, 0] * D[m, 0] + D[k, 1] * D[m, 1] + D[k, 2] * D[m, 2]
+            d = D[k, 0] * w[0] + D[k, 1] * w[1] + D[k, 2] * w[2]
+            e = D[m, 0] * w[0] + D[m, 1] * w[1] + D[m, 2] * w[2]
+            denom = max(1.0 - b * b, 1e-12)
+            s1, s2 = (b * e - d) / denom, (e - b * d) / denom
+            c1, c2 = P[k] + s1 * D[k], P[m] + s2 * D[m]
+            gap = math.sqrt((c1[0] - c2[0]) ** 2 + (c1[1] - c2[1]) ** 2 + (c1[2] - c2[2]) ** 2)
+            depth = 0.5 * (c1[2] + c2[2])
+            if gap < max_gap and depth > 0:
+                ks[count], ms[count], depths[count] = k, m, depth
+                count += 1
+    return ks[:count], ms[:count], depths[:count]
 
 
 def _overlap_frame(rig: StereoRig, cfg: LocatorConfig) -> tuple[tuple[np.ndarray, np.ndarray], float]:
