@@ -47,14 +47,15 @@ class Stripe:
 class Candidate:
     """A refined candidate line of one image.
 
-    Its line (normalised coordinates), its samples (normalised), their stripe heights (DN) and viewing
-    rays (unit, left optical frame).
+    Its line (normalised coordinates), its samples (normalised), their stripe heights (DN), viewing rays
+    (unit, left optical frame) and the line's back-projected plane (left optical frame).
     """
 
     line: Line2D
     xy: np.ndarray
     strength: np.ndarray
     rays: np.ndarray
+    plane: np.ndarray
 
     @property
     def score(self) -> float:
@@ -115,7 +116,8 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
 def _candidate(rig: StereoRig, side: str, line: Line2D, xy: np.ndarray, strength: np.ndarray) -> Candidate:
     rays = np.column_stack([xy, np.ones(len(xy))])
     rays /= np.linalg.norm(rays, axis=1, keepdims=True)
-    return Candidate(line, xy, strength, rays @ rig.rotation_to_left(side).T)
+    return Candidate(line, xy, strength, rays @ rig.rotation_to_left(side).T,
+                     backprojected_plane(rig, side, line.homogeneous))
 
 
 def _sample(image: np.ndarray, cam: CameraModel, points: list[np.ndarray], normals: list[np.ndarray],
@@ -218,8 +220,7 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     agree (strength times the lesser overlap). None when no pair is coplanar.
     """
     left, right = found["left"], found["right"]
-    planes = {side: np.array([backprojected_plane(rig, side, c.line.homogeneous) for c in found[side]])
-              for side in SIDES}
+    planes = {side: np.array([c.plane for c in found[side]]) for side in SIDES}
     dirs = np.array([c.line.direction for c in left])
     # every left candidate with every right one of similar direction: a 3-D line (the planes' intersection)
     li, ri = np.nonzero(np.abs(dirs @ np.array([c.line.direction for c in right]).T) >= SIMILAR_DIRECTION)
@@ -377,8 +378,7 @@ def lone_stripe_depth(rig: StereoRig, found: dict[str, list[Candidate]], cfg: Lo
         for b in found["right"]:
             if abs(a.line.direction @ b.line.direction) < SIMILAR_DIRECTION:
                 continue
-            planes = (backprojected_plane(rig, "right", b.line.homogeneous),
-                      backprojected_plane(rig, "left", a.line.homogeneous))
+            planes = (b.plane, a.plane)
             line = intersect_planes(planes[1], planes[0])
             if not np.all(np.isfinite(line.point)):
                 continue

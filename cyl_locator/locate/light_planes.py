@@ -21,7 +21,7 @@ from cyl_locator.calibration.laser_planes import LaserPlane, fit_plane, plane_fr
 from cyl_locator.calibration.rig import SIDES
 from cyl_locator.locate.cross import Candidate, same_image_line
 from cyl_locator.locate.quantiles import median
-from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, cross3
+from cyl_locator.locate.spatial import FacePlane, Line3D, cross3
 
 SOURCES = ("calibration", "frame", "online")
 
@@ -85,8 +85,7 @@ def background_planes(rig: StereoRig, found: dict[str, list[Candidate]], chosen:
               for side in SIDES}
     if not others["left"] or not others["right"]:
         return [None] * len(lines3)
-    planes = {side: np.array([backprojected_plane(rig, side, c.line.homogeneous) for c in others[side]])
-              for side in SIDES}
+    planes = {side: np.array([c.plane for c in others[side]]) for side in SIDES}
     centres = {side: rig.camera_centre(side) for side in SIDES}
     # each camera's samples on the plane of every candidate of the other camera, all pairs at once: their
     # ray parameters (m), depths from the face (m), which meet it in front, and per pair how many do and
