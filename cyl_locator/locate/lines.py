@@ -275,15 +275,26 @@ def face_segments(positions: np.ndarray, inliers: np.ndarray, max_gap: float, mi
     the stripe leaves the flat face. With ``trim`` > 0 also returns the mask without the samples within
     ``trim`` of a run's ends, where the stripe starts to bend over an edge.
     """
-    idx = np.flatnonzero(inliers)
-    mask = np.zeros(len(positions), dtype=bool)
-    core = np.zeros(len(positions), dtype=bool)
-    if len(idx):
-        idx = idx[np.argsort(positions[idx])]
-        breaks = np.flatnonzero(np.diff(positions[idx]) > max_gap)
-        for run in np.split(idx, breaks + 1):
-            if len(run) >= min_samples:
-                mask[run] = True
-                pos = positions[run]
-                core[run[(pos > pos[0] + trim) & (pos < pos[-1] - trim)]] = True
+    mask, core = _segments(np.ascontiguousarray(positions, dtype=float), np.ascontiguousarray(inliers, dtype=bool),
+                           max_gap, min_samples, trim)
     return (mask, core) if trim > 0 else mask
+
+
+@kernel((F81, B11, F8, I8, F8))
+def _segments(positions: np.ndarray, inliers: np.ndarray, max_gap: float, min_samples: int, trim: float,
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`face_segments`' masks: in a long enough run, and that without its ends' ``trim``."""
+    mask, core = np.zeros(len(positions), dtype=np.bool_), np.zeros(len(positions), dtype=np.bool_)
+    idx = np.nonzero(inliers)[0]
+    idx = idx[np.argsort(positions[idx])]  # equal positions are neighbours in any order: the same runs
+    start = 0
+    for i in range(1, len(idx) + 1):
+        if i < len(idx) and not positions[idx[i]] - positions[idx[i - 1]] > max_gap:
+            continue
+        if i - start >= min_samples:  # a run ends at i
+            lo, hi = positions[idx[start]] + trim, positions[idx[i - 1]] - trim
+            for j in idx[start:i]:
+                mask[j] = True
+                core[j] = lo < positions[j] < hi
+        start = i
+    return mask, core
