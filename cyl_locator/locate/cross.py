@@ -48,7 +48,8 @@ class Candidate:
     """A refined candidate line of one image.
 
     Its line (normalised coordinates), its samples (normalised), their stripe heights (DN), viewing rays
-    (unit, left optical frame) and the line's back-projected plane (left optical frame).
+    (unit, left optical frame), the line's back-projected plane (left optical frame) and the least and
+    greatest of the samples' positions along the line (normalised).
     """
 
     line: Line2D
@@ -56,6 +57,7 @@ class Candidate:
     strength: np.ndarray
     rays: np.ndarray
     plane: np.ndarray
+    extent: tuple[float, float]
 
     @property
     def score(self) -> float:
@@ -116,8 +118,9 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
 def _candidate(rig: StereoRig, side: str, line: Line2D, xy: np.ndarray, strength: np.ndarray) -> Candidate:
     rays = np.column_stack([xy, np.ones(len(xy))])
     rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    pos = line.position(xy)
     return Candidate(line, xy, strength, rays @ rig.rotation_to_left(side).T,
-                     backprojected_plane(rig, side, line.homogeneous))
+                     backprojected_plane(rig, side, line.homogeneous), (float(pos.min()), float(pos.max())))
 
 
 def _sample(image: np.ndarray, cam: CameraModel, points: list[np.ndarray], normals: list[np.ndarray],
@@ -401,8 +404,8 @@ def _reaches_junction(cands: list[Candidate], margin: float) -> np.ndarray:
     n = len(cands)
     p = np.array([c.line.point for c in cands])
     d = np.array([c.line.direction for c in cands])
-    lo = np.array([c.line.position(c.xy).min() for c in cands]) - margin
-    hi = np.array([c.line.position(c.xy).max() for c in cands]) + margin
+    lo = np.array([c.extent[0] for c in cands]) - margin
+    hi = np.array([c.extent[1] for c in cands]) + margin
     # p_i + s d_i = p_j + t d_j: s = cross(p_j - p_i, d_j) / cross(d_i, d_j)
     w = p[None, :, :] - p[:, None, :]
     cross_dd = d[:, None, 0] * d[None, :, 1] - d[:, None, 1] * d[None, :, 0]
