@@ -17,7 +17,7 @@ import numpy as np
 from cyl_locator.calibration import CalibrationError, StereoRig
 from cyl_locator.calibration.laser_planes import LaserPlane
 from cyl_locator.calibration.rig import SIDES
-from cyl_locator.compiled import compile_all
+from cyl_locator.compiled import I8, U22, compile_all, kernel
 from cyl_locator.locate.circle import CircleFit, hyper_fit, plane_basis
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.cross import (
@@ -109,14 +109,21 @@ def gray8(image: np.ndarray, name: str = "the", depth: int | None = None, channe
         image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if channel == "gray" else \
             np.ascontiguousarray(image[..., BGR_INDEX[channel]])
     if image.dtype == np.uint16:
-        shift = (depth or bit_depth(image)) - 8
-        if shift > 0:  # (v + half) >> shift, saturating: the top values clip to 255 either way
-            image = cv2.add(image, 1 << (shift - 1))
-            np.right_shift(image, shift, out=image)
-        image = cv2.convertScaleAbs(image)  # saturates at 255
+        image = _to_8_bits(np.ascontiguousarray(image), (depth or bit_depth(image)) - 8)
     if image.dtype != np.uint8:
         raise LocateFailure(f"{name} image has unsupported type {image.dtype}")
     return image
+
+
+@kernel((U22, I8))
+def _to_8_bits(image: np.ndarray, shift: int) -> np.ndarray:
+    """Each pixel's (v + half) >> ``shift``, rounding, at most 255 (the top values clip to 255 either way)."""
+    out = np.empty(image.shape, dtype=np.uint8)
+    half = 1 << (shift - 1) if shift > 0 else 0
+    for i in range(image.shape[0]):
+        for j in range(image.shape[1]):
+            out[i, j] = min((np.int64(image[i, j]) + half) >> shift, 255)
+    return out
 
 
 def _edge_points(rig: StereoRig, plane: FacePlane, left: list[Stripe], right: list[Stripe]) -> np.ndarray:
