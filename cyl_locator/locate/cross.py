@@ -19,13 +19,13 @@ import numpy as np
 
 from cyl_locator.calibration import CameraModel, StereoRig
 from cyl_locator.calibration.rig import SIDES
-from cyl_locator.compiled import F8, F81, F82, I8, I81, kernel
+from cyl_locator.compiled import F8, F81, F82, I81, kernel
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.failure import LocateFailure
 from cyl_locator.locate.lines import Line2D, face_segments, fit_tls, refine, separate_lines
 from cyl_locator.locate.quantiles import percentile
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
-from cyl_locator.locate.stripes import clip_to_image, coarse_lines, stripe_samples
+from cyl_locator.locate.stripes import clip_to_image, coarse_lines, path_normals, stripe_samples
 
 SIMILAR_DIRECTION = 0.9  # |cos| of the angle between a left and a right line that may be one stripe
 SAME_LINE_COS = float(np.cos(np.deg2rad(2.0)))  # lines of one image within 2° (and 3 px) are one
@@ -161,7 +161,7 @@ def _image_paths(cam: CameraModel, lines: list[Line2D], step_px: float, half_wid
                                     for line, v in zip(lines, u, strict=True)]))
     start = np.cumsum([0] + [len(v) for v in u])
     first, last = start[:-1], start[1:] - 1
-    normal, inside = _path_normals(px, start, half_width + 2, cam.width, cam.height)
+    normal, inside = path_normals(px, start, half_width + 2, cam.width, cam.height)
     out = []
     for a, b in zip(first, last + 1, strict=True):
         if b - a < 2:
@@ -170,30 +170,6 @@ def _image_paths(cam: CameraModel, lines: list[Line2D], step_px: float, half_wid
         keep = inside[a:b]
         out.append((px[a:b][keep], normal[a:b][keep]))
     return out
-
-
-@kernel((F82, I81, F8, I8, I8))
-def _path_normals(px: np.ndarray, start: np.ndarray, edge: float, width: int, height: int,
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Unit normals (N, 2) of pixel paths, and which points lie ``edge`` inside the image.
-
-    Path k is rows ``start[k]:start[k + 1]`` of ``px``. The tangents are neighbour differences (dense enough:
-    they follow the distortion), one-sided at each path's ends; the normal is the tangent turned left.
-    """
-    n = len(px)
-    tangent = np.zeros((n, 2))
-    for i in range(1, n - 1):
-        tangent[i] = (px[i + 1] - px[i - 1]) / 2.0
-    for k in range(len(start) - 1):
-        a, b = start[k], start[k + 1] - 1
-        if b > a:
-            tangent[a], tangent[b] = px[a + 1] - px[a], px[b] - px[b - 1]
-    normal, inside = np.empty((n, 2)), np.empty(n, dtype=np.bool_)
-    for i in range(n):
-        length = max(math.sqrt(tangent[i, 0] * tangent[i, 0] + tangent[i, 1] * tangent[i, 1]), 1e-12)
-        normal[i, 0], normal[i, 1] = -(tangent[i, 1] / length), tangent[i, 0] / length
-        inside[i] = edge <= px[i, 0] <= width - edge - 1 and edge <= px[i, 1] <= height - edge - 1
-    return normal, inside
 
 
 def _same_line(line: Line2D, other: Line2D, samples: np.ndarray, pixel: float) -> bool:

@@ -26,7 +26,7 @@ from cyl_locator.locate.circle import robust_scale
 from cyl_locator.locate.lines import Line2D
 from cyl_locator.locate.quantiles import median
 from cyl_locator.locate.spatial import FacePlane
-from cyl_locator.locate.stripes import sample_along
+from cyl_locator.locate.stripes import path_normals, sample_along
 
 
 @dataclass(frozen=True)
@@ -119,15 +119,11 @@ def trace_ends(image: np.ndarray, rig: StereoRig, side: str, ends: list[tuple[Li
     steps = np.arange(-inside_px, reach_px + 1e-9, step_px)
     n_col = len(steps)
     specs = [spec for _, spec in ends]
-    pts, nrm = [], []
-    for line, spec in ends:
-        u = spec.u + spec.outward * steps / f
-        px = cam.pixels(line.point + u[:, None] * line.direction)
-        tangent = np.gradient(px, axis=0)
-        tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
-        pts.append(px)
-        nrm.append(np.stack([-tangent[:, 1], tangent[:, 0]], axis=1))
-    pts_all, nrm_all = np.concatenate(pts), np.concatenate(nrm)
+    pts_all = cam.pixels(np.concatenate([line.point + (spec.u + spec.outward * steps / f)[:, None] * line.direction
+                                         for line, spec in ends]))
+    start = np.arange(len(ends) + 1) * n_col
+    nrm_all, _ = path_normals(pts_all, start, 0.0, cam.width, cam.height)
+    pts, nrm = np.split(pts_all, start[1:-1]), np.split(nrm_all, start[1:-1])
     profiles, offsets = sample_along(image, pts_all, nrm_all, half_window_px)
     profiles = profiles.reshape(len(specs), n_col, -1)
     profiles -= profiles.min(axis=2, keepdims=True)  # height above the profile's floor

@@ -216,6 +216,30 @@ def _maps(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> tuple
     return mapx, mapy
 
 
+@kernel((F82, I81, F8, I8, I8))
+def path_normals(px: np.ndarray, start: np.ndarray, edge: float, width: int, height: int,
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals (N, 2) of pixel paths, and which points lie ``edge`` inside the image.
+
+    Path k is rows ``start[k]:start[k + 1]`` of ``px``. The tangents are neighbour differences (dense enough:
+    they follow the distortion), one-sided at each path's ends; the normal is the tangent turned left.
+    """
+    n = len(px)
+    tangent = np.zeros((n, 2))
+    for i in range(1, n - 1):
+        tangent[i] = (px[i + 1] - px[i - 1]) / 2.0
+    for k in range(len(start) - 1):
+        a, b = start[k], start[k + 1] - 1
+        if b > a:
+            tangent[a], tangent[b] = px[a + 1] - px[a], px[b] - px[b - 1]
+    normal, inside = np.empty((n, 2)), np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        length = max(math.sqrt(tangent[i, 0] * tangent[i, 0] + tangent[i, 1] * tangent[i, 1]), 1e-12)
+        normal[i, 0], normal[i, 1] = -(tangent[i, 1] / length), tangent[i, 0] / length
+        inside[i] = edge <= px[i, 0] <= width - edge - 1 and edge <= px[i, 1] <= height - edge - 1
+    return normal, inside
+
+
 def stripe_samples(image: np.ndarray, points: np.ndarray, normals: np.ndarray, half_width: float,
                    min_height: float) -> StripeSamples:
     """Stripe centres across a curve; samples with a peak below ``min_height`` DN are dropped.
