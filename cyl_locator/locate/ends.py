@@ -23,7 +23,7 @@ from cyl_locator.calibration.laser_planes import LaserPlane
 from cyl_locator.calibration.rig import SIDES
 from cyl_locator.compiled import B1, B11, F8, F81, F82, F83, I8, I81, kernel
 from cyl_locator.locate.circle import robust_scale
-from cyl_locator.locate.lines import Line2D
+from cyl_locator.locate.lines import Line2D, pairwise_sum
 from cyl_locator.locate.quantiles import median
 from cyl_locator.locate.spatial import FacePlane
 from cyl_locator.locate.stripes import path_normals, sample_along
@@ -638,26 +638,52 @@ def end_offsets(params: np.ndarray, pts: EdgePoints, extents: list[Extent], has_
                 out.append(EndOffset(rel / max(r_e, 1e-12), (r_e - a) if e.outer else (b - r_e), e.margin, e.outer,
                                      e.camera, e.end))
         return out
-    for k in np.unique(pts.end):
-        m = pts.end == k
-        rel = pts.uv[m] - c
-        r = np.linalg.norm(rel, axis=1)
-        outer = bool(pts.outer[m][0])
-        direction = rel.mean(axis=0) / max(float(np.linalg.norm(rel.mean(axis=0))), 1e-12)
-        w = weights[m] * pts.weight[m]
-        delta, info = 0.0, 0.0
-        for _ in range(3):
-            d = np.where(outer, r - (a + delta), (b + delta) - r)
-            sd, by_d, _ = _edge_profile(d, pts.h[m], rho if outer else rho_b)
-            g = by_d * (-1.0 if outer else 1.0)  # ∂sd/∂δ
-            info = float((w * g * g).sum())
-            if info < 1e-3 * max(w.sum(), 1e-12):
-                break
-            delta -= float((w * g * sd).sum()) / info
-        if info >= 1e-3 * max(w.sum(), 1e-12):
-            out.append(EndOffset(direction, delta, float(np.sqrt(variance / info)), outer, int(pts.camera[m][0]),
-                                 int(k)))
+    ends, directions, deltas, infos, fitted = _end_offsets(pts.uv, pts.h, pts.outer, pts.end,
+                                                           weights * pts.weight, c, a, b, rho, rho_b)
+    for q in np.flatnonzero(fitted):
+        first = np.flatnonzero(pts.end == ends[q])[0]
+        out.append(EndOffset(directions[q], float(deltas[q]), float(np.sqrt(variance / infos[q])),
+                             bool(pts.outer[first]), int(pts.camera[first]), int(ends[q])))
     return out
+
+
+@kernel((F82, F81, B11, I81, F81, F81, F8, F8, F8, F8))
+def _end_offsets(uv: np.ndarray, h: np.ndarray, outer: np.ndarray, end: np.ndarray, weights: np.ndarray,
+                 centre: np.ndarray, a: float, b: float, rho: float, rho_b: float,
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`end_offsets` on a fillet: per end (ascending), its direction, offset, information, whether fitted.
+
+    Each end's offset δ of its flat radius (``a``, the bore's ``b``) by three Gauss-Newton steps of the
+    rounded-edge distance; an end whose information stays below 1e-3 of its summed weight is not fitted.
+    """
+    ends = np.unique(end)
+    directions, deltas, infos = np.zeros((len(ends), 2)), np.zeros(len(ends)), np.zeros(len(ends))
+    fitted = np.zeros(len(ends), dtype=np.bool_)
+    for q in range(len(ends)):
+        idx = np.nonzero(end == ends[q])[0]
+        n = len(idx)
+        r, w, height = np.empty(n), weights[idx], h[idx]
+        sx = sy = 0.0
+        for i in range(n):
+            x, y = uv[idx[i], 0] - centre[0], uv[idx[i], 1] - centre[1]
+            r[i] = math.sqrt(x * x + y * y)
+            sx, sy = sx + x, sy + y
+        mx, my = sx / n, sy / n
+        length = max(math.sqrt(mx * mx + my * my), 1e-12)
+        directions[q, 0], directions[q, 1] = mx / length, my / length
+        is_outer = outer[idx[0]]
+        delta = info = 0.0
+        floor = 1e-3 * max(pairwise_sum(w), 1e-12)
+        for _ in range(3):
+            d = r - (a + delta) if is_outer else (b + delta) - r
+            sd, by_d, _ = _edge_profile(d, height, rho if is_outer else rho_b)
+            g = by_d * (-1.0 if is_outer else 1.0)  # ∂sd/∂δ
+            info = pairwise_sum(w * g * g)
+            if info < floor:
+                break
+            delta -= pairwise_sum(w * g * sd) / info
+        deltas[q], infos[q], fitted[q] = delta, info, info >= floor
+    return ends, directions, deltas, infos, fitted
 
 
 def _scatter_covariance(centre: np.ndarray, offsets: list[EndOffset], has_bore: bool) -> np.ndarray | None:
