@@ -852,19 +852,18 @@ def _fade_fits(y: np.ndarray, count: np.ndarray, first_low: np.ndarray, level: n
 
 def _pair_ends(rig: StereoRig, plane: FacePlane, traces: list[Trace]) -> list[tuple[Trace, Trace]]:
     """Left and right traces of the same stripe end: the right end nearest the left one on the face."""
-    def on_face(tr: Trace) -> np.ndarray | None:
-        if not len(tr.pixels):
-            return None
-        origin, ray = rig.rays(tr.side, tr.pixels[:1])
-        return plane.intersect_rays(origin, ray)[0]
-
-    lefts = [t for t in traces if t.side == SIDES[0]]
-    rights = [t for t in traces if t.side == SIDES[1]]
+    where: dict[int, np.ndarray] = {}  # each trace's first pixel on the face, by its index
+    for side in SIDES:
+        index = [i for i, tr in enumerate(traces) if tr.side == side and len(tr.pixels)]
+        if index:
+            origin, rays = rig.rays(side, np.array([traces[i].pixels[0] for i in index]))
+            where.update(zip(index, plane.intersect_rays(origin, rays), strict=True))
     pairs = []
-    for lt in lefts:
-        a = on_face(lt)
-        candidates = [(np.linalg.norm(a - b), rt) for rt in rights if rt.stripe == lt.stripe
-                      and rt.spec.outer == lt.spec.outer and (b := on_face(rt)) is not None] if a is not None else []
+    for i, lt in enumerate(traces):
+        if lt.side != SIDES[0] or i not in where:
+            continue
+        candidates = [(np.linalg.norm(where[i] - where[j]), rt) for j, rt in enumerate(traces) if j in where
+                      and rt.side == SIDES[1] and rt.stripe == lt.stripe and rt.spec.outer == lt.spec.outer]
         if candidates:
             dist, rt = min(candidates, key=lambda x: x[0])
             if dist < 0.005:
