@@ -201,17 +201,9 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     left, right = found["left"], found["right"]
     planes = {side: np.array([c.plane for c in found[side]]) for side in SIDES}
     dirs = np.array([c.line.direction for c in left])
-    # every left candidate with every right one of similar direction: a 3-D line (the planes' intersection)
-    li, ri = np.nonzero(np.abs(dirs @ np.array([c.line.direction for c in right]).T) >= SIMILAR_DIRECTION)
-    n1, n2 = planes["left"][li, :3], planes["right"][ri, :3]
-    D = np.cross(n1, n2)
-    sine = np.linalg.norm(D, axis=1)
-    valid = sine > 1e-12
-    li, ri, n1, n2, D = li[valid], ri[valid], n1[valid], n2[valid], D[valid] / sine[valid, None]
+    li, ri, P, D = _stereo_lines(found)
     if len(li) < 2:
         return None
-    rhs = np.stack([-planes["left"][li, 3], -planes["right"][ri, 3], np.zeros(len(li))], axis=1)
-    P = np.linalg.solve(np.stack([n1, n2, D], axis=1), rhs[..., None])[..., 0]  # nearest the left centre
     score = np.array([c.score for c in left])[li] + np.array([c.score for c in right])[ri]
     count = np.array([len(c.xy) for c in left])[li] + np.array([len(c.xy) for c in right])[ri]
     k, m, depth = _coplanar_pairs(li, ri, dirs, P, D, float(np.cos(np.deg2rad(cfg.min_cross_angle_deg))),
@@ -246,6 +238,25 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     best = near[int(np.argmax(strength[near] * agreement[near]))]
     first, second = k[best], m[best]
     return {"left": [left[li[first]], left[li[second]]], "right": [right[ri[first]], right[ri[second]]]}
+
+
+def _stereo_lines(found: dict[str, list[Candidate]]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every left candidate with every right one of similar direction: the 3-D line their planes meet in.
+
+    Returns the left and right candidates' indices and each line's point (the nearest the left camera
+    centre) and unit direction (left optical frame); pairs whose planes are parallel give none.
+    """
+    planes = {side: np.array([c.plane for c in found[side]]).reshape(-1, 4) for side in SIDES}
+    directions = {side: np.array([c.line.direction for c in found[side]]).reshape(-1, 2) for side in SIDES}
+    li, ri = np.nonzero(np.abs(directions["left"] @ directions["right"].T) >= SIMILAR_DIRECTION)
+    n1, n2 = planes["left"][li, :3], planes["right"][ri, :3]
+    D = np.cross(n1, n2).reshape(-1, 3)
+    sine = np.linalg.norm(D, axis=1)
+    valid = sine > 1e-12
+    li, ri, n1, n2, D = li[valid], ri[valid], n1[valid], n2[valid], D[valid] / sine[valid, None]
+    rhs = np.stack([-planes["left"][li, 3], -planes["right"][ri, 3], np.zeros(len(li))], axis=1)
+    P = np.linalg.solve(np.stack([n1, n2, D], axis=1), rhs[..., None])[..., 0] if len(li) else np.zeros((0, 3))
+    return li, ri, P, D
 
 
 @kernel((I81, I81, F82, F82, F82, F8, F8))
@@ -353,17 +364,12 @@ def lone_stripe_depth(rig: StereoRig, found: dict[str, list[Candidate]], cfg: Lo
     """
     origins, bin_angle = _overlap_frame(rig, cfg)
     seen: list[tuple[float, float]] = []  # (mean height, depth)
-    for a in found["left"]:
-        for b in found["right"]:
-            if abs(a.line.direction @ b.line.direction) < SIMILAR_DIRECTION:
-                continue
-            planes = (b.plane, a.plane)
-            line = intersect_planes(planes[1], planes[0])
-            if not np.all(np.isfinite(line.point)):
-                continue
-            overlap, depth = _overlap((a, b), planes, origins, line, bin_angle)
-            if overlap >= cfg.min_stripe_overlap and depth > 0:
-                seen.append(((a.score + b.score) / (len(a.xy) + len(b.xy)), depth))
+    li, ri, P, D = _stereo_lines(found)
+    for row in range(len(li)):
+        a, b = found["left"][li[row]], found["right"][ri[row]]
+        overlap, depth = _overlap((a, b), (b.plane, a.plane), origins, Line3D(P[row], D[row], 0.0), bin_angle)
+        if overlap >= cfg.min_stripe_overlap and depth > 0:
+            seen.append(((a.score + b.score) / (len(a.xy) + len(b.xy)), depth))
     if not seen:
         return np.inf
     brightest = max(h for h, _ in seen)
