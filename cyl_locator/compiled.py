@@ -24,13 +24,13 @@ def _array(dtype: types.Type, ndim: int, readonly: bool = False) -> types.Array:
 F8, I8, B1 = types.float64, types.int64, types.boolean
 F81, F82, F83 = _array(F8, 1), _array(F8, 2), _array(F8, 3)
 I81, B11, U12 = _array(I8, 1), _array(B1, 1), _array(types.uint8, 2)
-U22 = _array(types.uint16, 2)
+U22, B12 = _array(types.uint16, 2), _array(B1, 2)
 RO_I81 = _array(I8, 1, readonly=True)  # the consensus searches' kept random draws
 RO_F82 = _array(F8, 2, readonly=True)  # the line searches' kept uniform draws
 
 MODULES = ("cyl_locator.calibration.lens_kernels", "cyl_locator.locate.circle", "cyl_locator.locate.cross",
-           "cyl_locator.locate.ends", "cyl_locator.locate.lines", "cyl_locator.locate.pipeline",
-           "cyl_locator.locate.rim",
+           "cyl_locator.locate.ends", "cyl_locator.locate.light_planes", "cyl_locator.locate.lines",
+           "cyl_locator.locate.pipeline", "cyl_locator.locate.rim",
            "cyl_locator.locate.stripes")  # every kernel's
 _KERNELS: list[tuple[Callable, tuple[tuple, ...]]] = []
 

@@ -19,8 +19,8 @@ import numpy as np
 from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.laser_planes import LaserPlane, fit_plane, plane_from_normal
 from cyl_locator.calibration.rig import SIDES
+from cyl_locator.compiled import B12, F8, F81, F82, I8, I81, kernel
 from cyl_locator.locate.cross import Candidate, same_image_line
-from cyl_locator.locate.quantiles import median
 from cyl_locator.locate.spatial import FacePlane, Line3D, cross3
 
 SOURCES = ("calibration", "frame", "online")
@@ -42,17 +42,17 @@ def _across(line: Line3D) -> np.ndarray:
     return np.stack([e1, cross3(d, e1)])
 
 
-def planes_through_line(line: Line3D, point_sets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """For each point set (N_k, 3) the plane containing ``line`` that fits it best (least squares).
+def planes_through_line(line: Line3D, points: np.ndarray, sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each point set the plane containing ``line`` that fits it best (least squares).
 
-    Returns the planes' unit normals (K, 3) and their RMS residuals (K,) (m). Only the points' offsets
-    across the line count: the normal is the direction normal to the line in which they spread least.
+    The sets are consecutive runs of ``points`` (N, 3), ``sizes`` (K,) points each. Returns the planes'
+    unit normals (K, 3) and their RMS residuals (K,) (m). Only the points' offsets across the line count:
+    the normal is the direction normal to the line in which they spread least.
     """
     across = _across(line)
-    sizes = np.array([len(p) for p in point_sets])
-    ab = (np.concatenate(point_sets) - line.point) @ across.T
+    ab = (points - line.point) @ across.T
     moments = np.add.reduceat(np.stack([ab[:, 0] ** 2, ab[:, 0] * ab[:, 1], ab[:, 1] ** 2], axis=1),
-                              np.concatenate([[0], np.cumsum(sizes)[:-1]]), axis=0)
+                              np.cumsum(sizes) - sizes, axis=0)
     spread = moments[:, [[0, 1], [1, 2]]]  # each set's 2x2 scatter across the line
     _, vecs = np.linalg.eigh(spread)
     least = vecs[:, :, 0]  # the eigenvector of the smallest spread, per set
@@ -90,7 +90,7 @@ def background_planes(rig: StereoRig, found: dict[str, list[Candidate]], chosen:
     # each camera's samples on the plane of every candidate of the other camera, all pairs at once: their
     # ray parameters (m), depths from the face (m), which meet it in front, and per pair how many do and
     # how many of those lie behind the face
-    t, depth, valid, count, deep = {}, {}, {}, {}, {}
+    t, depth = {}, {}
     for side, other in (("left", "right"), ("right", "left")):
         rays = [c.rays for c in others[side]]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -98,41 +98,92 @@ def background_planes(rig: StereoRig, found: dict[str, list[Candidate]], chosen:
                        for r in rays]
             depth[side] = [(centres[side] - plane.point) @ plane.normal + tt * (r @ plane.normal)[:, None]
                            for tt, r in zip(t[side], rays, strict=True)]
-        valid[side] = [np.isfinite(tt) & (tt > 0) for tt in t[side]]
-        count[side] = np.array([v.sum(axis=0) for v in valid[side]])
-        deep[side] = np.array([(v & (d <= -min_depth_m)).sum(axis=0)
-                               for v, d in zip(valid[side], depth[side], strict=True)])
-    n, n_deep = count["left"] + count["right"].T, deep["left"] + deep["right"].T
     similar = np.abs(np.array([c.line.direction for c in others["left"]])
                      @ np.array([c.line.direction for c in others["right"]]).T) >= 0.9
     parallel = np.linalg.norm(np.cross(planes["left"][:, None, :3], planes["right"][None, :, :3]), axis=2) <= 1e-12
-    # the median depth lies behind by the count, except where an even count splits evenly at the threshold
-    undecided = (n % 2 == 0) & (n_deep == n // 2)
-    behind = []  # the candidate pairs' samples on their 3-D line, where that lies behind the face
-    for a, b in zip(*np.nonzero(similar & ~parallel & (n >= min_points) & ((n_deep > n // 2) | undecided)),
-                    strict=True):
-        keep_l, keep_r = valid["left"][a][:, b], valid["right"][b][:, a]
-        if undecided[a, b] and not median(np.concatenate([depth["left"][a][keep_l, b],
-                                                              depth["right"][b][keep_r, a]])) <= -min_depth_m:
-            continue
-        behind.append(np.concatenate(
-            [centres["left"] + t["left"][a][keep_l, b, None] * others["left"][a].rays[keep_l],
-             centres["right"] + t["right"][b][keep_r, a, None] * others["right"][b].rays[keep_r]]))
+    bounds = {side: np.cumsum([0] + [len(c.rays) for c in others[side]]) for side in SIDES}
+    points, sizes = _behind(*(a for side in SIDES for a in (np.concatenate(t[side]), np.concatenate(depth[side]),
+                                                           np.concatenate([c.rays for c in others[side]]),
+                                                           bounds[side], centres[side])),
+                            similar & ~parallel, min_depth_m, min_points)
+    starts = np.cumsum(sizes) - sizes
     out: list[LaserPlane | None] = []
     for line in lines3:
-        if not behind:
+        if not len(sizes):
             out.append(None)
             continue
-        normals, rms = planes_through_line(line, behind)
+        normals, rms = planes_through_line(line, points, sizes)
         fits = np.flatnonzero(rms <= tolerance_m)
         if not len(fits):
             out.append(None)
             continue
-        best = fits[int(np.argmax([len(behind[k]) for k in fits]))]  # the first of equal counts, as max()
+        best = fits[int(np.argmax(sizes[fits]))]  # the first of equal counts
         same = [k for k in fits if abs(normals[k] @ normals[best]) > np.cos(np.deg2rad(0.5))]
-        normal, residual = planes_through_line(line, [np.concatenate([behind[k] for k in same])])
-        out.append(plane_from_normal(normal[0], line.point, float(residual[0]), sum(len(behind[k]) for k in same)))
+        count = int(sizes[same].sum())
+        normal, residual = planes_through_line(line, np.concatenate([points[starts[k]:starts[k] + sizes[k]]
+                                                                     for k in same]), np.array([count]))
+        out.append(plane_from_normal(normal[0], line.point, float(residual[0]), count))
     return out
+
+
+@kernel((F82, F82, F82, I81, F81, F82, F82, F82, I81, F81, B12, F8, I8))
+def _behind(t_left: np.ndarray, depth_left: np.ndarray, rays_left: np.ndarray, bounds_left: np.ndarray,
+            centre_left: np.ndarray, t_right: np.ndarray, depth_right: np.ndarray, rays_right: np.ndarray,
+            bounds_right: np.ndarray, centre_right: np.ndarray, candidate: np.ndarray, min_depth_m: float,
+            min_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """The samples (M, 3) of the candidate pairs whose 3-D line lies behind the face, and each pair's count.
+
+    Each camera's samples (candidate k's are rows ``bounds[k]:bounds[k + 1]``) have a ray parameter ``t``
+    (m) and a depth from the face (m) on the plane of every candidate of the other camera. Of the pairs
+    ``candidate`` allows, those with ``min_points`` samples meeting the other's plane in front, most of them
+    ``min_depth_m`` behind the face (their median, where an even count splits evenly), give their samples
+    on the 3-D line, in the order of the pairs (left index, then right).
+    """
+    n_left, n_right = len(bounds_left) - 1, len(bounds_right) - 1
+    count, deep = np.zeros((n_left, n_right), np.int64), np.zeros((n_left, n_right), np.int64)
+    for a in range(n_left):
+        for i in range(bounds_left[a], bounds_left[a + 1]):
+            for b in range(n_right):
+                if np.isfinite(t_left[i, b]) and t_left[i, b] > 0:
+                    count[a, b] += 1
+                    deep[a, b] += depth_left[i, b] <= -min_depth_m
+    for b in range(n_right):
+        for j in range(bounds_right[b], bounds_right[b + 1]):
+            for a in range(n_left):
+                if np.isfinite(t_right[j, a]) and t_right[j, a] > 0:
+                    count[a, b] += 1
+                    deep[a, b] += depth_right[j, a] <= -min_depth_m
+    points, sizes = np.empty((len(t_left) + len(t_right), 3)), np.empty(n_left * n_right, np.int64)
+    m = pairs = 0
+    for a in range(n_left):
+        for b in range(n_right):
+            n = count[a, b]
+            undecided = n % 2 == 0 and deep[a, b] == n // 2
+            if not candidate[a, b] or n < min_points or not (deep[a, b] > n // 2 or undecided):
+                continue
+            if undecided:  # the median depth decides
+                depths = np.empty(n)
+                k = 0
+                for i in range(bounds_left[a], bounds_left[a + 1]):
+                    if np.isfinite(t_left[i, b]) and t_left[i, b] > 0:
+                        depths[k], k = depth_left[i, b], k + 1
+                for j in range(bounds_right[b], bounds_right[b + 1]):
+                    if np.isfinite(t_right[j, a]) and t_right[j, a] > 0:
+                        depths[k], k = depth_right[j, a], k + 1
+                if not np.median(depths) <= -min_depth_m:
+                    continue
+            if m + n > len(points):
+                points = np.concatenate((points, np.empty((m + n, 3))))
+            for i in range(bounds_left[a], bounds_left[a + 1]):
+                if np.isfinite(t_left[i, b]) and t_left[i, b] > 0:
+                    points[m] = centre_left + t_left[i, b] * rays_left[i]
+                    m += 1
+            for j in range(bounds_right[b], bounds_right[b + 1]):
+                if np.isfinite(t_right[j, a]) and t_right[j, a] > 0:
+                    points[m] = centre_right + t_right[j, a] * rays_right[j]
+                    m += 1
+            sizes[pairs], pairs = n, pairs + 1
+    return points[:m], sizes[:pairs]
 
 
 class OnlineLightPlanes:
