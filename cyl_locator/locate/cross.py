@@ -71,8 +71,8 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
     Each coarse line is sampled every few pixels and up to two lines are fitted to its samples in turn (a
     face stripe and its continuation on the background, nearly collinear in a camera near the laser);
     each line found is sampled again along its whole length, and where its samples fall apart in runs
-    (gaps over twice ``max_gap_px``) each run is a candidate of its own too. All lines of a pass are
-    sampled together.
+    (gaps over twice ``max_gap_px``) each run is a candidate of its own too. A candidate has at least
+    ``min_candidate_samples`` samples. All lines of a pass are sampled together.
     """
     cam = rig.camera(side)
     f = float(cam.K[0, 0])
@@ -101,7 +101,8 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
         if keep.sum() < min_samples:
             continue
         xy, strength = sampled[keep], heights[keep]
-        out.append(_candidate(rig, side, line, xy, strength))
+        if len(xy) >= cfg.min_candidate_samples:
+            out.append(_candidate(rig, side, line, xy, strength))
         # a face stripe nearly in line with its continuation on the background (the camera near the laser
         # plane) is one line with both: each of its runs is a candidate of its own as well
         pos = line.position(xy)
@@ -109,7 +110,7 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
         runs = np.split(order, np.flatnonzero(np.diff(pos[order]) > 2 * cfg.max_gap_px / f) + 1)
         if len(runs) > 1:
             for run in runs:
-                if len(run) >= min_samples:
+                if len(run) >= max(min_samples, cfg.min_candidate_samples):
                     run_line, _ = refine(xy[run], strength[run], np.ones(len(run), bool), threshold)
                     out.append(_candidate(rig, side, run_line, xy[run], strength[run]))
     return out
@@ -464,7 +465,7 @@ def find_cross(rig: StereoRig, images: dict[str, np.ndarray], cfg: LocatorConfig
     """The two stripes of the cross on the face in both images (right stripes in the left ones' order)."""
     found = {}
     for side in SIDES:
-        found[side] = [c for c in candidates(rig, side, images[side], cfg) if len(c.xy) >= cfg.min_candidate_samples]
+        found[side] = candidates(rig, side, images[side], cfg)
         if not found[side]:
             raise LocateFailure(f"no laser found in the {side} image")
         directions = [c.line.direction for c in found[side]]
