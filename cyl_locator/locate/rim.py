@@ -16,7 +16,7 @@ import numpy as np
 
 from cyl_locator.calibration import StereoRig
 from cyl_locator.calibration.rig import SIDES
-from cyl_locator.compiled import F8, F81, F82, I8, kernel
+from cyl_locator.compiled import B1, B11, F8, F81, F82, I8, kernel
 from cyl_locator.locate.circle import (
     CircleFit,
     consensus,
@@ -26,6 +26,8 @@ from cyl_locator.locate.circle import (
 )
 from cyl_locator.locate.spatial import FacePlane
 from cyl_locator.locate.stripes import sample_along
+
+_LARGEST = float(np.finfo(np.float64).max)
 
 
 @dataclass(frozen=True)
@@ -118,18 +120,11 @@ def find_rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, ba
     found = {}
     for side in SIDES:
         cam = rig.camera(side)
-        camera = rig.camera_centre(side)
-        pts, usable = contour_points(plane, basis, centre, model, camera, np.tile(azimuths, 2), radius)
+        pts, usable = contour_points(plane, basis, centre, model, rig.camera_centre(side), np.tile(azimuths, 2),
+                                     radius)
         projected = rig.project(side, np.vstack([pts, plane.point + centre @ basis]))
-        px, centre_px, usable = projected[:n], projected[-1], usable[:n]
-        outward = projected[n:-1] - px
-        px_per_m = np.linalg.norm(outward, axis=1) / 1e-3  # image shift of the contour per metre of radius
-        normal = outward / np.maximum(np.linalg.norm(outward, axis=1, keepdims=True), 1e-12)
-        normal *= np.sign(np.einsum("ij,ij->i", normal, px - centre_px))[:, None]
-        inside = np.all((px > half_width_px + 2) & (px < [cam.width - half_width_px - 3,
-                                                          cam.height - half_width_px - 3]), axis=1)
-        seen = usable & inside & (px_per_m > 0)
-        edge = np.full((len(azimuths), candidates), np.nan)
+        px, normal, px_per_m, seen = _profile_frame(projected, usable, half_width_px, cam.width, cam.height)
+        edge = np.full((n, candidates), np.nan)
         strength, contrast = np.zeros_like(edge), np.zeros_like(edge)
         if np.any(seen):
             profiles, offsets = sample_along(images[side], px[seen], normal[seen], half_width_px, step=0.5)
@@ -140,29 +135,95 @@ def find_rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, ba
             score = strength * np.exp(-0.5 * (radial / max(expected_m, 1e-5)) ** 2)
         found[side] = (px, normal, edge, contrast, radial, np.nan_to_num(score), seen)
     (*_, r_l, s_l, seen_l), (*_, r_r, s_r, seen_r) = found["left"], found["right"]
-    both = seen_l & seen_r
-    pair_score = np.where(np.abs(r_l[:, :, None] - r_r[:, None, :]) <= match_m,
-                          s_l[:, :, None] + s_r[:, None, :], 0.0).reshape(len(azimuths), -1)
-    pair_r = (0.5 * (r_l[:, :, None] + r_r[:, None, :])).reshape(len(azimuths), -1)
-    pair = _outermost_strong(pair_score, pair_r, relative)
+    chosen = _choose_edges(r_l, s_l, seen_l, r_r, s_r, seen_r, match_m, relative, unpaired)
     out = []
-    for side in SIDES:
-        px, normal, edge, contrast, radial, score, seen = found[side]
-        alone = _outermost_strong(score, radial, relative)  # where only this camera sees the face's outline
-        j = np.where(both, pair // candidates if side == SIDES[0] else pair % candidates, alone)
-        rows = np.arange(len(azimuths))
-        good = (both & (pair_score[rows, pair] > 0)) | (unpaired & seen & ~both & (score[rows, alone] > 0))
-        j, rows = j[good], rows[good]
+    for side, (rows, j, paired) in zip(SIDES, (chosen[:3], chosen[3:]), strict=True):
+        px, normal, edge, contrast, *_ = found[side]
         pixels = px[rows] + edge[rows, j, None] * normal[rows]
         _, rays = rig.rays(side, pixels)
-        out.append(RimSamples(side, pixels, rays, contrast[rows, j], both[rows]))
+        out.append(RimSamples(side, pixels, rays, contrast[rows, j], paired))
     return out
 
 
-def _outermost_strong(score: np.ndarray, radial: np.ndarray, relative: float) -> np.ndarray:
-    """Per row, the column of the largest ``radial`` among the scores of at least ``relative`` of the best."""
-    strong = (score >= relative * score.max(axis=1, keepdims=True)) & (score > 0)
-    return np.argmax(np.where(strong, np.nan_to_num(radial, nan=-np.inf), -np.inf), axis=1)
+@kernel((F82, B11, F8, I8, I8))
+def _profile_frame(projected: np.ndarray, usable: np.ndarray, half_width_px: float, width: int, height: int,
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The outline's search profiles from its projection: pixels, outward normals, px per metre, which are seen.
+
+    ``projected`` (2 N + 1, 2) holds the contour's pixels, the 1 mm larger contour's and the face centre's;
+    a profile is seen where its contour point is ``usable`` and its whole profile lies inside the image.
+    """
+    n = (len(projected) - 1) // 2
+    cx, cy = projected[2 * n, 0], projected[2 * n, 1]
+    px, normal = projected[:n].copy(), np.empty((n, 2))
+    px_per_m, seen = np.empty(n), np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        ox, oy = projected[n + i, 0] - px[i, 0], projected[n + i, 1] - px[i, 1]
+        length = math.sqrt(ox * ox + oy * oy)
+        px_per_m[i] = length / 1e-3  # the image shift of the contour per metre of radius
+        nx, ny = ox / max(length, 1e-12), oy / max(length, 1e-12)
+        sign = np.sign(nx * (px[i, 0] - cx) + ny * (px[i, 1] - cy))  # pointing away from the centre
+        normal[i, 0], normal[i, 1] = nx * sign, ny * sign
+        seen[i] = (usable[i] and px_per_m[i] > 0
+                   and half_width_px + 2 < px[i, 0] < width - half_width_px - 3
+                   and half_width_px + 2 < px[i, 1] < height - half_width_px - 3)
+    return px, normal, px_per_m, seen
+
+
+@kernel((F82, F82, B11, F82, F82, B11, F8, F8, B1))
+def _choose_edges(radial_l: np.ndarray, score_l: np.ndarray, seen_l: np.ndarray, radial_r: np.ndarray,
+                  score_r: np.ndarray, seen_r: np.ndarray, match_m: float, relative: float, unpaired: bool,
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`find_rim`'s choice of edges: per camera the azimuths kept, the edge chosen at each, whether paired.
+
+    ``radial`` (N, C) are the edges' outline radii and ``score`` their scores (0: none) per azimuth.
+    """
+    n, c = radial_l.shape
+    pair_score, pair_r = np.empty(c * c), np.empty(c * c)
+    rows_l, j_l, paired_l = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.bool_)
+    rows_r, j_r, paired_r = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.bool_)
+    count_l = count_r = 0
+    for i in range(n):
+        both = seen_l[i] and seen_r[i]
+        for a in range(c):
+            for b in range(c):
+                close = abs(radial_l[i, a] - radial_r[i, b]) <= match_m
+                pair_score[a * c + b] = score_l[i, a] + score_r[i, b] if close else 0.0
+                pair_r[a * c + b] = 0.5 * (radial_l[i, a] + radial_r[i, b])
+        if both:
+            pair = _outermost_strong(pair_score, pair_r, relative)
+            if pair_score[pair] > 0:
+                rows_l[count_l], j_l[count_l], paired_l[count_l] = i, pair // c, True
+                rows_r[count_r], j_r[count_r], paired_r[count_r] = i, pair % c, True
+                count_l, count_r = count_l + 1, count_r + 1
+        elif unpaired:  # where only one camera sees the face's outline, that camera's edges alone
+            if seen_l[i]:
+                alone = _outermost_strong(score_l[i], radial_l[i], relative)
+                if score_l[i, alone] > 0:
+                    rows_l[count_l], j_l[count_l], paired_l[count_l] = i, alone, False
+                    count_l += 1
+            if seen_r[i]:
+                alone = _outermost_strong(score_r[i], radial_r[i], relative)
+                if score_r[i, alone] > 0:
+                    rows_r[count_r], j_r[count_r], paired_r[count_r] = i, alone, False
+                    count_r += 1
+    return (rows_l[:count_l], j_l[:count_l], paired_l[:count_l], rows_r[:count_r], j_r[:count_r],
+            paired_r[:count_r])
+
+
+@kernel()
+def _outermost_strong(score: np.ndarray, radial: np.ndarray, relative: float) -> int:
+    """The index of the largest ``radial`` among the scores of at least ``relative`` of the best (0 if none)."""
+    top = -np.inf
+    for k in range(len(score)):
+        top = max(top, score[k])
+    best, best_r = 0, -np.inf
+    for k in range(len(score)):
+        if score[k] >= relative * top and score[k] > 0:
+            r = -np.inf if np.isnan(radial[k]) else min(max(radial[k], -_LARGEST), _LARGEST)  # as np.nan_to_num
+            if r > best_r:
+                best, best_r = k, r
+    return best
 
 
 def _edges(profiles: np.ndarray, offsets: np.ndarray, min_gradient: float,
