@@ -282,15 +282,17 @@ def _coplanar_pairs(li: np.ndarray, ri: np.ndarray, dirs: np.ndarray, P: np.ndar
             if not abs(a[0] * c[0] + a[1] * c[1]) < max_cos:
                 continue
             # the common perpendicular: closest points, their gap and midpoint depth
-            w = P[k] - P[m]
+            w0, w1, w2 = P[k, 0] - P[m, 0], P[k, 1] - P[m, 1], P[k, 2] - P[m, 2]
             b = D[k, 0] * D[m, 0] + D[k, 1] * D[m, 1] + D[k, 2] * D[m, 2]
-            d = D[k, 0] * w[0] + D[k, 1] * w[1] + D[k, 2] * w[2]
-            e = D[m, 0] * w[0] + D[m, 1] * w[1] + D[m, 2] * w[2]
+            d = D[k, 0] * w0 + D[k, 1] * w1 + D[k, 2] * w2
+            e = D[m, 0] * w0 + D[m, 1] * w1 + D[m, 2] * w2
             denom = max(1.0 - b * b, 1e-12)
             s1, s2 = (b * e - d) / denom, (e - b * d) / denom
-            c1, c2 = P[k] + s1 * D[k], P[m] + s2 * D[m]
-            gap = math.sqrt((c1[0] - c2[0]) ** 2 + (c1[1] - c2[1]) ** 2 + (c1[2] - c2[2]) ** 2)
-            depth = 0.5 * (c1[2] + c2[2])
+            gap2 = 0.0
+            for j in range(3):
+                gap2 += ((P[k, j] + s1 * D[k, j]) - (P[m, j] + s2 * D[m, j])) ** 2
+            gap = math.sqrt(gap2)
+            depth = 0.5 * ((P[k, 2] + s1 * D[k, 2]) + (P[m, 2] + s2 * D[m, 2]))
             if gap < max_gap and depth > 0:
                 ks[count], ms[count], depths[count] = k, m, depth
                 count += 1

@@ -227,11 +227,13 @@ def path_normals(px: np.ndarray, start: np.ndarray, edge: float, width: int, hei
     n = len(px)
     tangent = np.zeros((n, 2))
     for i in range(1, n - 1):
-        tangent[i] = (px[i + 1] - px[i - 1]) / 2.0
+        for j in range(2):
+            tangent[i, j] = (px[i + 1, j] - px[i - 1, j]) / 2.0
     for k in range(len(start) - 1):
         a, b = start[k], start[k + 1] - 1
         if b > a:
-            tangent[a], tangent[b] = px[a + 1] - px[a], px[b] - px[b - 1]
+            for j in range(2):
+                tangent[a, j], tangent[b, j] = px[a + 1, j] - px[a, j], px[b, j] - px[b - 1, j]
     normal, inside = np.empty((n, 2)), np.empty(n, dtype=np.bool_)
     for i in range(n):
         length = max(math.sqrt(tangent[i, 0] * tangent[i, 0] + tangent[i, 1] * tangent[i, 1]), 1e-12)
