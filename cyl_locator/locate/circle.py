@@ -88,38 +88,39 @@ def geometric_fit(points: np.ndarray, centre: np.ndarray, radius: float | np.nda
     times the robust residual scale; with ``reject``, points beyond ``reject`` times that scale (at least
     ``min_scale``) get weight 0 in a final re-fit.
     """
-    fit = _gauss_newton(points, centre, radius, fit_radius, huber, iterations, np.ones(len(points), bool))
-    if reject is None:
-        return fit
-    scale = max(robust_scale(fit.residuals), min_scale)
-    keep = np.abs(fit.residuals) <= reject * scale
-    if keep.sum() < 3 + fit_radius or keep.all():
-        return fit
-    radius_start = fit.radius if fit_radius and np.ndim(radius) == 0 else radius
-    return _gauss_newton(points, fit.centre, radius_start, fit_radius, huber, iterations, keep,
-                         offset_start=fit.radius if fit_radius and np.ndim(radius) > 0 else 0.0)
-
-
-def _gauss_newton(points: np.ndarray, centre: np.ndarray, radius: float | np.ndarray, fit_radius: bool,
-                  huber: float, iterations: int, keep: np.ndarray, offset_start: float = 0.0) -> CircleFit:
-    """Huber-weighted Gauss-Newton circle fit on the points where ``keep`` (others: weight 0).
-
-    Points that do not determine the circle (all at one place, or all weights 0: the normal equations'
-    determinant below ``SINGULAR`` of their diagonal's product) stop the fit where it is, with an infinite
-    covariance.
-    """
     per_point = np.ndim(radius) > 0
     base = np.asarray(radius, dtype=float) if per_point else np.zeros(len(points))
-    offset = offset_start if per_point else float(radius)
-    c, offset, res, w, H, determined = _circle_steps(np.asarray(points, dtype=float),
-                                                     np.asarray(centre, dtype=float), base, float(offset),
-                                                     fit_radius, huber, iterations, keep)
+    c, offset, res, w, H, determined, kept = _robust_fit(
+        np.asarray(points, dtype=float), np.asarray(centre, dtype=float), base, 0.0 if per_point else float(radius),
+        fit_radius, huber, iterations, reject is not None, 0.0 if reject is None else reject, min_scale)
     n = len(H)
     if not determined:
         return _undetermined(c, offset, res, w, n)
-    dof = max(int(keep.sum()) - n, 1)
-    cov = np.linalg.inv(H) * (w * res**2).sum() / dof
+    cov = np.linalg.inv(H) * (w * res**2).sum() / max(kept - n, 1)
     return CircleFit(centre=c, radius=offset, residuals=res, weights=w, covariance=cov)
+
+
+@kernel((F82, F81, F81, F8, B1, F8, I8, B1, F8, F8))
+def _robust_fit(points: np.ndarray, centre: np.ndarray, base: np.ndarray, offset: float, fit_radius: bool,
+                huber: float, iterations: int, refit: bool, reject: float, min_scale: float,
+                ) -> tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray, bool, int]:
+    """:func:`geometric_fit`'s Gauss-Newton fits, the points beyond ``reject`` scales dropped if ``refit``.
+
+    Returns :func:`_circle_steps`' results of the last fit and how many points it kept.
+    """
+    keep = np.ones(len(points), dtype=np.bool_)
+    c, offset, res, w, H, determined = _circle_steps(points, centre, base, offset, fit_radius, huber, iterations,
+                                                     keep)
+    if not refit:
+        return c, offset, res, w, H, determined, len(points)
+    scale = max(robust_scale(res), min_scale)
+    for i in range(len(points)):
+        keep[i] = abs(res[i]) <= reject * scale
+    kept = int(keep.sum())
+    if kept < 3 + fit_radius or kept == len(points):
+        return c, offset, res, w, H, determined, len(points)
+    c, offset, res, w, H, determined = _circle_steps(points, c, base, offset, fit_radius, huber, iterations, keep)
+    return c, offset, res, w, H, determined, kept
 
 
 @kernel((F82, F81, F81, F8, B1, F8, I8, B11))
@@ -278,28 +279,42 @@ def consensus_free_radius(points: np.ndarray, radii: np.ndarray, guess: np.ndarr
     n = len(points)
     if n < 4:
         return np.ones(n, dtype=bool)
-    mean_r = float(radii.mean())
-    rel = points - guess
-    dist = np.maximum(np.linalg.norm(rel, axis=1), 1e-12)
-    moved = points - ((radii - mean_r) / dist)[:, None] * rel
     i, j, k = _random_indices(n, hypotheses, seed, 3)
-    a, b, c = moved[i], moved[j], moved[k]
-    ax, ay, bx, by, cx, cy = a[:, 0], a[:, 1], b[:, 0], b[:, 1], c[:, 0], c[:, 1]
-    d = 2 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
-    ok = np.abs(d) > 1e-12
-    a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
-    with np.errstate(divide="ignore", invalid="ignore"):
+    points, radii = np.asarray(points, dtype=float), np.asarray(radii, dtype=float)
+    return _free_radius_consensus(points, radii, np.asarray(guess, dtype=float), float(radii.mean()), i, j, k,
+                                  threshold, outside_weight, inside_weight, max_offset)
+
+
+@kernel((F82, F81, F81, F8, RO_I81, RO_I81, RO_I81, F8, F8, F8, F8))
+def _free_radius_consensus(points: np.ndarray, radii: np.ndarray, guess: np.ndarray, mean_r: float,
+                           first: np.ndarray, second: np.ndarray, third: np.ndarray, threshold: float,
+                           outside_weight: float, inside_weight: float, max_offset: float) -> np.ndarray:
+    """:func:`consensus_free_radius` with its draws of three points and the radii's mean ``mean_r``."""
+    n = len(points)
+    moved = np.empty((n, 2))
+    for q in range(n):
+        rx, ry = points[q, 0] - guess[0], points[q, 1] - guess[1]
+        shift = (radii[q] - mean_r) / max(math.sqrt(rx * rx + ry * ry), 1e-12)
+        moved[q, 0], moved[q, 1] = points[q, 0] - shift * rx, points[q, 1] - shift * ry
+    centres, offsets = np.empty((len(first), 2)), np.empty(len(first))
+    count = 0
+    for q in range(len(first)):
+        ax, ay = moved[first[q], 0], moved[first[q], 1]
+        bx, by = moved[second[q], 0], moved[second[q], 1]
+        cx, cy = moved[third[q], 0], moved[third[q], 1]
+        d = 2 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+        if not abs(d) > 1e-12:
+            continue
+        a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
         ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
         uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
-    centres = np.stack([ux, uy], axis=1)[ok]
-    if not len(centres):
-        return np.ones(n, dtype=bool)
-    offsets = np.linalg.norm(a[ok] - centres, axis=1) - mean_r
-    plausible = np.abs(offsets) <= max_offset
-    if not np.any(plausible):
-        return np.ones(n, dtype=bool)
-    return _best_supported(np.asarray(points, dtype=float), np.asarray(radii, dtype=float), centres[plausible],
-                           offsets[plausible], threshold, outside_weight, inside_weight)
+        offset = math.sqrt((ax - ux) * (ax - ux) + (ay - uy) * (ay - uy)) - mean_r
+        if abs(offset) <= max_offset:
+            centres[count, 0], centres[count, 1], offsets[count] = ux, uy, offset
+            count += 1
+    if count == 0:
+        return np.ones(n, dtype=np.bool_)
+    return _best_supported(points, radii, centres[:count], offsets[:count], threshold, outside_weight, inside_weight)
 
 
 def sector_covariance(points: np.ndarray, centre: np.ndarray, residuals: np.ndarray, weights: np.ndarray,
