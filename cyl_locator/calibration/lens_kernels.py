@@ -68,6 +68,23 @@ def normalised(pixels: np.ndarray, intrinsics: np.ndarray, coefficients: np.ndar
     return undistort(xy, coefficients)
 
 
+
+@kernel((F82, F81, F81))
+def rays(pixels: np.ndarray, intrinsics: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+    """Unit viewing directions (N, 3) of distorted pixels (N, 2), in the camera's optical frame."""
+    return unit_rays(normalised(pixels, intrinsics, coefficients))
+
+
+@kernel((F82,))
+def unit_rays(xy: np.ndarray) -> np.ndarray:
+    """Unit viewing directions (N, 3) through ideal normalised points (N, 2): (x, y, 1) / |(x, y, 1)|."""
+    out = np.empty((len(xy), 3))
+    for i in range(len(xy)):
+        x, y = xy[i, 0], xy[i, 1]
+        length = math.sqrt((x * x + y * y) + 1.0)
+        out[i, 0], out[i, 1], out[i, 2] = x / length, y / length, 1.0 / length
+    return out
+
 @kernel((F82, F81, F81))
 def pixels(xy: np.ndarray, intrinsics: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
     """Distorted pixels (N, 2) of ideal normalised points (N, 2)."""

@@ -49,9 +49,7 @@ class CameraModel:
 
     def rays(self, pixels: np.ndarray) -> np.ndarray:
         """Unit viewing directions (N, 3) in this camera's optical frame for pixel positions (N, 2)."""
-        xy = self.normalised(pixels)
-        d = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
-        return d / np.linalg.norm(d, axis=1, keepdims=True)
+        return distortion.rays(pixels, *self._lens)
 
 
 @dataclass(frozen=True)

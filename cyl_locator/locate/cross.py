@@ -18,6 +18,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from cyl_locator.calibration import CameraModel, StereoRig
+from cyl_locator.calibration.distortion import unit_rays
 from cyl_locator.calibration.rig import SIDES
 from cyl_locator.compiled import F8, F81, F82, I81, kernel
 from cyl_locator.locate.config import LocatorConfig
@@ -117,10 +118,8 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
 
 
 def _candidate(rig: StereoRig, side: str, line: Line2D, xy: np.ndarray, strength: np.ndarray) -> Candidate:
-    rays = np.column_stack([xy, np.ones(len(xy))])
-    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
     pos = line.position(xy)
-    return Candidate(line, xy, strength, rays @ rig.rotation_to_left(side).T,
+    return Candidate(line, xy, strength, unit_rays(xy) @ rig.rotation_to_left(side).T,
                      backprojected_plane(rig, side, line.homogeneous), (float(pos.min()), float(pos.max())))
 
 

@@ -203,15 +203,41 @@ def _match(rig: StereoRig, left: np.ndarray, right: np.ndarray, max_gap_px: floa
     epipolar = np.concatenate([xl, np.ones((len(xl), 1))], axis=1) @ rig.essential_matrix().T
     side = np.concatenate([xr, np.ones((len(xr), 1))], axis=1) @ epipolar.T  # (Nr, Nl)
     close = np.linalg.norm(np.diff(right, axis=0), axis=1) <= max_gap_px
-    crossing = (np.sign(side[:-1]) != np.sign(side[1:])) & close[:, None]
-    cols = np.flatnonzero(crossing.any(axis=0))
+    cols, k = _first_crossings(side, close)
     if not len(cols):
         return np.zeros((0, 3))
-    k = np.argmax(crossing, axis=0)[cols]
     t = side[k, cols] / (side[k, cols] - side[k + 1, cols])
     pr = right[k] + t[:, None] * (right[k + 1] - right[k])
     return rig.triangulate(left[cols], pr)
 
+
+
+@kernel((F82, B11))
+def _first_crossings(side: np.ndarray, close: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The columns of ``side`` (Nr, Nl) whose sign changes between rows k and k + 1 where ``close[k]``, and each k.
+
+    k is the first such row; a zero or NaN on either row counts as a change (as ``np.sign`` compares).
+    """
+    rows, n = side.shape
+    cols, first = np.empty(n, np.int64), np.empty(n, np.int64)
+    count = 0
+    for j in range(n):
+        for k in range(rows - 1):
+            if close[k] and _sign(side[k, j]) != _sign(side[k + 1, j]):
+                cols[count], first[count] = j, k
+                count += 1
+                break
+    return cols[:count], first[:count]
+
+
+@kernel()
+def _sign(x: float) -> float:
+    """``np.sign`` of a float: 1, -1, 0 or NaN."""
+    if x > 0:
+        return 1.0
+    if x < 0:
+        return -1.0
+    return x  # 0 or NaN
 
 @kernel((F81, F81, F8))
 def _edge_profile(d: np.ndarray, h: np.ndarray, rho: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
