@@ -4,6 +4,7 @@ Coefficients are ordered as OpenCV and ROS store them: k1, k2, p1, p2, k3[, k4, 
 Points are (N, 2) arrays of normalised image coordinates (x/z, y/z) of the camera optical frame.
 """
 
+import functools
 from types import ModuleType
 
 import numpy as np
@@ -18,6 +19,7 @@ def coefficients(dist: np.ndarray) -> np.ndarray:
     return c
 
 
+@functools.cache
 def _kernels() -> ModuleType:
     """The compiled lens model, imported at its first use.
 

@@ -293,7 +293,7 @@ def fit_rim(rig: StereoRig, samples: list[RimSamples], plane: FacePlane, basis: 
     scatter at least ``arc_floor``); infinite when the samples hold too few arcs. Given ``inliers``, the
     consensus is not searched again.
     """
-    origins = np.concatenate([np.tile(rig.camera_centre(s.side), (len(s.rays), 1)) for s in samples])
+    origins = np.repeat([rig.camera_centre(s.side) for s in samples], [len(s.rays) for s in samples], axis=0)
     rays = np.concatenate([s.rays for s in samples])
     c = np.asarray(centre, dtype=float)
     offset = 0.0

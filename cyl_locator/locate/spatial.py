@@ -19,11 +19,13 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def backprojected_plane(rig: StereoRig, side: str, line_homogeneous: np.ndarray) -> np.ndarray:
     """Plane through a camera centre and an image line given on normalised coordinates (unit normal)."""
+    plane = np.zeros(4)
     if side == "left":
-        plane = np.append(line_homogeneous, 0.0)
+        plane[:3] = line_homogeneous
     else:  # P = [R | T]: π = Pᵀ l
-        plane = np.append(rig.R.T @ line_homogeneous, rig.T @ line_homogeneous)
-    return plane / np.linalg.norm(plane[:3])
+        plane[:3], plane[3] = rig.R.T @ line_homogeneous, rig.T @ line_homogeneous
+    normal = plane[:3]
+    return plane / np.sqrt(normal.dot(normal))  # np.linalg.norm's arithmetic without its overhead
 
 
 def rays_on_plane(plane: np.ndarray, origin: np.ndarray, rays: np.ndarray) -> np.ndarray:
