@@ -10,7 +10,7 @@ from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.lines import Line2D, face_segments, fit_tls, ransac_line
 from cyl_locator.locate.rim import RimModel, contour_points
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
-from cyl_locator.locate.stripes import clip_to_image, coarse_lines, profile_centres
+from cyl_locator.locate.stripes import clip_to_image, coarse_lines, line_paths, profile_centres
 
 
 def gaussian_profiles(centres, sigma=1.3, peak=180.0, background=60.0, clip=None):
@@ -129,6 +129,24 @@ def test_clip_to_image():
     s0, s1 = clip_to_image(np.array([640.0, 480.0]), np.array([1.0, 0.0]), 1280, 960, margin=0)
     assert (s0, s1) == (-640.0, 639.0)
     assert clip_to_image(np.array([-5.0, 480.0]), np.array([0.0, 1.0]), 1280, 960)[1] < 0
+
+
+def test_line_paths_are_np_arange_along_each_line_to_the_last_bit():
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-200, 1400, (300, 2))
+    angles = rng.uniform(0, 2 * np.pi, 300)
+    directions = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    directions[:10] = [1.0, 0.0]  # along the rows and the columns too
+    directions[10:20] = [0.0, -1.0]
+    step = 6.0 + rng.uniform(0, 1e-3)
+    px, normals, counts = line_paths(points, directions, 1280, 960, 10.0, step)
+    expected = []
+    for p, d in zip(points, directions, strict=True):
+        s0, s1 = clip_to_image(p, d, 1280, 960, 10.0)
+        expected.append(p + np.arange(s0, s1, step)[:, None] * d if s1 > s0 else np.zeros((0, 2)))
+    assert list(counts) == [len(e) for e in expected] and 0 in counts and counts.max() > 100
+    assert np.array_equal(px, np.concatenate(expected))
+    assert np.array_equal(normals, np.repeat(np.stack([-directions[:, 1], directions[:, 0]], axis=1), counts, axis=0))
 
 
 def _candidate_of(rig, side: str, points: np.ndarray):

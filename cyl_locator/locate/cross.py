@@ -26,7 +26,7 @@ from cyl_locator.locate.failure import LocateFailure
 from cyl_locator.locate.lines import Line2D, face_segments, fit_tls, refine, separate_lines
 from cyl_locator.locate.quantiles import percentile
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
-from cyl_locator.locate.stripes import clip_to_image, coarse_lines, path_normals, stripe_samples
+from cyl_locator.locate.stripes import coarse_lines, line_paths, path_normals, stripe_samples
 
 SIMILAR_DIRECTION = 0.9  # |cos| of the angle between a left and a right line that may be one stripe
 SAME_LINE_COS = float(np.cos(np.deg2rad(2.0)))  # lines of one image within 2° (and 3 px) are one
@@ -80,22 +80,23 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
     threshold = cfg.line_threshold_px / f
     min_samples = max(3, round(cfg.min_stripe_samples * cfg.sample_step_px / cfg.coarse_step_px))
     margin = cfg.stripe_half_width_px + 4
-    points, normals = [], []
-    for point, direction, _ in coarse_lines(image):
-        s0, s1 = clip_to_image(point, direction, cam.width, cam.height, margin=margin)
-        if s1 > s0:
-            points.append(point + np.arange(s0, s1, cfg.coarse_step_px)[:, None] * direction)
-            normals.append(np.tile([-direction[1], direction[0]], (len(points[-1]), 1)))
-    if not points:
+    coarse = coarse_lines(image)
+    if not coarse:
         return []
-    xy, strength, bounds = _sample(image, cam, points, normals, margin, cfg)
+    points, normals, counts = line_paths(np.array([p for p, _, _ in coarse]), np.array([d for _, d, _ in coarse]),
+                                         cam.width, cam.height, margin, cfg.coarse_step_px)
+    if not len(points):
+        return []
+    xy, strength, bounds = _sample(image, cam, points, normals, counts, margin, cfg)
     found = separate_lines(xy, strength, bounds, threshold, cfg.candidate_separation_px / f, min_samples,
                            SAME_LINE_COS, 3.0 / f)
     lines = [Line2D(point=p, direction=d) for p, d in zip(*found, strict=True)]
     # each line sampled again along its whole length: the whole stripe, wherever the coarse line strayed
     paths = _image_paths(cam, lines, cfg.coarse_step_px, margin)
     out = []
-    along, heights_along, bounds = _sample(image, cam, [p for p, _ in paths], [n for _, n in paths], margin, cfg)
+    along, heights_along, bounds = _sample(image, cam, np.concatenate([p for p, _ in paths]),
+                                           np.concatenate([n for _, n in paths]), [len(p) for p, _ in paths],
+                                           margin, cfg)
     for line, lo, hi in zip(lines, bounds[:-1], bounds[1:], strict=True):
         sampled, heights = along[lo:hi], heights_along[lo:hi]
         keep = np.abs(line.distance(sampled)) < cfg.run_threshold_px / f
@@ -123,17 +124,17 @@ def _candidate(rig: StereoRig, side: str, line: Line2D, xy: np.ndarray, strength
                      backprojected_plane(rig, side, line.homogeneous), (float(pos.min()), float(pos.max())))
 
 
-def _sample(image: np.ndarray, cam: CameraModel, points: list[np.ndarray], normals: list[np.ndarray],
+def _sample(image: np.ndarray, cam: CameraModel, points: np.ndarray, normals: np.ndarray, counts: list[int],
             half_width: float, cfg: LocatorConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stripe samples along several curves at once: normalised coordinates, heights, each curve's bounds.
 
-    The bounds (C + 1,) delimit each curve's rows: curve k's are ``bounds[k]:bounds[k + 1]``.
+    Curve k is ``counts[k]`` consecutive rows of ``points`` and ``normals``. The bounds (C + 1,) delimit each
+    curve's samples: curve k's are ``bounds[k]:bounds[k + 1]``.
     """
-    counts = np.cumsum([0] + [len(p) for p in points])
+    counts = np.cumsum([0, *counts])
     if counts[-1] == 0:
-        return np.zeros((0, 2)), np.zeros(0), np.zeros(len(points) + 1, dtype=np.int64)
-    found = stripe_samples(image, np.concatenate(points), np.concatenate(normals), half_width,
-                           cfg.min_stripe_height_dn)  # in the order of the points
+        return np.zeros((0, 2)), np.zeros(0), np.zeros(len(counts), dtype=np.int64)
+    found = stripe_samples(image, points, normals, half_width, cfg.min_stripe_height_dn)  # in the points' order
     return cam.normalised(found.pixels), found.strength, np.searchsorted(found.index, counts)
 
 

@@ -250,19 +250,31 @@ def stripe_samples(image: np.ndarray, points: np.ndarray, normals: np.ndarray, h
     dropped before their centres are measured (most of a long curve is no stripe).
     """
     values, offsets = _remapped(image, points, normals, half_width, 1.0)
-    rows, centre, height, saturated = _centres(values, 3.5, 254.0, min_height)
-    offset = offsets[0] + centre * (offsets[1] - offsets[0])
-    keep = np.isfinite(offset) & (height >= min_height)
-    rows = rows[keep]
-    pixels = points[rows] + offset[keep, None] * normals[rows]
-    return StripeSamples(pixels=pixels, strength=height[keep], saturated=saturated[keep], index=rows)
+    return StripeSamples(*_stripe_centres(values, np.asarray(points, dtype=float), np.asarray(normals, dtype=float),
+                                          float(offsets[0]), float(offsets[1] - offsets[0]), min_height))
 
 
+@kernel((U12, F82, F82, F8, F8, F8))
+def _stripe_centres(profiles: np.ndarray, points: np.ndarray, normals: np.ndarray, first: float, step: float,
+                    min_height: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`stripe_samples` of profiles sampled at ``first + k step`` across the points: its four arrays."""
+    rows, centre, height, saturated = _centres(profiles, 3.5, 254.0, min_height)
+    pixels, keep = np.empty((len(rows), 2)), np.empty(len(rows), dtype=np.bool_)
+    for k in range(len(rows)):
+        offset = first + centre[k] * step
+        keep[k] = np.isfinite(offset) and height[k] >= min_height
+        for j in range(2):
+            pixels[k, j] = points[rows[k], j] + offset * normals[rows[k], j]
+    return pixels[keep], height[keep], saturated[keep], rows[keep]
+
+
+@kernel((F81, F81, I8, I8, F8))
 def clip_to_image(point: np.ndarray, direction: np.ndarray, width: int, height: int,
                   margin: float = 2.0) -> tuple[float, float]:
     """Parameter interval [s0, s1] of ``point + s * direction`` inside the image (minus a margin)."""
     lo, hi = -np.inf, np.inf
-    for axis, size in ((0, width), (1, height)):
+    for axis in range(2):
+        size = width if axis == 0 else height
         d, p = direction[axis], point[axis]
         if abs(d) < 1e-12:
             if not margin <= p <= size - 1 - margin:
@@ -271,3 +283,30 @@ def clip_to_image(point: np.ndarray, direction: np.ndarray, width: int, height: 
         a, b = (margin - p) / d, (size - 1 - margin - p) / d
         lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
     return lo, hi
+
+
+@kernel((F82, F82, I8, I8, F8, F8))
+def line_paths(points: np.ndarray, directions: np.ndarray, width: int, height: int, margin: float,
+               step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points every ``step`` px along each line ``points[k] + s directions[k]`` inside the image, and normals.
+
+    Returns the points (N, 2), their normals (the direction turned left) and each line's count (L,); the
+    positions s are ``np.arange``'s from the start of the line's stretch in the image (:func:`clip_to_image`).
+    """
+    counts = np.zeros(len(points), dtype=np.int64)
+    starts = np.empty(len(points))
+    for k in range(len(points)):
+        s0, s1 = clip_to_image(points[k], directions[k], width, height, margin)
+        if s1 > s0:
+            counts[k], starts[k] = math.ceil((s1 - s0) / step), s0
+    px, normals = np.empty((counts.sum(), 2)), np.empty((counts.sum(), 2))
+    row = 0
+    for k in range(len(points)):
+        s0 = starts[k]
+        delta = (s0 + step) - s0  # np.arange's: its first two values, then start + i * their difference
+        for i in range(counts[k]):
+            s = s0 if i == 0 else (s0 + step if i == 1 else s0 + i * delta)
+            px[row, 0], px[row, 1] = points[k, 0] + s * directions[k, 0], points[k, 1] + s * directions[k, 1]
+            normals[row, 0], normals[row, 1] = -directions[k, 1], directions[k, 0]
+            row += 1
+    return px, normals, counts
