@@ -91,6 +91,8 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
     found = separate_lines(xy, strength, bounds, threshold, cfg.candidate_separation_px / f, min_samples,
                            SAME_LINE_COS, 3.0 / f)
     lines = [Line2D(point=p, direction=d) for p, d in zip(*found, strict=True)]
+    if not lines:
+        return []
     # each line sampled again along its whole length: the whole stripe, wherever the coarse line strayed
     paths = _image_paths(cam, lines, cfg.coarse_step_px, margin)
     out = []
