@@ -20,7 +20,7 @@ from cyl_locator.sim.bag_writer import write_bag
 sys.path.insert(0, str(Path(__file__).parent))
 import provenance
 
-MEASURES = ("bench/bag_replay.py", "cyl_locator/compiled.py",
+MEASURES = ("bench/bag_replay.py", "cyl_locator/compiled.py", "cyl_locator/heap.py",
             "cyl_locator/cli/locate.py", "cyl_locator/cli/arguments.py",
             "cyl_locator/cli/sim.py", "cyl_locator/capture/", "cyl_locator/locate/", "cyl_locator/calibration/",
             "cyl_locator/image_io.py", "cyl_locator/parts.py", "cyl_locator/sim/bag_writer.py",

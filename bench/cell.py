@@ -49,7 +49,7 @@ from cyl_locator.sim.truth import ground_truth
 sys.path.insert(0, str(Path(__file__).parent))
 import provenance
 
-MEASURES = ("bench/cell.py", "cyl_locator/compiled.py",
+MEASURES = ("bench/cell.py", "cyl_locator/compiled.py", "cyl_locator/heap.py",
             "cyl_locator/robot/", "cyl_locator/nodes/", "cyl_locator/sim/", "cyl_locator/calibration/",
             "cyl_locator/locate/", "cyl_locator/recognition/", "cyl_locator/capture/", "cyl_locator/cli/demo.py",
             "cyl_locator/cli/calibrate.py", "cyl_locator/cli/ursim.py", "cyl_locator/cli/laser_sim.py",

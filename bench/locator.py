@@ -34,6 +34,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from cyl_locator.calibration import load_stereo_yaml
+from cyl_locator.heap import keep_freed_memory
 from cyl_locator.locate import cross
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.pipeline import locate
@@ -47,7 +48,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 import provenance
 from peers import pointwise, sgbm
 
-MEASURES = ("bench/locator.py", "cyl_locator/compiled.py",
+MEASURES = ("bench/locator.py", "cyl_locator/compiled.py", "cyl_locator/heap.py",
             "bench/peers.py", "cyl_locator/locate/", "cyl_locator/calibration/__init__.py",
             "cyl_locator/calibration/rig.py", "cyl_locator/calibration/distortion.py",
             "cyl_locator/calibration/lens_kernels.py",
@@ -183,6 +184,7 @@ def main() -> int:
         return count if full else QUICK[name]
 
     cv2.setNumThreads(1)
+    keep_freed_memory()  # as cyl-locate and the locator node run
     config = load_sim_config()
     rig = config.rig
     renderer = Renderer(rig, config.template.sensor.supersample)

@@ -36,7 +36,7 @@ from std_msgs.msg import String  # noqa: E402
 sys.path.insert(0, str(Path(__file__).parent))
 import provenance  # noqa: E402
 
-MEASURES = ("bench/ros_pipeline.py", "cyl_locator/compiled.py",
+MEASURES = ("bench/ros_pipeline.py", "cyl_locator/compiled.py", "cyl_locator/heap.py",
             "cyl_locator/nodes/__init__.py", "cyl_locator/nodes/camera_driver.py",
             "cyl_locator/nodes/locator.py", "cyl_locator/nodes/camera_info_topics.py",
             "cyl_locator/nodes/image_encoding.py", "cyl_locator/nodes/measuring_node.py",

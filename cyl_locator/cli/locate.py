@@ -14,6 +14,7 @@ from cyl_locator.calibration.files import CameraInfoPair
 from cyl_locator.capture.bag import BagError, BagPair, BagPairs
 from cyl_locator.capture.image_messages import EncodingError, to_bgr_or_mono
 from cyl_locator.cli.arguments import EXIT_FAILED, EXIT_OK, EXIT_USAGE, JsonArgumentParser
+from cyl_locator.heap import keep_freed_memory
 from cyl_locator.image_io import ImageError, read_image
 from cyl_locator.locate.config import LASER_CHANNELS, LocatorConfig, load_part_models
 from cyl_locator.locate.overlay import draw
@@ -161,6 +162,7 @@ def _safely(run: Callable[[], dict]) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``cyl-locate``."""
+    keep_freed_memory()  # each pair's image buffers reused, not faulted in again (cyl_locator.heap)
     parser = build_parser()
     args = parser.parse_args(argv)
     if [args.dir is not None, args.left is not None or args.right is not None, args.bag is not None].count(True) != 1 \

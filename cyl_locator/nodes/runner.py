@@ -28,6 +28,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from cyl_locator.calibration import CalibrationError
+from cyl_locator.heap import keep_freed_memory
 from cyl_locator.nodes.parameters import ParameterError
 from cyl_locator.parameter_spec import Param, value_text
 from cyl_locator.paths import config_file
@@ -107,6 +108,7 @@ def run(factory: Callable[[], Node], executable: str, doc: str, table: Sequence[
         print(usage(executable, doc, table))
         return 0
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(config_file("fastdds_large_images.xml")))
+    keep_freed_memory()  # each frame's image buffers reused, not faulted in again (cyl_locator.heap)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())

@@ -1,0 +1,32 @@
+"""The heap set-up the nodes and cyl-locate run with: freed image-sized buffers are reused, not faulted in again."""
+
+import subprocess
+import sys
+
+FRAMES = """
+import resource, sys
+import numpy as np
+from cyl_locator.heap import keep_freed_memory
+if sys.argv[1] == "keep" and not keep_freed_memory():
+    sys.exit("keep_freed_memory failed")
+def frame():  # three 2.4 MB buffers, as a 16-bit pair and its 8-bit images
+    buffers = [np.ones(1280 * 960 * 2, np.uint8) for _ in range(3)]
+    del buffers
+frame()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(20):
+    frame()
+print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+def _page_faults(mode: str) -> int:
+    done = subprocess.run([sys.executable, "-c", FRAMES, mode], capture_output=True, text=True, timeout=60,
+                          check=True)
+    return int(done.stdout)
+
+
+def test_freed_buffers_are_reused_instead_of_mapped_again():
+    # glibc's defaults give each frame's buffers back to the kernel (a fault per 4 KiB page when used again)
+    assert _page_faults("default") > 20 * 1000
+    assert _page_faults("keep") < 100
