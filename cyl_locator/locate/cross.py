@@ -23,7 +23,7 @@ from cyl_locator.calibration.rig import SIDES
 from cyl_locator.compiled import F8, F81, F82, I81, kernel
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.failure import LocateFailure
-from cyl_locator.locate.lines import Line2D, face_segments, fit_tls, refine, separate_lines
+from cyl_locator.locate.lines import Line2D, along_lines, face_segments, fit_tls, refine, separate_lines
 from cyl_locator.locate.quantiles import percentile
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
 from cyl_locator.locate.stripes import coarse_lines, line_paths, path_normals, stripe_samples
@@ -157,12 +157,13 @@ def _image_paths(cam: CameraModel, lines: list[Line2D], step_px: float, half_wid
         corners = cam.normalised(np.array([[0, 0], [cam.width - 1, 0], [0, cam.height - 1],
                                            [cam.width - 1, cam.height - 1]], float))
         spans = [(-reach, reach) for reach in (float(np.abs(line.position(corners)).max()) for line in lines)]
-    u = [np.arange(lo, hi, step_px / f) for lo, hi in spans]
-    if not lines or not any(len(v) >= 2 for v in u):
+    xy, counts = along_lines(np.array([line.point for line in lines]).reshape(-1, 2),
+                             np.array([line.direction for line in lines]).reshape(-1, 2),
+                             np.array(spans, dtype=float).reshape(-1, 2), step_px / f)
+    if not np.any(counts >= 2):
         return [(np.zeros((0, 2)), np.zeros((0, 2))) for _ in lines]
-    px = cam.pixels(np.concatenate([line.point + v[:, None] * line.direction
-                                    for line, v in zip(lines, u, strict=True)]))
-    start = np.cumsum([0] + [len(v) for v in u])
+    px = cam.pixels(xy)
+    start = np.cumsum([0, *counts])
     first, last = start[:-1], start[1:] - 1
     normal, inside = path_normals(px, start, half_width + 2, cam.width, cam.height)
     out = []

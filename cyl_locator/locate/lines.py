@@ -39,6 +39,30 @@ class Line2D:
         return (points - self.point) @ self.direction
 
 
+
+@kernel((F82, F82, F82, F8))
+def along_lines(points: np.ndarray, directions: np.ndarray, spans: np.ndarray, step: float,
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Points every ``step`` along each line ``points[k] + s directions[k]``, s in ``spans[k]`` = [lo, hi).
+
+    Returns the points (N, 2) and each line's count (L,); the positions are ``np.arange(lo, hi, step)``'s to the
+    last bit (its first two values, then lo + i times their difference).
+    """
+    counts = np.zeros(len(points), dtype=np.int64)
+    for k in range(len(points)):
+        if spans[k, 1] > spans[k, 0]:
+            counts[k] = math.ceil((spans[k, 1] - spans[k, 0]) / step)
+    out = np.empty((counts.sum(), 2))
+    row = 0
+    for k in range(len(points)):
+        lo = spans[k, 0]
+        delta = (lo + step) - lo
+        for i in range(counts[k]):
+            s = lo if i == 0 else (lo + step if i == 1 else lo + i * delta)
+            out[row, 0], out[row, 1] = points[k, 0] + s * directions[k, 0], points[k, 1] + s * directions[k, 1]
+            row += 1
+    return out, counts
+
 @kernel((F81,))
 def signed(direction: np.ndarray) -> np.ndarray:
     """The direction with a fixed sign: x > 0, or y > 0 when x is 0.

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from cyl_locator.compiled import F8, F81, F82, I8, I81, U12, kernel
-from cyl_locator.locate.lines import signed
+from cyl_locator.locate.lines import along_lines, signed
 
 COARSE_SCALE = 4
 _TOPHAT = np.ones((5, 5), np.uint8)
@@ -290,23 +290,17 @@ def line_paths(points: np.ndarray, directions: np.ndarray, width: int, height: i
                step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points every ``step`` px along each line ``points[k] + s directions[k]`` inside the image, and normals.
 
-    Returns the points (N, 2), their normals (the direction turned left) and each line's count (L,); the
-    positions s are ``np.arange``'s from the start of the line's stretch in the image (:func:`clip_to_image`).
+    Returns the points (N, 2), their normals (the direction turned left) and each line's count (L,): the
+    positions s of :func:`along_lines` over the line's stretch in the image (:func:`clip_to_image`).
     """
-    counts = np.zeros(len(points), dtype=np.int64)
-    starts = np.empty(len(points))
+    spans = np.empty((len(points), 2))
     for k in range(len(points)):
-        s0, s1 = clip_to_image(points[k], directions[k], width, height, margin)
-        if s1 > s0:
-            counts[k], starts[k] = math.ceil((s1 - s0) / step), s0
-    px, normals = np.empty((counts.sum(), 2)), np.empty((counts.sum(), 2))
+        spans[k, 0], spans[k, 1] = clip_to_image(points[k], directions[k], width, height, margin)
+    px, counts = along_lines(points, directions, spans, step)
+    normals = np.empty_like(px)
     row = 0
     for k in range(len(points)):
-        s0 = starts[k]
-        delta = (s0 + step) - s0  # np.arange's: its first two values, then start + i * their difference
-        for i in range(counts[k]):
-            s = s0 if i == 0 else (s0 + step if i == 1 else s0 + i * delta)
-            px[row, 0], px[row, 1] = points[k, 0] + s * directions[k, 0], points[k, 1] + s * directions[k, 1]
+        for _ in range(counts[k]):
             normals[row, 0], normals[row, 1] = -directions[k, 1], directions[k, 0]
             row += 1
     return px, normals, counts
