@@ -105,23 +105,24 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
         if keep.sum() < min_samples:
             continue
         xy, strength = sampled[keep], heights[keep]
+        pos = line.position(xy)
         if len(xy) >= cfg.min_candidate_samples:
-            out.append(_candidate(rig, side, line, xy, strength))
+            out.append(_candidate(rig, side, line, xy, strength, pos))
         # a face stripe nearly in line with its continuation on the background (the camera near the laser
         # plane) is one line with both: each of its runs is a candidate of its own as well
-        pos = line.position(xy)
         order = np.argsort(pos)
-        runs = np.split(order, np.flatnonzero(np.diff(pos[order]) > 2 * cfg.max_gap_px / f) + 1)
-        if len(runs) > 1:
-            for run in runs:
-                if len(run) >= max(min_samples, cfg.min_candidate_samples):
-                    run_line, _ = refine(xy[run], strength[run], np.ones(len(run), bool), threshold)
-                    out.append(_candidate(rig, side, run_line, xy[run], strength[run]))
+        breaks = np.flatnonzero(np.diff(pos[order]) > 2 * cfg.max_gap_px / f) + 1
+        for run in np.split(order, breaks) if len(breaks) else ():
+            if len(run) >= max(min_samples, cfg.min_candidate_samples):
+                run_line, _ = refine(xy[run], strength[run], np.ones(len(run), bool), threshold)
+                out.append(_candidate(rig, side, run_line, xy[run], strength[run]))
     return out
 
 
-def _candidate(rig: StereoRig, side: str, line: Line2D, xy: np.ndarray, strength: np.ndarray) -> Candidate:
-    pos = line.position(xy)
+def _candidate(rig: StereoRig, side: str, line: Line2D, xy: np.ndarray, strength: np.ndarray,
+               pos: np.ndarray | None = None) -> Candidate:
+    """A candidate of these samples on ``line``; ``pos`` their positions along it, if known."""
+    pos = line.position(xy) if pos is None else pos
     return Candidate(line, xy, strength, unit_rays(xy) @ rig.rotation_to_left(side).T,
                      backprojected_plane(rig, side, line.homogeneous), (float(pos.min()), float(pos.max())))
 
