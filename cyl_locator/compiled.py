@@ -25,6 +25,7 @@ F8, I8, B1 = types.float64, types.int64, types.boolean
 F81, F82, F83 = _array(F8, 1), _array(F8, 2), _array(F8, 3)
 I81, B11, U12 = _array(I8, 1), _array(B1, 1), _array(types.uint8, 2)
 U22, B12 = _array(types.uint16, 2), _array(B1, 2)
+F4, F41 = types.float32, _array(types.float32, 1)
 RO_I81 = _array(I8, 1, readonly=True)  # the consensus searches' kept random draws
 RO_F82 = _array(F8, 2, readonly=True)  # the line searches' kept uniform draws
 

@@ -10,7 +10,7 @@ from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.lines import Line2D, face_segments, fit_tls, ransac_line
 from cyl_locator.locate.rim import RimModel, contour_points
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
-from cyl_locator.locate.stripes import clip_to_image, coarse_lines, line_paths, profile_centres
+from cyl_locator.locate.stripes import clip_to_image, coarse_lines, hough_lines, line_paths, profile_centres
 
 
 def gaussian_profiles(centres, sigma=1.3, peak=180.0, background=60.0, clip=None):
@@ -243,3 +243,24 @@ def test_equal_outline_edges_rank_in_their_order_along_the_profile():
     assert gradient[0, 0] == gradient[0, 1] > 0  # a tie
     np.testing.assert_allclose(found[0], [-2.25, 2.75], atol=0.05)
     np.testing.assert_allclose(found[1], [-2.75, 2.25], atol=0.05)
+
+
+def test_hough_lines_are_opencvs_to_the_last_bit():
+    rng = np.random.default_rng(11)
+    compared = 0
+    for k in range(40):
+        h, w = (240, 320) if k < 10 else tuple(int(v) for v in rng.integers(20, 260, 2))
+        mask = (rng.random((h, w)) < rng.uniform(0.002, 0.03)).astype(np.uint8)
+        for _ in range(int(rng.integers(1, 5))):  # lines at every angle, some crossing the image
+            a, b = rng.uniform([0, 0], [w, h]), rng.uniform([0, 0], [w, h])
+            cv2.line(mask, (int(a[0]), int(a[1])), (int(b[0]), int(b[1])), 1, int(rng.integers(1, 3)))
+        found = cv2.HoughLines(mask, 1, np.pi / 180, 25)
+        pts = np.argwhere(mask)[:, ::-1].astype(float)  # (x, y), row by row as the accumulator counts them
+        rho, theta = hough_lines(pts, w, h, 25, 10**6)
+        if found is None:
+            assert len(rho) == 0
+            continue
+        assert rho.dtype == theta.dtype == np.float32
+        assert np.array_equal(rho, found[:, 0, 0]) and np.array_equal(theta, found[:, 0, 1])
+        compared += len(rho)
+    assert compared > 1000

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from cyl_locator.compiled import F8, F81, F82, I8, I81, U12, kernel
+from cyl_locator.compiled import F4, F8, F41, F81, F82, I8, I81, U12, kernel
 from cyl_locator.locate.lines import along_lines, signed
 
 COARSE_SCALE = 4
@@ -53,17 +53,13 @@ def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, ca
     level = float(np.searchsorted(counts, 0.999 * counts[-1]))  # 99.9th percentile of the ridge response
     if level < 8:
         return []
-    mask = (ridge > max(0.12 * level, 4.0)).astype(np.uint8)
-    found = cv2.HoughLines(mask, 1, np.pi / 180, min_votes)
-    if found is None:
+    pts, response = _ridge_pixels(ridge, max(0.12 * level, 4.0))
+    rho, theta = hough_lines(pts, ridge.shape[1], ridge.shape[0], min_votes, candidates)
+    if not len(rho):
         return []
-    pts = cv2.findNonZero(mask).reshape(-1, 2)
-    response = ridge[pts[:, 1], pts[:, 0]].astype(float)
     if len(pts) > max_pixels:  # a textured scene: the strongest ridge pixels carry the lines
         strongest = np.argpartition(-response, max_pixels)[:max_pixels]
         pts, response = pts[strongest], response[strongest]
-    pts = pts.astype(float)
-    rho, theta = found[:candidates, 0, 0], found[:candidates, 0, 1]
     normals = np.stack([np.cos(theta), np.sin(theta)], axis=1).astype(float)
     votes, score, centres, axes = _hough_support(pts, response, normals, rho.astype(float))
     order = np.argsort(-score, kind="stable")  # equal scores in order: the same on every CPU
@@ -71,6 +67,93 @@ def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, ca
                                          np.cos(np.deg2rad(same_angle_deg)), same_offset_px, max_lines)
     return [(points[i], directions[i], float(score[k])) for i, k in enumerate(kept)]
 
+
+
+@kernel((U12, F8))
+def _ridge_pixels(ridge: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels (x, y) of ``ridge`` above ``threshold``, row by row, and their responses."""
+    height, width = ridge.shape
+    count = 0
+    for y in range(height):
+        for x in range(width):
+            count += ridge[y, x] > threshold
+    pts, response = np.empty((count, 2)), np.empty(count)
+    k = 0
+    for y in range(height):
+        for x in range(width):
+            if ridge[y, x] > threshold:
+                pts[k, 0], pts[k, 1], response[k] = x, y, ridge[y, x]
+                k += 1
+    return pts, response
+
+
+def _hough_tables(count: int = 180) -> tuple[np.ndarray, np.ndarray, np.float32]:
+    """OpenCV's Hough tables for 1° steps: cos and sin (float32) of angles summed in float32, and the step."""
+    step = np.float32(np.pi / 180)
+    cos, sin = np.empty(count, np.float32), np.empty(count, np.float32)
+    angle = np.float32(0.0)
+    for n in range(count):
+        cos[n], sin[n] = math.cos(float(angle)), math.sin(float(angle))
+        angle = np.float32(angle + step)
+    return cos, sin, step
+
+
+_HOUGH_COS, _HOUGH_SIN, _HOUGH_STEP = _hough_tables()
+
+
+def hough_lines(pts: np.ndarray, width: int, height: int, threshold: int, count: int,
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The ``count`` strongest lines x cos θ + y sin θ = ρ through pixels (N, 2) of a width x height image.
+
+    ``cv2.HoughLines(mask, 1, np.pi / 180, threshold)[:count]`` of the pixels' mask, to the last bit (ρ and θ
+    float32): 1 px and 1° cells, peaks above ``threshold`` votes that no neighbour cell exceeds, by votes, then
+    by θ and ρ. Votes for one angle at a time, so its accumulator row stays in the cache.
+    """
+    return _hough(pts[:, 0].astype(np.float32), pts[:, 1].astype(np.float32), width, height, _HOUGH_COS, _HOUGH_SIN,
+                  _HOUGH_STEP, threshold, count)
+
+
+@kernel((F41, F41, I8, I8, F41, F41, F4, I8, I8))
+def _hough(xs: np.ndarray, ys: np.ndarray, width: int, height: int, cos: np.ndarray, sin: np.ndarray,
+           step: np.float32, threshold: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`hough_lines` with its tables; ρ cells -(w + h) ... w + h, each angle's row padded by one cell."""
+    n_angles, n_rho = len(cos), 2 * (width + height) + 1
+    stride = n_rho + 2
+    accum = np.zeros((n_angles + 2) * stride, np.int32)
+    rounding = np.float32(12582912.0)  # 1.5 * 2**23: adding and subtracting it rounds to nearest, ties to even
+    cell = np.empty(len(xs), np.int64)
+    for n in range(n_angles):
+        row = (n + 1) * stride + 1 + (n_rho - 1) // 2
+        for i in range(len(xs)):
+            cell[i] = row + np.int64(((xs[i] * cos[n] + ys[i] * sin[n]) + rounding) - rounding)
+        for i in range(len(xs)):
+            accum[cell[i]] += 1
+    peaks, found = np.empty(64, np.int64), 0
+    last = (n_angles + 1) * stride - 1
+    for first in range(stride + 1, last, 64):  # a block of cells at a time: few hold more than the threshold
+        over = 0
+        for base in range(first, min(first + 64, last)):
+            over += accum[base] > threshold
+        if over == 0:
+            continue
+        for base in range(first, min(first + 64, last)):
+            v = accum[base]
+            if (v > threshold and v > accum[base - 1] and v >= accum[base + 1] and v > accum[base - stride]
+                    and v >= accum[base + stride]):
+                if found == len(peaks):
+                    peaks = np.concatenate((peaks, np.empty(found, np.int64)))
+                peaks[found] = base
+                found += 1
+    order = np.argsort(-accum[peaks[:found]].astype(np.int64) * (stride * (n_angles + 2)) + peaks[:found])
+    m = min(count, found)
+    rho, theta = np.empty(m, np.float32), np.empty(m, np.float32)
+    middle = np.float32((n_rho - 1) * np.float32(0.5))
+    for k in range(m):
+        base = peaks[order[k]]
+        n = base // stride - 1
+        rho[k] = np.float32(base - (n + 1) * stride - 1) - middle
+        theta[k] = np.float32(n) * step
+    return rho, theta
 
 @kernel((I81, F82, F82, F8, F8, I8))
 def _distinct(order: np.ndarray, centres: np.ndarray, axes: np.ndarray, same_cos: float, same_offset_px: float,
