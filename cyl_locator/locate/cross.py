@@ -204,9 +204,7 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     agree (strength times the lesser overlap). None when no pair is coplanar.
     """
     left, right = found["left"], found["right"]
-    planes = {side: np.array([c.plane for c in found[side]]) for side in SIDES}
-    dirs = np.array([c.line.direction for c in left])
-    li, ri, P, D = _stereo_lines(found)
+    li, ri, P, D, planes, dirs = _stereo_lines(found)
     if len(li) < 2:
         return None
     score = np.array([c.score for c in left])[li] + np.array([c.score for c in right])[ri]
@@ -245,11 +243,13 @@ def select_cross(rig: StereoRig, found: dict[str, list[Candidate]],
     return {"left": [left[li[first]], left[li[second]]], "right": [right[ri[first]], right[ri[second]]]}
 
 
-def _stereo_lines(found: dict[str, list[Candidate]]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _stereo_lines(found: dict[str, list[Candidate]],
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray], np.ndarray]:
     """Every left candidate with every right one of similar direction: the 3-D line their planes meet in.
 
     Returns the left and right candidates' indices and each line's point (the nearest the left camera
-    centre) and unit direction (left optical frame); pairs whose planes are parallel give none.
+    centre) and unit direction (left optical frame); pairs whose planes are parallel give none. Also each
+    side's candidate planes (K, 4) and the left candidates' image directions (K, 2).
     """
     planes = {side: np.array([c.plane for c in found[side]]).reshape(-1, 4) for side in SIDES}
     directions = {side: np.array([c.line.direction for c in found[side]]).reshape(-1, 2) for side in SIDES}
@@ -261,7 +261,7 @@ def _stereo_lines(found: dict[str, list[Candidate]]) -> tuple[np.ndarray, np.nda
     li, ri, n1, n2, D = li[valid], ri[valid], n1[valid], n2[valid], D[valid] / sine[valid, None]
     rhs = np.stack([-planes["left"][li, 3], -planes["right"][ri, 3], np.zeros(len(li))], axis=1)
     P = np.linalg.solve(np.stack([n1, n2, D], axis=1), rhs[..., None])[..., 0] if len(li) else np.zeros((0, 3))
-    return li, ri, P, D
+    return li, ri, P, D, planes, directions["left"]
 
 
 @kernel((I81, I81, F82, F82, F82, F8, F8))
@@ -371,7 +371,7 @@ def lone_stripe_depth(rig: StereoRig, found: dict[str, list[Candidate]], cfg: Lo
     """
     origins, bin_angle = _overlap_frame(rig, cfg)
     seen: list[tuple[float, float]] = []  # (mean height, depth)
-    li, ri, P, D = _stereo_lines(found)
+    li, ri, P, D, *_ = _stereo_lines(found)
     for row in range(len(li)):
         a, b = found["left"][li[row]], found["right"][ri[row]]
         overlap, depth = _overlap((a, b), (b.plane, a.plane), origins, Line3D(P[row], D[row], 0.0), bin_angle)
