@@ -140,19 +140,10 @@ def _behind(t_left: np.ndarray, depth_left: np.ndarray, rays_left: np.ndarray, b
     on the 3-D line, in the order of the pairs (left index, then right).
     """
     n_left, n_right = len(bounds_left) - 1, len(bounds_right) - 1
+    front_left, front_right = _in_front(t_left), _in_front(t_right)
     count, deep = np.zeros((n_left, n_right), np.int64), np.zeros((n_left, n_right), np.int64)
-    for a in range(n_left):
-        for i in range(bounds_left[a], bounds_left[a + 1]):
-            for b in range(n_right):
-                if np.isfinite(t_left[i, b]) and t_left[i, b] > 0:
-                    count[a, b] += 1
-                    deep[a, b] += depth_left[i, b] <= -min_depth_m
-    for b in range(n_right):
-        for j in range(bounds_right[b], bounds_right[b + 1]):
-            for a in range(n_left):
-                if np.isfinite(t_right[j, a]) and t_right[j, a] > 0:
-                    count[a, b] += 1
-                    deep[a, b] += depth_right[j, a] <= -min_depth_m
+    _tally(front_left, depth_left, bounds_left, min_depth_m, count, deep)
+    _tally(front_right, depth_right, bounds_right, min_depth_m, count.T, deep.T)
     points, sizes = np.empty((len(t_left) + len(t_right), 3)), np.empty(n_left * n_right, np.int64)
     m = pairs = 0
     for a in range(n_left):
@@ -162,28 +153,58 @@ def _behind(t_left: np.ndarray, depth_left: np.ndarray, rays_left: np.ndarray, b
             if not candidate[a, b] or n < min_points or not (deep[a, b] > n // 2 or undecided):
                 continue
             if undecided:  # the median depth decides
-                depths = np.empty(n)
-                k = 0
-                for i in range(bounds_left[a], bounds_left[a + 1]):
-                    if np.isfinite(t_left[i, b]) and t_left[i, b] > 0:
-                        depths[k], k = depth_left[i, b], k + 1
-                for j in range(bounds_right[b], bounds_right[b + 1]):
-                    if np.isfinite(t_right[j, a]) and t_right[j, a] > 0:
-                        depths[k], k = depth_right[j, a], k + 1
-                if not np.median(depths) <= -min_depth_m:
+                depths = np.empty((n, 1))
+                k = _gather(front_left, depth_left, bounds_left, a, b, np.zeros(1), depths, 0)
+                _gather(front_right, depth_right, bounds_right, b, a, np.zeros(1), depths, k)
+                if not np.median(depths[:, 0]) <= -min_depth_m:
                     continue
             if m + n > len(points):
                 points = np.concatenate((points, np.empty((m + n, 3))))
-            for i in range(bounds_left[a], bounds_left[a + 1]):
-                if np.isfinite(t_left[i, b]) and t_left[i, b] > 0:
-                    points[m] = centre_left + t_left[i, b] * rays_left[i]
-                    m += 1
-            for j in range(bounds_right[b], bounds_right[b + 1]):
-                if np.isfinite(t_right[j, a]) and t_right[j, a] > 0:
-                    points[m] = centre_right + t_right[j, a] * rays_right[j]
-                    m += 1
+            m = _gather(front_left, t_left, bounds_left, a, b, centre_left, points, m, rays_left)
+            m = _gather(front_right, t_right, bounds_right, b, a, centre_right, points, m, rays_right)
             sizes[pairs], pairs = n, pairs + 1
     return points[:m], sizes[:pairs]
+
+
+@kernel()
+def _in_front(t: np.ndarray) -> np.ndarray:
+    """Which rays meet the other camera's candidate planes in front of the camera (finite t > 0)."""
+    out = np.empty(t.shape, dtype=np.bool_)
+    for i in range(t.shape[0]):
+        for j in range(t.shape[1]):
+            out[i, j] = np.isfinite(t[i, j]) and t[i, j] > 0
+    return out
+
+
+@kernel()
+def _tally(front: np.ndarray, depth: np.ndarray, bounds: np.ndarray, min_depth_m: float, count: np.ndarray,
+           deep: np.ndarray) -> None:
+    """Add one camera's samples to ``count`` (own candidate, other's) and those behind the face to ``deep``."""
+    for own in range(len(bounds) - 1):
+        for i in range(bounds[own], bounds[own + 1]):
+            for other in range(front.shape[1]):
+                if front[i, other]:
+                    count[own, other] += 1
+                    deep[own, other] += depth[i, other] <= -min_depth_m
+
+
+@kernel()
+def _gather(front: np.ndarray, values: np.ndarray, bounds: np.ndarray, own: int, other: int, origin: np.ndarray,
+            out: np.ndarray, start: int, rays: np.ndarray | None = None) -> int:
+    """Write candidate ``own``'s samples in front of ``other``'s plane into ``out`` from row ``start``; the next row.
+
+    Each is its value there (a depth) or, given ``rays``, the point ``origin + t ray`` (``values`` the t).
+    """
+    row = start
+    for i in range(bounds[own], bounds[own + 1]):
+        if front[i, other]:
+            if rays is None:
+                out[row, 0] = values[i, other]
+            else:
+                for k in range(3):
+                    out[row, k] = origin[k] + values[i, other] * rays[i, k]
+            row += 1
+    return row
 
 
 class OnlineLightPlanes:
