@@ -67,12 +67,17 @@ def test_the_arm_stops_when_the_commanding_process_is_killed_frozen_or_cut_off(s
             sim.send(cmd="fault", name="drop_connections")
         else:
             mover.send_signal(how)
-        stopped_after = time_to_rest(sim, MOVE_S)
+        assert time_to_rest(sim, MOVE_S) < MOVE_S, "the arm did not come to rest"
         left = 0.2 - (start - z(sim))
-        assert stopped_after < 1.0 / WATCHDOG_HZ + SLACK_S and left > 0.1, (stopped_after, left)
-        messages = sim.send(cmd="state")["messages"]
-        assert any(f"RTDE watchdog: input_int_register_0 not updated at {WATCHDOG_HZ:g} Hz" in m
-                   and m.endswith("program stopped") for m in messages), messages
+        assert left > 0.1, left  # stopped early in the move, not at its end
+        # in controller time (the simulator's 2 ms ticks, which a stall of its process delays but does not
+        # skip): the watchdog stopped the program one tick after its period without a kick
+        fired = [m for m in sim.send(cmd="state")["messages"]
+                 if m.startswith(f"RTDE watchdog: input_int_register_0 not updated at {WATCHDOG_HZ:g} Hz")
+                 and m.endswith("program stopped")]
+        assert len(fired) == 1, fired
+        silent_ms = float(fired[0].split("(silent ")[1].split(" ms)")[0])
+        assert 1000 / WATCHDOG_HZ < silent_ms <= 1000 / WATCHDOG_HZ + 10, fired
     finally:
         mover.kill()
         mover.wait(timeout=10)
