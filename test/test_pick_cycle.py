@@ -535,6 +535,42 @@ def test_a_stopped_program_is_reported_as_the_protective_stop_the_state_shows_la
     assert err.value.reason == reason
 
 
+class HaltedRobot(StandInRobot):
+    """A protective stop halts each move half-way and ends it on the control link; the program runs on as far
+    as the state link tells, which shows the stop ``lag`` reads later (never: -1)."""
+
+    def __init__(self, arm: Arm, lag: int) -> None:
+        super().__init__(arm)
+        self.lag, self._reads = lag, None
+
+    def control(self, method: str, *args):
+        if method == "moveL":
+            target = from_pose_vector(args[0])
+            target[:3, 3] = 0.5 * (target[:3, 3] + self.arm.tcp(self.q)[:3, 3])
+            self._reads = 0
+            args = (to_pose_vector(target).tolist(), *args[1:])
+        return super().control(method, *args)
+
+    def state(self) -> RobotState:
+        if self._reads is not None:
+            self._reads += 1
+            self.protective_stopped = self.lag >= 0 and self._reads > self.lag
+        return super().state()
+
+
+@pytest.mark.parametrize(("lag", "reason"), [(0, "protective or emergency stop during the move"),
+                                             (10, "protective or emergency stop during the move"),
+                                             (-1, "the arm stopped 5.0 mm from the target")])
+def test_a_move_a_protective_stop_ended_short_is_reported_as_that_stop(lag, reason):
+    arm = Arm(tool0_T_tcp=from_pose_vector(defaults().tcp))
+    robot, now = HaltedRobot(arm, lag), [0.0]
+    robot.controller_time = lambda: now[0]
+    supervisor, target = moving(robot, now)
+    with pytest.raises(CycleError) as err:
+        supervisor.move("approach", target, defaults().motion())
+    assert err.value.reason == reason
+
+
 @pytest.mark.parametrize("stuck", [False, True])
 def test_a_gripper_output_must_be_reported_changed(stuck):
     arm = Arm(tool0_T_tcp=from_pose_vector(defaults().tcp))

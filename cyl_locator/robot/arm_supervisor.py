@@ -234,7 +234,13 @@ class ArmSupervisor:
                 resting[:] = [state]
             return state.timestamp - resting[0].timestamp >= AT_REST_S
 
-        arrived, state = self._read_until(at_rest, LINK_LAG_S)
+        def stopped(state: RobotState) -> bool:
+            return state.protective_stopped or state.emergency_stopped
+
+        # a stop ends the move on the control link before the state link may show it: read on until it does
+        arrived, state = self._read_until(lambda s: stopped(s) or at_rest(s), LINK_LAG_S)
+        if stopped(state):
+            raise CycleError(step, "protective or emergency stop during the move")
         if not arrived:
             raise CycleError(step, f"the arm stopped {1000 * miss(state):.1f} mm from the target" if
                              miss(state) > ARRIVAL_TOLERANCE_M else "the arm did not come to rest at the target")
