@@ -503,24 +503,28 @@ def test_a_move_is_timed_by_the_controllers_clock_with_a_backstop_on_ours(move_s
             supervisor.move("approach", target, motion)
 
 
-class StoppingRobot(StandInRobot):
-    """A move stops its program at once; the state link shows the protective stop ``lag`` reads later (never: -1)."""
+class LateStopRobot(StandInRobot):
+    """A protective stop during a move that the state link shows ``lag`` reads after the move (never: -1)."""
 
     def __init__(self, arm: Arm, lag: int) -> None:
         super().__init__(arm)
         self.lag, self._reads = lag, None
-
-    def control(self, method: str, *args):
-        if method == "moveL":
-            self.program_running, self._reads = False, 0
-            return True
-        return super().control(method, *args)
 
     def state(self) -> RobotState:
         if self._reads is not None:
             self._reads += 1
             self.protective_stopped = self.lag >= 0 and self._reads > self.lag
         return super().state()
+
+
+class StoppingRobot(LateStopRobot):
+    """The stop ends a move's program at once."""
+
+    def control(self, method: str, *args):
+        if method == "moveL":
+            self.program_running, self._reads = False, 0
+            return True
+        return super().control(method, *args)
 
 
 @pytest.mark.parametrize(("lag", "reason"), [(0, "protective or emergency stop during the move"),
@@ -535,13 +539,9 @@ def test_a_stopped_program_is_reported_as_the_protective_stop_the_state_shows_la
     assert err.value.reason == reason
 
 
-class HaltedRobot(StandInRobot):
-    """A protective stop halts each move half-way and ends it on the control link; the program runs on as far
-    as the state link tells, which shows the stop ``lag`` reads later (never: -1)."""
-
-    def __init__(self, arm: Arm, lag: int) -> None:
-        super().__init__(arm)
-        self.lag, self._reads = lag, None
+class HaltedRobot(LateStopRobot):
+    """The stop halts each move half-way and ends it on the control link; the program runs on as far as the
+    state link tells."""
 
     def control(self, method: str, *args):
         if method == "moveL":
@@ -550,12 +550,6 @@ class HaltedRobot(StandInRobot):
             self._reads = 0
             args = (to_pose_vector(target).tolist(), *args[1:])
         return super().control(method, *args)
-
-    def state(self) -> RobotState:
-        if self._reads is not None:
-            self._reads += 1
-            self.protective_stopped = self.lag >= 0 and self._reads > self.lag
-        return super().state()
 
 
 @pytest.mark.parametrize(("lag", "reason"), [(0, "protective or emergency stop during the move"),
