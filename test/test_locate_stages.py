@@ -4,6 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
+from cyl_locator.calibration.distortion import unit_rays
 from cyl_locator.locate import cross, rim, stripes
 from cyl_locator.locate.circle import consensus, geometric_fit, hyper_fit, plane_basis
 from cyl_locator.locate.config import LocatorConfig
@@ -153,7 +154,10 @@ def _candidate_of(rig, side: str, points: np.ndarray):
     """A stereo candidate line through the projections of 3-D points (left optical frame, m)."""
     cam = rig.camera(side)
     xy = cam.normalised(rig.project(side, points))
-    return cross._candidate(rig, side, fit_tls(xy), xy, np.full(len(xy), 50.0))
+    line = fit_tls(xy)
+    pos = line.position(xy)
+    return cross.Candidate(line, xy, np.full(len(xy), 50.0), unit_rays(xy) @ rig.rotation_to_left(side).T,
+                           backprojected_plane(rig, side, line.homogeneous), (float(pos.min()), float(pos.max())))
 
 
 def test_stereo_overlap_is_not_spoilt_by_stray_samples_and_tells_unrelated_stretches(sim_config):

@@ -12,6 +12,7 @@ sampled densely along its line through the lens distortion.
 Pixel coordinates are distorted image pixels; lines are on undistorted normalised coordinates.
 """
 
+import itertools
 import math
 from dataclasses import dataclass, field, replace
 
@@ -20,10 +21,10 @@ import numpy as np
 from cyl_locator.calibration import CameraModel, StereoRig
 from cyl_locator.calibration.distortion import unit_rays
 from cyl_locator.calibration.rig import SIDES
-from cyl_locator.compiled import F8, F81, F82, I81, kernel
+from cyl_locator.compiled import F8, F81, F82, I8, I81, kernel
 from cyl_locator.locate.config import LocatorConfig
 from cyl_locator.locate.failure import LocateFailure
-from cyl_locator.locate.lines import Line2D, along_lines, face_segments, fit_tls, refine, separate_lines
+from cyl_locator.locate.lines import Line2D, _refine, along_lines, face_segments, fit_tls, refine, separate_lines
 from cyl_locator.locate.quantiles import percentile
 from cyl_locator.locate.spatial import FacePlane, Line3D, backprojected_plane, face_plane, intersect_planes
 from cyl_locator.locate.stripes import coarse_lines, line_paths, path_normals, stripe_samples
@@ -94,47 +95,93 @@ def candidates(rig: StereoRig, side: str, image: np.ndarray, cfg: LocatorConfig)
     if not lines:
         return []
     # each line sampled again along its whole length: the whole stripe, wherever the coarse line strayed
-    paths = _image_paths(cam, lines, cfg.coarse_step_px, margin)
+    along, heights, bounds = _sample(image, cam, *_image_paths(cam, lines, cfg.coarse_step_px, margin), margin, cfg)
+    line_points, line_directions, starts, members, extents = _line_runs(
+        along, heights, bounds, np.array([line.point for line in lines]), np.array([line.direction for line in lines]),
+        cfg.run_threshold_px / f, min_samples, cfg.min_candidate_samples, 2 * cfg.max_gap_px / f, threshold)
+    xy, strength = along[members], heights[members]
+    rays = unit_rays(xy) @ rig.rotation_to_left(side).T
     out = []
-    along, heights_along, bounds = _sample(image, cam, np.concatenate([p for p, _ in paths]),
-                                           np.concatenate([n for _, n in paths]), [len(p) for p, _ in paths],
-                                           margin, cfg)
-    for line, lo, hi in zip(lines, bounds[:-1], bounds[1:], strict=True):
-        sampled, heights = along[lo:hi], heights_along[lo:hi]
-        keep = np.abs(line.distance(sampled)) < cfg.run_threshold_px / f
-        if keep.sum() < min_samples:
-            continue
-        xy, strength = sampled[keep], heights[keep]
-        pos = line.position(xy)
-        if len(xy) >= cfg.min_candidate_samples:
-            out.append(_candidate(rig, side, line, xy, strength, pos))
-        # a face stripe nearly in line with its continuation on the background (the camera near the laser
-        # plane) is one line with both: each of its runs is a candidate of its own as well
-        order = np.argsort(pos)
-        breaks = np.flatnonzero(np.diff(pos[order]) > 2 * cfg.max_gap_px / f) + 1
-        for run in np.split(order, breaks) if len(breaks) else ():
-            if len(run) >= max(min_samples, cfg.min_candidate_samples):
-                run_line, _ = refine(xy[run], strength[run], np.ones(len(run), bool), threshold)
-                out.append(_candidate(rig, side, run_line, xy[run], strength[run]))
+    for k, (a, b) in enumerate(itertools.pairwise(starts)):
+        line = Line2D(point=line_points[k], direction=line_directions[k])
+        out.append(Candidate(line, xy[a:b], strength[a:b], rays[a:b], backprojected_plane(rig, side, line.homogeneous),
+                             (float(extents[k, 0]), float(extents[k, 1]))))
     return out
 
 
-def _candidate(rig: StereoRig, side: str, line: Line2D, xy: np.ndarray, strength: np.ndarray,
-               pos: np.ndarray | None = None) -> Candidate:
-    """A candidate of these samples on ``line``; ``pos`` their positions along it, if known."""
-    pos = line.position(xy) if pos is None else pos
-    return Candidate(line, xy, strength, unit_rays(xy) @ rig.rotation_to_left(side).T,
-                     backprojected_plane(rig, side, line.homogeneous), (float(pos.min()), float(pos.max())))
+@kernel((F82, F81, I81, F82, F82, F8, I8, I8, F8, F8))
+def _line_runs(along: np.ndarray, heights: np.ndarray, bounds: np.ndarray, points: np.ndarray, directions: np.ndarray,
+               near: float, min_samples: int, min_candidate: int, gap: float, threshold: float,
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The candidates of the lines' samples: each line's samples within ``near`` of it, and their runs.
+
+    Line k's samples are rows ``bounds[k]:bounds[k + 1]`` of ``along`` (N, 2, normalised) and ``heights``. A
+    line with at least ``min_candidate`` samples near it is a candidate; where those fall apart in runs (gaps
+    over ``gap``), each run of at least ``min_samples`` and ``min_candidate`` is one more, its line refitted
+    (:func:`refine` within ``threshold``). Returns the candidates' points and directions (C, 2), bounds (C + 1,)
+    of their rows in the sample indices (M,) into ``along``, and their extents along their lines (C, 2).
+    """
+    n_lines = len(points)
+    most = 2 * len(along) + n_lines
+    line_points, line_directions = np.empty((most, 2)), np.empty((most, 2))
+    starts, extents = np.zeros(most + 1, dtype=np.int64), np.empty((most, 2))
+    members = np.empty(2 * len(along), dtype=np.int64)
+    count = used = 0
+    for k in range(n_lines):
+        p, d = points[k], directions[k]
+        idx = np.empty(bounds[k + 1] - bounds[k], dtype=np.int64)
+        n = 0
+        for i in range(bounds[k], bounds[k + 1]):
+            if abs((along[i, 0] - p[0]) * -d[1] + (along[i, 1] - p[1]) * d[0]) < near:
+                idx[n] = i
+                n += 1
+        if n < min_samples:
+            continue
+        idx = idx[:n]
+        pos = np.empty(n)
+        for j in range(n):
+            pos[j] = (along[idx[j], 0] - p[0]) * d[0] + (along[idx[j], 1] - p[1]) * d[1]
+        if n >= min_candidate:
+            line_points[count], line_directions[count] = p, d
+            members[used:used + n] = idx
+            extents[count, 0], extents[count, 1] = pos.min(), pos.max()
+            used += n
+            count += 1
+            starts[count] = used
+        order = np.argsort(pos, kind="mergesort")
+        first = 0
+        split = False
+        for j in range(1, n + 1):
+            if j < n and not pos[order[j]] - pos[order[j - 1]] > gap:
+                continue
+            if j < n:
+                split = True
+            if split and j - first >= max(min_samples, min_candidate):
+                run = idx[order[first:j]]
+                centre, direction, _ = _refine(along[run], heights[run], np.ones(len(run), dtype=np.bool_),
+                                               threshold, 3)
+                line_points[count], line_directions[count] = centre, direction
+                members[used:used + len(run)] = run
+                lo, hi = np.inf, -np.inf
+                for i in run:
+                    s = (along[i, 0] - centre[0]) * direction[0] + (along[i, 1] - centre[1]) * direction[1]
+                    lo, hi = min(lo, s), max(hi, s)
+                extents[count, 0], extents[count, 1] = lo, hi
+                used += len(run)
+                count += 1
+                starts[count] = used
+            first = j
+    return line_points[:count], line_directions[:count], starts[:count + 1], members[:used], extents[:count]
 
 
-def _sample(image: np.ndarray, cam: CameraModel, points: np.ndarray, normals: np.ndarray, counts: list[int],
+def _sample(image: np.ndarray, cam: CameraModel, points: np.ndarray, normals: np.ndarray, counts: np.ndarray,
             half_width: float, cfg: LocatorConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stripe samples along several curves at once: normalised coordinates, heights, each curve's bounds.
 
     Curve k is ``counts[k]`` consecutive rows of ``points`` and ``normals``. The bounds (C + 1,) delimit each
     curve's samples: curve k's are ``bounds[k]:bounds[k + 1]``.
     """
-    counts = np.cumsum([0, *counts])
+    counts = np.concatenate(([0], np.cumsum(counts)))
     if counts[-1] == 0:
         return np.zeros((0, 2)), np.zeros(0), np.zeros(len(counts), dtype=np.int64)
     found = stripe_samples(image, points, normals, half_width, cfg.min_stripe_height_dn)  # in the points' order
@@ -147,12 +194,16 @@ def _image_path(cam: CameraModel, line: Line2D, step_px: float, half_width: floa
 
     ``span`` is the stretch of normalised positions along the line; the points follow the lens distortion.
     """
-    return _image_paths(cam, [line], step_px, half_width, [span])[0]
+    px, normals, _ = _image_paths(cam, [line], step_px, half_width, [span])
+    return px, normals
 
 
 def _image_paths(cam: CameraModel, lines: list[Line2D], step_px: float, half_width: float,
-                 spans: list[tuple[float, float]] | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
-    """:func:`_image_path` of several lines at once; without ``spans``, across the image's whole width."""
+                 spans: list[tuple[float, float]] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_image_path` of several lines at once, and each line's count (L,) of the points (N, 2).
+
+    Without ``spans``, across the image's whole width.
+    """
     f = float(cam.K[0, 0])
     if spans is None:  # the image's extent along each line, from its corners' normalised coordinates
         corners = cam.normalised(np.array([[0, 0], [cam.width - 1, 0], [0, cam.height - 1],
@@ -162,19 +213,12 @@ def _image_paths(cam: CameraModel, lines: list[Line2D], step_px: float, half_wid
                              np.array([line.direction for line in lines]).reshape(-1, 2),
                              np.array(spans, dtype=float).reshape(-1, 2), step_px / f)
     if not np.any(counts >= 2):
-        return [(np.zeros((0, 2)), np.zeros((0, 2))) for _ in lines]
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(len(lines), dtype=np.int64)
     px = cam.pixels(xy)
     start = np.cumsum([0, *counts])
-    first, last = start[:-1], start[1:] - 1
     normal, inside = path_normals(px, start, half_width + 2, cam.width, cam.height)
-    out = []
-    for a, b in zip(first, last + 1, strict=True):
-        if b - a < 2:
-            out.append((np.zeros((0, 2)), np.zeros((0, 2))))
-            continue
-        keep = inside[a:b]
-        out.append((px[a:b][keep], normal[a:b][keep]))
-    return out
+    inside &= np.repeat(counts >= 2, counts)  # a single point is no path
+    return px[inside], normal[inside], np.diff(np.concatenate(([0], np.cumsum(inside)))[start])
 
 
 def _same_line(line: Line2D, other: Line2D, samples: np.ndarray, pixel: float) -> bool:
