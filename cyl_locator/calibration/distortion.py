@@ -51,7 +51,6 @@ def normalised(pixels: np.ndarray, intrinsics: np.ndarray, eight: np.ndarray) ->
     return _kernels().normalised(np.ascontiguousarray(pixels, dtype=float).reshape(-1, 2), intrinsics, eight)
 
 
-
 def rays(pixels: np.ndarray, intrinsics: np.ndarray, eight: np.ndarray) -> np.ndarray:
     """Unit viewing directions (N, 3) of distorted pixels; ``intrinsics`` (fx, fy, cx, cy), ``eight`` coefficients."""
     return _kernels().rays(np.ascontiguousarray(pixels, dtype=float).reshape(-1, 2), intrinsics, eight)
@@ -60,6 +59,7 @@ def rays(pixels: np.ndarray, intrinsics: np.ndarray, eight: np.ndarray) -> np.nd
 def unit_rays(xy: np.ndarray) -> np.ndarray:
     """Unit viewing directions (N, 3) through ideal normalised points (N, 2)."""
     return _kernels().unit_rays(np.ascontiguousarray(xy, dtype=float).reshape(-1, 2))
+
 
 def pixels(xy: np.ndarray, intrinsics: np.ndarray, eight: np.ndarray) -> np.ndarray:
     """Distorted pixels (N, 2) of ideal normalised points; ``intrinsics`` (fx, fy, cx, cy), ``eight`` coefficients."""

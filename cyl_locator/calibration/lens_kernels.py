@@ -68,7 +68,6 @@ def normalised(pixels: np.ndarray, intrinsics: np.ndarray, coefficients: np.ndar
     return undistort(xy, coefficients)
 
 
-
 @kernel((F82, F81, F81))
 def rays(pixels: np.ndarray, intrinsics: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
     """Unit viewing directions (N, 3) of distorted pixels (N, 2), in the camera's optical frame."""
@@ -84,6 +83,7 @@ def unit_rays(xy: np.ndarray) -> np.ndarray:
         length = math.sqrt((x * x + y * y) + 1.0)
         out[i, 0], out[i, 1], out[i, 2] = x / length, y / length, 1.0 / length
     return out
+
 
 @kernel((F82, F81, F81))
 def pixels(xy: np.ndarray, intrinsics: np.ndarray, coefficients: np.ndarray) -> np.ndarray:

@@ -86,7 +86,9 @@ def geometric_fit(points: np.ndarray, centre: np.ndarray, radius: float | np.nda
     With ``fit_radius`` the returned radius is the fitted common radius, or with per-point radii the
     fitted offset added to all of them; otherwise the radius is fixed. Huber weights beyond ``huber``
     times the robust residual scale; with ``reject``, points beyond ``reject`` times that scale (at least
-    ``min_scale``) get weight 0 in a final re-fit.
+    ``min_scale``) get weight 0 in a final re-fit. Points that do not determine the circle (all at one place,
+    or all weights 0: the normal equations' determinant below ``SINGULAR`` of their diagonal's product) stop
+    the fit where it is, with an infinite covariance.
     """
     per_point = np.ndim(radius) > 0
     base = np.asarray(radius, dtype=float) if per_point else np.zeros(len(points))

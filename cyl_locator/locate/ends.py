@@ -211,7 +211,6 @@ def _match(rig: StereoRig, left: np.ndarray, right: np.ndarray, max_gap_px: floa
     return rig.triangulate(left[cols], pr)
 
 
-
 @kernel((F82, B11))
 def _first_crossings(side: np.ndarray, close: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The columns of ``side`` (Nr, Nl) whose sign changes between rows k and k + 1 where ``close[k]``, and each k.
@@ -238,6 +237,7 @@ def _sign(x: float) -> float:
     if x < 0:
         return -1.0
     return x  # 0 or NaN
+
 
 @kernel((F81, F81, F8))
 def _edge_profile(d: np.ndarray, h: np.ndarray, rho: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

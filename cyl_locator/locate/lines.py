@@ -19,16 +19,16 @@ class Line2D:
     point: np.ndarray
     direction: np.ndarray
 
-    @property
+    @functools.cached_property
     def normal(self) -> np.ndarray:
-        """Unit normal (left of the direction)."""
-        return np.array([-self.direction[1], self.direction[0]])
+        """Unit normal (left of the direction); read-only, computed once."""
+        return _read_only(np.array([-self.direction[1], self.direction[0]]))
 
-    @property
+    @functools.cached_property
     def homogeneous(self) -> np.ndarray:
-        """(a, b, c) with a x + b y + c = 0 and (a, b) unit."""
+        """(a, b, c) with a x + b y + c = 0 and (a, b) unit; read-only, computed once."""
         n = self.normal
-        return np.array([n[0], n[1], -n @ self.point])
+        return _read_only(np.array([n[0], n[1], -n @ self.point]))
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Signed distances of points (N, 2) from the line."""
@@ -38,6 +38,10 @@ class Line2D:
         """Positions of points (N, 2) along the line from ``point``."""
         return (points - self.point) @ self.direction
 
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array
 
 
 @kernel((F82, F82, F82, F8))
@@ -62,6 +66,7 @@ def along_lines(points: np.ndarray, directions: np.ndarray, spans: np.ndarray, s
             out[row, 0], out[row, 1] = points[k, 0] + s * directions[k, 0], points[k, 1] + s * directions[k, 1]
             row += 1
     return out, counts
+
 
 @kernel((F81,))
 def signed(direction: np.ndarray) -> np.ndarray:

@@ -109,11 +109,7 @@ def find_rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, ba
     ``images`` should have the laser stripes removed (a grey opening), so they are not taken for edges.
     """
     azimuths = np.linspace(0, 2 * np.pi, n_azimuths, endpoint=False)
-    allowed = np.ones(n_azimuths, dtype=bool)
-    if len(exclude_azimuths):
-        diff = np.angle(np.exp(1j * (azimuths[:, None] - exclude_azimuths[None, :])))
-        allowed = np.all(np.abs(diff) > exclude_halfwidth, axis=1)
-    azimuths = azimuths[allowed]
+    azimuths = azimuths[_away_from(azimuths, np.asarray(exclude_azimuths, dtype=float), exclude_halfwidth)]
     n = len(azimuths)
     # the contour and the contour 1 mm larger, for the image shift per metre of radius
     radius = np.repeat([model.radius, model.radius + 1e-3], n)
@@ -129,11 +125,8 @@ def find_rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, ba
         if np.any(seen):
             profiles, offsets = sample_along(images[side], px[seen], normal[seen], half_width_px, step=0.5)
             edge[seen], strength[seen], contrast[seen] = _edges(profiles, offsets, min_gradient, candidates)
-        strength[contrast <= min_contrast] = 0.0
-        radial = edge / np.maximum(px_per_m, 1e-12)[:, None]
-        with np.errstate(invalid="ignore"):
-            score = strength * np.exp(-0.5 * (radial / max(expected_m, 1e-5)) ** 2)
-        found[side] = (px, normal, edge, contrast, radial, np.nan_to_num(score), seen)
+        radial, score = _scores(edge, strength, contrast, px_per_m, min_contrast, max(expected_m, 1e-5))
+        found[side] = (px, normal, edge, contrast, radial, score, seen)
     (*_, r_l, s_l, seen_l), (*_, r_r, s_r, seen_r) = found["left"], found["right"]
     chosen = _choose_edges(r_l, s_l, seen_l, r_r, s_r, seen_r, match_m, relative, unpaired)
     out = []
@@ -143,6 +136,38 @@ def find_rim(rig: StereoRig, images: dict[str, np.ndarray], plane: FacePlane, ba
         _, rays = rig.rays(side, pixels)
         out.append(RimSamples(side, pixels, rays, contrast[rows, j], paired))
     return out
+
+
+@kernel((F81, F81, F8))
+def _away_from(azimuths: np.ndarray, exclude: np.ndarray, halfwidth: float) -> np.ndarray:
+    """Which ``azimuths`` (rad) lie more than ``halfwidth`` from every one of ``exclude``, the long way round too."""
+    keep = np.ones(len(azimuths), dtype=np.bool_)
+    for i in range(len(azimuths)):
+        for e in exclude:
+            d = azimuths[i] - e
+            if not abs(math.atan2(math.sin(d), math.cos(d))) > halfwidth:
+                keep[i] = False
+                break
+    return keep
+
+
+@kernel((F82, F82, F82, F81, F8, F8))
+def _scores(edge: np.ndarray, strength: np.ndarray, contrast: np.ndarray, px_per_m: np.ndarray, min_contrast: float,
+            expected_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each edge's outline radius (m, from the prediction) and its score (0 where there is no edge).
+
+    The score is the edge's strength where its contrast is over ``min_contrast``, weighted by a Gaussian of σ
+    ``expected_m`` in that radius.
+    """
+    radial, score = np.empty_like(edge), np.empty_like(edge)
+    for i in range(edge.shape[0]):
+        scale = max(px_per_m[i], 1e-12)
+        for j in range(edge.shape[1]):
+            radial[i, j] = edge[i, j] / scale
+            weighted = (0.0 if contrast[i, j] <= min_contrast else strength[i, j]) * math.exp(
+                -0.5 * (radial[i, j] / expected_m) ** 2)
+            score[i, j] = 0.0 if math.isnan(weighted) else min(max(weighted, -_LARGEST), _LARGEST)  # np.nan_to_num
+    return radial, score
 
 
 @kernel((F82, B11, F8, I8, I8))
@@ -198,17 +223,22 @@ def _choose_edges(radial_l: np.ndarray, score_l: np.ndarray, seen_l: np.ndarray,
                 count_l, count_r = count_l + 1, count_r + 1
         elif unpaired:  # where only one camera sees the face's outline, that camera's edges alone
             if seen_l[i]:
-                alone = _outermost_strong(score_l[i], radial_l[i], relative)
-                if score_l[i, alone] > 0:
-                    rows_l[count_l], j_l[count_l], paired_l[count_l] = i, alone, False
-                    count_l += 1
+                count_l = _alone(score_l[i], radial_l[i], relative, i, rows_l, j_l, paired_l, count_l)
             if seen_r[i]:
-                alone = _outermost_strong(score_r[i], radial_r[i], relative)
-                if score_r[i, alone] > 0:
-                    rows_r[count_r], j_r[count_r], paired_r[count_r] = i, alone, False
-                    count_r += 1
+                count_r = _alone(score_r[i], radial_r[i], relative, i, rows_r, j_r, paired_r, count_r)
     return (rows_l[:count_l], j_l[:count_l], paired_l[:count_l], rows_r[:count_r], j_r[:count_r],
             paired_r[:count_r])
+
+
+@kernel()
+def _alone(score: np.ndarray, radial: np.ndarray, relative: float, i: int, rows: np.ndarray, j: np.ndarray,
+           paired: np.ndarray, count: int) -> int:
+    """One camera's edge at azimuth ``i`` on its own, appended at ``count`` if it has one; the new count."""
+    alone = _outermost_strong(score, radial, relative)
+    if not score[alone] > 0:
+        return count
+    rows[count], j[count], paired[count] = i, alone, False
+    return count + 1
 
 
 @kernel()

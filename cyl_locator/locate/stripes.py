@@ -68,7 +68,6 @@ def coarse_lines(image: np.ndarray, max_lines: int = 12, min_votes: int = 25, ca
     return [(points[i], directions[i], float(score[k])) for i, k in enumerate(kept)]
 
 
-
 @kernel((U12, F8))
 def _ridge_pixels(ridge: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray]:
     """The pixels (x, y) of ``ridge`` above ``threshold``, row by row, and their responses."""
@@ -154,6 +153,7 @@ def _hough(xs: np.ndarray, ys: np.ndarray, width: int, height: int, cos: np.ndar
         rho[k] = np.float32(base - (n + 1) * stride - 1) - middle
         theta[k] = np.float32(n) * step
     return rho, theta
+
 
 @kernel((I81, F82, F82, F8, F8, I8))
 def _distinct(order: np.ndarray, centres: np.ndarray, axes: np.ndarray, same_cos: float, same_offset_px: float,
