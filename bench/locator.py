@@ -20,10 +20,13 @@ minutes).
 import argparse
 import contextlib
 import json
+import os
 import platform
 import sys
 import time
 from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before NumPy loads: one BLAS thread, as the package's processes
 
 import cv2
 import matplotlib
@@ -183,6 +186,7 @@ def main() -> int:
     def size(name: str, count: int) -> int:
         return count if full else QUICK[name]
 
+    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})  # one core, as the locator's budget is stated
     cv2.setNumThreads(1)
     keep_freed_memory()  # as cyl-locate and the locator node run
     config = load_sim_config()
@@ -397,8 +401,8 @@ def _side_by_side(records: list[dict], which: str = "ours") -> list[str]:
 def write_table(records: list[dict], bad: list[dict], prov: dict) -> None:
     """bench/results/locator.md."""
     lines = ["# Locator benchmark", "", *provenance.markdown(prov), "",
-             f"One core (cv2.setNumThreads(1)), {platform.machine()}; NumPy {np.__version__}, "
-             f"OpenCV {cv2.__version__}, SciPy {scipy.__version__}.", "",
+             f"One core (the process pinned to one CPU; one OpenCV and one BLAS thread), {platform.machine()}; "
+             f"NumPy {np.__version__}, OpenCV {cv2.__version__}, SciPy {scipy.__version__}.", "",
              "Errors against the simulator's ground truth: median / 95th percentile / max. Plane error = distance "
              "along the true normal, radial = in the face plane, centre = 3-D; times per pair. `laser`: the "
              "answer from the stripes alone; `laser+rim`: refined on the face outline.", "",
