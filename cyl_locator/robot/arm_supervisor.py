@@ -30,6 +30,7 @@ AT_REST_M, AT_REST_S = 2e-5, 0.01  # at rest: the TCP moved less than this over 
 LINK_LAG_S = 0.5  # how long the state link may lag the control link (s)
 RUNNING_WITHIN_S = 15.0  # after power on and brake release
 MOVE_BACKSTOP_S = 10.0  # a move also ends at twice its time plus this much by our clock (the controller's stopped)
+STOPPED_DURING_MOVE = "protective or emergency stop during the move"
 
 
 class CycleError(RuntimeError):
@@ -192,8 +193,8 @@ class ArmSupervisor:
             self._sleep(POLL_S)
             while True:
                 state = self.robot.state()
-                if state.protective_stopped or state.emergency_stopped:
-                    raise CycleError(step, "protective or emergency stop during the move")
+                if _safety_stopped(state):
+                    raise CycleError(step, STOPPED_DURING_MOVE)
                 if not state.program_running:
                     raise CycleError(step, self._why_stopped())
                 if self.robot.control("getAsyncOperationProgress") < 0:
@@ -208,9 +209,8 @@ class ArmSupervisor:
 
     def _why_stopped(self) -> str:
         """Why the program stopped during a move: a protective or emergency stop if the state link shows one."""
-        stopped, _ = self._read_until(lambda s: s.protective_stopped or s.emergency_stopped, LINK_LAG_S)
-        return "protective or emergency stop during the move" if stopped else \
-            "the robot program stopped during the move"
+        stopped, _ = self._read_until(_safety_stopped, LINK_LAG_S)
+        return STOPPED_DURING_MOVE if stopped else "the robot program stopped during the move"
 
     def _arrived(self, step: str, target: np.ndarray) -> None:
         """Return once the reported TCP is within ARRIVAL_TOLERANCE_M of ``target`` and at rest; else CycleError.
@@ -234,13 +234,10 @@ class ArmSupervisor:
                 resting[:] = [state]
             return state.timestamp - resting[0].timestamp >= AT_REST_S
 
-        def stopped(state: RobotState) -> bool:
-            return state.protective_stopped or state.emergency_stopped
-
         # a stop ends the move on the control link before the state link may show it: read on until it does
-        arrived, state = self._read_until(lambda s: stopped(s) or at_rest(s), LINK_LAG_S)
-        if stopped(state):
-            raise CycleError(step, "protective or emergency stop during the move")
+        arrived, state = self._read_until(lambda s: _safety_stopped(s) or at_rest(s), LINK_LAG_S)
+        if _safety_stopped(state):
+            raise CycleError(step, STOPPED_DURING_MOVE)
         if not arrived:
             raise CycleError(step, f"the arm stopped {1000 * miss(state):.1f} mm from the target" if
                              miss(state) > ARRIVAL_TOLERANCE_M else "the arm did not come to rest at the target")
@@ -299,3 +296,8 @@ class ArmSupervisor:
                 problems.append(f"stopL after the fault failed: {err}")
         self.robot.kill()
         return problems
+
+
+def _safety_stopped(state: RobotState) -> bool:
+    """Whether the robot reports a protective or an emergency stop."""
+    return state.protective_stopped or state.emergency_stopped
