@@ -225,6 +225,7 @@ class OnlineLightPlanes:
     def reset(self) -> None:
         """Forget every line (the calibration changed)."""
         self._lines: list[list[np.ndarray]] = [[], []]
+        self._planes: tuple[LaserPlane, ...] | None = None  # planes() of these lines, once fitted
         self.rejected = 0
 
     def add(self, segments: list[np.ndarray]) -> bool:
@@ -243,12 +244,15 @@ class OnlineLightPlanes:
         for slot, ends in zip(self._lines, segments, strict=True):
             slot.append(ends)
             del slot[: -self.max_lines]
+        self._planes = None
         return True
 
     def planes(self) -> tuple[LaserPlane, ...]:
-        """Both refined planes once both are ready, else none."""
-        fitted = [self._fit(s) for s in self._lines]
-        return tuple(fitted) if all(p is not None for p in fitted) else ()
+        """Both refined planes once both are ready, else none (fitted once after each change)."""
+        if self._planes is None:
+            fitted = [self._fit(s) for s in self._lines]
+            self._planes = tuple(fitted) if all(p is not None for p in fitted) else ()
+        return self._planes
 
     def state(self) -> dict:
         """What the refinement holds, for diagnostics: lines per plane, ready planes, residuals, rejections."""

@@ -137,13 +137,9 @@ class Locator(MeasuringNode):
             cfg = replace(self.cfg, laser_channel=self.p["laser_channel"])
             result = locate(self.rig, images[0], images[1], cfg, part=self.p["part"] or None, light_planes=online)
         reply = result.to_json()
-        if result.ok:
-            problem = self._doubt(result)
-            if problem:
-                reply = {"ok": False, "error": problem, "quality": reply["quality"], "time_ms": reply["time_ms"]}
-            elif result.quality["score"] >= ONLINE_MIN_SCORE:
-                with self._online_lock:
-                    self.online.add(result.debug["laser"].segments)
+        problem = self._doubt(result) if result.ok else ""
+        if problem:
+            reply = {"ok": False, "error": problem, "quality": reply["quality"], "time_ms": reply["time_ms"]}
         reply.update(stamped(header))
         self._record(reply, result, (time.time_ns() - stamp_ns(header.stamp)) / 1e6)
         if reply["ok"]:
@@ -151,6 +147,10 @@ class Locator(MeasuringNode):
             self.marker_pub.publish(face_markers(result.position, result.normal, result.radius, header))
         self.result_pub.publish(String(data=json.dumps(reply)))
         self.measurement_pub.publish(face_measurement(reply, header))
+        if reply["ok"] and result.quality["score"] >= ONLINE_MIN_SCORE:  # once this pair's answer is out
+            with self._online_lock:
+                self.online.add(result.debug["laser"].segments)
+                self.online.planes()  # fitted now, ready for the next pair
         if images is not None and self.p["publish_debug_image"]:
             self._publish_debug_image(images, result, header)
         return reply
