@@ -15,11 +15,14 @@ DISCOVERY_SETTLE_S = 0.5  # after a new client first sees its service
 
 
 class RosClient:
-    """A node of its own context for calling services and collecting messages, spun only while waiting."""
+    """A node of its own context for calling services and collecting messages, spun only while waiting.
 
-    def __init__(self, name: str) -> None:
+    ``domain_id``: the ROS domain (None: ``ROS_DOMAIN_ID``'s).
+    """
+
+    def __init__(self, name: str, domain_id: int | None = None) -> None:
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        rclpy.init(context=self.context, domain_id=domain_id)
         self.node = Node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
