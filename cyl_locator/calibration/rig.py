@@ -85,14 +85,22 @@ class StereoRig:
         return axis / np.linalg.norm(axis)
 
     def camera_centre(self, side: str) -> np.ndarray:
-        """Optical centre of a camera in the left optical frame (metres)."""
+        """Optical centre of a camera in the left optical frame (metres); read-only."""
         self.camera(side)
-        return np.zeros(3) if side == "left" else -self.R.T @ self.T
+        return self._to_left[1] if side == "right" else self._to_left[0]
 
     def rotation_to_left(self, side: str) -> np.ndarray:
-        """Rotation taking directions from the given camera's frame into the left optical frame."""
+        """Rotation taking directions from the given camera's frame into the left optical frame; read-only."""
         self.camera(side)
-        return np.eye(3) if side == "left" else self.R.T
+        return self._to_left[3] if side == "right" else self._to_left[2]
+
+    @cached_property
+    def _to_left(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The left and right camera centres and rotations into the left frame, computed once."""
+        out = (np.zeros(3), -self.R.T @ self.T, np.eye(3), self.R.T)
+        for array in out:
+            array.flags.writeable = False
+        return out
 
     def to_camera_frame(self, side: str, points_left: np.ndarray) -> np.ndarray:
         """Points (N, 3) from the left optical frame into the given camera's optical frame."""
