@@ -144,7 +144,8 @@ class Locator(MeasuringNode):
         self._record(reply, result, (time.time_ns() - stamp_ns(header.stamp)) / 1e6)
         if reply["ok"]:
             self.pose_pub.publish(face_pose(result.position, result.normal, header))
-            self.marker_pub.publish(face_markers(result.position, result.normal, result.radius, header))
+            if self.marker_pub.get_subscription_count():  # for RViz: built only when someone looks
+                self.marker_pub.publish(face_markers(result.position, result.normal, result.radius, header))
         self.result_pub.publish(String(data=json.dumps(reply)))
         self.measurement_pub.publish(face_measurement(reply, header))
         if reply["ok"] and result.quality["score"] >= ONLINE_MIN_SCORE:  # once this pair's answer is out
