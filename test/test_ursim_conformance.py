@@ -285,7 +285,8 @@ def test_urs_control_loop_program_loaded_and_played_through_the_dashboard(sim):
 
     The program's 1 Hz watchdog pauses it when this client, like UR's, kicks only after each package it
     receives and goes silent for a second: on a busy machine that is this process starved, not the
-    controller wrong. Such a pause is played on, but only after a silence of over a second on this side.
+    controller wrong. Such a pause is played on, but only after a silence of over a second on this side
+    (from before one kick's write to after the next's: a stall between a write and its timestamp counts).
     """
     setpoints = ([-0.12, -0.43, 0.14, 0, 3.11, 0.04], [-0.12, -0.51, 0.21, 0, 3.11, 0.04])
     assert dashboard(sim, "load rtde_control_loop.script", "get loaded program", "programState",
@@ -315,6 +316,7 @@ def test_urs_control_loop_program_loaded_and_played_through_the_dashboard(sim):
                 assert dashboard(sim, "play") == ["Starting program"]
             replaying = paused and (replaying or bool(replayed))  # the packages sent before the play took effect
             silence = 0.0 if replaying else silence
+            before = time.monotonic()  # this iteration's kick is sent between before and after
             if pending is None and state["output_int_register_0"] == 1:
                 pending = setpoints[moved % 2]
                 probe.write(setp, ["DOUBLE"] * 6, pending)
@@ -325,8 +327,8 @@ def test_urs_control_loop_program_loaded_and_played_through_the_dashboard(sim):
                 probe.write(watchdog, ["INT32"], [0])
             else:
                 probe.write(watchdog, ["INT32"], [int(pending is not None)])
-            now = time.monotonic()
-            silence, kicked = max(silence, now - kicked), now
+            # the longest time between two kicks, at most: a stall of this process either side of a write counts
+            silence, kicked = max(silence, time.monotonic() - kicked), before
         assert moved == 3, (moved, replayed, sim.send(cmd="state")["messages"])
         assert dashboard(sim, "pause", "programState", "play", "stop", "programState") == [
             "Pausing program", "PAUSED rtde_control_loop.script", "Starting program", "Stopped",
