@@ -41,8 +41,9 @@ fallback-tf2-msgs:
 lint: venv
 	$(BIN)/ruff check .
 
+# two workers, a module at a time each, the longest modules first (test/conftest.py's LONGEST_FIRST; README)
 test: lint
-	$(BIN)/python -m pytest -n 2 --dist loadfile  # two workers, a module at a time each (see README)
+	$(BIN)/python -m pytest -n 2 --dist loadfile --no-loadscope-reorder
 
 demo: venv
 	$(BIN)/cyl-sim --out $(DEMO_OUT) --n 3 --seed 1

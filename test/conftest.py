@@ -32,6 +32,28 @@ def pytest_configure(config: pytest.Config) -> None:
         warm_up()
 
 
+# The modules that take longest (seconds of one worker, idle, 2026-12-25), run first so that the two workers end
+# together: `make test` hands each worker whole modules in collection order (--no-loadscope-reorder), and a
+# long module started last leaves the other worker idle until it ends. A stale list costs time, never a test.
+LONGEST_FIRST = ("test_cell.py",            # 127
+                 "test_locate_family.py",   # 102
+                 "test_nodes.py",           # 89
+                 "test_demo.py",            # 88
+                 "test_packaging.py",       # 73
+                 "test_cell_coarse.py",     # 64
+                 "test_handeye.py",         # 49
+                 "test_locate.py",          # 46
+                 "test_bag_replay.py",      # 43
+                 "test_stereo_calibration.py",  # 41
+                 "test_fuzz_sample.py")     # 40
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The modules of ``LONGEST_FIRST`` in its order, then the others as collected (a stable sort)."""
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 def pytest_report_header(config: pytest.Config) -> str:
     return (f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} "
             f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}")
