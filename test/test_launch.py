@@ -24,6 +24,9 @@ from ros_processes import Client, stop
 from std_srvs.srv import Trigger
 
 from cyl_locator.launch_plan import LaunchRefusedError
+from cyl_locator.parameter_files import parameter_values
+from cyl_locator.paths import config_file
+from cyl_locator.sim.cell_processes import sim_cell
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -234,6 +237,29 @@ def test_the_sim_cell_launch_refuses_bad_arguments(tmp_path, arguments, words):
     planned = actions(work_dir=str(tmp_path / "cell"), part_pose="[-0.44, -0.25, 1e-1, 0, 0, 0]")
     ursim = planned[0]["process"]["cmd"]
     assert ursim[ursim.index("--part-pose") + 1:][:6] == ["-0.44", "-0.25", "0.1", "0.0", "0.0", "0.0"]
+
+
+def measure_timeouts(processes) -> dict[str, float]:
+    """Each node's ``measure_timeout_s`` as it starts: its parameter files in order, then its parameters."""
+    values = {}
+    for process in processes:
+        merged = {}
+        for path in process.parameter_files:
+            merged.update(parameter_values(path))
+        merged.update(process.parameters)
+        if "measure_timeout_s" in merged:
+            values[process.name] = float(merged["measure_timeout_s"])
+    return values
+
+
+def test_the_grasp_node_waits_for_a_measurement_longer_than_the_locator_may_take(tmp_path):
+    """Else the grasp node gives up ("no answer") on a measurement the locator is still making, and the
+    locator's answer, a pose or why not, is lost: the simulated cell under load did so at its first capture."""
+    shipped = {node: parameter_values(config_file(f"{node}.yaml"))["measure_timeout_s"]
+               for node in ("locator", "grasp")}
+    simulated = measure_timeouts(sim_cell(tmp_path))
+    for timeouts in (shipped, simulated):
+        assert timeouts["grasp"] >= timeouts["locator"] + 5.0, timeouts  # a margin for the answer's transfer
 
 
 def test_the_sim_cell_launch_and_one_service_call_pick_a_part(tmp_path):

@@ -7,3 +7,5 @@
     watchdog_hz: 2.0                   # loose enough for a shared, busy machine's stalls (a cell PC: 10 Hz)
     grip_sensor: tool_digital_input    # cyl-ursim --grip-sensor tool_digital_input:0
     grip_sensor_input: 0
+    measure_timeout_s: 40.0            # longer than the locator's (config/sim/locator.yaml: 30 s for a rendered
+                                       # pair), so that its answer, a pose or why not, always comes first
